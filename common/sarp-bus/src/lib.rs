@@ -1,0 +1,18 @@
+//! Zenoh glue shared by every SARP binary.
+//!
+//! * [`args`]: the command-line arguments every bus-facing binary takes, in the style of Zenoh's
+//!   examples (`--config`, `--mode`, `--connect`/`-e`, `--listen`/`-l`,
+//!   `--no-multicast-scouting`, `--cfg KEY:VALUE`, `--fleet`), and how they become a
+//!   `zenoh::Config`.
+//! * [`bus`]: a session bound to a fleet's key space with typed publish and subscribe of the
+//!   wire types: every message is wrapped in an envelope with a per-key sequence number, and
+//!   every received payload is decoded into `Result<_, DecodeError>`, never a panic.
+//! * [`net`]: free loopback ports and link waiting for tests and the embedded mode.
+
+pub mod args;
+pub mod bus;
+pub mod net;
+
+pub use args::{Mode, ZenohArgs};
+pub use bus::{now_ns, Bus, BusError, Received, TypedPublisher, TypedSubscriber};
+pub use net::{free_port, loopback_endpoint};

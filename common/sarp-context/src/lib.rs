@@ -1,0 +1,34 @@
+//! Context for SARP (paper Section IV, Algorithms 1-2): the scene-graph dataset `D` and its
+//! count index, CALC phi, the pairwise binary Markov network grown from the global scene graph,
+//! loopy belief propagation with an exact reference, the UAI exchange formats, and the
+//! per-location likelihood `lambda(l)` that biases the POMDP belief.
+//!
+//! Design choices are documented where they are made: the pseudo-count and the reading of
+//! `phi00` in [`calc_phi`], the Visual Genome reading and the choice of `N` in [`vg`], the
+//! schedule, damping and convergence test in [`bp`], warm starts in [`likelihood`].
+
+pub mod bp;
+pub mod calc_phi;
+pub mod dataset;
+pub mod exact;
+pub mod factor_graph;
+pub mod likelihood;
+pub mod marginals;
+pub mod network;
+pub mod synthetic;
+pub mod uai;
+pub mod vg;
+
+pub use bp::{bp_marginals, BpOptions, BpResult, LoopyBp};
+pub use calc_phi::{CalcPhi, PairPotential, Relation, DEFAULT_PSEUDO_COUNT};
+pub use dataset::{
+    read_jsonl, read_jsonl_file, write_jsonl, CooccurrenceCounts, DatasetError, ImageRecord, Query,
+    SceneGraphDataset, Triplet,
+};
+pub use exact::exact_marginals;
+pub use factor_graph::{Evidence, Factor, FactorError, FactorGraph, InferenceError};
+pub use likelihood::{likelihoods, likelihoods_with, LikelihoodReport};
+pub use marginals::{marginals_report, MarginalsReport};
+pub use network::{Edge, MarkovNetwork, Q_NODE, Q_PRIME_NODE};
+pub use uai::{read_evidence, read_uai, write_evidence, write_uai, UaiError};
+pub use vg::{TotalImages, VgCooccurrence, VgTable};

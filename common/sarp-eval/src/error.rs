@@ -1,0 +1,55 @@
+//! The crate's one error type: every failure names the floor plan, target, file or line at fault.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    World(#[from] sarp_world::WorldError),
+    #[error(transparent)]
+    Fusion(#[from] sarp_fusion::FusionError),
+    #[error("POMDP model of {floor_plan}: {source}")]
+    Model {
+        floor_plan: String,
+        #[source]
+        source: sarp_pomdp::target_search::TargetSearchError,
+    },
+    #[error("solving the POMDP of {floor_plan}: {source}")]
+    Solve {
+        floor_plan: String,
+        #[source]
+        source: sarp_pomdp::solver::SolveError,
+    },
+    #[error("policy: {0}")]
+    Policy(#[from] sarp_pomdp::policy::PolicyError),
+    #[error("belief update in {floor_plan}: {source}")]
+    Belief {
+        floor_plan: String,
+        #[source]
+        source: sarp_pomdp::belief::BeliefError,
+    },
+    #[error("context inference: {0}")]
+    Inference(#[from] sarp_context::InferenceError),
+    #[error("scene-graph dataset: {0}")]
+    Dataset(#[from] sarp_context::DatasetError),
+    #[error("floor plan {floor_plan} has no object of type {target:?} that a waypoint sees; valid targets include {}", examples.join(", "))]
+    UnknownTarget {
+        floor_plan: String,
+        target: String,
+        examples: Vec<String>,
+    },
+    #[error("floor plan {0} has no trial placement (in the placements file) with a valid target")]
+    NoTrials(String),
+    #[error("{}: {message}", path.display())]
+    ObjectTypes { path: PathBuf, message: String },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("plot {}: {message}", path.display())]
+    Plot { path: PathBuf, message: String },
+    #[error("bad configuration: {0}")]
+    Config(String),
+}

@@ -1,0 +1,277 @@
+//! Table I of the paper: per room type, the held-out floor plans, N trials per floor plan with a
+//! random target each, and per method the mean action cost (std) and success rate, plus an
+//! overall row.
+//!
+//! Trials run in parallel (rayon), but every trial's randomness derives from
+//! (seed, floor plan, trial index) and policies are solved with a deterministic budget, so the
+//! result does not depend on the number of threads or on scheduling.
+
+use crate::error::EvalError;
+use crate::setup::Setup;
+use crate::stats::{summarise, Summary};
+use crate::trial::{run_trial, sample_trial, Method, TrialOutcome, TrialSpec};
+use rayon::prelude::*;
+use sarp_world::{eval_floor_plans, RoomType};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// What to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table1Config {
+    /// Held-out floor plans per room type (at most 5, the split's size).
+    pub scenes_per_type: usize,
+    pub trials_per_scene: usize,
+    pub seed: u64,
+    pub methods: Vec<Method>,
+    /// Explicit floor plans instead of the held-out ones (`None`: the split's).
+    pub floor_plans: Option<Vec<String>>,
+}
+
+impl Default for Table1Config {
+    fn default() -> Self {
+        Self {
+            scenes_per_type: 5,
+            trials_per_scene: 100,
+            seed: 2022,
+            methods: Method::ALL.to_vec(),
+            floor_plans: None,
+        }
+    }
+}
+
+/// One trial of every method.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialRecord {
+    pub room_type: &'static str,
+    pub index: u64,
+    pub spec: TrialSpec,
+    pub outcomes: Vec<TrialOutcome>,
+}
+
+/// The table and the trials behind it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1Result {
+    pub seed: u64,
+    pub floor_plans: Vec<String>,
+    pub trials_per_scene: usize,
+    pub methods: Vec<Method>,
+    /// `cells[method][room type or "overall"]`.
+    pub cells: BTreeMap<Method, BTreeMap<String, Summary>>,
+    pub trials: Vec<TrialRecord>,
+    /// Offline solves done for this run and their total time (s).
+    pub solves: usize,
+    pub solve_seconds: f64,
+}
+
+/// The rows of the table, in the paper's order, then "overall".
+pub fn row_names() -> Vec<String> {
+    [
+        RoomType::Kitchen,
+        RoomType::LivingRoom,
+        RoomType::Bathroom,
+        RoomType::Bedroom,
+    ]
+    .iter()
+    .map(|r| r.as_str().to_string())
+    .chain(std::iter::once("overall".to_string()))
+    .collect()
+}
+
+/// Runs Table I. `progress(done, total)` is called after each trial (from worker threads).
+pub fn run_table1(
+    setup: &Setup,
+    config: &Table1Config,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Table1Result, EvalError> {
+    if config.methods.is_empty() {
+        return Err(EvalError::Config("no method to run".into()));
+    }
+    let plans: Vec<String> = match &config.floor_plans {
+        Some(p) => p.clone(),
+        None => {
+            let all = eval_floor_plans();
+            let mut out = Vec::new();
+            for rt in RoomType::ALL {
+                let of_type: Vec<&String> = all
+                    .iter()
+                    .filter(|p| {
+                        setup
+                            .world
+                            .floor_plan(p)
+                            .is_ok_and(|f| f.room_type == rt)
+                    })
+                    .collect();
+                out.extend(of_type.into_iter().take(config.scenes_per_type).cloned());
+            }
+            out
+        }
+    };
+    for p in &plans {
+        setup.world.floor_plan(p)?;
+    }
+    let before = setup.solve_stats();
+    let jobs: Vec<(usize, u64)> = (0..plans.len())
+        .flat_map(|s| (0..config.trials_per_scene as u64).map(move |i| (s, i)))
+        .collect();
+    let total = jobs.len();
+    let done = AtomicUsize::new(0);
+    let records: Vec<TrialRecord> = jobs
+        .par_iter()
+        .map(|&(s, i)| -> Result<TrialRecord, EvalError> {
+            let plan = &plans[s];
+            let spec = sample_trial(setup, plan, config.seed, i)?;
+            let outcomes = config
+                .methods
+                .iter()
+                .map(|&m| run_trial(setup, &spec, m))
+                .collect::<Result<Vec<_>, _>>()?;
+            let room_type = setup.world.floor_plan(plan)?.room_type.as_str();
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            Ok(TrialRecord {
+                room_type,
+                index: i,
+                spec,
+                outcomes,
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut cells = BTreeMap::new();
+    for (k, &m) in config.methods.iter().enumerate() {
+        let mut per_row: BTreeMap<String, Summary> = BTreeMap::new();
+        for row in row_names() {
+            let outs: Vec<&TrialOutcome> = records
+                .iter()
+                .filter(|r| row == "overall" || r.room_type == row)
+                .map(|r| &r.outcomes[k])
+                .collect();
+            if !outs.is_empty() {
+                per_row.insert(row, summarise(&outs));
+            }
+        }
+        cells.insert(m, per_row);
+    }
+    let after = setup.solve_stats();
+    Ok(Table1Result {
+        seed: config.seed,
+        floor_plans: plans,
+        trials_per_scene: config.trials_per_scene,
+        methods: config.methods.clone(),
+        cells,
+        trials: records,
+        solves: after.solves - before.solves,
+        solve_seconds: after.seconds - before.seconds,
+    })
+}
+
+impl Table1Result {
+    /// The table as the paper prints it: one row per room type, cost (std) and success per
+    /// method.
+    pub fn to_text(&self) -> String {
+        let mut s = format!("{:<12}", "");
+        for m in &self.methods {
+            s.push_str(&format!(" | {:^22}", m.title()));
+        }
+        s.push('\n');
+        s.push_str(&format!("{:<12}", "room type"));
+        for _ in &self.methods {
+            s.push_str(&format!(" | {:>13} {:>8}", "cost (std)", "success"));
+        }
+        s.push('\n');
+        for row in row_names() {
+            let mut line = format!("{row:<12}");
+            let mut any = false;
+            for m in &self.methods {
+                match self.cells.get(m).and_then(|c| c.get(&row)) {
+                    Some(c) => {
+                        any = true;
+                        line.push_str(&format!(
+                            " | {:>13} {:>8.2}",
+                            format!("{:.1} ({:.1})", c.cost_mean, c.cost_std),
+                            c.success_rate
+                        ));
+                    }
+                    None => line.push_str(&format!(" | {:>13} {:>8}", "-", "-")),
+                }
+            }
+            if any {
+                s.push_str(&line);
+                s.push('\n');
+            }
+        }
+        s
+    }
+
+    /// `method,room_type,trials,cost_mean,cost_std,success_rate,distance_m_mean,step_limit_hits`.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from(
+            "method,room_type,trials,cost_mean,cost_std,success_rate,distance_m_mean,step_limit_hits\n",
+        );
+        for (m, rows) in &self.cells {
+            for row in row_names() {
+                if let Some(c) = rows.get(&row) {
+                    s.push_str(&format!(
+                        "{},{},{},{:.4},{:.4},{:.4},{:.4},{}\n",
+                        m.as_str(),
+                        row,
+                        c.trials,
+                        c.cost_mean,
+                        c.cost_std,
+                        c.success_rate,
+                        c.distance_m_mean,
+                        c.step_limit_hits
+                    ));
+                }
+            }
+        }
+        s
+    }
+
+    /// `{"methods": {method: {room_type: {cost_mean, cost_std, success_rate, trials, ...}}},
+    /// "seed", "floor_plans", "trials_per_scene", "solves", "solve_seconds"}`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let methods: serde_json::Map<String, serde_json::Value> = self
+            .cells
+            .iter()
+            .map(|(m, rows)| {
+                let rows: serde_json::Map<String, serde_json::Value> = rows
+                    .iter()
+                    .map(|(r, c)| (r.clone(), serde_json::to_value(c).unwrap_or_default()))
+                    .collect();
+                (m.as_str().to_string(), serde_json::Value::Object(rows))
+            })
+            .collect();
+        serde_json::json!({
+            "methods": methods,
+            "seed": self.seed,
+            "floor_plans": self.floor_plans,
+            "trials_per_scene": self.trials_per_scene,
+            "solves": self.solves,
+            "solve_seconds": self.solve_seconds,
+        })
+    }
+
+    /// Writes `table1.txt`, `table1.csv`, `table1.json`, `table1_trials.jsonl` and
+    /// `table1.svg` into `dir`.
+    pub fn write_all(&self, dir: &std::path::Path) -> Result<(), EvalError> {
+        let io = |path: std::path::PathBuf| move |source| EvalError::Io { path, source };
+        std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
+        let write = |name: &str, text: String| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).map_err(io(p))
+        };
+        write("table1.txt", self.to_text())?;
+        write("table1.csv", self.to_csv())?;
+        write(
+            "table1.json",
+            serde_json::to_string_pretty(&self.to_json()).unwrap_or_default(),
+        )?;
+        let mut lines = String::new();
+        for t in &self.trials {
+            lines.push_str(&serde_json::to_string(t).unwrap_or_default());
+            lines.push('\n');
+        }
+        write("table1_trials.jsonl", lines)?;
+        crate::plot::table1_svg(self, &dir.join("table1.svg"))
+    }
+}

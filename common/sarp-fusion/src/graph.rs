@@ -1,0 +1,433 @@
+//! Fusion of local scene graphs into one global graph with object-instance hashing.
+//!
+//! A detection's camera-frame centroid is moved to the world with the image's pose
+//! (`pose * centroid`). Instances are indexed by (label, cell), a cell being the world position
+//! divided by [`FusionConfig::cell_size_m`] and floored on each axis. A detection matches the
+//! nearest instance of its label within [`FusionConfig::match_radius_m`] found in its own cell
+//! or the neighbouring ones (as many rings as the radius needs, so a detection just across a
+//! cell boundary still finds its instance); an instance matches at most one detection per image,
+//! since one image cannot show one object twice. With no match it becomes a new instance.
+//!
+//! Defaults: cell 0.5 m and match radius 0.5 m, about the camera's position error (depth noise
+//! and pose error of a few decimetres) while staying below the usual spacing of two objects of
+//! one type (two mugs on a counter are rarely closer).
+//!
+//! An instance keeps its observation count, the running mean of its matched positions and the
+//! sorted robots that saw it. Relations between detections become relations between their
+//! instances, counted once per image that shows them. The version goes up by one for every
+//! fused image that changed something; the returned [`GraphDelta`] holds the new full state of
+//! every instance and relation it touched, so a follower that applies the deltas in order
+//! (or starts from a snapshot) holds exactly the leader's graph.
+//!
+//! Ids are assigned 0, 1, 2, ... in order of creation; matching breaks distance ties by the
+//! lower id. Fusion is therefore deterministic given the order of the local graphs.
+
+use crate::error::FusionError;
+use nalgebra::{Point3, Vector3};
+use sarp_wire::{GraphDelta, GraphSnapshot, Instance, InstanceRelation, LocalSceneGraph};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+pub const DEFAULT_CELL_SIZE_M: f64 = 0.5;
+pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionConfig {
+    pub cell_size_m: f64,
+    pub match_radius_m: f64,
+    /// Detections scoring below this are ignored.
+    pub min_score: f32,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            cell_size_m: DEFAULT_CELL_SIZE_M,
+            match_radius_m: DEFAULT_MATCH_RADIUS_M,
+            min_score: 0.0,
+        }
+    }
+}
+
+impl FusionConfig {
+    fn check(&self) -> Result<(), FusionError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(self.cell_size_m) || !ok(self.match_radius_m) {
+            return Err(FusionError::BadConfig(format!(
+                "cell_size_m {} and match_radius_m {} must be positive",
+                self.cell_size_m, self.match_radius_m
+            )));
+        }
+        if self.match_radius_m / self.cell_size_m > 16.0 {
+            return Err(FusionError::BadConfig(
+                "match_radius_m is more than 16 cells: raise cell_size_m".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What [`GlobalGraph::apply_delta`] did with a delta.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Applied {
+    Applied,
+    /// The graph already is at or past the delta's version (a duplicate or an empty delta).
+    AlreadyHad,
+}
+
+type Cell = [i64; 3];
+type RelKey = (u64, String, u64);
+
+/// The global scene graph.
+#[derive(Debug, Clone)]
+pub struct GlobalGraph {
+    config: FusionConfig,
+    version: u64,
+    next_id: u64,
+    instances: BTreeMap<u64, Instance>,
+    index: HashMap<(String, Cell), BTreeSet<u64>>,
+    relations: BTreeMap<RelKey, u32>,
+}
+
+impl GlobalGraph {
+    pub fn new(config: FusionConfig) -> Result<Self, FusionError> {
+        config.check()?;
+        Ok(Self {
+            config,
+            version: 0,
+            next_id: 0,
+            instances: BTreeMap::new(),
+            index: HashMap::new(),
+            relations: BTreeMap::new(),
+        })
+    }
+
+    /// A follower (or restarted service) starting from a snapshot.
+    pub fn from_snapshot(
+        snapshot: &GraphSnapshot,
+        config: FusionConfig,
+    ) -> Result<Self, FusionError> {
+        let mut g = Self::new(config)?;
+        let delta = GraphDelta {
+            base_version: 0,
+            version: snapshot.version,
+            source_robot: String::new(),
+            source_seq: 0,
+            instances: snapshot.instances.clone(),
+            relations: snapshot.relations.clone(),
+        };
+        g.check_delta(&delta, "snapshot")?;
+        g.write_delta(&delta);
+        g.version = snapshot.version;
+        Ok(g)
+    }
+
+    pub fn config(&self) -> &FusionConfig {
+        &self.config
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    pub fn len(&self) -> usize {
+        self.instances.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.instances.is_empty()
+    }
+
+    /// Instances by ascending id.
+    pub fn instances(&self) -> impl Iterator<Item = &Instance> {
+        self.instances.values()
+    }
+
+    pub fn instance(&self, id: u64) -> Option<&Instance> {
+        self.instances.get(&id)
+    }
+
+    /// Relations by (subject, predicate, object).
+    pub fn relations(&self) -> impl Iterator<Item = InstanceRelation> + '_ {
+        self.relations
+            .iter()
+            .map(|((s, p, o), &n)| InstanceRelation {
+                subject: *s,
+                predicate: p.clone(),
+                object: *o,
+                observations: n,
+            })
+    }
+
+    fn cell(&self, p: &Point3<f64>) -> Cell {
+        let c = |v: f64| (v / self.config.cell_size_m).floor() as i64;
+        [c(p.x), c(p.y), c(p.z)]
+    }
+
+    fn unindex(&mut self, id: u64) {
+        if let Some(old) = self.instances.get(&id) {
+            let key = (old.label.clone(), self.cell(&old.position));
+            if let Some(set) = self.index.get_mut(&key) {
+                set.remove(&id);
+                if set.is_empty() {
+                    self.index.remove(&key);
+                }
+            }
+        }
+    }
+
+    fn put(&mut self, inst: Instance) {
+        self.unindex(inst.id);
+        let key = (inst.label.clone(), self.cell(&inst.position));
+        self.index.entry(key).or_default().insert(inst.id);
+        self.next_id = self.next_id.max(inst.id + 1);
+        self.instances.insert(inst.id, inst);
+    }
+
+    /// The nearest unclaimed instance of `label` within the match radius of `p`.
+    fn find_match(&self, label: &str, p: &Point3<f64>, claimed: &BTreeSet<u64>) -> Option<u64> {
+        let reach = (self.config.match_radius_m / self.config.cell_size_m).ceil() as i64;
+        let c = self.cell(p);
+        let mut best: Option<(f64, u64)> = None;
+        let mut key = (label.to_string(), c);
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    key.1 = [c[0] + dx, c[1] + dy, c[2] + dz];
+                    let Some(ids) = self.index.get(&key) else {
+                        continue;
+                    };
+                    for &id in ids {
+                        if claimed.contains(&id) {
+                            continue;
+                        }
+                        let Some(inst) = self.instances.get(&id) else {
+                            continue;
+                        };
+                        let d = (inst.position - p).norm();
+                        if d <= self.config.match_radius_m
+                            && best.is_none_or(|(bd, bid)| d < bd || (d == bd && id < bid))
+                        {
+                            best = Some((d, id));
+                        }
+                    }
+                }
+            }
+        }
+        best.map(|(_, id)| id)
+    }
+
+    fn check_local(&self, g: &LocalSceneGraph) -> Result<(), FusionError> {
+        let bad = |problem: String| FusionError::BadLocalGraph {
+            robot: g.robot_id.clone(),
+            seq: g.seq,
+            problem,
+        };
+        let t = g.pose.translation.vector;
+        let q = g.pose.rotation.quaternion().coords;
+        if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
+            return Err(bad("pose is not finite".into()));
+        }
+        for (i, d) in g.detections.iter().enumerate() {
+            if !d.centroid_camera.iter().all(|v| v.is_finite()) {
+                return Err(bad(format!(
+                    "detections[{i}].centroid_camera is not finite"
+                )));
+            }
+        }
+        let n = g.detections.len();
+        for (i, r) in g.relations.iter().enumerate() {
+            for (name, idx) in [("subject", r.subject), ("object", r.object)] {
+                if idx as usize >= n {
+                    return Err(bad(format!(
+                        "relations[{i}].{name} = {idx} is out of range ({n} detections)"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Fuses one local scene graph and returns what changed. A graph with nothing usable gives
+    /// an empty delta with `version == base_version` (nothing to publish).
+    pub fn fuse(&mut self, g: &LocalSceneGraph) -> Result<GraphDelta, FusionError> {
+        self.check_local(g)?;
+        let base_version = self.version;
+        let mut claimed = BTreeSet::new();
+        let mut det_inst: Vec<Option<u64>> = Vec::with_capacity(g.detections.len());
+        for d in &g.detections {
+            if d.score < self.config.min_score {
+                det_inst.push(None);
+                continue;
+            }
+            let w = g.pose * d.centroid_camera;
+            let inst = match self.find_match(&d.label, &w, &claimed) {
+                Some(id) => {
+                    let mut inst = self.instances[&id].clone();
+                    inst.observations = inst.observations.saturating_add(1);
+                    let step: Vector3<f64> = (w - inst.position) / f64::from(inst.observations);
+                    inst.position += step;
+                    if let Err(pos) = inst.seen_by.binary_search(&g.robot_id) {
+                        inst.seen_by.insert(pos, g.robot_id.clone());
+                    }
+                    inst
+                }
+                None => Instance {
+                    id: self.next_id,
+                    label: d.label.clone(),
+                    position: w,
+                    observations: 1,
+                    seen_by: vec![g.robot_id.clone()],
+                },
+            };
+            claimed.insert(inst.id);
+            det_inst.push(Some(inst.id));
+            self.put(inst);
+        }
+        let mut rel_keys: BTreeSet<RelKey> = BTreeSet::new();
+        for r in &g.relations {
+            if let (Some(s), Some(o)) = (det_inst[r.subject as usize], det_inst[r.object as usize])
+            {
+                if s != o {
+                    rel_keys.insert((s, r.predicate.clone(), o));
+                }
+            }
+        }
+        for k in &rel_keys {
+            let n = self.relations.entry(k.clone()).or_insert(0);
+            *n = n.saturating_add(1);
+        }
+        if !claimed.is_empty() {
+            self.version += 1;
+        }
+        Ok(GraphDelta {
+            base_version,
+            version: self.version,
+            source_robot: g.robot_id.clone(),
+            source_seq: g.seq,
+            instances: claimed
+                .iter()
+                .map(|id| self.instances[id].clone())
+                .collect(),
+            relations: rel_keys
+                .into_iter()
+                .map(|k| {
+                    let observations = self.relations[&k];
+                    InstanceRelation {
+                        subject: k.0,
+                        predicate: k.1,
+                        object: k.2,
+                        observations,
+                    }
+                })
+                .collect(),
+        })
+    }
+
+    fn check_delta(&self, d: &GraphDelta, what: &'static str) -> Result<(), FusionError> {
+        let bad = |problem: String| FusionError::Inconsistent {
+            what,
+            version: d.version,
+            problem,
+        };
+        for i in &d.instances {
+            if !i.position.iter().all(|v| v.is_finite()) {
+                return Err(bad(format!("instance {} has a non-finite position", i.id)));
+            }
+        }
+        let in_delta: BTreeSet<u64> = d.instances.iter().map(|i| i.id).collect();
+        for r in &d.relations {
+            for id in [r.subject, r.object] {
+                if !in_delta.contains(&id) && !self.instances.contains_key(&id) {
+                    return Err(bad(format!(
+                        "relation {} {} {} names unknown instance {id}",
+                        r.subject, r.predicate, r.object
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn write_delta(&mut self, d: &GraphDelta) {
+        for i in &d.instances {
+            self.put(i.clone());
+        }
+        for r in &d.relations {
+            self.relations
+                .insert((r.subject, r.predicate.clone(), r.object), r.observations);
+        }
+    }
+
+    /// Applies a leader's delta. Deltas must come in order: one whose base is not this graph's
+    /// version is a gap (the follower missed some) and is refused, so the caller fetches a
+    /// snapshot; one already applied is ignored.
+    pub fn apply_delta(&mut self, d: &GraphDelta) -> Result<Applied, FusionError> {
+        if d.version <= self.version {
+            return Ok(Applied::AlreadyHad);
+        }
+        if d.base_version != self.version {
+            return Err(FusionError::Gap {
+                have: self.version,
+                base: d.base_version,
+            });
+        }
+        self.check_delta(d, "delta")?;
+        self.write_delta(d);
+        self.version = d.version;
+        Ok(Applied::Applied)
+    }
+
+    /// The whole graph at its current version.
+    pub fn snapshot(&self) -> GraphSnapshot {
+        GraphSnapshot {
+            version: self.version,
+            instances: self.instances.values().cloned().collect(),
+            relations: self.relations().collect(),
+        }
+    }
+
+    /// Instances whose floor-plane (x, z) distance to `p` is at most `radius_m`, by id. The
+    /// world frame is AI2-THOR's (y up): waypoints are floor points and the 360-degree camera
+    /// sees all heights, so height does not count.
+    pub fn instances_near<'a>(
+        &'a self,
+        p: &'a Point3<f64>,
+        radius_m: f64,
+    ) -> impl Iterator<Item = &'a Instance> + 'a {
+        self.instances
+            .values()
+            .filter(move |i| (i.position.x - p.x).hypot(i.position.z - p.z) <= radius_m)
+    }
+
+    /// The distinct labels of [`Self::instances_near`], sorted: the evidence at a waypoint.
+    pub fn labels_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<String> {
+        let set: BTreeSet<&str> = self
+            .instances_near(p, radius_m)
+            .map(|i| i.label.as_str())
+            .collect();
+        set.into_iter().map(str::to_string).collect()
+    }
+
+    /// Every distinct labels (all instances), sorted.
+    pub fn labels(&self) -> Vec<String> {
+        let set: BTreeSet<&str> = self.instances.values().map(|i| i.label.as_str()).collect();
+        set.into_iter().map(str::to_string).collect()
+    }
+
+    /// The distinct (subject label, predicate, object label) triplets of the graph's relations,
+    /// sorted: the edges of the Markov network.
+    pub fn triplets(&self) -> Vec<(String, String, String)> {
+        let set: BTreeSet<(String, String, String)> = self
+            .relations
+            .keys()
+            .filter_map(|(s, p, o)| {
+                Some((
+                    self.instances.get(s)?.label.clone(),
+                    p.clone(),
+                    self.instances.get(o)?.label.clone(),
+                ))
+            })
+            .collect();
+        set.into_iter().collect()
+    }
+}

@@ -1,0 +1,11 @@
+//! The global scene graph (algorithm.md Section 6): local scene graphs from any number of robots
+//! fused into one graph of object instances, with versioned deltas for followers.
+//!
+//! * [`graph`] holds [`GlobalGraph`]: fusion by instance hashing, deltas, snapshots, queries.
+//! * [`error`] holds [`FusionError`].
+
+pub mod error;
+pub mod graph;
+
+pub use error::FusionError;
+pub use graph::{Applied, FusionConfig, GlobalGraph, DEFAULT_CELL_SIZE_M, DEFAULT_MATCH_RADIUS_M};

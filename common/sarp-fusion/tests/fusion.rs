@@ -1,0 +1,391 @@
+//! Fusion behaviour on synthetic local graphs.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use proptest::prelude::*;
+use sarp_fusion::*;
+use sarp_wire::{Detection, GraphDelta, LocalSceneGraph, Relation};
+
+fn pose(x: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, 1.5, z),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw),
+    )
+}
+
+/// A local graph seeing `objects` (label, world point) from `pose`, with `relations` by index.
+fn local(
+    robot: &str,
+    seq: u64,
+    pose: Isometry3<f64>,
+    objects: &[(&str, Point3<f64>)],
+    relations: &[(u32, &str, u32)],
+) -> LocalSceneGraph {
+    LocalSceneGraph {
+        robot_id: robot.into(),
+        seq,
+        stamp_ns: seq,
+        pose,
+        detections: objects
+            .iter()
+            .map(|(l, p)| Detection {
+                label: (*l).into(),
+                score: 0.9,
+                bbox_xyxy: [0.0; 4],
+                centroid_camera: pose.inverse_transform_point(p),
+            })
+            .collect(),
+        relations: relations
+            .iter()
+            .map(|&(s, p, o)| Relation {
+                subject: s,
+                predicate: p.into(),
+                object: o,
+                score: 0.9,
+            })
+            .collect(),
+    }
+}
+
+fn graph() -> GlobalGraph {
+    GlobalGraph::new(FusionConfig::default()).unwrap()
+}
+
+#[test]
+fn one_object_seen_from_different_poses_is_one_instance() {
+    let mut g = graph();
+    let apple = Point3::new(1.0, 0.9, 2.0);
+    g.fuse(&local(
+        "r1",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &[("Apple", apple)],
+        &[],
+    ))
+    .unwrap();
+    let noisy = apple + Vector3::new(0.1, -0.05, 0.08);
+    let d = g
+        .fuse(&local(
+            "r2",
+            0,
+            pose(3.0, 1.0, 2.0),
+            &[("Apple", noisy)],
+            &[],
+        ))
+        .unwrap();
+    assert_eq!(g.len(), 1);
+    let inst = g.instance(0).unwrap();
+    assert_eq!(inst.observations, 2);
+    assert_eq!(inst.seen_by, ["r1", "r2"]);
+    assert!((inst.position - Point3::new(1.05, 0.875, 2.04)).norm() < 1e-9);
+    assert_eq!((d.base_version, d.version), (1, 2));
+    assert_eq!(d.instances, vec![inst.clone()]);
+}
+
+#[test]
+fn two_objects_of_one_label_a_metre_apart_are_two() {
+    let mut g = graph();
+    let a = Point3::new(0.0, 0.9, 0.0);
+    let b = Point3::new(1.0, 0.9, 0.0);
+    g.fuse(&local(
+        "r",
+        0,
+        pose(0.5, 0.0, 0.0),
+        &[("Mug", a), ("Mug", b)],
+        &[],
+    ))
+    .unwrap();
+    g.fuse(&local(
+        "r",
+        1,
+        pose(0.0, 1.0, 1.0),
+        &[("Mug", b), ("Mug", a)],
+        &[],
+    ))
+    .unwrap();
+    assert_eq!(g.len(), 2);
+    assert!(g.instances().all(|i| i.observations == 2));
+}
+
+#[test]
+fn one_image_never_merges_two_of_its_detections() {
+    let mut g = graph();
+    let a = Point3::new(0.0, 0.9, 0.0);
+    let b = Point3::new(0.2, 0.9, 0.0);
+    g.fuse(&local(
+        "r",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &[("Mug", a), ("Mug", b)],
+        &[],
+    ))
+    .unwrap();
+    assert_eq!(g.len(), 2);
+}
+
+#[test]
+fn a_detection_across_a_cell_boundary_matches_its_instance() {
+    let mut g = graph();
+    // Cells are 0.5 m: x = 0.49 is in cell 0, x = 0.51 in cell 1.
+    g.fuse(&local(
+        "r",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &[("Book", Point3::new(0.49, 0.9, 0.49))],
+        &[],
+    ))
+    .unwrap();
+    g.fuse(&local(
+        "r",
+        1,
+        pose(0.0, 0.0, 0.0),
+        &[("Book", Point3::new(0.51, 1.01, 0.51))],
+        &[],
+    ))
+    .unwrap();
+    assert_eq!(g.len(), 1);
+    // A different label at the same place is another instance.
+    g.fuse(&local(
+        "r",
+        2,
+        pose(0.0, 0.0, 0.0),
+        &[("Pen", Point3::new(0.5, 0.9, 0.5))],
+        &[],
+    ))
+    .unwrap();
+    assert_eq!(g.len(), 2);
+}
+
+#[test]
+fn relations_map_onto_instances_and_count_per_image() {
+    let mut g = graph();
+    let objs = [
+        ("Apple", Point3::new(0.0, 0.95, 0.0)),
+        ("CounterTop", Point3::new(0.3, 0.9, 0.0)),
+    ];
+    g.fuse(&local(
+        "r",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &objs,
+        &[(0, "on", 1), (0, "on", 1)],
+    ))
+    .unwrap();
+    let d = g
+        .fuse(&local("r", 1, pose(1.0, 0.0, 0.5), &objs, &[(0, "on", 1)]))
+        .unwrap();
+    let rels: Vec<_> = g.relations().collect();
+    assert_eq!(rels.len(), 1);
+    assert_eq!(
+        (rels[0].subject, rels[0].object, rels[0].observations),
+        (0, 1, 2)
+    );
+    assert_eq!(d.relations, rels);
+    assert_eq!(
+        g.triplets(),
+        vec![("Apple".into(), "on".into(), "CounterTop".into())]
+    );
+}
+
+#[test]
+fn bad_input_is_rejected_and_leaves_the_graph_unchanged() {
+    let mut g = graph();
+    let bad = local(
+        "r",
+        4,
+        pose(0.0, 0.0, 0.0),
+        &[("Apple", Point3::new(0.0, 1.0, 0.0))],
+        &[(0, "on", 3)],
+    );
+    let err = g.fuse(&bad).unwrap_err().to_string();
+    assert!(
+        err.contains("r#4") && err.contains("relations[0].object"),
+        "{err}"
+    );
+    assert_eq!((g.len(), g.version()), (0, 0));
+    assert!(GlobalGraph::new(FusionConfig {
+        cell_size_m: 0.0,
+        ..FusionConfig::default()
+    })
+    .is_err());
+    // An empty image changes nothing and does not bump the version.
+    let d = g
+        .fuse(&local("r", 5, pose(0.0, 0.0, 0.0), &[], &[]))
+        .unwrap();
+    assert_eq!((d.base_version, d.version, g.version()), (0, 0, 0));
+}
+
+#[test]
+fn labels_near_uses_floor_distance() {
+    let mut g = graph();
+    let objs = [
+        ("Cabinet", Point3::new(0.0, 2.0, 0.0)),
+        ("Apple", Point3::new(1.0, 0.9, 0.0)),
+        ("Apple", Point3::new(1.0, 0.9, 3.0)),
+    ];
+    g.fuse(&local("r", 0, pose(0.0, 0.0, 0.0), &objs, &[]))
+        .unwrap();
+    assert_eq!(
+        g.labels_near(&Point3::new(0.0, 0.0, 0.0), 1.5),
+        ["Apple", "Cabinet"]
+    );
+    assert_eq!(g.labels_near(&Point3::new(1.0, 0.0, 3.0), 0.5), ["Apple"]);
+    assert_eq!(g.labels(), ["Apple", "Cabinet"]);
+}
+
+fn stream() -> Vec<LocalSceneGraph> {
+    // Three robots walking past a row of objects, each seeing the ones within 2 m.
+    let objects: Vec<(&str, Point3<f64>)> = (0..12)
+        .map(|i| {
+            let label = ["Apple", "Mug", "CounterTop"][i % 3];
+            (label, Point3::new(i as f64 * 0.7, 0.9, (i % 2) as f64))
+        })
+        .collect();
+    let mut out = Vec::new();
+    for step in 0..10u64 {
+        for (r, robot) in ["r1", "r2", "r3"].iter().enumerate() {
+            let x = step as f64 * 0.9 + r as f64 * 0.3;
+            let p = pose(x, 0.5, r as f64);
+            let seen: Vec<(&str, Point3<f64>)> = objects
+                .iter()
+                .enumerate()
+                .filter(|(_, (_, q))| (q.x - x).abs() < 2.0)
+                .map(|(k, (l, q))| {
+                    // Deterministic small error per (object, image).
+                    let e = ((k as f64 + step as f64 * 3.1 + r as f64).sin()) * 0.1;
+                    (*l, q + Vector3::new(e, -e, e * 0.5))
+                })
+                .collect();
+            let rels: Vec<(u32, &str, u32)> =
+                (1..seen.len() as u32).map(|i| (i - 1, "near", i)).collect();
+            out.push(local(robot, step, p, &seen, &rels));
+        }
+    }
+    out
+}
+
+#[test]
+fn many_robots_feed_one_graph() {
+    let mut g = graph();
+    for l in stream() {
+        g.fuse(&l).unwrap();
+    }
+    assert_eq!(g.len(), 12, "one instance per object");
+    assert!(g.instances().all(|i| i.seen_by == ["r1", "r2", "r3"]));
+    assert!(g
+        .instances()
+        .all(|i| i.position.y < 1.0 && i.position.y > 0.8));
+}
+
+#[test]
+fn ids_are_deterministic() {
+    let run = || {
+        let mut g = graph();
+        for l in stream() {
+            g.fuse(&l).unwrap();
+        }
+        g.snapshot()
+    };
+    let a = run();
+    assert_eq!(a, run());
+    let ids: Vec<u64> = a.instances.iter().map(|i| i.id).collect();
+    assert_eq!(ids, (0..12).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_follower_applying_deltas_equals_the_leader() {
+    let mut leader = graph();
+    let mut follower = graph();
+    let mut deltas: Vec<GraphDelta> = Vec::new();
+    for l in stream() {
+        let d = leader.fuse(&l).unwrap();
+        assert_eq!(follower.apply_delta(&d).unwrap(), Applied::Applied);
+        deltas.push(d);
+    }
+    assert_eq!(follower.snapshot(), leader.snapshot());
+    assert_eq!(follower.triplets(), leader.triplets());
+    // A late joiner: snapshot at some version, then the rest of the deltas.
+    let mut mid = graph();
+    for d in &deltas[..7] {
+        mid.apply_delta(d).unwrap();
+    }
+    let mut late = GlobalGraph::from_snapshot(&mid.snapshot(), FusionConfig::default()).unwrap();
+    for d in &deltas {
+        late.apply_delta(d).unwrap(); // the first 7 are ignored as already had
+    }
+    assert_eq!(late.snapshot(), leader.snapshot());
+    // A follower that becomes leader continues with fresh ids.
+    let mut promoted = late.clone();
+    let extra = local(
+        "r9",
+        0,
+        pose(50.0, 0.0, 0.0),
+        &[("Apple", Point3::new(50.0, 1.0, 0.0))],
+        &[],
+    );
+    let d1 = promoted.fuse(&extra).unwrap();
+    let d2 = leader.fuse(&extra).unwrap();
+    assert_eq!(d1, d2);
+}
+
+#[test]
+fn a_missed_delta_is_a_gap() {
+    let mut leader = graph();
+    let deltas: Vec<GraphDelta> = stream()
+        .iter()
+        .take(3)
+        .map(|l| leader.fuse(l).unwrap())
+        .collect();
+    let mut f = graph();
+    f.apply_delta(&deltas[0]).unwrap();
+    let err = f.apply_delta(&deltas[2]).unwrap_err();
+    assert_eq!(err, FusionError::Gap { have: 1, base: 2 });
+    assert_eq!(f.apply_delta(&deltas[0]).unwrap(), Applied::AlreadyHad);
+    assert_eq!(f.version(), 1);
+}
+
+#[test]
+fn a_delta_naming_unknown_instances_is_refused() {
+    let mut g = graph();
+    let d = GraphDelta {
+        base_version: 0,
+        version: 1,
+        source_robot: "r".into(),
+        source_seq: 0,
+        instances: vec![],
+        relations: vec![sarp_wire::InstanceRelation {
+            subject: 3,
+            predicate: "on".into(),
+            object: 4,
+            observations: 1,
+        }],
+    };
+    assert!(matches!(
+        g.apply_delta(&d),
+        Err(FusionError::Inconsistent { .. })
+    ));
+    assert_eq!(g.version(), 0);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    /// Whatever the detections, a follower applying every delta equals the leader, and every
+    /// detection is counted by exactly one instance.
+    #[test]
+    fn followers_track_leaders(images in prop::collection::vec(
+        (0usize..3, -1.0f64..4.0, -1.0f64..4.0, prop::collection::vec((0usize..3, -2.0f64..2.0, 0.0f64..2.0, -2.0f64..2.0), 0..6)), 1..25)) {
+        let labels = ["Apple", "Mug", "Plate"];
+        let mut leader = graph();
+        let mut follower = graph();
+        for (seq, (r, x, z, dets)) in images.iter().enumerate() {
+            let p = pose(*x, *z, *x);
+            let objs: Vec<(&str, Point3<f64>)> = dets.iter().map(|(l, dx, y, dz)| (labels[*l], Point3::new(x + dx, *y, z + dz))).collect();
+            let rels: Vec<(u32, &str, u32)> = (1..objs.len() as u32).map(|i| (0, "near", i)).collect();
+            let d = leader.fuse(&local(["a", "b", "c"][*r], seq as u64, p, &objs, &rels)).unwrap();
+            follower.apply_delta(&d).unwrap();
+        }
+        prop_assert_eq!(follower.snapshot(), leader.snapshot());
+        let total: u32 = leader.instances().map(|i| i.observations).sum();
+        let n_det: usize = images.iter().map(|i| i.3.len()).sum();
+        prop_assert_eq!(total as usize, n_det);
+    }
+}

@@ -1,0 +1,134 @@
+//! Writing bus traffic to MCAP.
+
+use crate::{McapError, LIVELINESS_PREFIX};
+use mcap::records::MessageHeader;
+use mcap::{WriteOptions, Writer};
+use std::collections::{BTreeMap, HashMap};
+use std::io::{Seek, Write};
+
+/// Uncompressed chunk size: 256 KiB, about a second of a busy 20-robot fleet.
+pub const DEFAULT_CHUNK_SIZE: u64 = 256 * 1024;
+
+/// One message as the recorder received it.
+#[derive(Debug, Clone)]
+pub struct Incoming {
+    pub key: String,
+    /// The Zenoh encoding string, e.g. `application/octet-stream;sarp.Status`.
+    pub zenoh_encoding: String,
+    pub payload: Vec<u8>,
+    pub log_time_ns: u64,
+}
+
+impl Incoming {
+    /// A liveliness change of token `key` (`alive` = put, else delete).
+    pub fn liveliness(key: &str, alive: bool, log_time_ns: u64) -> Self {
+        let kind = if alive { "put" } else { "delete" };
+        Self {
+            key: format!("{LIVELINESS_PREFIX}{key}"),
+            zenoh_encoding: "application/json;sarp.Liveliness".into(),
+            payload: format!("{{\"kind\":\"{kind}\"}}").into_bytes(),
+            log_time_ns,
+        }
+    }
+}
+
+/// How an incoming message is classified for its channel.
+fn classify(msg: &Incoming) -> (String, Option<String>) {
+    let (mime, schema) = match msg.zenoh_encoding.split_once(';') {
+        Some((m, s)) if !s.is_empty() => (m, Some(s.to_owned())),
+        Some((m, _)) => (m, None),
+        None => (msg.zenoh_encoding.as_str(), None),
+    };
+    let sarp_type = schema.or_else(|| sarp_wire::keys::type_of_key(&msg.key).map(str::to_owned));
+    let encoding = match mime {
+        "application/octet-stream" if sarp_type.is_some() => "bincode",
+        "application/json" | "text/json" => "json",
+        other => other,
+    };
+    (encoding.to_owned(), sarp_type)
+}
+
+fn publish_time(msg: &Incoming, encoding: &str) -> u64 {
+    match encoding {
+        "bincode" => sarp_wire::envelope::peek_header(&msg.payload).map(|h| h.stamp_ns),
+        "json" => serde_json::from_slice::<serde_json::Value>(&msg.payload)
+            .ok()
+            .and_then(|v| v.get("stamp_ns").and_then(|s| s.as_u64())),
+        _ => None,
+    }
+    .unwrap_or(msg.log_time_ns)
+}
+
+/// Writes messages to an MCAP file, one channel per (key, encoding, type).
+pub struct RecordingWriter<W: Write + Seek> {
+    writer: Writer<W>,
+    channels: HashMap<(String, String, Option<String>), (u16, u32)>,
+    written: u64,
+}
+
+impl<W: Write + Seek> RecordingWriter<W> {
+    /// A writer with [`DEFAULT_CHUNK_SIZE`] chunks.
+    pub fn new(w: W) -> Result<Self, McapError> {
+        Self::with_chunk_size(w, DEFAULT_CHUNK_SIZE)
+    }
+
+    /// Smaller chunks lose less when the recorder is killed (the open chunk is in memory);
+    /// larger ones compress better.
+    pub fn with_chunk_size(w: W, chunk_size: u64) -> Result<Self, McapError> {
+        let writer = WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(chunk_size))
+            .profile("sarp")
+            .library(concat!("sarp-mcap ", env!("CARGO_PKG_VERSION")))
+            .create(w)?;
+        Ok(Self {
+            writer,
+            channels: HashMap::new(),
+            written: 0,
+        })
+    }
+
+    /// Appends one message.
+    pub fn write(&mut self, msg: &Incoming) -> Result<(), McapError> {
+        let (encoding, sarp_type) = classify(msg);
+        let id = (msg.key.clone(), encoding.clone(), sarp_type.clone());
+        let (channel_id, sequence) = match self.channels.get_mut(&id) {
+            Some((channel, seq)) => {
+                *seq += 1;
+                (*channel, *seq)
+            }
+            None => {
+                let mut metadata = BTreeMap::new();
+                if let Some(t) = &sarp_type {
+                    metadata.insert("sarp_type".to_owned(), t.clone());
+                }
+                if encoding == "bincode" {
+                    metadata.insert("bincode_config".to_owned(), "standard".to_owned());
+                }
+                metadata.insert("zenoh_encoding".to_owned(), msg.zenoh_encoding.clone());
+                let channel = self.writer.add_channel(0, &msg.key, &encoding, &metadata)?;
+                self.channels.insert(id, (channel, 0));
+                (channel, 0)
+            }
+        };
+        let header = MessageHeader {
+            channel_id,
+            sequence,
+            log_time: msg.log_time_ns,
+            publish_time: publish_time(msg, &encoding),
+        };
+        self.writer.write_to_known_channel(&header, &msg.payload)?;
+        self.written += 1;
+        Ok(())
+    }
+
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Writes the summary and index; the file is complete after this. Returns the sink.
+    pub fn finish(mut self) -> Result<W, McapError> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}

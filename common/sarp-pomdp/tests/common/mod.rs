@@ -1,0 +1,25 @@
+//! Locating the shared data directory (RULES.md): `SARP_DATA_DIR` or `<repo>/../shared/data`.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+pub fn data_dir() -> PathBuf {
+    if let Ok(d) = std::env::var("SARP_DATA_DIR") {
+        return PathBuf::from(d);
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
+}
+
+pub fn model_path(name: &str) -> PathBuf {
+    let p = data_dir().join("pomdp").join(name);
+    assert!(
+        p.exists(),
+        "missing model {} (set SARP_DATA_DIR)",
+        p.display()
+    );
+    p
+}
+
+pub fn load(name: &str) -> sarp_pomdp::Pomdp {
+    sarp_pomdp::cassandra::load(model_path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}

@@ -1,0 +1,38 @@
+//! The one error type of the crate: every failure names the file, line or floor plan at fault.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error("data directory not found; tried: {}", tried.iter().map(|(p, why)| format!("{} ({why})", p.display())).collect::<Vec<_>>().join(", "))]
+    DataDirNotFound { tried: Vec<(PathBuf, String)> },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{source_name}: {message}")]
+    BadLayouts {
+        source_name: String,
+        message: String,
+    },
+    #[error("{source_name} line {line}: {message}")]
+    BadPlacementLine {
+        source_name: String,
+        line: usize,
+        message: String,
+    },
+    #[error("{source_name} line {line}: unknown object type {object_type:?} (not in any floor plan's types)")]
+    UnknownObjectType {
+        source_name: String,
+        line: usize,
+        object_type: String,
+    },
+    #[error("unknown floor plan {name:?}; valid ones include {}", examples.join(", "))]
+    UnknownFloorPlan { name: String, examples: Vec<String> },
+    #[error("floor plan {floor_plan} has no trial {trial}")]
+    UnknownTrial { floor_plan: String, trial: String },
+    #[error("writing dataset: {0}")]
+    Write(#[source] std::io::Error),
+}

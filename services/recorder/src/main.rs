@@ -1,0 +1,128 @@
+//! `recorder`: records every message on the SARP bus to an MCAP file until SIGINT or SIGTERM.
+
+use anyhow::Context;
+use clap::Parser;
+use recorder::{Recorder, RecorderOptions};
+use sarp_bus::{Bus, ZenohArgs};
+use std::path::PathBuf;
+
+/// Records every message on the SARP bus (and every liveliness change) to an MCAP file.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    /// The MCAP file to write.
+    #[arg(short, long, value_name = "FILE.mcap")]
+    out: PathBuf,
+    /// Key expressions to record (repeatable). Default: `sarp/**`.
+    #[arg(short, long = "key", value_name = "KEYEXPR")]
+    keys: Vec<String>,
+    /// Uncompressed MCAP chunk size in bytes: smaller loses less if the recorder is killed.
+    #[arg(long, default_value_t = sarp_mcap::writer::DEFAULT_CHUNK_SIZE)]
+    chunk_size: u64,
+    /// Seconds between status messages (counters) on `sarp/<fleet>/status/recorder/<instance>`;
+    /// 0 turns them off.
+    #[arg(long, default_value_t = 1.0)]
+    status_interval: f64,
+    /// This recorder's instance name (liveliness and status keys).
+    #[arg(long, default_value = "0")]
+    instance: String,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+#[tokio::main(flavor = "multi_thread")]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let bus = std::sync::Arc::new(
+        Bus::open(&cli.zenoh, &format!("recorder-{}", cli.instance))
+            .await
+            .context("opening the Zenoh session")?,
+    );
+    let mut options = RecorderOptions::new(&cli.out);
+    if !cli.keys.is_empty() {
+        options.keys = cli.keys.clone();
+    }
+    options.chunk_size = cli.chunk_size;
+    let recorder = Recorder::start(bus.session(), &options).await?;
+    let alive_key = bus.keys().service_alive("recorder", &cli.instance);
+    let token = bus
+        .session()
+        .liveliness()
+        .declare_token(alive_key.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring liveliness token {alive_key}: {e}"))?;
+    // Tests and launchers wait for this line (and for the liveliness token).
+    tracing::info!("recorder ready");
+
+    let status = (cli.status_interval > 0.0).then(|| {
+        let period = std::time::Duration::from_secs_f64(cli.status_interval);
+        tokio::spawn(publish_status(bus.clone(), cli.instance.clone(), period, recorder.counters()))
+    });
+
+    wait_for_shutdown().await?;
+    if let Some(task) = status {
+        task.abort();
+    }
+    tracing::info!("shutting down");
+    let _ = token.undeclare().await;
+    let stats = recorder.finish().await?;
+    eprintln!(
+        "recorder: received {} messages, wrote {} to {} ({} write errors)",
+        stats.received,
+        stats.written,
+        cli.out.display(),
+        stats.write_errors
+    );
+    if let Ok(bus) = std::sync::Arc::try_unwrap(bus) {
+        bus.close().await;
+    }
+    if stats.write_errors > 0 || stats.received != stats.written {
+        anyhow::bail!("{} messages were not written", stats.received - stats.written.min(stats.received));
+    }
+    Ok(())
+}
+
+async fn publish_status(
+    bus: std::sync::Arc<Bus>,
+    instance: String,
+    period: std::time::Duration,
+    counters: recorder::Counters,
+) {
+    let started = std::time::Instant::now();
+    let key = bus.keys().status("recorder", &instance);
+    let mut tick = tokio::time::interval(period);
+    loop {
+        tick.tick().await;
+        let status = sarp_wire::Status {
+            service: "recorder".into(),
+            instance: instance.clone(),
+            uptime_s: started.elapsed().as_secs_f64(),
+            received: counters.received(),
+            rejected: 0,
+            published: 0,
+            last_seq: vec![],
+            gaps: 0,
+            duplicates: 0,
+            extra: vec![("written".into(), counters.written() as f64)],
+        };
+        if let Err(e) = bus.put(&key, status).await {
+            tracing::warn!(error = %e, "cannot publish status");
+        }
+    }
+}
+
+async fn wait_for_shutdown() -> anyhow::Result<()> {
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    tokio::select! {
+        r = tokio::signal::ctrl_c() => r.context("waiting for Ctrl-C")?,
+        _ = term.recv() => {}
+    }
+    Ok(())
+}

@@ -1,0 +1,56 @@
+//! `sarp`: the one user-facing command line of the SARP system.
+//!
+//! Each subcommand lives in its own module and only parses arguments, reads files, calls the
+//! library crates and prints; no algorithm lives here.
+
+use clap::{Parser, Subcommand};
+
+mod mcap_cmd;
+mod selftest;
+
+/// SARP: scene analysis for robot planning. Multi-robot object search with scene graphs, POMDPs
+/// and belief propagation, over Zenoh.
+#[derive(Debug, Parser)]
+#[command(name = "sarp", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect MCAP recordings.
+    Mcap(mcap_cmd::McapArgs),
+    /// Check the bus and the recorder end to end in one process, writing a short recording.
+    Selftest(selftest::SelftestArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Mcap(a) => mcap_cmd::run(a),
+        Command::Selftest(a) => selftest::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// A multi-thread tokio runtime for subcommands that touch the bus (Zenoh panics on the
+/// current-thread runtime).
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))
+}
