@@ -43,7 +43,10 @@ pub fn bin(package: &str, name: &str) -> PathBuf {
             cmd.arg("--release");
         }
         let status = cmd.status().expect("cargo runs");
-        assert!(status.success(), "cargo build -p {package} --bin {name} failed");
+        assert!(
+            status.success(),
+            "cargo build -p {package} --bin {name} failed"
+        );
         built.push(name.to_owned());
     }
     assert!(path.exists(), "{} was not built", path.display());
@@ -101,7 +104,9 @@ impl Drop for ChildGuard {
 
 /// Sends a signal with the system's `kill` (no libc dependency for one call).
 pub fn signal(pid: u32, sig: &str) {
-    let _ = Command::new("kill").args([format!("-{sig}"), pid.to_string()]).status();
+    let _ = Command::new("kill")
+        .args([format!("-{sig}"), pid.to_string()])
+        .status();
 }
 
 /// A Python interpreter that has the `mcap` package: `SARP_PYTHON`, else the repo's `.venv`.

@@ -119,7 +119,11 @@ impl ZenohArgs {
             set("listen/endpoints", json5_list(&self.listen), "--listen")?;
         }
         if self.no_multicast_scouting {
-            set("scouting/multicast/enabled", "false".into(), "--no-multicast-scouting")?;
+            set(
+                "scouting/multicast/enabled",
+                "false".into(),
+                "--no-multicast-scouting",
+            )?;
         }
         for arg in &self.cfg {
             let (key, value) = arg
@@ -148,8 +152,14 @@ mod tests {
         };
         let c = args.to_config().unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
-        assert!(c.get_json("connect/endpoints").unwrap().contains("tcp/127.0.0.1:7447"));
-        assert!(c.get_json("listen/endpoints").unwrap().contains("tcp/127.0.0.1:7450"));
+        assert!(c
+            .get_json("connect/endpoints")
+            .unwrap()
+            .contains("tcp/127.0.0.1:7447"));
+        assert!(c
+            .get_json("listen/endpoints")
+            .unwrap()
+            .contains("tcp/127.0.0.1:7450"));
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("transport/link/tx/lease").unwrap(), "3000");
     }
@@ -160,16 +170,28 @@ mod tests {
             cfg: vec!["no-colon".into()],
             ..Default::default()
         };
-        assert!(bad_cfg.to_config().unwrap_err().to_string().contains("no-colon"));
+        assert!(bad_cfg
+            .to_config()
+            .unwrap_err()
+            .to_string()
+            .contains("no-colon"));
         let bad_key = ZenohArgs {
             cfg: vec!["not/a/real/key:1".into()],
             ..Default::default()
         };
-        assert!(bad_key.to_config().unwrap_err().to_string().contains("--cfg not/a/real/key"));
+        assert!(bad_key
+            .to_config()
+            .unwrap_err()
+            .to_string()
+            .contains("--cfg not/a/real/key"));
         let missing = ZenohArgs {
             config: Some("/nonexistent/zenoh.json5".into()),
             ..Default::default()
         };
-        assert!(missing.to_config().unwrap_err().to_string().contains("/nonexistent/zenoh.json5"));
+        assert!(missing
+            .to_config()
+            .unwrap_err()
+            .to_string()
+            .contains("/nonexistent/zenoh.json5"));
     }
 }

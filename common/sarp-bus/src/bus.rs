@@ -88,7 +88,9 @@ impl Bus {
         let keys = Keys::new(&args.fleet)?;
         Keys::check_id("sender", sender)?;
         let config = args.to_config()?;
-        let session = zenoh::open(config).await.map_err(zerr("opening the session"))?;
+        let session = zenoh::open(config)
+            .await
+            .map_err(zerr("opening the session"))?;
         Ok(Self {
             session,
             keys,
@@ -132,7 +134,12 @@ impl Bus {
     }
 
     /// Puts bytes as they are (foreign JSON perception input, replays).
-    pub async fn put_raw(&self, key: &str, bytes: Vec<u8>, encoding: ZEncoding) -> Result<(), BusError> {
+    pub async fn put_raw(
+        &self,
+        key: &str,
+        bytes: Vec<u8>,
+        encoding: ZEncoding,
+    ) -> Result<(), BusError> {
         self.session
             .put(key, bytes)
             .encoding(encoding)
@@ -270,7 +277,9 @@ where
             .subscriber
             .recv_async()
             .await
-            .map_err(|_| BusError::Closed { key: self.key.clone() })?;
+            .map_err(|_| BusError::Closed {
+                key: self.key.clone(),
+            })?;
         let key = sample.key_expr().as_str().to_owned();
         let bytes = sample.payload().to_bytes();
         Ok(decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope }))

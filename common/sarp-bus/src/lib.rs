@@ -7,11 +7,14 @@
 //! * [`bus`]: a session bound to a fleet's key space with typed publish and subscribe of the
 //!   wire types: every message is wrapped in an envelope with a per-key sequence number, and
 //!   every received payload is decoded into `Result<_, DecodeError>`, never a panic.
+//! * [`service`]: the boilerplate every service shares (liveliness, status, counters,
+//!   shutdown, tracing, settings files).
 //! * [`net`]: free loopback ports and link waiting for tests and the embedded mode.
 
 pub mod args;
 pub mod bus;
 pub mod net;
+pub mod service;
 
 pub use args::{Mode, ZenohArgs};
 pub use bus::{now_ns, Bus, BusError, Received, TypedPublisher, TypedSubscriber};

@@ -88,6 +88,10 @@ pub struct H2Result {
 }
 
 type Key = (usize, u32, u32, usize);
+
+const STREAM_H2_EXTRAS: u64 = 0x4832_0001;
+const STREAM_H2_TRIAL: u64 = 0x4832_0002;
+const STREAM_H2_SEED: u64 = 0x4832_0003;
 type Slot = Arc<Mutex<Option<Arc<Solved>>>>;
 
 struct Cache {
@@ -182,7 +186,8 @@ fn find_arena(setup: &Setup, config: &H2Config) -> Result<Arena, EvalError> {
                 .filter(|(_, &c)| c == 1)
                 .map(|(l, _)| l.to_string())
                 .collect();
-            let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(config.seed, &[0x48_32, p as u64]));
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(mix_seed(config.seed, &[STREAM_H2_EXTRAS, p as u64]));
             pool.shuffle(&mut rng);
             if pool.len() < config.max_extra_objects {
                 continue;
@@ -263,17 +268,10 @@ fn sub_graph(map: &SubMap) -> Result<WaypointGraph, EvalError> {
 
 /// The uniform POMDP with k extra objects: full belief over `S^E x X^k x S^R`, joint
 /// observations, the robot's known position conditioned on after every update.
-fn run_joint(
-    setup: &Setup,
-    map: &SubMap,
-    scene: &Scene,
-    truth: &[usize],
-    target: &str,
-    extras: &[String],
-    start: usize,
-    seed: u64,
-    solved: &Solved,
-) -> Result<TrialOutcome, EvalError> {
+fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutcome, EvalError> {
+    let (setup, scene, truth, target, start, seed, solved) = (
+        ep.setup, ep.scene, ep.truth, ep.target, ep.start, ep.seed, ep.solved,
+    );
     let n = map.len();
     let model = &solved.model;
     let pomdp = model.pomdp();
@@ -328,7 +326,7 @@ fn run_joint(
             detected: Some(flags[0]),
         });
         let z = model
-            .observation(&flags)
+            .observation(&flags, at)
             .ok_or_else(|| EvalError::Config("joint observation size".into()))?;
         let next = sarp_pomdp::belief::update(pomdp, &b, model.go(j), z).map_err(belief_err)?;
         // The robot is localised: keep the states with the robot where it is.
@@ -392,10 +390,10 @@ pub fn run_h2(
             .into_par_iter()
             .map(|i| -> Result<_, EvalError> {
                 let mut rng =
-                    ChaCha8Rng::seed_from_u64(mix_seed(config.seed, &[0x48_32_54, i]));
+                    ChaCha8Rng::seed_from_u64(mix_seed(config.seed, &[STREAM_H2_TRIAL, i]));
                 let target = arena.targets[rng.gen_range(0..arena.targets.len())].clone();
                 let start = rng.gen_range(0..map.len());
-                let seed = mix_seed(config.seed, &[0x48_32_53, i]);
+                let seed = mix_seed(config.seed, &[STREAM_H2_SEED, i]);
                 let mut labels: BTreeSet<&str> = extras.iter().map(String::as_str).collect();
                 labels.insert(target.as_str());
                 let world = restrict(&scene, &arena.members, &labels);
@@ -411,23 +409,28 @@ pub fn run_h2(
                 let mut params = setup.params(full, q, start);
                 params.start = start;
                 let joint = cache.get((k, q.0, q.1, start), true, || {
-                    solve_model(&graph, params.clone(), &detectors, &arena.floor_plan, &budget)
+                    solve_model(
+                        &graph,
+                        params.clone(),
+                        &detectors,
+                        &arena.floor_plan,
+                        &budget,
+                    )
                 })?;
                 let single = cache.get((usize::MAX, q.0, q.1, start), false, || {
                     solve_model(&graph, params.clone(), &[], &arena.floor_plan, &budget)
                 })?;
-                let uniform = run_joint(
-                    setup, &map, &world, &truth, &target, extras, start, seed, &joint,
-                )?;
-                let ep = Episode {
+                let mut ep = Episode {
                     setup,
                     scene: &world,
                     truth: &truth,
                     target: &target,
                     start,
                     seed,
-                    solved: &single,
+                    solved: &joint,
                 };
+                let uniform = run_joint(&ep, &map, extras)?;
+                ep.solved = &single;
                 let sarp = run_episode(&ep, &map, Method::Sarp, None)?;
                 progress(
                     done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
@@ -438,7 +441,11 @@ pub fn run_h2(
             .collect::<Result<Vec<_>, _>>()?;
         let us: Vec<&TrialOutcome> = outcomes.iter().map(|o| &o.0).collect();
         let ss: Vec<&TrialOutcome> = outcomes.iter().map(|o| &o.1).collect();
-        let times = cache.times.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let times = cache
+            .times
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
         let mean = |v: Option<&Vec<f64>>| {
             v.filter(|v| !v.is_empty())
                 .map_or(0.0, |v| v.iter().sum::<f64>() / v.len() as f64)
@@ -476,7 +483,14 @@ impl H2Result {
         );
         s.push_str(&format!(
             "{:>2} {:>7} | {:>22} {:>7} {:>9} | {:>22} {:>7} {:>9} | extra objects\n",
-            "k", "states", "Uniform cost (std)", "success", "solve s", "SARP cost (std)", "success", "solve s"
+            "k",
+            "states",
+            "Uniform cost (std)",
+            "success",
+            "solve s",
+            "SARP cost (std)",
+            "success",
+            "solve s"
         ));
         for r in &self.rows {
             s.push_str(&format!(
@@ -496,11 +510,20 @@ impl H2Result {
     }
 
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("k,method,states,trials,cost_mean,cost_std,success_rate,solve_s_mean,solves\n");
+        let mut s = String::from(
+            "k,method,states,trials,cost_mean,cost_std,success_rate,solve_s_mean,solves\n",
+        );
+        let n = self.locations.len();
         for r in &self.rows {
             for (m, c, t, ns, states) in [
-                ("uniform", &r.uniform, r.uniform_solve_s, r.uniform_solves, r.uniform_states),
-                ("sarp", &r.sarp, r.sarp_solve_s, r.sarp_solves, 3 * 3 + 1),
+                (
+                    "uniform",
+                    &r.uniform,
+                    r.uniform_solve_s,
+                    r.uniform_solves,
+                    r.uniform_states,
+                ),
+                ("sarp", &r.sarp, r.sarp_solve_s, r.sarp_solves, n * n + 1),
             ] {
                 s.push_str(&format!(
                     "{},{m},{states},{},{:.4},{:.4},{:.4},{:.4},{ns}\n",
@@ -521,7 +544,10 @@ impl H2Result {
         };
         write("h2.txt", self.to_text())?;
         write("h2.csv", self.to_csv())?;
-        write("h2.json", serde_json::to_string_pretty(self).unwrap_or_default())?;
+        write(
+            "h2.json",
+            serde_json::to_string_pretty(self).unwrap_or_default(),
+        )?;
         crate::plot::h2_svg(self, &dir.join("h2.svg"))
     }
 }

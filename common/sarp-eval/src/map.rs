@@ -2,8 +2,8 @@
 //! sub-map of them. Agents only use this interface, so the same loop serves both.
 
 use nalgebra::Point3;
-use sarp_world::{target_detected_at, WaypointMap};
 use sarp_wire::LocalSceneGraph;
+use sarp_world::{target_detected_at, WaypointMap};
 
 /// What an agent needs to know about the search locations.
 pub trait SearchMap {

@@ -77,7 +77,10 @@ pub fn table1_svg(t: &Table1Result, path: &Path) -> Result<(), EvalError> {
                 };
                 let x0 = ri as f64 - 0.4 + mi as f64 * w;
                 let v = if k == 0 { c.cost_mean } else { c.success_rate };
-                bars.push(Rectangle::new([(x0, 0.0), (x0 + w * 0.9, v)], colour.filled()));
+                bars.push(Rectangle::new(
+                    [(x0, 0.0), (x0 + w * 0.9, v)],
+                    colour.filled(),
+                ));
                 if k == 0 {
                     let xm = x0 + w * 0.45;
                     whiskers.push(PathElement::new(
@@ -90,7 +93,9 @@ pub fn table1_svg(t: &Table1Result, path: &Path) -> Result<(), EvalError> {
                 .draw_series(bars)
                 .map_err(|e| err(e.to_string()))?
                 .label(m.title())
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
+                });
             chart
                 .draw_series(whiskers)
                 .map_err(|e| err(e.to_string()))?;
@@ -117,24 +122,18 @@ pub fn h2_svg(h: &H2Result, path: &Path) -> Result<(), EvalError> {
     let panels = root.split_evenly((1, 3));
     let kmax = h.rows.iter().map(|r| r.k).max().unwrap_or(0) as f64;
     type Getter = fn(&crate::h2::H2Row) -> (f64, f64);
-    let specs: [(&str, Getter, Getter); 3] = [
-        (
-            "mean action cost",
-            |r| (r.uniform.cost_mean, r.sarp.cost_mean),
-            |_| (0.0, 0.0),
-        ),
-        (
-            "success rate",
-            |r| (r.uniform.success_rate, r.sarp.success_rate),
-            |_| (0.0, 0.0),
-        ),
-        (
-            "solve time per policy (s)",
-            |r| (r.uniform_solve_s, r.sarp_solve_s),
-            |_| (0.0, 0.0),
-        ),
+    let specs: [(&str, Getter); 3] = [
+        ("mean action cost", |r| {
+            (r.uniform.cost_mean, r.sarp.cost_mean)
+        }),
+        ("success rate", |r| {
+            (r.uniform.success_rate, r.sarp.success_rate)
+        }),
+        ("solve time per policy (s)", |r| {
+            (r.uniform_solve_s, r.sarp_solve_s)
+        }),
     ];
-    for (panel, (title, get, _)) in panels.iter().zip(specs) {
+    for (panel, (title, get)) in panels.iter().zip(specs) {
         let ymax = h
             .rows
             .iter()

@@ -59,7 +59,7 @@ pub struct SolveBudget {
 impl Default for SolveBudget {
     fn default() -> Self {
         Self {
-            max_backups: 3000,
+            max_backups: 1000,
             precision: 0.5,
         }
     }
@@ -243,19 +243,31 @@ impl Setup {
     }
 
     /// The model parameters of a target class in a floor plan, robot starting at `start`.
-    pub fn params(&self, waypoints: &WaypointMap, q: (u32, u32), start: usize) -> TargetSearchParams {
+    pub fn params(
+        &self,
+        waypoints: &WaypointMap,
+        q: (u32, u32),
+        start: usize,
+    ) -> TargetSearchParams {
         let mut p = TargetSearchParams::new(
             f64::from(q.0) * RATE_QUANTUM_TPR,
             f64::from(q.1) * RATE_QUANTUM_FPR,
         );
         p.p_move = self.config.p_move;
+        // The simulated robot is localised: observations carry its waypoint.
+        p.observe_robot = true;
         p.unit_distance = self.unit_distance(waypoints);
         p.start = start;
         p
     }
 
     /// The solved POMDP for (floor plan, quantised rates, start), from the cache or solved now.
-    pub fn policy(&self, floor_plan: &str, q: (u32, u32), start: usize) -> Result<Arc<Solved>, EvalError> {
+    pub fn policy(
+        &self,
+        floor_plan: &str,
+        q: (u32, u32),
+        start: usize,
+    ) -> Result<Arc<Solved>, EvalError> {
         let key = (floor_plan.to_string(), q.0, q.1, start);
         let slot = {
             let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
@@ -269,7 +281,13 @@ impl Setup {
         let graph = waypoint_graph(waypoints, floor_plan)?;
         let params = self.params(waypoints, q, start);
         let t0 = Instant::now();
-        let solved = Arc::new(solve_model(&graph, params, &[], floor_plan, &self.config.solve)?);
+        let solved = Arc::new(solve_model(
+            &graph,
+            params,
+            &[],
+            floor_plan,
+            &self.config.solve,
+        )?);
         {
             let mut st = self.stats.lock().unwrap_or_else(|e| e.into_inner());
             st.solves += 1;
@@ -301,6 +319,32 @@ pub fn waypoint_graph(w: &WaypointMap, floor_plan: &str) -> Result<WaypointGraph
     })
 }
 
+/// The solver's lower-bound policy plus, for every `report_j`, the exact value vector of
+/// "report j now" (`R(s, report_j)`, then the terminal state's 0). Adding exact values of real
+/// policies keeps the set a valid lower bound and only changes the action where reporting is
+/// better. Without them, a belief certain of the target that the solver's belief tree never
+/// reached can be left with only `go` vectors, and the agent looks forever (observed with a
+/// 3,000-backup budget on FloorPlan212: b = 1.0 at the robot's waypoint, action `go`).
+fn with_report_vectors(
+    model: &TargetSearchModel,
+    policy: AlphaPolicy,
+) -> Result<AlphaPolicy, EvalError> {
+    let pomdp = model.pomdp();
+    let mut vectors = policy.vectors().to_vec();
+    for j in 0..model.num_waypoints() {
+        let a = model.report(j);
+        vectors.push(sarp_pomdp::policy::AlphaVector {
+            action: a,
+            values: pomdp.rewards(a).to_vec(),
+        });
+    }
+    Ok(AlphaPolicy::new(
+        pomdp.num_states(),
+        policy.action_names().to_vec(),
+        vectors,
+    )?)
+}
+
 /// Builds and solves a target-search model (optionally with H-2's extra objects).
 pub fn solve_model(
     graph: &WaypointGraph,
@@ -309,23 +353,24 @@ pub fn solve_model(
     floor_plan: &str,
     budget: &SolveBudget,
 ) -> Result<Solved, EvalError> {
-    let model = TargetSearchModel::build_with_objects(graph, &params, objects).map_err(|source| {
-        EvalError::Model {
-            floor_plan: floor_plan.to_string(),
-            source,
-        }
-    })?;
+    let model =
+        TargetSearchModel::build_with_objects(graph, &params, objects).map_err(|source| {
+            EvalError::Model {
+                floor_plan: floor_plan.to_string(),
+                source,
+            }
+        })?;
     let opts = SolveOptions {
         precision: budget.precision,
         max_backups: Some(budget.max_backups),
         time_limit: None,
         ..SolveOptions::default()
     };
-    let (policy, report) =
-        sarp_pomdp::solve(model.pomdp(), &opts).map_err(|source| EvalError::Solve {
-            floor_plan: floor_plan.to_string(),
-            source,
-        })?;
+    let (policy, report) = model.solve(&opts).map_err(|source| EvalError::Solve {
+        floor_plan: floor_plan.to_string(),
+        source,
+    })?;
+    let policy = with_report_vectors(&model, policy)?;
     Ok(Solved {
         model,
         policy,

@@ -26,6 +26,9 @@ pub struct Table1Config {
     pub methods: Vec<Method>,
     /// Explicit floor plans instead of the held-out ones (`None`: the split's).
     pub floor_plans: Option<Vec<String>>,
+    /// Worker threads of a pool for this run (`None`: rayon's current pool). The result does
+    /// not depend on it.
+    pub threads: Option<usize>,
 }
 
 impl Default for Table1Config {
@@ -36,6 +39,7 @@ impl Default for Table1Config {
             seed: 2022,
             methods: Method::ALL.to_vec(),
             floor_plans: None,
+            threads: None,
         }
     }
 }
@@ -84,6 +88,22 @@ pub fn run_table1(
     config: &Table1Config,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Table1Result, EvalError> {
+    match config.threads {
+        Some(0) => Err(EvalError::Config("threads must be at least 1".into())),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| EvalError::Config(format!("thread pool of {n}: {e}")))?
+            .install(|| run_in_pool(setup, config, progress)),
+        None => run_in_pool(setup, config, progress),
+    }
+}
+
+fn run_in_pool(
+    setup: &Setup,
+    config: &Table1Config,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Table1Result, EvalError> {
     if config.methods.is_empty() {
         return Err(EvalError::Config("no method to run".into()));
     }
@@ -95,12 +115,7 @@ pub fn run_table1(
             for rt in RoomType::ALL {
                 let of_type: Vec<&String> = all
                     .iter()
-                    .filter(|p| {
-                        setup
-                            .world
-                            .floor_plan(p)
-                            .is_ok_and(|f| f.room_type == rt)
-                    })
+                    .filter(|p| setup.world.floor_plan(p).is_ok_and(|f| f.room_type == rt))
                     .collect();
                 out.extend(of_type.into_iter().take(config.scenes_per_type).cloned());
             }

@@ -28,6 +28,7 @@
 //! with the cost spent so far.
 
 use crate::error::EvalError;
+use crate::map::SearchMap;
 use crate::setup::{Setup, Solved};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -36,7 +37,6 @@ use sarp_context::{likelihoods_with, BpOptions, CalcPhi, MarkovNetwork};
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_pomdp::belief::{Evidence, SarpBelief};
 use sarp_pomdp::target_search::SearchAction;
-use crate::map::SearchMap;
 use sarp_world::{camera_pose, Image, Scene, WaypointMap, VISIBILITY_M};
 use serde::Serialize;
 
@@ -161,7 +161,10 @@ const STREAM_MOVE: u64 = 4;
 fn plan_number(name: &str) -> u64 {
     name.strip_prefix("FloorPlan")
         .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| name.bytes().fold(0u64, |h, b| h.wrapping_mul(131) ^ u64::from(b)))
+        .unwrap_or_else(|| {
+            name.bytes()
+                .fold(0u64, |h, b| h.wrapping_mul(131) ^ u64::from(b))
+        })
 }
 
 /// Draws trial `index` of a floor plan from `seed`: a placement with at least one valid target,
@@ -250,7 +253,10 @@ pub(crate) struct TrialWorld<'a> {
     pub truth: Vec<usize>,
 }
 
-pub(crate) fn trial_world<'a>(setup: &'a Setup, spec: &TrialSpec) -> Result<TrialWorld<'a>, EvalError> {
+pub(crate) fn trial_world<'a>(
+    setup: &'a Setup,
+    spec: &TrialSpec,
+) -> Result<TrialWorld<'a>, EvalError> {
     let world = &setup.world;
     let trial = world
         .trials(&spec.floor_plan)
@@ -362,11 +368,20 @@ impl PlainBelief {
         fp: &str,
     ) -> Result<(), EvalError> {
         let model = &solved.model;
-        let z = model.observation(&[detected]).unwrap_or(0);
+        let z = model.observation(&[detected], robot).ok_or_else(|| {
+            EvalError::Config(format!("robot location {robot} outside the model"))
+        })?;
         let om = model.pomdp().observation(action);
+        let self_len = self.b.len();
         let mut norm = 0.0;
         for (e, v) in self.b.iter_mut().enumerate() {
-            let s = model.state_index(e, &[], robot).unwrap_or(0);
+            let s = model.state_index(e, &[], robot).ok_or_else(|| {
+                EvalError::Config(format!(
+                    "belief over {} locations, model has {}",
+                    self_len,
+                    model.num_waypoints()
+                ))
+            })?;
             *v *= om.get(s, z);
             norm += *v;
         }
@@ -425,7 +440,13 @@ impl<'a> Context<'a> {
         Ok(rep
             .log_values
             .iter()
-            .map(|l| if max.is_finite() { (l - max).exp() } else { 1.0 })
+            .map(|l| {
+                if max.is_finite() {
+                    (l - max).exp()
+                } else {
+                    1.0
+                }
+            })
             .collect())
     }
 }
@@ -553,7 +574,11 @@ pub(crate) fn argmax(b: &[f64]) -> usize {
 }
 
 /// Runs one method on one trial of Table I.
-pub fn run_trial(setup: &Setup, spec: &TrialSpec, method: Method) -> Result<TrialOutcome, EvalError> {
+pub fn run_trial(
+    setup: &Setup,
+    spec: &TrialSpec,
+    method: Method,
+) -> Result<TrialOutcome, EvalError> {
     let tw = trial_world(setup, spec)?;
     let n = tw.waypoints.len();
     if spec.start >= n {
@@ -650,7 +675,6 @@ pub(crate) fn run_episode<M: SearchMap>(
                 c.add(&image)?;
             }
         }
-        image_fused = true;
         let r = robot.at;
         // a = pi(b')
         let action = match method {

@@ -18,7 +18,7 @@
 pub mod reader;
 pub mod writer;
 
-pub use reader::{Recording, RecordedMessage, RecordingInfo};
+pub use reader::{RecordedMessage, Recording, RecordingInfo};
 pub use writer::{Incoming, RecordingWriter};
 
 /// Topic prefix of liveliness events.

@@ -143,15 +143,23 @@ impl Recording {
             end_ns: messages.iter().map(|m| m.log_time_ns).max(),
             channels: per_channel.into_values().collect(),
             has_summary: summary.is_some(),
-            summary_messages: summary.as_ref().and_then(|s| s.stats.as_ref()).map(|s| s.message_count),
+            summary_messages: summary
+                .as_ref()
+                .and_then(|s| s.stats.as_ref())
+                .map(|s| s.message_count),
             truncated,
         };
         Ok(Self { messages, info })
     }
 
     /// Messages whose topic matches a Zenoh-style key expression (`*` one chunk, `**` any).
-    pub fn matching<'a>(&'a self, pattern: &'a str) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
-        self.messages.iter().filter(move |m| key_matches(pattern, &m.topic))
+    pub fn matching<'a>(
+        &'a self,
+        pattern: &'a str,
+    ) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+        self.messages
+            .iter()
+            .filter(move |m| key_matches(pattern, &m.topic))
     }
 }
 
@@ -184,7 +192,15 @@ mod tests {
         Incoming {
             key: "sarp/f/selftest".into(),
             zenoh_encoding: "application/octet-stream;sarp.Ping".into(),
-            payload: encode(&Envelope::new("t", i, 1_000 + i, Ping { index: i, payload: vec![i as u8; 64] })),
+            payload: encode(&Envelope::new(
+                "t",
+                i,
+                1_000 + i,
+                Ping {
+                    index: i,
+                    payload: vec![i as u8; 64],
+                },
+            )),
             log_time_ns: 2_000 + i,
         }
     }
@@ -201,7 +217,8 @@ mod tests {
             log_time_ns: 5,
         })
         .unwrap();
-        w.write(&Incoming::liveliness("sarp/f/robot/r1/alive", true, 6)).unwrap();
+        w.write(&Incoming::liveliness("sarp/f/robot/r1/alive", true, 6))
+            .unwrap();
         w.finish().unwrap().into_inner()
     }
 
@@ -236,7 +253,11 @@ mod tests {
         assert!(rec.info.truncated.is_some());
         assert!(!rec.info.has_summary);
         assert!(rec.info.messages < 3002);
-        assert!(rec.info.messages > 100, "only {} messages survived", rec.info.messages);
+        assert!(
+            rec.info.messages > 100,
+            "only {} messages survived",
+            rec.info.messages
+        );
         // What was read is an in-order prefix.
         for (i, m) in rec.messages.iter().enumerate() {
             assert_eq!(m.sequence as usize, i);
@@ -248,7 +269,10 @@ mod tests {
         assert!(key_matches("sarp/**", "sarp/f/graph/delta"));
         assert!(key_matches("sarp/*/graph/delta", "sarp/f/graph/delta"));
         assert!(!key_matches("sarp/*/delta", "sarp/f/graph/delta"));
-        assert!(key_matches("sarp/f/**/raw", "sarp/f/robot/r1/perception/raw"));
+        assert!(key_matches(
+            "sarp/f/**/raw",
+            "sarp/f/robot/r1/perception/raw"
+        ));
         assert!(key_matches("**", "a"));
     }
 }

@@ -24,7 +24,11 @@ fn to_value<T: serde::Serialize>(v: T) -> serde_json::Value {
     serde_json::to_value(v).unwrap_or(serde_json::Value::Null)
 }
 
-fn via<T: WireType>(key: &str, enc: Encoding, bytes: &[u8]) -> Result<serde_json::Value, DecodeError> {
+fn via<T: WireType>(
+    key: &str,
+    enc: Encoding,
+    bytes: &[u8],
+) -> Result<serde_json::Value, DecodeError> {
     match enc {
         Encoding::Bincode => decode_as::<T>(key, T::TYPE_NAME, bytes).map(to_value),
         Encoding::Json => decode_json::<T>(key, T::TYPE_NAME, bytes).map(to_value),

@@ -58,11 +58,23 @@ pub struct DecodeError {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum DecodeErrorKind {
-    TooLarge { bytes: usize },
+    TooLarge {
+        bytes: usize,
+    },
     Bincode(String),
-    TrailingBytes { consumed: usize, total: usize },
-    Json { line: usize, column: usize, message: String },
-    SchemaVersion { found: u16, expected: u16 },
+    TrailingBytes {
+        consumed: usize,
+        total: usize,
+    },
+    Json {
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    SchemaVersion {
+        found: u16,
+        expected: u16,
+    },
     UnknownType,
     Invalid(String),
 }
@@ -71,13 +83,24 @@ impl fmt::Display for DecodeErrorKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::TooLarge { bytes } => {
-                write!(f, "payload of {bytes} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
+                write!(
+                    f,
+                    "payload of {bytes} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit"
+                )
             }
             Self::Bincode(m) => write!(f, "invalid bincode: {m}"),
             Self::TrailingBytes { consumed, total } => {
-                write!(f, "{} trailing bytes after a valid message of {consumed} bytes", total - consumed)
+                write!(
+                    f,
+                    "{} trailing bytes after a valid message of {consumed} bytes",
+                    total - consumed
+                )
             }
-            Self::Json { line, column, message } => {
+            Self::Json {
+                line,
+                column,
+                message,
+            } => {
                 write!(f, "invalid JSON at line {line} column {column}: {message}")
             }
             Self::SchemaVersion { found, expected } => {
@@ -177,17 +200,34 @@ mod tests {
 
     #[test]
     fn decode_rejects_trailing_bytes_and_other_schema_versions() {
-        let msg = Envelope::new("t", 3, 4, Ping { index: 1, payload: vec![1, 2, 3] });
+        let msg = Envelope::new(
+            "t",
+            3,
+            4,
+            Ping {
+                index: 1,
+                payload: vec![1, 2, 3],
+            },
+        );
         let mut bytes = encode(&msg);
         assert_eq!(decode::<Envelope<Ping>>("k", &bytes).unwrap(), msg);
         bytes.push(0);
         let e = decode::<Envelope<Ping>>("sarp/f/selftest", &bytes).unwrap_err();
-        assert!(matches!(e.kind, DecodeErrorKind::TrailingBytes { .. }), "{e}");
+        assert!(
+            matches!(e.kind, DecodeErrorKind::TrailingBytes { .. }),
+            "{e}"
+        );
         assert!(e.to_string().contains("sarp/f/selftest"));
         let mut other = msg.clone();
         other.schema_version = 99;
         let e = decode::<Envelope<Ping>>("k", &encode(&other)).unwrap_err();
-        assert_eq!(e.kind, DecodeErrorKind::SchemaVersion { found: 99, expected: 1 });
+        assert_eq!(
+            e.kind,
+            DecodeErrorKind::SchemaVersion {
+                found: 99,
+                expected: 1
+            }
+        );
     }
 
     #[test]

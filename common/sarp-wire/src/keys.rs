@@ -140,7 +140,9 @@ impl Keys {
 
     /// The robot id in a key under `sarp/<fleet>/robot/<id>/...`, if any.
     pub fn robot_of<'k>(&self, key: &'k str) -> Option<&'k str> {
-        let rest = key.strip_prefix(self.root.as_str())?.strip_prefix("/robot/")?;
+        let rest = key
+            .strip_prefix(self.root.as_str())?
+            .strip_prefix("/robot/")?;
         let id = rest.split('/').next()?;
         (!id.is_empty()).then_some(id)
     }
@@ -177,20 +179,90 @@ pub fn type_of_key(key: &str) -> Option<&'static str> {
 /// One row of the key table: (key pattern, wire type, writer, readers).
 pub fn keys_table() -> Vec<(&'static str, &'static str, &'static str, &'static str)> {
     vec![
-        ("sarp/<fleet>/robot/<id>/perception/raw", "RawPerception (JSON or bincode)", "robot / perception bridge / sim-robot", "perception-relay"),
-        ("sarp/<fleet>/robot/<id>/observation", "Envelope<Observation>", "robot / sim-robot", "policy, fleet-monitor"),
-        ("sarp/<fleet>/robot/<id>/command", "Envelope<Command>", "policy", "robot / sim-robot, fleet-monitor"),
-        ("sarp/<fleet>/robot/<id>/alive", "liveliness token", "robot / sim-robot", "fleet-monitor, policy, recorder"),
-        ("sarp/<fleet>/graph/local/<id>", "Envelope<LocalSceneGraph>", "perception-relay", "graph-fusion"),
-        ("sarp/<fleet>/graph/delta", "Envelope<GraphDelta>", "graph-fusion", "inference, policy"),
-        ("sarp/<fleet>/graph/snapshot", "queryable -> Envelope<GraphSnapshot>", "graph-fusion", "inference (late join), tools"),
-        ("sarp/<fleet>/inference/request/<task>", "Envelope<LikelihoodRequest>", "policy", "inference"),
-        ("sarp/<fleet>/inference/reply/<task>", "Envelope<LikelihoodReply>", "inference", "policy"),
-        ("sarp/<fleet>/task/<task>", "Envelope<TaskEvent>", "sarp search / policy", "policy, sim-robot, fleet-monitor"),
-        ("sarp/<fleet>/status/<service>/<instance>", "Envelope<Status>", "every service", "fleet-monitor"),
-        ("sarp/<fleet>/service/<service>/<instance>/alive", "liveliness token", "every service", "fleet-monitor, recorder"),
-        ("sarp/<fleet>/fleet/summary", "JSON fleet summary", "fleet-monitor", "humans, dashboards"),
-        ("sarp/<fleet>/selftest", "Envelope<Ping>", "sarp selftest", "recorder"),
+        (
+            "sarp/<fleet>/robot/<id>/perception/raw",
+            "RawPerception (JSON or bincode)",
+            "robot / perception bridge / sim-robot",
+            "perception-relay",
+        ),
+        (
+            "sarp/<fleet>/robot/<id>/observation",
+            "Envelope<Observation>",
+            "robot / sim-robot",
+            "policy, fleet-monitor",
+        ),
+        (
+            "sarp/<fleet>/robot/<id>/command",
+            "Envelope<Command>",
+            "policy",
+            "robot / sim-robot, fleet-monitor",
+        ),
+        (
+            "sarp/<fleet>/robot/<id>/alive",
+            "liveliness token",
+            "robot / sim-robot",
+            "fleet-monitor, policy, recorder",
+        ),
+        (
+            "sarp/<fleet>/graph/local/<id>",
+            "Envelope<LocalSceneGraph>",
+            "perception-relay",
+            "graph-fusion",
+        ),
+        (
+            "sarp/<fleet>/graph/delta",
+            "Envelope<GraphDelta>",
+            "graph-fusion",
+            "inference, policy",
+        ),
+        (
+            "sarp/<fleet>/graph/snapshot",
+            "queryable -> Envelope<GraphSnapshot>",
+            "graph-fusion",
+            "inference (late join), tools",
+        ),
+        (
+            "sarp/<fleet>/inference/request/<task>",
+            "Envelope<LikelihoodRequest>",
+            "policy",
+            "inference",
+        ),
+        (
+            "sarp/<fleet>/inference/reply/<task>",
+            "Envelope<LikelihoodReply>",
+            "inference",
+            "policy",
+        ),
+        (
+            "sarp/<fleet>/task/<task>",
+            "Envelope<TaskEvent>",
+            "sarp search / policy",
+            "policy, sim-robot, fleet-monitor",
+        ),
+        (
+            "sarp/<fleet>/status/<service>/<instance>",
+            "Envelope<Status>",
+            "every service",
+            "fleet-monitor",
+        ),
+        (
+            "sarp/<fleet>/service/<service>/<instance>/alive",
+            "liveliness token",
+            "every service",
+            "fleet-monitor, recorder",
+        ),
+        (
+            "sarp/<fleet>/fleet/summary",
+            "JSON fleet summary",
+            "fleet-monitor",
+            "humans, dashboards",
+        ),
+        (
+            "sarp/<fleet>/selftest",
+            "Envelope<Ping>",
+            "sarp selftest",
+            "recorder",
+        ),
     ]
 }
 
@@ -202,7 +274,11 @@ mod tests {
     fn robot_keys_stay_under_the_robot_prefix() {
         let k = Keys::new("f1").unwrap();
         let p = k.robot_prefix("r7");
-        for key in [k.perception_raw("r7"), k.observation("r7"), k.robot_alive("r7")] {
+        for key in [
+            k.perception_raw("r7"),
+            k.observation("r7"),
+            k.robot_alive("r7"),
+        ] {
             assert!(key.starts_with(&format!("{p}/")), "{key}");
             assert_eq!(k.robot_of(&key), Some("r7"));
         }
@@ -214,10 +290,19 @@ mod tests {
     #[test]
     fn every_key_maps_to_its_type() {
         let k = Keys::new("f").unwrap();
-        assert_eq!(type_of_key(&k.perception_raw("r1")), Some("sarp.RawPerception"));
-        assert_eq!(type_of_key(&k.local_graph("r1")), Some("sarp.LocalSceneGraph"));
+        assert_eq!(
+            type_of_key(&k.perception_raw("r1")),
+            Some("sarp.RawPerception")
+        );
+        assert_eq!(
+            type_of_key(&k.local_graph("r1")),
+            Some("sarp.LocalSceneGraph")
+        );
         assert_eq!(type_of_key(&k.graph_delta()), Some("sarp.GraphDelta"));
-        assert_eq!(type_of_key(&k.likelihood_reply("t1")), Some("sarp.LikelihoodReply"));
+        assert_eq!(
+            type_of_key(&k.likelihood_reply("t1")),
+            Some("sarp.LikelihoodReply")
+        );
         assert_eq!(type_of_key(&k.status("policy", "0")), Some("sarp.Status"));
         assert_eq!(type_of_key(&k.command("r2")), Some("sarp.Command"));
         assert_eq!(type_of_key(&k.robot_alive("r2")), None);

@@ -197,7 +197,10 @@ pub struct TaskOutcome {
 pub enum TaskEvent {
     Assigned(TaskSpec),
     /// A robot left (liveliness lost); the task goes on with the others.
-    RobotLost { task_id: String, robot_id: String },
+    RobotLost {
+        task_id: String,
+        robot_id: String,
+    },
     Ended(TaskOutcome),
 }
 

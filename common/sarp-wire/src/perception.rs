@@ -89,7 +89,10 @@ fn bad(field: impl Into<String>, problem: impl Into<String>) -> PerceptionError 
 
 fn finite<const N: usize>(field: &str, v: &[f64; N]) -> Result<(), PerceptionError> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(bad(format!("{field}[{i}]"), format!("{} is not a finite number", v[i]))),
+        Some(i) => Err(bad(
+            format!("{field}[{i}]"),
+            format!("{} is not a finite number", v[i]),
+        )),
         None => Ok(()),
     }
 }
@@ -120,7 +123,10 @@ impl RawPerception {
         if !is_valid_id(&self.robot_id) {
             return Err(bad(
                 "robot_id",
-                format!("{:?} is not a valid id (1-64 of [A-Za-z0-9._-])", self.robot_id),
+                format!(
+                    "{:?} is not a valid id (1-64 of [A-Za-z0-9._-])",
+                    self.robot_id
+                ),
             ));
         }
         finite("pose.position", &self.pose.position)?;
@@ -143,7 +149,10 @@ impl RawPerception {
         for (i, o) in self.objects.iter().enumerate() {
             let f = |name: &str| format!("objects[{i}].{name}");
             if !labels.contains(&o.label) {
-                return Err(bad(f("label"), format!("unknown object type {:?}", o.label)));
+                return Err(bad(
+                    f("label"),
+                    format!("unknown object type {:?}", o.label),
+                ));
             }
             if !(o.score.is_finite() && (0.0..=1.0).contains(&o.score)) {
                 return Err(bad(f("score"), format!("{} is outside [0, 1]", o.score)));
@@ -175,7 +184,10 @@ impl RawPerception {
                 }
             }
             if r.subject == r.object {
-                return Err(bad(f("object"), "a relation must link two different objects"));
+                return Err(bad(
+                    f("object"),
+                    "a relation must link two different objects",
+                ));
             }
             if r.predicate.trim().is_empty() {
                 return Err(bad(f("predicate"), "empty predicate"));
@@ -220,7 +232,11 @@ impl RawPerception {
                     label: d.label.clone(),
                     score: d.score as f64,
                     bbox_xyxy: d.bbox_xyxy.map(|v| v as f64),
-                    centroid_camera: [d.centroid_camera.x, d.centroid_camera.y, d.centroid_camera.z],
+                    centroid_camera: [
+                        d.centroid_camera.x,
+                        d.centroid_camera.y,
+                        d.centroid_camera.z,
+                    ],
                 })
                 .collect(),
             relations: g
@@ -276,17 +292,35 @@ mod tests {
 
     #[test]
     fn each_kind_of_bad_field_is_named() {
-        check_rejects(|v| v["objects"][0]["label"] = "Spaceship".into(), "objects[0].label");
-        check_rejects(|v| v["relations"][0]["object"] = 5.into(), "relations[0].object");
-        check_rejects(|v| v["relations"][0]["subject"] = (-1).into(), "relations[0].subject");
-        check_rejects(|v| v["objects"][1]["score"] = 1.5.into(), "objects[1].score");
-        check_rejects(|v| v["relations"][0]["score"] = (-0.1).into(), "relations[0].score");
+        check_rejects(
+            |v| v["objects"][0]["label"] = "Spaceship".into(),
+            "objects[0].label",
+        );
+        check_rejects(
+            |v| v["relations"][0]["object"] = 5.into(),
+            "relations[0].object",
+        );
+        check_rejects(
+            |v| v["relations"][0]["subject"] = (-1).into(),
+            "relations[0].subject",
+        );
+        check_rejects(
+            |v| v["objects"][1]["score"] = 1.5.into(),
+            "objects[1].score",
+        );
+        check_rejects(
+            |v| v["relations"][0]["score"] = (-0.1).into(),
+            "relations[0].score",
+        );
         check_rejects(
             |v| v["pose"]["orientation_xyzw"] = serde_json::json!([0, 0, 0, 2]),
             "pose.orientation_xyzw",
         );
         check_rejects(|v| v["robot_id"] = "r1/../r2".into(), "robot_id");
-        check_rejects(|v| v["objects"][0]["bbox_xyxy"] = serde_json::json!([50, 20, 10, 60]), "objects[0].bbox_xyxy");
+        check_rejects(
+            |v| v["objects"][0]["bbox_xyxy"] = serde_json::json!([50, 20, 10, 60]),
+            "objects[0].bbox_xyxy",
+        );
         // JSON has no NaN literal: a producer that writes one makes invalid JSON.
         let err = RawPerception::from_json(EXAMPLE.replace("0.91", "NaN").as_bytes()).unwrap_err();
         assert!(err.field.starts_with("line 3"), "{err}");
@@ -300,6 +334,9 @@ mod tests {
         assert_eq!(err.field, "objects[0].centroid_camera[2]");
         raw.objects[0].centroid_camera[2] = 1.0;
         raw.pose.position[0] = f64::NAN;
-        assert_eq!(raw.validate(&labels()).unwrap_err().field, "pose.position[0]");
+        assert_eq!(
+            raw.validate(&labels()).unwrap_err().field,
+            "pose.position[0]"
+        );
     }
 }

@@ -25,7 +25,10 @@ fn point() -> impl Strategy<Value = Point3<f64>> {
     (f(), f(), f()).prop_map(|(x, y, z)| Point3::new(x, y, z))
 }
 fn action() -> impl Strategy<Value = Action> {
-    prop_oneof![any::<u32>().prop_map(Action::Go), any::<u32>().prop_map(Action::Report)]
+    prop_oneof![
+        any::<u32>().prop_map(Action::Go),
+        any::<u32>().prop_map(Action::Report)
+    ]
 }
 fn obs() -> impl Strategy<Value = TargetObservation> {
     prop_oneof![
@@ -43,47 +46,64 @@ fn local() -> impl Strategy<Value = LocalSceneGraph> {
             centroid_camera,
         },
     );
-    let rel = (any::<u32>(), s(), any::<u32>(), 0f32..1.0).prop_map(|(subject, predicate, object, score)| {
-        Relation {
+    let rel = (any::<u32>(), s(), any::<u32>(), 0f32..1.0).prop_map(
+        |(subject, predicate, object, score)| Relation {
             subject,
             predicate,
             object,
             score,
-        }
-    });
-    (s(), any::<u64>(), any::<u64>(), pose(), prop::collection::vec(det, 0..5), prop::collection::vec(rel, 0..5))
-        .prop_map(|(robot_id, seq, stamp_ns, pose, detections, relations)| LocalSceneGraph {
-            robot_id,
-            seq,
-            stamp_ns,
-            pose,
-            detections,
-            relations,
-        })
+        },
+    );
+    (
+        s(),
+        any::<u64>(),
+        any::<u64>(),
+        pose(),
+        prop::collection::vec(det, 0..5),
+        prop::collection::vec(rel, 0..5),
+    )
+        .prop_map(
+            |(robot_id, seq, stamp_ns, pose, detections, relations)| LocalSceneGraph {
+                robot_id,
+                seq,
+                stamp_ns,
+                pose,
+                detections,
+                relations,
+            },
+        )
 }
 fn instance() -> impl Strategy<Value = Instance> {
-    (any::<u64>(), s(), point(), any::<u32>(), prop::collection::vec(s(), 0..3)).prop_map(
-        |(id, label, position, observations, seen_by)| Instance {
+    (
+        any::<u64>(),
+        s(),
+        point(),
+        any::<u32>(),
+        prop::collection::vec(s(), 0..3),
+    )
+        .prop_map(|(id, label, position, observations, seen_by)| Instance {
             id,
             label,
             position,
             observations,
             seen_by,
-        },
-    )
+        })
 }
 fn irel() -> impl Strategy<Value = InstanceRelation> {
-    (any::<u64>(), s(), any::<u64>(), any::<u32>()).prop_map(|(subject, predicate, object, observations)| {
-        InstanceRelation {
+    (any::<u64>(), s(), any::<u64>(), any::<u32>()).prop_map(
+        |(subject, predicate, object, observations)| InstanceRelation {
             subject,
             predicate,
             object,
             observations,
-        }
-    })
+        },
+    )
 }
-fn env<T: std::fmt::Debug + Clone>(body: impl Strategy<Value = T>) -> impl Strategy<Value = Envelope<T>> {
-    (s(), any::<u64>(), any::<u64>(), body).prop_map(|(sender, seq, stamp, b)| Envelope::new(sender, seq, stamp, b))
+fn env<T: std::fmt::Debug + Clone>(
+    body: impl Strategy<Value = T>,
+) -> impl Strategy<Value = Envelope<T>> {
+    (s(), any::<u64>(), any::<u64>(), body)
+        .prop_map(|(sender, seq, stamp, b)| Envelope::new(sender, seq, stamp, b))
 }
 
 fn both<T: WireType + PartialEq + std::fmt::Debug>(v: &T) {

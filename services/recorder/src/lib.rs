@@ -87,12 +87,16 @@ fn create(path: &Path, chunk_size: u64) -> Result<RecordingWriter<BufWriter<File
         std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
     }
     let file = File::create(path).map_err(|e| err(e.to_string()))?;
-    RecordingWriter::with_chunk_size(BufWriter::new(file), chunk_size).map_err(|e| err(e.to_string()))
+    RecordingWriter::with_chunk_size(BufWriter::new(file), chunk_size)
+        .map_err(|e| err(e.to_string()))
 }
 
 impl Recorder {
     /// Starts recording on `session`. Returns once every subscriber is declared.
-    pub async fn start(session: &Session, options: &RecorderOptions) -> Result<Self, RecorderError> {
+    pub async fn start(
+        session: &Session,
+        options: &RecorderOptions,
+    ) -> Result<Self, RecorderError> {
         let mut writer = create(&options.out, options.chunk_size)?;
         let (tx, rx) = mpsc::channel::<Incoming>();
         let out = options.out.clone();

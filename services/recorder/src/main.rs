@@ -62,7 +62,12 @@ async fn main() -> anyhow::Result<()> {
 
     let status = (cli.status_interval > 0.0).then(|| {
         let period = std::time::Duration::from_secs_f64(cli.status_interval);
-        tokio::spawn(publish_status(bus.clone(), cli.instance.clone(), period, recorder.counters()))
+        tokio::spawn(publish_status(
+            bus.clone(),
+            cli.instance.clone(),
+            period,
+            recorder.counters(),
+        ))
     });
 
     wait_for_shutdown().await?;
@@ -83,7 +88,10 @@ async fn main() -> anyhow::Result<()> {
         bus.close().await;
     }
     if stats.write_errors > 0 || stats.received != stats.written {
-        anyhow::bail!("{} messages were not written", stats.received - stats.written.min(stats.received));
+        anyhow::bail!(
+            "{} messages were not written",
+            stats.received - stats.written.min(stats.received)
+        );
     }
     Ok(())
 }

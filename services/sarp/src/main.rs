@@ -5,8 +5,13 @@
 
 use clap::{Parser, Subcommand};
 
+mod bp;
+mod eval;
 mod mcap_cmd;
+mod pomdp_cmd;
+mod search;
 mod selftest;
+mod solve;
 
 /// SARP: scene analysis for robot planning. Multi-robot object search with scene graphs, POMDPs
 /// and belief propagation, over Zenoh.
@@ -19,8 +24,18 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Marginals of a UAI Markov network by belief propagation (or exact inference).
+    Bp(bp::BpArgs),
+    /// The paper's experiments: Table I and the H-2 scalability study.
+    Eval(eval::EvalArgs),
     /// Inspect MCAP recordings.
     Mcap(mcap_cmd::McapArgs),
+    /// POMDP model tools: export the SARP target-search model as a .pomdp file.
+    Pomdp(pomdp_cmd::PomdpArgs),
+    /// Solve a .pomdp model with the point-based solver (like SARSOP's pomdpsol).
+    Solve(solve::SolveArgs),
+    /// Search for an object with every service embedded in this process (simulated robots).
+    Search(search::SearchArgs),
     /// Check the bus and the recorder end to end in one process, writing a short recording.
     Selftest(selftest::SelftestArgs),
 }
@@ -34,8 +49,13 @@ fn main() -> std::process::ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Bp(a) => bp::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),
+        Command::Pomdp(a) => pomdp_cmd::run(a),
+        Command::Search(a) => search::run(a),
         Command::Selftest(a) => selftest::run(a),
+        Command::Solve(a) => solve::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

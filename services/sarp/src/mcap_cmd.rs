@@ -58,7 +58,12 @@ pub fn run(args: &McapArgs) -> anyhow::Result<()> {
                 (None, None) => println!("summary:   no"),
             }
             println!("channels:  {}", info.channels.len());
-            let width = info.channels.iter().map(|c| c.topic.len()).max().unwrap_or(5);
+            let width = info
+                .channels
+                .iter()
+                .map(|c| c.topic.len())
+                .max()
+                .unwrap_or(5);
             for c in &info.channels {
                 println!(
                     "  {:>4}  {:<width$}  {:>8}  {:<8}  {}",

@@ -26,15 +26,25 @@ pub enum PomdpCommand {
 pub struct ExportArgs {
     /// Waypoint-graph JSON: {"waypoints":[{"name":"l0","x":0.0,"z":0.0},...],
     /// "edges":[[0,1],...], "distances":[[...],...] (optional; else shortest paths over the
-    /// edges with Euclidean lengths)}.
+    /// edges with Euclidean lengths)}. Needs --tpr and --fpr.
+    #[arg(long, conflicts_with_all = ["scene", "target"], required_unless_present = "scene")]
+    pub graph: Option<PathBuf>,
+    /// An AI2-THOR floor plan (e.g. FloorPlan1): its waypoints, and the detector's measured
+    /// rates for --target, give exactly the model the evaluation solves.
+    #[arg(long, requires = "target")]
+    pub scene: Option<String>,
+    /// The target object type (with --scene), e.g. Apple.
+    #[arg(long, requires = "scene")]
+    pub target: Option<String>,
+    /// The data directory (with --scene); default `SARP_DATA_DIR`, then `../shared/data`.
     #[arg(long)]
-    pub graph: PathBuf,
-    /// Detector true-positive rate for the target class.
-    #[arg(long)]
-    pub tpr: f64,
-    /// Detector false-positive rate for the target class.
-    #[arg(long)]
-    pub fpr: f64,
+    pub data_dir: Option<PathBuf>,
+    /// Detector true-positive rate for the target class (with --graph).
+    #[arg(long, required_unless_present = "scene")]
+    pub tpr: Option<f64>,
+    /// Detector false-positive rate for the target class (with --graph).
+    #[arg(long, required_unless_present = "scene")]
+    pub fpr: Option<f64>,
     /// Probability that a move to a neighbour succeeds.
     #[arg(long, default_value_t = 0.95)]
     pub p_move: f64,
@@ -94,13 +104,35 @@ pub fn run(args: &PomdpArgs) -> Result<()> {
 }
 
 fn export(a: &ExportArgs) -> Result<()> {
-    let text = std::fs::read_to_string(&a.graph)
-        .with_context(|| format!("reading {}", a.graph.display()))?;
+    let model = match (&a.scene, &a.target, &a.graph) {
+        (Some(scene), Some(target), _) => {
+            let setup = sarp_eval::Setup::load(sarp_eval::SetupConfig {
+                data_dir: a.data_dir.clone(),
+                ..Default::default()
+            })
+            .context("loading the world and the detector rates")?;
+            let (model, description) =
+                sarp_eval::target_search_model_for(&setup, scene, target, a.start)?;
+            eprintln!("{description}");
+            model
+        }
+        (_, _, Some(graph)) => from_graph(a, graph)?,
+        _ => bail!("give --graph FILE (with --tpr, --fpr) or --scene FloorPlanN --target TYPE"),
+    };
+    write_model(a, &model)
+}
+
+fn from_graph(a: &ExportArgs, path: &std::path::Path) -> Result<TargetSearchModel> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let graph =
-        WaypointGraph::from_json(&text).with_context(|| format!("in {}", a.graph.display()))?;
+        WaypointGraph::from_json(&text).with_context(|| format!("in {}", path.display()))?;
+    let (Some(tpr), Some(fpr)) = (a.tpr, a.fpr) else {
+        bail!("--graph needs --tpr and --fpr");
+    };
     let params = TargetSearchParams {
-        tpr: a.tpr,
-        fpr: a.fpr,
+        tpr,
+        fpr,
         p_move: a.p_move,
         move_cost: a.move_cost,
         unit_distance: a.unit_distance,
@@ -116,7 +148,12 @@ fn export(a: &ExportArgs) -> Result<()> {
         .iter()
         .map(|s| parse_object(s))
         .collect::<Result<Vec<_>>>()?;
-    let model = TargetSearchModel::build_with_objects(&graph, &params, &objects)?;
+    Ok(TargetSearchModel::build_with_objects(
+        &graph, &params, &objects,
+    )?)
+}
+
+fn write_model(a: &ExportArgs, model: &TargetSearchModel) -> Result<()> {
     match &a.out {
         Some(path) => {
             let f = std::fs::File::create(path)

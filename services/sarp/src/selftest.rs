@@ -58,13 +58,17 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("declaring a liveliness token: {e}"))?;
     let publisher = robot.publisher::<Ping>(&robot.keys().selftest()).await?;
     ensure!(
-        publisher.wait_for_subscribers(Duration::from_secs(10)).await,
+        publisher
+            .wait_for_subscribers(Duration::from_secs(10))
+            .await,
         "the recorder's subscriber never matched"
     );
     let started = Instant::now();
     let mut sent = Vec::with_capacity(args.messages as usize);
     for index in 0..args.messages {
-        let payload = (0..args.payload).map(|i| (index as usize + i) as u8).collect();
+        let payload = (0..args.payload)
+            .map(|i| (index as usize + i) as u8)
+            .collect();
         sent.push(publisher.put(Ping { index, payload }).await?);
     }
     let publish_s = started.elapsed().as_secs_f64();
@@ -72,7 +76,11 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
     // The liveliness token adds at least one message.
     while recorder.received() < args.messages + 1 {
         if Instant::now() > deadline {
-            bail!("the recorder got {} of {} messages", recorder.received(), args.messages + 1);
+            bail!(
+                "the recorder got {} of {} messages",
+                recorder.received(),
+                args.messages + 1
+            );
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
@@ -82,7 +90,8 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
     base.close().await;
 
     let rec = Recording::open(&args.out)?;
-    let pings: Vec<_> = rec.matching(&format!("sarp/{}/selftest", args.fleet)).collect();
+    let topic = format!("sarp/{}/selftest", args.fleet);
+    let pings: Vec<_> = rec.matching(&topic).collect();
     ensure!(
         pings.len() as u64 == args.messages,
         "the recording holds {} of {} messages",
@@ -91,7 +100,11 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
     );
     for (m, e) in pings.iter().zip(&sent) {
         let got: Envelope<Ping> = sarp_wire::codec::decode(&m.topic, &m.data)?;
-        ensure!(&got == e, "message {} differs from what was sent", e.body.index);
+        ensure!(
+            &got == e,
+            "message {} differs from what was sent",
+            e.body.index
+        );
     }
     ensure!(
         rec.info.summary_messages == Some(stats.written),
@@ -110,7 +123,10 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
             })
         );
     } else {
-        println!("selftest: published {} messages over {endpoint} in {publish_s:.3} s ({rate:.0}/s)", args.messages);
+        println!(
+            "selftest: published {} messages over {endpoint} in {publish_s:.3} s ({rate:.0}/s)",
+            args.messages
+        );
         println!(
             "selftest: recorded {} messages on {} channels to {}; every payload matches, summary complete",
             stats.written,

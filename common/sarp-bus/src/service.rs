@@ -1,0 +1,305 @@
+//! What every SARP service shares, in one place: tracing to stderr, a shutdown signal
+//! (SIGINT/SIGTERM or a trigger held by an embedding process), a liveliness token, counters of
+//! what it received, rejected and published with per-sender sequence tracking, and the periodic
+//! [`Status`] built from them.
+//!
+//! A service's library entry takes a [`ServiceContext`]: the binary builds one from its
+//! arguments and signals, `sarp search` builds one per embedded service with its own session,
+//! so the same code runs both ways.
+
+use crate::bus::{Bus, BusError};
+use sarp_wire::envelope::SeqVerdict;
+use sarp_wire::{SeqTracker, Status};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// How often services publish their [`Status`] unless configured otherwise.
+pub const DEFAULT_STATUS_PERIOD: Duration = Duration::from_secs(1);
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`). Safe to call twice (the second call
+/// is ignored), so embedded services and tests may all call it.
+pub fn init_tracing() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// A service's settings file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    #[error("cannot read service config {path}: {message}")]
+    Read { path: String, message: String },
+    #[error("service config {path}: line {line} column {column}: {message}")]
+    Parse {
+        path: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+}
+
+/// Reads a service's `--service-config FILE` (JSON); `None` gives the defaults. Unknown fields
+/// are errors in the settings types (`deny_unknown_fields`), so a typo is not silently ignored.
+pub fn load_settings<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&Path>,
+) -> Result<T, SettingsError> {
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Read {
+        path: shown.clone(),
+        message: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| SettingsError::Parse {
+        path: shown,
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    })
+}
+
+/// The receiving half of a shutdown: cheap to clone, every task of a service holds one.
+#[derive(Debug, Clone)]
+pub struct Shutdown(watch::Receiver<bool>);
+
+/// The sending half: [`ShutdownTrigger::trigger`] stops every service holding the paired
+/// [`Shutdown`].
+#[derive(Debug, Clone)]
+pub struct ShutdownTrigger(Arc<watch::Sender<bool>>);
+
+impl Shutdown {
+    pub fn new() -> (ShutdownTrigger, Shutdown) {
+        let (tx, rx) = watch::channel(false);
+        (ShutdownTrigger(Arc::new(tx)), Shutdown(rx))
+    }
+
+    /// A shutdown that fires on SIGINT or SIGTERM (what a service binary uses).
+    pub fn on_signals() -> Shutdown {
+        let (trigger, shutdown) = Shutdown::new();
+        tokio::spawn(async move {
+            wait_for_signal().await;
+            tracing::info!("signal received, shutting down");
+            trigger.trigger();
+        });
+        shutdown
+    }
+
+    pub fn is_triggered(&self) -> bool {
+        *self.0.borrow()
+    }
+
+    /// Resolves once the shutdown is triggered (or its trigger is dropped).
+    pub async fn wait(&self) {
+        let mut rx = self.0.clone();
+        let _ = rx.wait_for(|v| *v).await;
+    }
+}
+
+impl ShutdownTrigger {
+    pub fn trigger(&self) {
+        let _ = self.0.send(true);
+    }
+}
+
+#[cfg(unix)]
+async fn wait_for_signal() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+#[cfg(not(unix))]
+async fn wait_for_signal() {
+    let _ = tokio::signal::ctrl_c().await;
+}
+
+/// A service's counters. Shared by its tasks; the status loop reads them.
+#[derive(Debug, Default)]
+pub struct Counters {
+    received: AtomicU64,
+    rejected: AtomicU64,
+    published: AtomicU64,
+    seq: Mutex<SeqTracker>,
+    extra: Mutex<BTreeMap<String, f64>>,
+}
+
+impl Counters {
+    /// Counts a received envelope and checks its sequence number against its sender's.
+    pub fn received_envelope(&self, sender: &str, key: &str, seq: u64) -> SeqVerdict {
+        self.received.fetch_add(1, Ordering::Relaxed);
+        // Sequence numbers count per (sender, key): a sender numbers each key on its own.
+        let id = format!("{sender}@{key}");
+        let verdict = self
+            .seq
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .observe(&id, seq);
+        match verdict {
+            SeqVerdict::Gap { missing } => {
+                tracing::warn!(sender, key, seq, missing, "sequence gap")
+            }
+            SeqVerdict::Duplicate => tracing::warn!(sender, key, seq, "duplicate or late message"),
+            SeqVerdict::InOrder => {}
+        }
+        verdict
+    }
+    /// Counts a received message without an envelope (foreign input).
+    pub fn received_raw(&self) {
+        self.received.fetch_add(1, Ordering::Relaxed);
+    }
+    pub fn rejected(&self) {
+        self.rejected.fetch_add(1, Ordering::Relaxed);
+    }
+    pub fn published(&self) {
+        self.published.fetch_add(1, Ordering::Relaxed);
+    }
+    /// Sets a named extra figure of the status.
+    pub fn set_extra(&self, name: &str, value: f64) {
+        self.extra
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(name.to_owned(), value);
+    }
+    /// Adds to a named extra figure of the status.
+    pub fn add_extra(&self, name: &str, value: f64) {
+        *self
+            .extra
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(name.to_owned())
+            .or_insert(0.0) += value;
+    }
+
+    /// The status at this moment.
+    pub fn status(&self, service: &str, instance: &str, uptime_s: f64) -> Status {
+        let seq = self.seq.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let extra = self.extra.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        Status {
+            service: service.to_owned(),
+            instance: instance.to_owned(),
+            uptime_s,
+            received: self.received.load(Ordering::Relaxed),
+            rejected: self.rejected.load(Ordering::Relaxed),
+            published: self.published.load(Ordering::Relaxed),
+            last_seq: seq.last_seq.into_iter().collect(),
+            gaps: seq.gaps,
+            duplicates: seq.duplicates,
+            extra: extra.into_iter().collect(),
+        }
+    }
+}
+
+/// Everything a service's library entry needs from its host.
+#[derive(Clone)]
+pub struct ServiceContext {
+    pub bus: Arc<Bus>,
+    pub service: String,
+    pub instance: String,
+    pub counters: Arc<Counters>,
+    pub shutdown: Shutdown,
+    pub status_period: Duration,
+}
+
+impl ServiceContext {
+    pub fn new(bus: Bus, service: &str, instance: &str, shutdown: Shutdown) -> Self {
+        Self {
+            bus: Arc::new(bus),
+            service: service.to_owned(),
+            instance: instance.to_owned(),
+            counters: Arc::new(Counters::default()),
+            shutdown,
+            status_period: DEFAULT_STATUS_PERIOD,
+        }
+    }
+
+    /// Declares the service's liveliness token and starts the status loop; both end when the
+    /// returned guard is dropped or the shutdown fires. Call once at the start of `run`.
+    pub async fn announce(&self) -> Result<Presence, BusError> {
+        let keys = self.bus.keys();
+        let token = self
+            .bus
+            .session()
+            .liveliness()
+            .declare_token(keys.service_alive(&self.service, &self.instance))
+            .await
+            .map_err(|e| BusError::Zenoh {
+                context: "declaring the liveliness token".into(),
+                message: e.to_string(),
+            })?;
+        let status_key = keys.status(&self.service, &self.instance);
+        let ctx = self.clone();
+        let started = Instant::now();
+        let task = tokio::spawn(async move {
+            let mut tick = tokio::time::interval(ctx.status_period);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    _ = ctx.shutdown.wait() => break,
+                }
+                let status = ctx.counters.status(
+                    &ctx.service,
+                    &ctx.instance,
+                    started.elapsed().as_secs_f64(),
+                );
+                if let Err(e) = ctx.bus.put(&status_key, status).await {
+                    tracing::warn!("cannot publish status: {e}");
+                }
+            }
+        });
+        Ok(Presence {
+            _token: token,
+            task,
+        })
+    }
+
+    /// The current status (what the status loop publishes next).
+    pub fn status_now(&self, uptime_s: f64) -> Status {
+        self.counters
+            .status(&self.service, &self.instance, uptime_s)
+    }
+}
+
+/// The liveliness token and status loop of a running service.
+pub struct Presence {
+    _token: zenoh::liveliness::LivelinessToken,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for Presence {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Opens a service's session from the common arguments, with a shutdown on SIGINT/SIGTERM:
+/// what each service binary does first.
+pub async fn open_service(
+    args: &crate::ZenohArgs,
+    service: &str,
+    instance: &str,
+) -> Result<ServiceContext, BusError> {
+    let bus = Bus::open(args, &format!("{service}.{instance}")).await?;
+    Ok(ServiceContext::new(
+        bus,
+        service,
+        instance,
+        Shutdown::on_signals(),
+    ))
+}

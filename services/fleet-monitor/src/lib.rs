@@ -1,0 +1,238 @@
+//! The fleet monitor: who is alive (robots and services, by Zenoh liveliness, with history),
+//! task progress, message rates per key, observation-to-command latency, and lost and
+//! duplicated messages per sender (envelope sequence numbers). It prints and publishes a JSON
+//! summary on `sarp/<fleet>/fleet/summary`.
+//!
+//! [`FleetState`] is the bookkeeping, with no I/O; [`run`] feeds it from the bus.
+
+use sarp_bus::service::ServiceContext;
+use sarp_bus::{now_ns, BusError};
+use sarp_wire::codec::decode;
+use sarp_wire::envelope::peek_header;
+use sarp_wire::keys::type_of_key;
+use sarp_wire::{Command, Envelope, Observation, SeqTracker, Status, TaskEvent};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::time::Duration;
+use zenoh::bytes::Encoding;
+use zenoh::sample::SampleKind;
+
+/// Settings of the monitor (`--service-config`).
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorSettings {
+    /// How often the summary is published (ms).
+    pub summary_period_ms: u64,
+    /// Print each summary to stdout.
+    pub print: bool,
+}
+
+impl Default for MonitorSettings {
+    fn default() -> Self {
+        Self {
+            summary_period_ms: 1000,
+            print: true,
+        }
+    }
+}
+
+/// Everything the monitor has seen.
+#[derive(Debug, Default)]
+pub struct FleetState {
+    /// Liveliness key -> alive now.
+    pub alive: BTreeMap<String, bool>,
+    /// (time ns, key, joined) of every presence change.
+    pub history: Vec<(u64, String, bool)>,
+    /// Messages per key class (the key's wire type).
+    pub counts: BTreeMap<String, u64>,
+    /// Per sender and key: sequence bookkeeping.
+    pub seq: SeqTracker,
+    /// (robot, step) -> stamp of its observation.
+    observed: BTreeMap<(String, u32), u64>,
+    /// Observation-to-command latencies (ms).
+    pub latencies_ms: Vec<f64>,
+    /// Task id -> progress.
+    pub tasks: BTreeMap<String, serde_json::Value>,
+    pub statuses: BTreeMap<String, Status>,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    Some(sorted[i.min(sorted.len() - 1)])
+}
+
+impl FleetState {
+    pub fn on_liveliness(&mut self, key: &str, joined: bool, now: u64) {
+        self.alive.insert(key.to_owned(), joined);
+        self.history.push((now, key.to_owned(), joined));
+    }
+
+    /// One sample of any sarp key.
+    pub fn on_sample(&mut self, key: &str, bytes: &[u8]) {
+        let kind = type_of_key(key).unwrap_or("other");
+        *self.counts.entry(kind.to_owned()).or_insert(0) += 1;
+        if let Some(h) = peek_header(bytes) {
+            self.seq.observe(&format!("{}@{key}", h.sender), h.seq);
+        }
+        match kind {
+            "sarp.Observation" => {
+                if let Ok(e) = decode::<Envelope<Observation>>(key, bytes) {
+                    self.observed
+                        .insert((e.body.robot_id, e.body.step), e.stamp_ns);
+                }
+            }
+            "sarp.Command" => {
+                if let Ok(e) = decode::<Envelope<Command>>(key, bytes) {
+                    let prev = (e.body.robot_id.clone(), e.body.step.saturating_sub(1));
+                    if let Some(t) = self.observed.get(&prev) {
+                        self.latencies_ms
+                            .push(e.stamp_ns.saturating_sub(*t) as f64 / 1e6);
+                    }
+                    let p = self
+                        .tasks
+                        .entry(e.body.task_id.clone())
+                        .or_insert_with(|| json!({}));
+                    p["last_step"] = json!(e.body.step);
+                }
+            }
+            "sarp.TaskEvent" => {
+                if let Ok(e) = decode::<Envelope<TaskEvent>>(key, bytes) {
+                    match e.body {
+                        TaskEvent::Assigned(s) => {
+                            let p = self
+                                .tasks
+                                .entry(s.task_id.clone())
+                                .or_insert_with(|| json!({}));
+                            p["state"] = json!("running");
+                            p["robots"] = json!(s.robots);
+                            p["target"] = json!(s.target);
+                            p["scene"] = json!(s.scene);
+                        }
+                        TaskEvent::RobotLost { task_id, robot_id } => {
+                            let p = self.tasks.entry(task_id).or_insert_with(|| json!({}));
+                            let mut lost = p["lost"].as_array().cloned().unwrap_or_default();
+                            lost.push(json!(robot_id));
+                            p["lost"] = json!(lost);
+                        }
+                        TaskEvent::Ended(o) => {
+                            let p = self
+                                .tasks
+                                .entry(o.task_id.clone())
+                                .or_insert_with(|| json!({}));
+                            p["state"] = json!("ended");
+                            p["outcome"] = serde_json::to_value(&o).unwrap_or_default();
+                        }
+                    }
+                }
+            }
+            "sarp.Status" => {
+                if let Ok(e) = decode::<Envelope<Status>>(key, bytes) {
+                    self.statuses
+                        .insert(format!("{}/{}", e.body.service, e.body.instance), e.body);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The JSON summary after `elapsed_s` seconds of monitoring.
+    pub fn summary(&self, elapsed_s: f64) -> serde_json::Value {
+        let mut lat = self.latencies_ms.clone();
+        lat.sort_by(f64::total_cmp);
+        let rates: BTreeMap<&String, f64> = self
+            .counts
+            .iter()
+            .map(|(k, c)| (k, *c as f64 / elapsed_s.max(1e-9)))
+            .collect();
+        let alive: Vec<&String> = self
+            .alive
+            .iter()
+            .filter(|(_, a)| **a)
+            .map(|(k, _)| k)
+            .collect();
+        let left: Vec<&String> = self
+            .alive
+            .iter()
+            .filter(|(_, a)| !**a)
+            .map(|(k, _)| k)
+            .collect();
+        json!({
+            "elapsed_s": elapsed_s,
+            "alive": alive,
+            "left": left,
+            "presence_changes": self.history.len(),
+            "tasks": self.tasks,
+            "messages": self.counts,
+            "rates_per_s": rates,
+            "latency_ms": {"count": lat.len(), "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99)},
+            "lost": self.seq.missing,
+            "gaps": self.seq.gaps,
+            "duplicates": self.seq.duplicates,
+            "services": self.statuses.iter().map(|(k, s)| (k.clone(), json!({"received": s.received, "rejected": s.rejected, "published": s.published, "gaps": s.gaps, "duplicates": s.duplicates}))).collect::<BTreeMap<_, _>>(),
+        })
+    }
+}
+
+/// Runs the monitor until the shutdown fires; returns the last summary.
+pub async fn run(
+    ctx: ServiceContext,
+    settings: MonitorSettings,
+) -> Result<serde_json::Value, BusError> {
+    let bus = ctx.bus.clone();
+    let keys = bus.keys().clone();
+    let zerr = |context: &'static str| {
+        move |e: zenoh::Error| BusError::Zenoh {
+            context: context.into(),
+            message: e.to_string(),
+        }
+    };
+    let alive = bus
+        .session()
+        .liveliness()
+        .declare_subscriber(keys.alive_all())
+        .history(true)
+        .await
+        .map_err(zerr("subscribing to liveliness"))?;
+    let all = bus
+        .session()
+        .declare_subscriber(keys.all())
+        .with(zenoh::handlers::FifoChannel::new(
+            sarp_bus::bus::SUBSCRIBER_QUEUE,
+        ))
+        .await
+        .map_err(zerr("subscribing to the fleet"))?;
+    let _presence = ctx.announce().await?;
+    let summary_key = keys.fleet_summary();
+    let started = std::time::Instant::now();
+    let mut state = FleetState::default();
+    let mut tick = tokio::time::interval(Duration::from_millis(settings.summary_period_ms.max(10)));
+    loop {
+        tokio::select! {
+            s = alive.recv_async() => {
+                let Ok(s) = s else { break };
+                state.on_liveliness(s.key_expr().as_str(), s.kind() == SampleKind::Put, now_ns());
+            }
+            s = all.recv_async() => {
+                let Ok(s) = s else { break };
+                let key = s.key_expr().as_str();
+                if key == summary_key { continue; }
+                ctx.counters.received_raw();
+                state.on_sample(key, &s.payload().to_bytes());
+            }
+            _ = tick.tick() => {
+                let summary = state.summary(started.elapsed().as_secs_f64());
+                if settings.print {
+                    println!("{summary}");
+                }
+                if bus.put_raw(&summary_key, summary.to_string().into_bytes(), Encoding::APPLICATION_JSON).await.is_ok() {
+                    ctx.counters.published();
+                }
+            }
+            _ = ctx.shutdown.wait() => break,
+        }
+    }
+    Ok(state.summary(started.elapsed().as_secs_f64()))
+}

@@ -1,0 +1,249 @@
+//! Inference: the context model of SARP as a service.
+//!
+//! It holds the scene-graph dataset `D` (built from the training floor plans, or read from a
+//! JSONL file), follows the global scene graph (a snapshot at start, so a late joiner catches
+//! up, then every delta; a delta that does not follow its version means some were missed, and
+//! it re-queries the snapshot), and answers [`LikelihoodRequest`]s with `lambda(l) = pr(Q = 1 |
+//! labels near waypoint l)` once its graph is at least at the requested version. Requests that
+//! come early wait in a queue; after a timeout they are answered on the graph it has, and the
+//! reply says which version that was.
+//!
+//! The Markov network is built afresh for each request from the graph's labels and relations
+//! (CALC phi on `D`), so two services with equal graphs give bit-identical answers however they
+//! got there. `lambda` is returned scaled so that its largest value is 1: on networks with many
+//! labels the raw values underflow, and only ratios matter once the belief is renormalised.
+
+use sarp_bus::service::ServiceContext;
+use sarp_bus::BusError;
+use sarp_context::{
+    likelihoods_with, BpOptions, CalcPhi, InferenceError, MarkovNetwork, SceneGraphDataset,
+};
+use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
+use sarp_wire::{GraphDelta, LikelihoodReply, LikelihoodRequest};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Settings of the inference service (`--service-config`).
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InferenceSettings {
+    /// How long a request may wait for its graph version (ms).
+    pub request_timeout_ms: u64,
+    /// How long one snapshot query may take (ms).
+    pub snapshot_timeout_ms: u64,
+}
+
+impl Default for InferenceSettings {
+    fn default() -> Self {
+        Self {
+            request_timeout_ms: 3000,
+            snapshot_timeout_ms: 2000,
+        }
+    }
+}
+
+/// `lambda` for a request on a graph: pure, deterministic, no I/O.
+pub fn answer(
+    graph: &GlobalGraph,
+    dataset: &SceneGraphDataset,
+    req: &LikelihoodRequest,
+) -> Result<LikelihoodReply, InferenceError> {
+    let mut network = MarkovNetwork::new(&req.target, dataset, CalcPhi::default());
+    network.add_local_graph(&graph.labels(), &graph.triplets(), dataset);
+    let locations: Vec<Vec<String>> = req
+        .waypoints
+        .iter()
+        .map(|p| graph.labels_near(p, req.radius_m))
+        .collect();
+    let rep = likelihoods_with(&network, &locations, &BpOptions::default())?;
+    let max = rep
+        .log_values
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    let lambda = rep
+        .log_values
+        .iter()
+        .map(|l| {
+            if max.is_finite() {
+                (l - max).exp()
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    Ok(LikelihoodReply {
+        task_id: req.task_id.clone(),
+        request_id: req.request_id,
+        graph_version: graph.version(),
+        lambda,
+        converged: rep.converged.iter().all(|c| *c),
+        iterations: rep.iterations as u32,
+    })
+}
+
+/// A graph that follows fusion's deltas and re-syncs by snapshot.
+pub struct Follower {
+    pub graph: GlobalGraph,
+    pub resyncs: u64,
+}
+
+impl Follower {
+    pub fn new() -> Result<Self, FusionError> {
+        Ok(Self {
+            graph: GlobalGraph::new(FusionConfig::default())?,
+            resyncs: 0,
+        })
+    }
+
+    /// Applies a delta; `Ok(false)` when it does not follow (a gap: fetch a snapshot).
+    pub fn apply(&mut self, d: &GraphDelta) -> Result<bool, FusionError> {
+        match self.graph.apply_delta(d) {
+            Ok(_) => Ok(true),
+            Err(FusionError::Gap { .. }) => Ok(false),
+            Err(e) => Err(e),
+        }
+    }
+
+    async fn resync(&mut self, bus: &sarp_bus::Bus, timeout: Duration) -> Result<bool, BusError> {
+        if let Some(env) = graph_fusion::query_snapshot(bus, timeout).await? {
+            if env.body.version >= self.graph.version() {
+                match GlobalGraph::from_snapshot(&env.body, FusionConfig::default()) {
+                    Ok(g) => {
+                        self.graph = g;
+                        self.resyncs += 1;
+                        return Ok(true);
+                    }
+                    Err(e) => tracing::warn!("unusable snapshot: {e}"),
+                }
+            }
+        }
+        Ok(false)
+    }
+}
+
+/// Runs inference until the shutdown fires.
+pub async fn run(
+    ctx: ServiceContext,
+    dataset: Arc<SceneGraphDataset>,
+    settings: InferenceSettings,
+) -> Result<(), BusError> {
+    let bus = ctx.bus.clone();
+    let keys = bus.keys().clone();
+    let snapshot_timeout = Duration::from_millis(settings.snapshot_timeout_ms);
+    let request_timeout = Duration::from_millis(settings.request_timeout_ms);
+    // Subscribe before the snapshot, so no delta falls between the two.
+    let deltas = bus.subscribe::<GraphDelta>(&keys.graph_delta()).await?;
+    let requests = bus
+        .subscribe::<LikelihoodRequest>(&keys.likelihood_request_any())
+        .await?;
+    let _presence = ctx.announce().await?;
+    let mut follower = Follower::new().map_err(|e| BusError::Zenoh {
+        context: "graph".into(),
+        message: e.to_string(),
+    })?;
+    // A query sent before the session has a link goes nowhere and returns at once.
+    bus.wait_for_link(snapshot_timeout).await;
+    let mut last_resync = Instant::now();
+    if follower.resync(&bus, snapshot_timeout).await? {
+        tracing::info!(
+            version = follower.graph.version(),
+            "joined the graph by snapshot"
+        );
+    }
+    let mut pending: Vec<(LikelihoodRequest, Instant)> = Vec::new();
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    tracing::info!(images = dataset.image_count(), "inference up");
+    loop {
+        tokio::select! {
+            msg = deltas.recv() => {
+                let Ok(msg) = msg else { break };
+                match msg {
+                    Ok(r) => {
+                        let env = r.envelope;
+                        ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
+                        match follower.apply(&env.body) {
+                            Ok(true) => {}
+                            Ok(false) => {
+                                tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
+                                follower.resync(&bus, snapshot_timeout).await?;
+                                let _ = follower.apply(&env.body);
+                            }
+                            Err(e) => {
+                                ctx.counters.rejected();
+                                tracing::warn!("bad delta: {e}");
+                            }
+                        }
+                        ctx.counters.set_extra("graph_version", follower.graph.version() as f64);
+                        ctx.counters.set_extra("resyncs", follower.resyncs as f64);
+                    }
+                    Err(e) => {
+                        ctx.counters.received_raw();
+                        ctx.counters.rejected();
+                        tracing::warn!("rejected delta: {e}");
+                    }
+                }
+            }
+            msg = requests.recv() => {
+                let Ok(msg) = msg else { break };
+                match msg {
+                    Ok(r) => {
+                        let env = r.envelope;
+                        ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
+                        pending.push((env.body, Instant::now() + request_timeout));
+                    }
+                    Err(e) => {
+                        ctx.counters.received_raw();
+                        ctx.counters.rejected();
+                        tracing::warn!("rejected request: {e}");
+                    }
+                }
+            }
+            _ = tick.tick() => {}
+            _ = ctx.shutdown.wait() => break,
+        }
+        // Requests ahead of our graph while no delta comes: we may have missed the snapshot
+        // or deltas; ask again, at most twice a second.
+        if pending
+            .iter()
+            .any(|(r, _)| r.min_graph_version > follower.graph.version())
+            && last_resync.elapsed() > Duration::from_millis(500)
+        {
+            last_resync = Instant::now();
+            follower.resync(&bus, snapshot_timeout).await?;
+        }
+        let now = Instant::now();
+        let version = follower.graph.version();
+        let (ready, waiting): (Vec<_>, Vec<_>) = pending
+            .drain(..)
+            .partition(|(req, deadline)| req.min_graph_version <= version || *deadline <= now);
+        pending = waiting;
+        for (req, _) in ready {
+            if req.min_graph_version > version {
+                ctx.counters.add_extra("answered_late", 1.0);
+                tracing::warn!(
+                    task = req.task_id,
+                    want = req.min_graph_version,
+                    have = version,
+                    "answering on an older graph after the timeout"
+                );
+            }
+            match answer(&follower.graph, &dataset, &req) {
+                Ok(reply) => match bus.put(&keys.likelihood_reply(&req.task_id), reply).await {
+                    Ok(_) => ctx.counters.published(),
+                    Err(e) => tracing::warn!("cannot publish a reply: {e}"),
+                },
+                Err(e) => {
+                    ctx.counters.rejected();
+                    tracing::warn!(task = req.task_id, "inference failed: {e}");
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Builds `D` from the training floor plans, as the evaluation does.
+pub fn dataset_from_training(setup: &sarp_eval::Setup) -> SceneGraphDataset {
+    setup.dataset.clone()
+}

@@ -1,0 +1,139 @@
+//! The perception relay: the boundary between perception and the rest of the system.
+//!
+//! Raw scene graphs arrive on `sarp/<fleet>/robot/<id>/perception/raw`, as JSON from a foreign
+//! scene-graph network (`application/json`) or as bincode [`RawPerception`] from the simulator
+//! (`application/octet-stream;sarp.RawPerception`). Each is validated against the label
+//! vocabulary and forwarded as `Envelope<LocalSceneGraph>` on `sarp/<fleet>/graph/local/<id>`.
+//! Bad input is logged with its reason and counted; the relay never stops on it. A payload whose
+//! `robot_id` differs from the robot of its key is refused: the key is what a router's access
+//! control vouches for, so the payload may not claim to be another robot.
+
+use sarp_bus::bus::split_encoding;
+use sarp_bus::service::ServiceContext;
+use sarp_bus::BusError;
+use sarp_wire::codec::decode_as;
+use sarp_wire::perception::{LabelSet, RawPerception};
+use sarp_wire::{LocalSceneGraph, WireType};
+
+/// Why a raw scene graph was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    #[error("key {0} names no robot")]
+    NoRobot(String),
+    #[error("undecodable payload: {0}")]
+    Decode(String),
+    #[error("invalid field {0}")]
+    Invalid(String),
+    #[error("payload robot_id {payload:?} differs from the key's robot {key:?}")]
+    Spoofed { key: String, payload: String },
+}
+
+/// Decodes and validates one raw payload that arrived for robot `key_robot` with MIME type
+/// `mime`. JSON when the MIME type says so, bincode otherwise.
+pub fn convert(
+    key: &str,
+    key_robot: &str,
+    mime: &str,
+    bytes: &[u8],
+    labels: &LabelSet,
+) -> Result<LocalSceneGraph, Rejection> {
+    let raw = if mime == "application/json" || mime == "text/json" {
+        RawPerception::from_json(bytes).map_err(|e| Rejection::Decode(e.to_string()))?
+    } else {
+        decode_as::<RawPerception>(key, RawPerception::TYPE_NAME, bytes)
+            .map_err(|e| Rejection::Decode(e.to_string()))?
+    };
+    let graph = raw
+        .validate(labels)
+        .map_err(|e| Rejection::Invalid(e.to_string()))?;
+    if graph.robot_id != key_robot {
+        return Err(Rejection::Spoofed {
+            key: key_robot.to_owned(),
+            payload: graph.robot_id,
+        });
+    }
+    Ok(graph)
+}
+
+/// Runs the relay until the context's shutdown fires.
+pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> {
+    let bus = ctx.bus.clone();
+    let keys = bus.keys().clone();
+    let sub = bus
+        .session()
+        .declare_subscriber(keys.perception_raw_any())
+        .with(zenoh::handlers::FifoChannel::new(
+            sarp_bus::bus::SUBSCRIBER_QUEUE,
+        ))
+        .await
+        .map_err(|e| BusError::Zenoh {
+            context: "subscribing to raw perception".into(),
+            message: e.to_string(),
+        })?;
+    let _presence = ctx.announce().await?;
+    tracing::info!(labels = labels.len(), "perception relay up");
+    loop {
+        let sample = tokio::select! {
+            s = sub.recv_async() => match s {
+                Ok(s) => s,
+                Err(_) => break,
+            },
+            _ = ctx.shutdown.wait() => break,
+        };
+        ctx.counters.received_raw();
+        let key = sample.key_expr().as_str().to_owned();
+        let (mime, _) = split_encoding(sample.encoding());
+        let bytes = sample.payload().to_bytes();
+        let result = match keys.robot_of(&key) {
+            Some(robot) => convert(&key, robot, &mime, &bytes, &labels),
+            None => Err(Rejection::NoRobot(key.clone())),
+        };
+        match result {
+            Ok(graph) => {
+                let out = keys.local_graph(&graph.robot_id);
+                match bus.put(&out, graph).await {
+                    Ok(_) => ctx.counters.published(),
+                    Err(e) => tracing::warn!("cannot forward to {out}: {e}"),
+                }
+            }
+            Err(why) => {
+                ctx.counters.rejected();
+                tracing::warn!(key, "rejected raw perception: {why}");
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"{"robot_id":"r1","seq":1,"stamp_ns":5,
+      "pose":{"position":[1.0,0.0,2.0],"orientation_xyzw":[0,0,0,1]},
+      "objects":[{"label":"Apple","score":0.9,"bbox_xyxy":[0,0,1,1],"centroid_camera":[0.1,0.0,0.2]}],
+      "relations":[]}"#;
+
+    #[test]
+    fn json_bincode_malformed_and_spoofed() {
+        let labels = LabelSet::new(["Apple"]);
+        let g = convert("k", "r1", "application/json", GOOD.as_bytes(), &labels).unwrap();
+        assert_eq!(g.detections[0].label, "Apple");
+        let bin = sarp_wire::codec::encode(&RawPerception::from_local(&g));
+        let again = convert("k", "r1", "application/octet-stream", &bin, &labels).unwrap();
+        assert_eq!(again, g);
+        let e = convert("k", "r1", "application/json", b"{not json", &labels).unwrap_err();
+        assert!(matches!(e, Rejection::Decode(_)), "{e}");
+        let e = convert("k", "r2", "application/json", GOOD.as_bytes(), &labels).unwrap_err();
+        assert!(matches!(e, Rejection::Spoofed { .. }), "{e}");
+        let e = convert(
+            "k",
+            "r1",
+            "application/json",
+            GOOD.as_bytes(),
+            &LabelSet::new(["Pear"]),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("objects[0].label"), "{e}");
+    }
+}

@@ -1,0 +1,121 @@
+//! `sarp search`: the whole system in this process (every service with its own Zenoh session
+//! on loopback, simulated robots), one search task, printed step by step like the paper's
+//! Table II.
+
+use anyhow::Context;
+use clap::Args;
+use sarp_bus::ZenohArgs;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Debug, Args)]
+pub struct SearchArgs {
+    /// The AI2-THOR floor plan.
+    #[arg(long, default_value = "FloorPlan1")]
+    scene: String,
+    /// The object type to find; default: one drawn from the placement's objects.
+    #[arg(long)]
+    target: Option<String>,
+    /// How many simulated robots share the search.
+    #[arg(long, default_value_t = 2)]
+    robots: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Record every message to this MCAP file.
+    #[arg(long, value_name = "FILE", default_missing_value = "recordings/search.mcap", num_args = 0..=1)]
+    record: Option<PathBuf>,
+    /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written).
+    #[arg(long)]
+    carry_bias: bool,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 120)]
+    timeout_s: u64,
+    /// Print one JSON object with the result instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn belief_str(b: &[f64]) -> String {
+    let parts: Vec<String> = b.iter().map(|v| format!("{v:.2}")).collect();
+    format!("[{}]", parts.join(" "))
+}
+
+pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
+    let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
+    let mut config = sarp_system::SearchConfig {
+        scene: args.scene.clone(),
+        target: args.target.clone(),
+        robots: args.robots,
+        seed: args.seed,
+        record: args.record.clone(),
+        data_dir: args.data_dir.clone(),
+        zenoh: args.zenoh.clone(),
+        timeout: Duration::from_secs(args.timeout_s),
+        ..Default::default()
+    };
+    config.policy.carry_bias = args.carry_bias;
+    let json = args.json;
+    if !json {
+        println!(
+            "{:>4}  {:<6} {:>3}  {:<12} {:<6}  {:<8}  b'",
+            "step", "robot", "at", "observation", "biased", "action"
+        );
+    }
+    let report = crate::runtime()?
+        .block_on(sarp_system::run_search(&config, setup, |row| {
+            if !json {
+                println!(
+                    "{:>4}  {:<6} {:>3}  {:<12} {:<6}  {:<8}  {}",
+                    row.step,
+                    row.robot,
+                    row.at,
+                    row.observation,
+                    if row.biased { "yes" } else { "no" },
+                    row.action,
+                    belief_str(&row.belief)
+                );
+            }
+        }))
+        .context("running the search")?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "found": report.found,
+                "reported_location": report.reported_location,
+                "true_location": report.true_location,
+                "total_cost": report.total_cost,
+                "steps": report.steps,
+                "robots": report.robots,
+                "messages_recorded": report.messages_recorded,
+            })
+        );
+    } else {
+        println!(
+            "{} {} in {}: reported {:?}, true {:?}, cost {:.1}, {} rounds, {} robot(s){}",
+            if report.found { "FOUND" } else { "NOT FOUND" },
+            report.target,
+            report.scene,
+            report.reported_location,
+            report.true_location,
+            report.total_cost,
+            report.steps,
+            report.robots,
+            match &config.record {
+                Some(p) => format!(
+                    ", {} messages recorded to {}",
+                    report.messages_recorded,
+                    p.display()
+                ),
+                None => String::new(),
+            }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,413 @@
+//! The whole system in one process, for `sarp search`, the tests and the benches.
+//!
+//! Every service runs as in its own binary, with its own Zenoh session: one session (the
+//! search client's) listens on a free loopback port, every other connects to it; no router,
+//! no multicast scouting. K simulated robots stand in one ALFRED placement of the floor plan;
+//! one task is assigned; the recorder (when asked) writes every message to MCAP.
+
+use anyhow::{anyhow, bail, Context};
+use recorder::{Recorder, RecorderOptions};
+use sarp_bus::service::{Counters, ServiceContext, Shutdown};
+use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
+use sarp_eval::{Setup, SetupConfig};
+use sarp_wire::{
+    Action, Command, GraphSnapshot, Observation, Status, TargetObservation, TaskEvent, TaskOutcome,
+    TaskSpec,
+};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// What to search for, and how.
+#[derive(Debug, Clone)]
+pub struct SearchConfig {
+    pub scene: String,
+    /// `None`: a target drawn from the placement's valid targets.
+    pub target: Option<String>,
+    pub robots: usize,
+    pub seed: u64,
+    pub record: Option<PathBuf>,
+    pub data_dir: Option<PathBuf>,
+    /// The common Zenoh arguments; the fleet and any extra endpoints or `--cfg` apply to every
+    /// embedded session.
+    pub zenoh: ZenohArgs,
+    pub policy: policy::PolicySettings,
+    /// Give up after this long.
+    pub timeout: Duration,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self {
+            scene: "FloorPlan1".into(),
+            target: None,
+            robots: 1,
+            seed: 1,
+            record: None,
+            data_dir: None,
+            zenoh: ZenohArgs {
+                fleet: "default".into(),
+                ..Default::default()
+            },
+            policy: policy::PolicySettings::default(),
+            timeout: Duration::from_secs(120),
+        }
+    }
+}
+
+/// One row of the paper's Table II: a robot's decision with what it was based on.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepRow {
+    pub step: u32,
+    pub robot: String,
+    /// Waypoint the robot was at when deciding.
+    pub at: u32,
+    /// Its last observation there.
+    pub observation: String,
+    pub biased: bool,
+    /// `b'` over the waypoints.
+    pub belief: Vec<f64>,
+    pub action: String,
+}
+
+/// The result of a search.
+#[derive(Debug, Clone, Serialize)]
+pub struct SearchReport {
+    pub found: bool,
+    pub reported_location: Option<u32>,
+    pub true_location: Vec<u32>,
+    pub total_cost: f64,
+    pub steps: u32,
+    pub robots: usize,
+    pub messages_recorded: u64,
+    pub target: String,
+    pub scene: String,
+    pub reason: String,
+    #[serde(skip)]
+    pub rows: Vec<StepRow>,
+    #[serde(skip)]
+    pub graph: Option<GraphSnapshot>,
+    #[serde(skip)]
+    pub statuses: BTreeMap<String, Status>,
+    #[serde(skip)]
+    pub monitor_summary: serde_json::Value,
+    /// Observation-to-command latencies (ms) seen on the bus: a robot's observation of step k
+    /// to its command of step k + 1, by envelope time stamps (one clock: one process).
+    #[serde(skip)]
+    pub latencies_ms: Vec<f64>,
+}
+
+/// Loads what every embedded service shares (world, detector rates, `D`, policy cache).
+pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<Setup> {
+    Setup::load(SetupConfig {
+        data_dir,
+        ..Default::default()
+    })
+    .context("loading the world, the detector rates and the dataset D")
+}
+
+fn action_str(a: &Action) -> String {
+    match a {
+        Action::Go(j) => format!("go_{j}"),
+        Action::Report(j) => format!("report_{j}"),
+    }
+}
+
+fn obs_str(o: TargetObservation) -> &'static str {
+    match o {
+        TargetObservation::Detected => "Detected",
+        TargetObservation::NotDetected => "NotDetected",
+        TargetObservation::NotApplicable => "-",
+    }
+}
+
+fn peer_args(base: &ZenohArgs, listen: Vec<String>, connect: Vec<String>) -> ZenohArgs {
+    let mut a = base.clone();
+    a.mode.get_or_insert(sarp_bus::Mode::Peer);
+    a.no_multicast_scouting = true;
+    a.listen = listen
+        .into_iter()
+        .chain(base.listen.iter().cloned())
+        .collect();
+    a.connect = connect
+        .into_iter()
+        .chain(base.connect.iter().cloned())
+        .collect();
+    a
+}
+
+struct Running {
+    name: String,
+    counters: Arc<Counters>,
+    handle: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+/// Runs one search with every service embedded. `on_row` sees each decision as it is made.
+pub async fn run_search(
+    config: &SearchConfig,
+    setup: Arc<Setup>,
+    mut on_row: impl FnMut(&StepRow),
+) -> anyhow::Result<SearchReport> {
+    if config.robots == 0 {
+        bail!("--robots must be at least 1");
+    }
+    let spec = match &config.target {
+        Some(t) => sarp_eval::sample_trial_for_target(&setup, &config.scene, t, config.seed, 0)?,
+        None => sarp_eval::sample_trial(&setup, &config.scene, config.seed, 0)?,
+    };
+    let waypoints = setup.world.waypoints(&config.scene)?;
+    let n = waypoints.len();
+    let trial = setup
+        .world
+        .trials(&config.scene)
+        .nth(spec.placement)
+        .ok_or_else(|| anyhow!("{} has no placement {}", config.scene, spec.placement))?;
+    let truth: Vec<u32> = setup
+        .world
+        .scene_of(trial)?
+        .waypoints_of(&spec.target)
+        .into_iter()
+        .map(|w| w as u32)
+        .collect();
+    let robots: Vec<String> = (1..=config.robots).map(|i| format!("r{i}")).collect();
+    let starts: Vec<u32> = (0..config.robots)
+        .map(|i| ((spec.start + i * n / config.robots) % n) as u32)
+        .collect();
+
+    let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
+    let hub = Bus::open(
+        &peer_args(&config.zenoh, vec![endpoint.clone()], vec![]),
+        "sarp-search",
+    )
+    .await?;
+    let keys = hub.keys().clone();
+    let connect = || peer_args(&config.zenoh, vec![], vec![endpoint.clone()]);
+    let (trigger, shutdown) = Shutdown::new();
+    let recorder = match &config.record {
+        Some(path) => {
+            let bus = Bus::open(&connect(), "recorder").await?;
+            let mut opts = RecorderOptions::new(path);
+            opts.keys = vec![keys.all(), keys.alive_all()];
+            let rec = Recorder::start(bus.session(), &opts).await?;
+            Some((rec, bus))
+        }
+        None => None,
+    };
+    let mut running: Vec<Running> = Vec::new();
+    async fn open(
+        args: &ZenohArgs,
+        name: &str,
+        instance: &str,
+        shutdown: &Shutdown,
+    ) -> anyhow::Result<ServiceContext> {
+        let bus = Bus::open(args, &format!("{name}.{instance}")).await?;
+        Ok(ServiceContext::new(bus, name, instance, shutdown.clone()))
+    }
+    {
+        let ctx = open(&connect(), "perception-relay", "0", &shutdown).await?;
+        let labels = setup.world.layouts().labels();
+        running.push(Running {
+            name: "perception-relay".into(),
+            counters: ctx.counters.clone(),
+            handle: tokio::spawn(async move { Ok(perception_relay::run(ctx, labels).await?) }),
+        });
+        let ctx = open(&connect(), "graph-fusion", "0", &shutdown).await?;
+        running.push(Running {
+            name: "graph-fusion".into(),
+            counters: ctx.counters.clone(),
+            handle: tokio::spawn(async move {
+                graph_fusion::run(ctx, graph_fusion::FusionSettings::default()).await?;
+                Ok(())
+            }),
+        });
+        let ctx = open(&connect(), "inference", "0", &shutdown).await?;
+        let dataset = Arc::new(setup.dataset.clone());
+        running.push(Running {
+            name: "inference".into(),
+            counters: ctx.counters.clone(),
+            handle: tokio::spawn(async move {
+                Ok(inference::run(ctx, dataset, inference::InferenceSettings::default()).await?)
+            }),
+        });
+        let ctx = open(&connect(), "policy", "0", &shutdown).await?;
+        let (s, p) = (setup.clone(), config.policy.clone());
+        running.push(Running {
+            name: "policy".into(),
+            counters: ctx.counters.clone(),
+            handle: tokio::spawn(async move { Ok(policy::run(ctx, s, p).await?) }),
+        });
+        for r in &robots {
+            let ctx = open(&connect(), "sim-robot", r, &shutdown).await?;
+            let settings = sim_robot::SimRobotSettings {
+                robot_id: r.clone(),
+                floor_plan: config.scene.clone(),
+                placement: spec.placement,
+            };
+            let s = setup.clone();
+            running.push(Running {
+                name: format!("sim-robot/{r}"),
+                counters: ctx.counters.clone(),
+                handle: tokio::spawn(async move { sim_robot::run(ctx, s, settings).await }),
+            });
+        }
+    }
+    let monitor_ctx = open(&connect(), "fleet-monitor", "0", &shutdown).await?;
+    let monitor = tokio::spawn(fleet_monitor::run(
+        monitor_ctx,
+        fleet_monitor::MonitorSettings {
+            summary_period_ms: 500,
+            print: false,
+        },
+    ));
+
+    // Wait until every service has declared its liveliness token (they do so after their
+    // subscriptions), then a little longer for the declarations to reach every peer.
+    let expected = 5 + 2 * config.robots;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let replies = hub
+            .session()
+            .liveliness()
+            .get(keys.alive_all())
+            .timeout(Duration::from_millis(500))
+            .await
+            .map_err(|e| anyhow!("liveliness query: {e}"))?;
+        let mut count = 0;
+        while let Ok(r) = replies.recv_async().await {
+            if r.result().is_ok() {
+                count += 1;
+            }
+        }
+        if count >= expected {
+            break;
+        }
+        if let Some(failed) = running.iter().find(|r| r.handle.is_finished()) {
+            bail!("{} stopped during start-up", failed.name);
+        }
+        if tokio::time::Instant::now() > deadline {
+            bail!("only {count} of {expected} services and robots came up within 20 s");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+
+    let task_id = format!("search-{}", config.seed);
+    let events = hub.subscribe::<TaskEvent>(&keys.task(&task_id)).await?;
+    let commands = hub.subscribe::<Command>(&keys.command_any()).await?;
+    let observations = hub
+        .subscribe::<Observation>(&keys.observation_any())
+        .await?;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let task = TaskSpec {
+        task_id: task_id.clone(),
+        scene: config.scene.clone(),
+        target: spec.target.clone(),
+        robots: robots.clone(),
+        start_waypoints: starts,
+        seed: spec.seed,
+    };
+    hub.put(&keys.task(&task_id), TaskEvent::Assigned(task))
+        .await?;
+
+    let mut last_obs: BTreeMap<String, (u32, TargetObservation)> = BTreeMap::new();
+    let mut obs_stamp: BTreeMap<(String, u32), u64> = BTreeMap::new();
+    let mut latencies_ms = Vec::new();
+    let mut rows = Vec::new();
+    let deadline = tokio::time::Instant::now() + config.timeout;
+    let outcome: TaskOutcome = loop {
+        tokio::select! {
+            e = events.recv() => {
+                if let Ok(r) = e? {
+                    if let TaskEvent::Ended(o) = r.envelope.body { break o; }
+                }
+            }
+            o = observations.recv() => {
+                if let Ok(r) = o? {
+                    let o = r.envelope.body;
+                    if o.task_id == task_id {
+                        obs_stamp.insert((o.robot_id.clone(), o.step), r.envelope.stamp_ns);
+                        last_obs.insert(o.robot_id.clone(), (o.waypoint, o.observation));
+                    }
+                }
+            }
+            c = commands.recv() => {
+                if let Ok(r) = c? {
+                    let c = r.envelope.body;
+                    if c.task_id != task_id { continue; }
+                    if let Some(t) = obs_stamp.get(&(c.robot_id.clone(), c.step.saturating_sub(1))) {
+                        latencies_ms.push(r.envelope.stamp_ns.saturating_sub(*t) as f64 / 1e6);
+                    }
+                    let (at, z) = last_obs.get(&c.robot_id).copied().unwrap_or((0, TargetObservation::NotApplicable));
+                    let row = StepRow {
+                        step: c.step,
+                        robot: c.robot_id.clone(),
+                        at,
+                        observation: if c.step <= 1 { "-".into() } else { obs_str(z).into() },
+                        biased: c.biased,
+                        belief: c.belief.clone(),
+                        action: action_str(&c.action),
+                    };
+                    on_row(&row);
+                    rows.push(row);
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {:?}", config.timeout),
+        }
+        if let Some(failed) = running.iter().find(|r| r.handle.is_finished()) {
+            bail!("{} stopped during the search", failed.name);
+        }
+    };
+
+    let graph = graph_fusion::query_snapshot(&hub, Duration::from_secs(2))
+        .await?
+        .map(|e| e.body);
+    // Let the last messages (status, the end) reach the recorder and monitor.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut statuses = BTreeMap::new();
+    for r in &running {
+        statuses.insert(r.name.clone(), r.counters.status(&r.name, "0", 0.0));
+    }
+    trigger.trigger();
+    for r in running {
+        match tokio::time::timeout(Duration::from_secs(5), r.handle).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(e))) => tracing::warn!("{} ended with an error: {e:#}", r.name),
+            Ok(Err(e)) => tracing::warn!("{} panicked: {e}", r.name),
+            Err(_) => tracing::warn!("{} did not stop in time", r.name),
+        }
+    }
+    let monitor_summary = match tokio::time::timeout(Duration::from_secs(5), monitor).await {
+        Ok(Ok(Ok(s))) => s,
+        _ => serde_json::Value::Null,
+    };
+    let messages_recorded = match recorder {
+        Some((rec, bus)) => {
+            let stats = rec.finish().await?;
+            bus.close().await;
+            stats.written
+        }
+        None => 0,
+    };
+    hub.close().await;
+    Ok(SearchReport {
+        found: outcome
+            .reported_location
+            .is_some_and(|j| truth.contains(&j)),
+        reported_location: outcome.reported_location,
+        true_location: truth,
+        total_cost: outcome.total_cost,
+        steps: outcome.steps,
+        robots: config.robots,
+        messages_recorded,
+        target: spec.target,
+        scene: config.scene.clone(),
+        reason: outcome.reason,
+        rows,
+        graph,
+        statuses,
+        monitor_summary,
+        latencies_ms,
+    })
+}
