@@ -12,7 +12,15 @@ use std::time::Duration;
 fn setup() -> Arc<sarp_eval::Setup> {
     static SETUP: OnceLock<Arc<sarp_eval::Setup>> = OnceLock::new();
     SETUP
-        .get_or_init(|| Arc::new(sarp_system::load_setup(None).expect("the data directory loads")))
+        .get_or_init(|| {
+            let dir = std::env::var_os("SARP_DATA_DIR")
+                .map(std::path::PathBuf::from)
+                .unwrap_or_else(|| sarp_tests::repo_root().join("../shared/data"));
+            let t0 = std::time::Instant::now();
+            let s = sarp_system::load_setup(Some(dir)).expect("the data directory loads");
+            eprintln!("setup loaded in {:.1} s", t0.elapsed().as_secs_f64());
+            Arc::new(s)
+        })
         .clone()
 }
 
@@ -87,16 +95,34 @@ async fn two_robots_find_the_target_and_everything_is_recorded() {
         .filter(|i| i.seen_by.len() >= 2)
         .collect();
     assert!(!both.is_empty(), "no instance was seen by both robots");
-    for (a_i, a) in graph.instances.iter().enumerate() {
-        for b in &graph.instances[a_i + 1..] {
-            if a.label == b.label {
-                let d = (a.position.x - b.position.x).hypot(a.position.z - b.position.z);
-                assert!(
-                    d > sarp_fusion::FusionConfig::default().match_radius_m,
-                    "{} counted twice: {a:?} {b:?}",
-                    a.label
-                );
-            }
+    // Each object is counted once: no two instances seen by both robots are nearest to the
+    // same ground-truth object of their label.
+    let setup = self::setup();
+    let trial = setup
+        .world
+        .trials("FloorPlan1")
+        .nth(report.placement)
+        .unwrap();
+    let scene = setup.world.scene_of(trial).unwrap();
+    let mut claimed = std::collections::BTreeMap::new();
+    for i in &both {
+        let nearest = scene
+            .entities
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.label == i.label)
+            .min_by(|(_, a), (_, b)| {
+                (a.position - i.position)
+                    .norm()
+                    .total_cmp(&(b.position - i.position).norm())
+            });
+        let (e, _) =
+            nearest.unwrap_or_else(|| panic!("{} is in no ground-truth object's label", i.label));
+        if let Some(other) = claimed.insert(e, i.id) {
+            panic!(
+                "object {e} ({}) counted twice: instances {other} and {}",
+                i.label, i.id
+            );
         }
     }
     // Nothing was lost or rejected on the way.
@@ -108,7 +134,7 @@ async fn two_robots_find_the_target_and_everything_is_recorded() {
 #[tokio::test(flavor = "multi_thread")]
 async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
     let setup = setup();
-    let seeds = [1u64, 2, 3];
+    let seeds = [1u64, 2, 3, 4, 5, 6];
     let mut rounds = [0u32; 2];
     for (k, robots) in [1usize, 2].into_iter().enumerate() {
         for &seed in &seeds {
@@ -120,6 +146,10 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
             .await
             .expect("the search ends in time")
             .expect("the search runs");
+            eprintln!(
+                "robots {robots} seed {seed}: {} rounds, cost {:.1}, found {}, target {}",
+                report.steps, report.total_cost, report.found, report.target
+            );
             rounds[k] += report.steps;
         }
     }

@@ -249,10 +249,10 @@ impl ServiceContext {
         let task = tokio::spawn(async move {
             let mut tick = tokio::time::interval(ctx.status_period);
             loop {
-                tokio::select! {
-                    _ = tick.tick() => {}
-                    _ = ctx.shutdown.wait() => break,
-                }
+                let last = tokio::select! {
+                    _ = tick.tick() => false,
+                    _ = ctx.shutdown.wait() => true,
+                };
                 let status = ctx.counters.status(
                     &ctx.service,
                     &ctx.instance,
@@ -261,11 +261,15 @@ impl ServiceContext {
                 if let Err(e) = ctx.bus.put(&status_key, status).await {
                     tracing::warn!("cannot publish status: {e}");
                 }
+                if last {
+                    break;
+                }
             }
         });
         Ok(Presence {
             _token: token,
             task,
+            shutdown: self.shutdown.clone(),
         })
     }
 
@@ -280,11 +284,16 @@ impl ServiceContext {
 pub struct Presence {
     _token: zenoh::liveliness::LivelinessToken,
     task: tokio::task::JoinHandle<()>,
+    shutdown: Shutdown,
 }
 
 impl Drop for Presence {
+    /// On shutdown the status loop publishes a last status and ends by itself; dropped for
+    /// any other reason (the service failed), it is stopped at once.
     fn drop(&mut self) {
-        self.task.abort();
+        if !self.shutdown.is_triggered() {
+            self.task.abort();
+        }
     }
 }
 

@@ -84,6 +84,8 @@ pub struct SearchReport {
     pub messages_recorded: u64,
     pub target: String,
     pub scene: String,
+    /// Index of the ALFRED placement the robots searched.
+    pub placement: usize,
     pub reason: String,
     #[serde(skip)]
     pub rows: Vec<StepRow>,
@@ -382,6 +384,8 @@ pub async fn run_search(
         Ok(Ok(Ok(s))) => s,
         _ => serde_json::Value::Null,
     };
+    // The services' last status messages are on their way to the recorder.
+    tokio::time::sleep(Duration::from_millis(300)).await;
     let messages_recorded = match recorder {
         Some((rec, bus)) => {
             let stats = rec.finish().await?;
@@ -403,6 +407,7 @@ pub async fn run_search(
         messages_recorded,
         target: spec.target,
         scene: config.scene.clone(),
+        placement: spec.placement,
         reason: outcome.reason,
         rows,
         graph,
