@@ -151,6 +151,23 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
                 report.steps, report.total_cost, report.found, report.target
             );
             rounds[k] += report.steps;
+            if robots == 1 {
+                // One robot on the bus is the library's SARP trial with the same seed.
+                let spec = sarp_eval::sample_trial(&setup, "FloorPlan1", seed, 0).unwrap();
+                let lib = sarp_eval::run_trial(&setup, &spec, sarp_eval::Method::Sarp).unwrap();
+                assert_eq!(
+                    report.reported_location,
+                    lib.reported.map(|j| j as u32),
+                    "seed {seed}"
+                );
+                assert_eq!(report.steps as usize, lib.steps.len(), "seed {seed}");
+                assert!(
+                    (report.total_cost - lib.cost).abs() < 1e-9,
+                    "seed {seed}: {} vs {}",
+                    report.total_cost,
+                    lib.cost
+                );
+            }
         }
     }
     assert!(

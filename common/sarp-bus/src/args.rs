@@ -78,8 +78,16 @@ impl ZenohArgs {
     /// Arguments for an isolated peer on loopback: no multicast scouting, listening on
     /// `listen`, connecting to `connect`. What tests and the embedded mode use.
     pub fn loopback_peer(fleet: &str, listen: Vec<String>, connect: Vec<String>) -> Self {
+        // A peer that only listens has nobody to scout for: don't make `open` wait for the
+        // scouting delay (and warn that it elapsed).
+        let cfg = if connect.is_empty() {
+            vec!["scouting/delay:0".to_owned()]
+        } else {
+            vec![]
+        };
         Self {
             mode: Some(Mode::Peer),
+            cfg,
             listen,
             connect,
             no_multicast_scouting: true,

@@ -80,13 +80,25 @@ pub enum PolicyError {
     #[error(transparent)]
     Bus(#[from] BusError),
     #[error(transparent)]
-    Eval(#[from] sarp_eval::EvalError),
+    Eval(Box<sarp_eval::EvalError>),
     #[error(transparent)]
     World(#[from] sarp_world::WorldError),
     #[error("belief: {0}")]
     Belief(#[from] sarp_pomdp::belief::BeliefError),
     #[error("task {task}: {message}")]
     Task { task: String, message: String },
+}
+
+impl From<sarp_eval::EvalError> for PolicyError {
+    fn from(e: sarp_eval::EvalError) -> Self {
+        PolicyError::Eval(Box::new(e))
+    }
+}
+
+impl From<Box<sarp_eval::EvalError>> for PolicyError {
+    fn from(e: Box<sarp_eval::EvalError>) -> Self {
+        PolicyError::Eval(e)
+    }
 }
 
 /// Runs the policy service until the shutdown fires.
@@ -220,15 +232,20 @@ pub fn decide(
     solved: &sarp_eval::setup::Solved,
     acting: &[f64],
     robot_at: usize,
-) -> Result<SearchAction, sarp_eval::EvalError> {
+) -> Result<SearchAction, Box<sarp_eval::EvalError>> {
+    let config = |m: String| Box::new(sarp_eval::EvalError::Config(m));
     let full = solved
         .model
         .full_belief(acting, robot_at)
-        .map_err(|e| sarp_eval::EvalError::Config(format!("belief at waypoint {robot_at}: {e}")))?;
-    let a = solved.policy.action(&full)?;
-    solved.model.decode_action(a).ok_or_else(|| {
-        sarp_eval::EvalError::Config(format!("policy chose action {a} outside the model"))
-    })
+        .map_err(|e| config(format!("belief at waypoint {robot_at}: {e}")))?;
+    let a = solved
+        .policy
+        .action(&full)
+        .map_err(|e| config(format!("policy: {e}")))?;
+    solved
+        .model
+        .decode_action(a)
+        .ok_or_else(|| config(format!("policy chose action {a} outside the model")))
 }
 
 async fn run_task(
@@ -258,7 +275,7 @@ async fn run_task(
     let solved = {
         let setup = setup.clone();
         let scene = spec.scene.clone();
-        tokio::task::spawn_blocking(move || setup.policy(&scene, q, start0))
+        tokio::task::spawn_blocking(move || setup.policy(&scene, q, start0).map_err(Box::new))
             .await
             .map_err(|e| terr(format!("solver thread: {e}")))??
     };
@@ -444,18 +461,15 @@ async fn run_task(
                     continue;
                 };
                 let after = o.waypoint as usize;
+                let ones = vec![1.0; n];
                 let ev = match (&o.observation, &lambda) {
                     (TargetObservation::Detected, Some(l)) => {
                         biased = true;
                         Evidence::Detected(l)
                     }
-                    (TargetObservation::Detected, None) => Evidence::Detected(&[]),
+                    // No lambda from inference: Bayes only (lambda = 1 everywhere).
+                    (TargetObservation::Detected, None) => Evidence::Detected(&ones),
                     _ => Evidence::NotDetected,
-                };
-                let ones = vec![1.0; n];
-                let ev = match ev {
-                    Evidence::Detected(l) if l.is_empty() => Evidence::Detected(&ones),
-                    e => e,
                 };
                 belief.update(model.go(j as usize), after, ev)?;
             }

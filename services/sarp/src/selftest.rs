@@ -85,6 +85,11 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     let _ = token.undeclare().await;
+    // The token's removal is a message too: give it a moment to arrive before finishing.
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while recorder.received() < args.messages + 2 && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
     let stats = recorder.finish().await?;
     robot.close().await;
     base.close().await;

@@ -16,7 +16,7 @@ use sarp_bus::bus::bincode_encoding;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_eval::trial::mix_seed;
-use sarp_eval::{EvalError, Setup};
+use sarp_eval::Setup;
 use sarp_wire::codec::encode;
 use sarp_wire::perception::RawPerception;
 use sarp_wire::{
@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 const STREAM_IMAGE: u64 = 3;
 const STREAM_MOVE: u64 = 4;
-const STREAM_ROBOT: u64 = 0x524F_424F_54;
+const STREAM_ROBOT: u64 = 0x0052_4F42_4F54;
 
 /// Where the simulated robot is.
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -46,6 +46,13 @@ pub fn robot_seed(task_seed: u64, index: usize) -> u64 {
     } else {
         mix_seed(task_seed, &[STREAM_ROBOT, index as u64])
     }
+}
+
+/// A task the simulated robot cannot carry out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("start waypoint {start} out of range ({waypoints} waypoints)")]
+    Start { start: usize, waypoints: usize },
 }
 
 /// One simulated robot in one task: pure and deterministic, no I/O.
@@ -72,12 +79,12 @@ impl<'a> SimRobot<'a> {
         target: &str,
         start: usize,
         seed: u64,
-    ) -> Result<Self, EvalError> {
+    ) -> Result<Self, SimError> {
         if start >= waypoints.len() {
-            return Err(EvalError::Config(format!(
-                "start waypoint {start} out of range ({} waypoints)",
-                waypoints.len()
-            )));
+            return Err(SimError::Start {
+                start,
+                waypoints: waypoints.len(),
+            });
         }
         let params = setup.params(waypoints, setup.quantised_rates(target), start);
         Ok(Self {

@@ -319,12 +319,9 @@ pub async fn run_search(
     let mut rows = Vec::new();
     let deadline = tokio::time::Instant::now() + config.timeout;
     let outcome: TaskOutcome = loop {
+        // Commands and observations first: the final report command is printed before the end.
         tokio::select! {
-            e = events.recv() => {
-                if let Ok(r) = e? {
-                    if let TaskEvent::Ended(o) = r.envelope.body { break o; }
-                }
-            }
+            biased;
             o = observations.recv() => {
                 if let Ok(r) = o? {
                     let o = r.envelope.body;
@@ -353,6 +350,11 @@ pub async fn run_search(
                     };
                     on_row(&row);
                     rows.push(row);
+                }
+            }
+            e = events.recv() => {
+                if let Ok(r) = e? {
+                    if let TaskEvent::Ended(o) = r.envelope.body { break o; }
                 }
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {:?}", config.timeout),
