@@ -84,7 +84,7 @@ async fn recorder_process_keeps_every_message_across_sigterm() {
         let left = deadline.saturating_duration_since(Instant::now());
         assert!(!left.is_zero(), "the recorder never reported {N} messages");
         match tokio::time::timeout(left, status_sub.recv()).await {
-            Ok(Ok(Ok(s))) if s.envelope.body.received >= N + 1 => break,
+            Ok(Ok(Ok(s))) if s.envelope.body.received > N => break,
             Ok(Ok(_)) => continue,
             Ok(Err(e)) => panic!("status subscriber closed: {e}"),
             Err(_) => panic!("no status from the recorder"),

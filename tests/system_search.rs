@@ -177,3 +177,34 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
         rounds[1]
     );
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_lost_robot_is_announced_and_the_other_finishes() {
+    let setup = setup();
+    let mut cfg = config(2, 4, &unique_fleet("lost"));
+    cfg.drop_robot = Some(("r2".into(), 2));
+    // A short lease, so the lost robot's liveliness token goes soon even if its session lingers.
+    cfg.zenoh.cfg = vec!["transport/link/tx/lease:2000".into()];
+    let report = tokio::time::timeout(Duration::from_secs(55), run_search(&cfg, setup, |_| {}))
+        .await
+        .expect("the search ends in time")
+        .expect("the search runs");
+    assert_eq!(report.lost, vec!["r2".to_string()], "{report:?}");
+    assert_eq!(report.reason, "reported", "{report:?}");
+    let last_r2 = report
+        .rows
+        .iter()
+        .filter(|r| r.robot == "r2")
+        .map(|r| r.step)
+        .max();
+    let last_r1 = report
+        .rows
+        .iter()
+        .filter(|r| r.robot == "r1")
+        .map(|r| r.step)
+        .max();
+    assert!(
+        last_r1 > last_r2,
+        "r1 went on after r2 was lost: r1 {last_r1:?}, r2 {last_r2:?}"
+    );
+}

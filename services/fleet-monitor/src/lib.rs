@@ -236,3 +236,53 @@ pub async fn run(
     }
     Ok(state.summary(started.elapsed().as_secs_f64()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Isometry3;
+    use sarp_wire::codec::encode;
+    use sarp_wire::{Action, TargetObservation};
+
+    fn obs(step: u32) -> Observation {
+        Observation {
+            task_id: "t".into(),
+            robot_id: "r1".into(),
+            step,
+            action: None,
+            observation: TargetObservation::NotDetected,
+            waypoint: 0,
+            pose: Isometry3::identity(),
+            cost: 0.0,
+            local_graph_seq: None,
+        }
+    }
+
+    #[test]
+    fn latency_loss_duplicates_and_presence() {
+        let mut s = FleetState::default();
+        let (ok, ck) = ("sarp/f/robot/r1/observation", "sarp/f/robot/r1/command");
+        s.on_sample(ok, &encode(&Envelope::new("r1", 0, 1_000_000, obs(0))));
+        let cmd = Command {
+            task_id: "t".into(),
+            robot_id: "r1".into(),
+            step: 1,
+            action: Action::Go(2),
+            belief: vec![1.0],
+            biased: false,
+        };
+        s.on_sample(ck, &encode(&Envelope::new("policy", 0, 3_500_000, cmd)));
+        assert_eq!(s.latencies_ms, vec![2.5]);
+        // seq 3 after 0: two lost; then 3 again: a duplicate.
+        s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
+        s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
+        s.on_liveliness("sarp/f/robot/r1/alive", true, 1);
+        s.on_liveliness("sarp/f/robot/r1/alive", false, 2);
+        let j = s.summary(1.0);
+        assert_eq!(j["lost"], 2);
+        assert_eq!(j["duplicates"], 1);
+        assert_eq!(j["left"][0], "sarp/f/robot/r1/alive");
+        assert_eq!(j["messages"]["sarp.Observation"], 3);
+        assert_eq!(j["latency_ms"]["p50"], 2.5);
+    }
+}

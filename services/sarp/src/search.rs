@@ -28,6 +28,10 @@ pub struct SearchArgs {
     /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written).
     #[arg(long)]
     carry_bias: bool,
+    /// Fault injection: stop robot ROBOT after its command of step STEP (`r2:3`); the policy
+    /// announces it lost and the others carry on.
+    #[arg(long, value_name = "ROBOT:STEP")]
+    drop_robot: Option<String>,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 120)]
     timeout_s: u64,
@@ -60,6 +64,13 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         ..Default::default()
     };
     config.policy.carry_bias = args.carry_bias;
+    if let Some(d) = &args.drop_robot {
+        let (robot, step) = d
+            .split_once(':')
+            .and_then(|(r, s)| Some((r.to_owned(), s.parse::<u32>().ok()?)))
+            .with_context(|| format!("--drop-robot {d:?}: expected ROBOT:STEP, e.g. r2:3"))?;
+        config.drop_robot = Some((robot, step));
+    }
     let json = args.json;
     if !json {
         println!(
@@ -98,7 +109,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "{} {} in {}: reported {:?}, true {:?}, cost {:.1}, {} rounds, {} robot(s){}",
+            "{} {} in {}: reported {:?}, true {:?}, cost {:.1}, {} rounds, {} robot(s){}{}",
             if report.found { "FOUND" } else { "NOT FOUND" },
             report.target,
             report.scene,
@@ -107,6 +118,11 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
             report.total_cost,
             report.steps,
             report.robots,
+            if report.lost.is_empty() {
+                String::new()
+            } else {
+                format!(", lost {:?}", report.lost)
+            },
             match &config.record {
                 Some(p) => format!(
                     ", {} messages recorded to {}",

@@ -36,6 +36,9 @@ pub struct SearchConfig {
     pub policy: policy::PolicySettings,
     /// Give up after this long.
     pub timeout: Duration,
+    /// Fault injection: stop this robot (its session and liveliness token go away) once it
+    /// has been given the command of this step, to show the task carrying on without it.
+    pub drop_robot: Option<(String, u32)>,
 }
 
 impl Default for SearchConfig {
@@ -53,6 +56,7 @@ impl Default for SearchConfig {
             },
             policy: policy::PolicySettings::default(),
             timeout: Duration::from_secs(120),
+            drop_robot: None,
         }
     }
 }
@@ -99,6 +103,8 @@ pub struct SearchReport {
     /// to its command of step k + 1, by envelope time stamps (one clock: one process).
     #[serde(skip)]
     pub latencies_ms: Vec<f64>,
+    /// Robots the policy announced as lost (`TaskEvent::RobotLost`).
+    pub lost: Vec<String>,
 }
 
 /// Loads what every embedded service shares (world, detector rates, `D`, policy cache).
@@ -198,6 +204,9 @@ pub async fn run_search(
         None => None,
     };
     let mut running: Vec<Running> = Vec::new();
+    let mut robot_triggers = BTreeMap::new();
+    let mut dropped: Vec<String> = Vec::new();
+    let mut lost: Vec<String> = Vec::new();
     async fn open(
         args: &ZenohArgs,
         name: &str,
@@ -241,7 +250,17 @@ pub async fn run_search(
             handle: tokio::spawn(async move { Ok(policy::run(ctx, s, p).await?) }),
         });
         for r in &robots {
-            let ctx = open(&connect(), "sim-robot", r, &shutdown).await?;
+            // Each robot can be stopped on its own (fault injection), and stops with the rest.
+            let (robot_trigger, robot_shutdown) = Shutdown::new();
+            {
+                let (all, t) = (shutdown.clone(), robot_trigger.clone());
+                tokio::spawn(async move {
+                    all.wait().await;
+                    t.trigger();
+                });
+            }
+            robot_triggers.insert(r.clone(), robot_trigger);
+            let ctx = open(&connect(), "sim-robot", r, &robot_shutdown).await?;
             let settings = sim_robot::SimRobotSettings {
                 robot_id: r.clone(),
                 floor_plan: config.scene.clone(),
@@ -350,16 +369,31 @@ pub async fn run_search(
                     };
                     on_row(&row);
                     rows.push(row);
+                    if let Some((robot, at)) = &config.drop_robot {
+                        if *robot == c.robot_id && c.step >= *at && !dropped.contains(robot) {
+                            tracing::warn!(robot, step = c.step, "fault injection: stopping the robot");
+                            if let Some(t) = robot_triggers.get(robot) {
+                                t.trigger();
+                            }
+                            dropped.push(robot.clone());
+                        }
+                    }
                 }
             }
             e = events.recv() => {
                 if let Ok(r) = e? {
-                    if let TaskEvent::Ended(o) = r.envelope.body { break o; }
+                    match r.envelope.body {
+                        TaskEvent::Ended(o) => break o,
+                        TaskEvent::RobotLost { robot_id, .. } => lost.push(robot_id),
+                        TaskEvent::Assigned(_) => {}
+                    }
                 }
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {:?}", config.timeout),
         }
-        if let Some(failed) = running.iter().find(|r| r.handle.is_finished()) {
+        if let Some(failed) = running.iter().find(|r| {
+            r.handle.is_finished() && !dropped.iter().any(|d| r.name == format!("sim-robot/{d}"))
+        }) {
             bail!("{} stopped during the search", failed.name);
         }
     };
@@ -416,5 +450,6 @@ pub async fn run_search(
         statuses,
         monitor_summary,
         latencies_ms,
+        lost,
     })
 }
