@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// The repository root.
@@ -24,22 +23,20 @@ pub fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Path to a workspace binary, building it (once per test process) with the cargo that runs
-/// the tests, so that the binary is never stale.
+/// Path to a workspace binary. `cargo test --workspace` builds every binary that has an
+/// integration test of its own (each binary package has a `tests/cli.rs`), in the same build
+/// as these tests, so the binary is current. When only this package is tested and the binary is
+/// missing, it is built once with the cargo that runs the tests.
 pub fn bin(package: &str, name: &str) -> PathBuf {
-    static BUILT: OnceLock<std::sync::Mutex<Vec<String>>> = OnceLock::new();
-    let built = BUILT.get_or_init(Default::default);
-    let mut built = built.lock().unwrap_or_else(|p| p.into_inner());
+    static BUILD: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = BUILD.lock().unwrap_or_else(|p| p.into_inner());
     let path = bin_dir().join(name);
-    if !built.iter().any(|b| b == name) {
-        let profile = bin_dir()
-            .file_name()
-            .map(|p| p.to_string_lossy().into_owned())
-            .unwrap_or_default();
+    if !path.exists() {
+        let release = bin_dir().file_name().is_some_and(|p| p == "release");
         let mut cmd = Command::new(env!("CARGO"));
         cmd.current_dir(repo_root())
             .args(["build", "--quiet", "-p", package, "--bin", name]);
-        if profile == "release" {
+        if release {
             cmd.arg("--release");
         }
         let status = cmd.status().expect("cargo runs");
@@ -47,7 +44,6 @@ pub fn bin(package: &str, name: &str) -> PathBuf {
             status.success(),
             "cargo build -p {package} --bin {name} failed"
         );
-        built.push(name.to_owned());
     }
     assert!(path.exists(), "{} was not built", path.display());
     path

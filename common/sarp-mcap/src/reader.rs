@@ -88,6 +88,10 @@ impl Recording {
                 path: path.display().to_string(),
                 message: m.to_string(),
             },
+            McapError::Format { message, .. } => McapError::Format {
+                path: path.display().to_string(),
+                message,
+            },
             other => other,
         })
     }
@@ -95,6 +99,12 @@ impl Recording {
     /// Reads every message in file order. A file without a summary or cut short is read up to
     /// the last complete record; `info.truncated` says why it stopped.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, McapError> {
+        if !bytes.starts_with(mcap::MAGIC) {
+            return Err(McapError::Format {
+                path: String::new(),
+                message: "not an MCAP file (it does not start with the MCAP magic bytes)".into(),
+            });
+        }
         let summary = mcap::Summary::read(bytes).ok().flatten();
         let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
         let mut messages = Vec::new();
@@ -261,6 +271,16 @@ mod tests {
         // What was read is an in-order prefix.
         for (i, m) in rec.messages.iter().enumerate() {
             assert_eq!(m.sequence as usize, i);
+        }
+    }
+
+    #[test]
+    fn a_file_that_is_not_mcap_is_an_error() {
+        for bytes in [&b""[..], b"not an mcap file at all", b"\x89MCA"] {
+            assert!(matches!(
+                Recording::from_bytes(bytes),
+                Err(McapError::Format { .. })
+            ));
         }
     }
 

@@ -109,19 +109,26 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "{} {} in {}: reported {:?}, true {:?}, cost {:.1}, {} rounds, {} robot(s){}{}",
+            "{} {} in {}: reported waypoint {}, target at waypoint(s) {}, cost {:.1}, {} rounds, {} robot(s){}{}",
             if report.found { "FOUND" } else { "NOT FOUND" },
             report.target,
             report.scene,
-            report.reported_location,
-            report.true_location,
+            report
+                .reported_location
+                .map_or_else(|| "none".to_owned(), |l| l.to_string()),
+            report
+                .true_location
+                .iter()
+                .map(|l| l.to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
             report.total_cost,
             report.steps,
             report.robots,
             if report.lost.is_empty() {
                 String::new()
             } else {
-                format!(", lost {:?}", report.lost)
+                format!(", lost {}", report.lost.join(", "))
             },
             match &config.record {
                 Some(p) => format!(
