@@ -297,6 +297,38 @@ impl Drop for Presence {
     }
 }
 
+/// The command line every service binary shares: the Zenoh arguments, its settings file and its
+/// instance name. Flattened into each binary's own arguments so the flags are the same everywhere.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServiceArgs {
+    #[command(flatten)]
+    pub zenoh: crate::ZenohArgs,
+    /// The service's JSON settings (fields and defaults: the service's `*Settings` type); omitted
+    /// fields take their defaults, unknown ones are errors.
+    #[arg(long, value_name = "FILE")]
+    pub service_config: Option<std::path::PathBuf>,
+    /// This instance's name (status and liveliness keys).
+    #[arg(long, default_value = "0")]
+    pub instance: String,
+}
+
+impl ServiceArgs {
+    /// The settings from `--service-config`, or the defaults.
+    pub fn settings<T: serde::de::DeserializeOwned + Default>(&self) -> Result<T, SettingsError> {
+        load_settings(self.service_config.as_deref())
+    }
+
+    /// Opens the service's session (see [`open_service`]).
+    pub async fn open(&self, service: &str) -> Result<ServiceContext, BusError> {
+        open_service(&self.zenoh, service, &self.instance).await
+    }
+}
+
+/// The settings of a service that has none: its `--service-config` file must be `{}`.
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoSettings {}
+
 /// Opens a service's session from the common arguments, with a shutdown on SIGINT/SIGTERM:
 /// what each service binary does first.
 pub async fn open_service(

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
-use sarp_bus::ZenohArgs;
+use sarp_bus::service::ServiceArgs;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -10,27 +10,20 @@ use std::sync::Arc;
 #[command(name = "inference", version, about)]
 struct Args {
     #[command(flatten)]
-    zenoh: ZenohArgs,
-    /// JSON settings: {"request_timeout_ms", "snapshot_timeout_ms"}.
-    #[arg(long, value_name = "FILE")]
-    service_config: Option<PathBuf>,
+    service: ServiceArgs,
     /// Read `D` from this JSONL file instead of building it from the training floor plans.
     #[arg(long, value_name = "FILE")]
     dataset: Option<PathBuf>,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// This instance's name (status and liveliness keys).
-    #[arg(long, default_value = "0")]
-    instance: String,
 }
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
-    let settings: inference::InferenceSettings =
-        sarp_bus::service::load_settings(args.service_config.as_deref())?;
+    let settings: inference::InferenceSettings = args.service.settings()?;
     let dataset = match &args.dataset {
         Some(path) => sarp_context::SceneGraphDataset::load_jsonl(path)
             .with_context(|| format!("loading the dataset {}", path.display()))?,
@@ -44,7 +37,7 @@ async fn main() -> anyhow::Result<()> {
             inference::dataset_from_training(&setup)
         }
     };
-    let ctx = sarp_bus::service::open_service(&args.zenoh, "inference", &args.instance).await?;
+    let ctx = args.service.open("inference").await?;
     inference::run(ctx, Arc::new(dataset), settings).await?;
     Ok(())
 }

@@ -2,20 +2,17 @@
 
 use anyhow::Context;
 use clap::Parser;
-use sarp_bus::ZenohArgs;
+use sarp_bus::service::ServiceArgs;
 use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
 #[command(name = "perception-relay", version, about)]
 struct Args {
     #[command(flatten)]
-    zenoh: ZenohArgs,
+    service: ServiceArgs,
     /// Data directory (for the AI2-THOR label vocabulary); default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// This instance's name (status and liveliness keys).
-    #[arg(long, default_value = "0")]
-    instance: String,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -25,8 +22,9 @@ async fn main() -> anyhow::Result<()> {
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let layouts = sarp_world::Layouts::load(&dir.layouts())
         .with_context(|| format!("loading {}", dir.layouts().display()))?;
-    let ctx =
-        sarp_bus::service::open_service(&args.zenoh, "perception-relay", &args.instance).await?;
+    // The relay has no settings; a --service-config file must be `{}`.
+    let _: sarp_bus::service::NoSettings = args.service.settings()?;
+    let ctx = args.service.open("perception-relay").await?;
     let bus = ctx.bus.clone();
     perception_relay::run(ctx, layouts.labels()).await?;
     drop(bus);

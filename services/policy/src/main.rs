@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
-use sarp_bus::ZenohArgs;
+use sarp_bus::service::ServiceArgs;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -10,30 +10,23 @@ use std::sync::Arc;
 #[command(name = "policy", version, about)]
 struct Args {
     #[command(flatten)]
-    zenoh: ZenohArgs,
-    /// JSON settings: {"carry_bias", "max_rounds", "observation_timeout_ms", "fusion_timeout_ms", "likelihood_timeout_ms"}.
-    #[arg(long, value_name = "FILE")]
-    service_config: Option<PathBuf>,
+    service: ServiceArgs,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// This instance's name (status and liveliness keys).
-    #[arg(long, default_value = "0")]
-    instance: String,
 }
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
-    let settings: policy::PolicySettings =
-        sarp_bus::service::load_settings(args.service_config.as_deref())?;
+    let settings: policy::PolicySettings = args.service.settings()?;
     let setup = sarp_eval::Setup::load(sarp_eval::SetupConfig {
         data_dir: args.data_dir.clone(),
         ..Default::default()
     })
     .context("loading the world and the detector rates")?;
-    let ctx = sarp_bus::service::open_service(&args.zenoh, "policy", &args.instance).await?;
+    let ctx = args.service.open("policy").await?;
     policy::run(ctx, Arc::new(setup), settings).await?;
     Ok(())
 }
