@@ -93,7 +93,7 @@ async fn late_inference_answers_like_the_early_one() {
         .await
         .unwrap();
     let replies = client
-        .subscribe::<LikelihoodReply>(&keys.likelihood_reply("t1"))
+        .subscribe::<LikelihoodReply>(&keys.likelihood_replies())
         .await
         .unwrap();
     // Wait for both services' liveliness.
@@ -190,10 +190,7 @@ async fn late_inference_answers_like_the_early_one() {
         ],
         radius_m: 1.5,
     };
-    client
-        .put(&keys.likelihood_request("t1"), req)
-        .await
-        .unwrap();
+    client.put(&keys.likelihood_requests(), req).await.unwrap();
     let mut answers: BTreeMap<String, LikelihoodReply> = BTreeMap::new();
     while answers.len() < 2 {
         let r = tokio::time::timeout(Duration::from_secs(10), replies.recv())

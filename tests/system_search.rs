@@ -67,8 +67,10 @@ async fn two_robots_find_the_target_and_everything_is_recorded() {
         format!("{root}/robot/*/command"),
         format!("{root}/graph/local/*"),
         format!("{root}/graph/delta"),
-        format!("{root}/task/*"),
+        format!("{root}/tasks"),
         format!("{root}/fleet/summary"),
+        // A robot's status stays inside its own prefix.
+        format!("{root}/robot/*/status"),
     ];
     for s in [
         "perception-relay",
@@ -76,13 +78,12 @@ async fn two_robots_find_the_target_and_everything_is_recorded() {
         "inference",
         "policy",
         "fleet-monitor",
-        "sim-robot",
     ] {
         wanted.push(format!("{root}/status/{s}/*"));
     }
     if report.rows.iter().any(|r| r.biased) {
-        wanted.push(format!("{root}/inference/request/*"));
-        wanted.push(format!("{root}/inference/reply/*"));
+        wanted.push(format!("{root}/inference/request"));
+        wanted.push(format!("{root}/inference/reply"));
     }
     for w in &wanted {
         assert!(rec.matching(w).count() > 0, "nothing recorded on {w}");

@@ -138,3 +138,29 @@ pub fn unique_fleet(prefix: &str) -> String {
         N.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
     )
 }
+
+/// Waits until at least `n` liveliness tokens match `pattern`; panics after `wait`.
+pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait: Duration) {
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        let replies = bus
+            .session()
+            .liveliness()
+            .get(pattern.to_owned())
+            .timeout(Duration::from_millis(300))
+            .await
+            .expect("a liveliness query");
+        let mut count = 0;
+        while let Ok(r) = replies.recv_async().await {
+            count += usize::from(r.result().is_ok());
+        }
+        if count >= n {
+            return;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "only {count} of {n} liveliness tokens on {pattern} within {wait:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}

@@ -6,8 +6,7 @@ use sarp_wire::keys::{KeyError, Keys};
 use sarp_wire::{Envelope, WireType};
 use std::collections::HashMap;
 use std::marker::PhantomData;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use zenoh::bytes::Encoding as ZEncoding;
 use zenoh::handlers::FifoChannelHandler;
@@ -72,7 +71,10 @@ pub struct Bus {
     session: Session,
     keys: Keys,
     sender: String,
-    seqs: Mutex<HashMap<String, u64>>,
+    /// Per key, the next sequence number. An async lock held across the put: concurrent puts
+    /// on one key (several tasks in one service) must leave in sequence order, or receivers
+    /// would count reorderings as gaps and duplicates.
+    seqs: Mutex<HashMap<String, Arc<tokio::sync::Mutex<u64>>>>,
 }
 
 /// A decoded message with what Zenoh said about it.
@@ -109,12 +111,9 @@ impl Bus {
         &self.sender
     }
 
-    fn next_seq(&self, key: &str) -> u64 {
+    fn seq_slot(&self, key: &str) -> Arc<tokio::sync::Mutex<u64>> {
         let mut seqs = self.seqs.lock().unwrap_or_else(|p| p.into_inner());
-        let seq = seqs.entry(key.to_owned()).or_insert(0);
-        let this = *seq;
-        *seq += 1;
-        this
+        seqs.entry(key.to_owned()).or_default().clone()
     }
 
     /// Wraps `body` in an envelope (next sequence number for `key`, current time) and puts it.
@@ -123,7 +122,11 @@ impl Bus {
     where
         Envelope<B>: WireType,
     {
-        let envelope = Envelope::new(self.sender.clone(), self.next_seq(key), now_ns(), body);
+        let slot = self.seq_slot(key);
+        let mut next = slot.lock().await;
+        let envelope = Envelope::new(self.sender.clone(), *next, now_ns(), body);
+        // Counted even if the put fails: receivers then see the gap, which is the truth.
+        *next += 1;
         self.session
             .put(key, encode(&envelope))
             .encoding(bincode_encoding(<Envelope<B>>::TYPE_NAME))
@@ -164,7 +167,7 @@ impl Bus {
             publisher,
             sender: self.sender.clone(),
             key: key.to_owned(),
-            seq: AtomicU64::new(0),
+            seq: tokio::sync::Mutex::new(0),
             _body: PhantomData,
         })
     }
@@ -216,7 +219,8 @@ pub struct TypedPublisher<B> {
     publisher: Publisher<'static>,
     sender: String,
     key: String,
-    seq: AtomicU64,
+    /// Held across the put, so concurrent puts leave in sequence order.
+    seq: tokio::sync::Mutex<u64>,
     _body: PhantomData<fn(B)>,
 }
 
@@ -225,8 +229,9 @@ where
     Envelope<B>: WireType,
 {
     pub async fn put(&self, body: B) -> Result<Envelope<B>, BusError> {
-        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
-        let envelope = Envelope::new(self.sender.clone(), seq, now_ns(), body);
+        let mut next = self.seq.lock().await;
+        let envelope = Envelope::new(self.sender.clone(), *next, now_ns(), body);
+        *next += 1;
         self.publisher
             .put(encode(&envelope))
             .await

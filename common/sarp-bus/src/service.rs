@@ -215,11 +215,19 @@ pub struct ServiceContext {
     pub counters: Arc<Counters>,
     pub shutdown: Shutdown,
     pub status_period: Duration,
+    /// Where [`ServiceContext::announce`] puts the liveliness token and the status.
+    alive_key: String,
+    status_key: String,
 }
 
 impl ServiceContext {
     pub fn new(bus: Bus, service: &str, instance: &str, shutdown: Shutdown) -> Self {
+        let keys = bus.keys();
+        let alive_key = keys.service_alive(service, instance);
+        let status_key = keys.status(service, instance);
         Self {
+            alive_key,
+            status_key,
             bus: Arc::new(bus),
             service: service.to_owned(),
             instance: instance.to_owned(),
@@ -229,21 +237,31 @@ impl ServiceContext {
         }
     }
 
+    /// The context of a robot's process (a simulated robot, a perception bridge): its
+    /// liveliness token is the robot's own `robot/<id>/alive` and its status goes to
+    /// `robot/<id>/status`, so that everything it writes stays under the prefix a router's
+    /// access control confines it to.
+    pub fn for_robot(bus: Bus, service: &str, robot: &str, shutdown: Shutdown) -> Self {
+        let mut ctx = Self::new(bus, service, robot, shutdown);
+        ctx.alive_key = ctx.bus.keys().robot_alive(robot);
+        ctx.status_key = ctx.bus.keys().robot_status(robot);
+        ctx
+    }
+
     /// Declares the service's liveliness token and starts the status loop; both end when the
     /// returned guard is dropped or the shutdown fires. Call once at the start of `run`.
     pub async fn announce(&self) -> Result<Presence, BusError> {
-        let keys = self.bus.keys();
         let token = self
             .bus
             .session()
             .liveliness()
-            .declare_token(keys.service_alive(&self.service, &self.instance))
+            .declare_token(self.alive_key.clone())
             .await
             .map_err(|e| BusError::Zenoh {
                 context: "declaring the liveliness token".into(),
                 message: e.to_string(),
             })?;
-        let status_key = keys.status(&self.service, &self.instance);
+        let status_key = self.status_key.clone();
         let ctx = self.clone();
         let started = Instant::now();
         let task = tokio::spawn(async move {

@@ -8,7 +8,10 @@ fn json5_files(dir: &Path, out: &mut Vec<PathBuf>) {
         let p = entry.path();
         if p.is_dir() {
             json5_files(&p, out);
-        } else if p.extension().is_some_and(|e| e == "json5") {
+        } else if p.extension().is_some_and(|e| e == "json5")
+            // Deployment descriptions (`sarp launch`) sit beside the Zenoh configs.
+            && !p.to_string_lossy().ends_with(".deploy.json5")
+        {
             out.push(p);
         }
     }

@@ -163,13 +163,11 @@ impl Recording {
     }
 
     /// Messages whose topic matches a Zenoh-style key expression (`*` one chunk, `**` any).
-    pub fn matching<'a>(
-        &'a self,
-        pattern: &'a str,
-    ) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+    pub fn matching<'a>(&'a self, pattern: &str) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+        let pattern = pattern.to_owned();
         self.messages
             .iter()
-            .filter(move |m| key_matches(pattern, &m.topic))
+            .filter(move |m| key_matches(&pattern, &m.topic))
     }
 }
 

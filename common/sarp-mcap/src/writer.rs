@@ -126,6 +126,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.written
     }
 
+    /// Closes the open chunk and flushes the sink: everything written so far survives a
+    /// killed process (a reader without the summary reads up to the last complete chunk).
+    pub fn flush(&mut self) -> Result<(), McapError> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
     /// Writes the summary and index; the file is complete after this. Returns the sink.
     pub fn finish(mut self) -> Result<W, McapError> {
         self.writer.finish()?;

@@ -1,10 +1,12 @@
-//! Solver and parser figures next to SARSOP's (README table of the data dir).
+//! Solver and parser figures next to SARSOP's (README table of the data dir), and for each
+//! benchmark model the time at which our lower bound came within 0.5% of SARSOP's final one
+//! and reached it (SARSOP's time is in the same line).
 //!
 //! `cargo bench -p sarp-pomdp --bench solver` runs checkpoints at 1, 10 and 60 s per model;
 //! `SARP_BENCH_SCALE=0.1` (or a first argument `--scale 0.1`) shortens every budget by that
 //! factor. `--all` (or `SARP_BENCH_ALL=1`) adds every other shipped model with SARSOP's figures.
-//! `--target-search-only` skips the benchmark models.
-//! `--target-search-only` skips the benchmark models.
+//! `--target-search-only` skips the benchmark models; `--only NAME` runs only the models whose
+//! file name contains NAME (with `--all` for the maze models).
 //! `SARP_DATA_DIR` points at the data dir (default `<repo>/../shared/data`).
 
 use sarp_pomdp::cassandra;
@@ -105,16 +107,36 @@ fn run_with(
         r.lower_bound,
         r.upper_bound
     );
+    // Time at which the lower bound first came within 0.5% of SARSOP's, and first reached it:
+    // the solver runs in short slices (2% of the time so far, at least 20 ms) between looks.
+    let target = sarsop.map(|(_, lb, _, _)| lb);
+    let mut near: Option<f64> = None;
+    let mut reached: Option<f64> = None;
+    let mut look = |r: &sarp_pomdp::SolveReport, t: f64| {
+        if let Some(lb) = target {
+            if near.is_none() && r.lower_bound >= lb - 5e-3 * lb.abs() {
+                near = Some(t);
+            }
+            if reached.is_none() && r.lower_bound >= lb {
+                reached = Some(t);
+            }
+        }
+    };
+    look(&r, init);
     for &c in checkpoints {
-        let elapsed = t0.elapsed().as_secs_f64();
-        let r = if c > elapsed {
-            solver.run(Budget {
-                time: Some(Duration::from_secs_f64(c - elapsed)),
+        let mut r = solver.report();
+        loop {
+            let elapsed = t0.elapsed().as_secs_f64();
+            if c <= elapsed || r.converged {
+                break;
+            }
+            let slice = (elapsed * 0.02).max(0.02).min(c - elapsed);
+            r = solver.run(Budget {
+                time: Some(Duration::from_secs_f64(slice)),
                 backups: None,
-            })
-        } else {
-            solver.report()
-        };
+            });
+            look(&r, t0.elapsed().as_secs_f64());
+        }
         let wall = t0.elapsed().as_secs_f64();
         println!(
             "  after {c:>6.1} s (wall {wall:6.1}): LB {:>10.4}  UB {:>10.4}  gap {:>8.4}  alphas {:>5}  backups {:>6}  ub points {:>6}{}",
@@ -130,11 +152,20 @@ fn run_with(
             break;
         }
     }
+    let fmt_t = |t: Option<f64>| t.map_or("not reached".to_string(), |t| format!("{t:.2} s"));
+    if target.is_some() {
+        println!(
+            "  time to SARSOP's LB: within 0.5% {}, reached {}",
+            fmt_t(near),
+            fmt_t(reached)
+        );
+    }
     let r = solver.report();
     if let Some((secs, lb, ub, alphas)) = sarsop {
         println!(
-            "  SARSOP ({secs} s): LB {lb:.4}  UB {ub:.4}  alphas {alphas}  -> our LB / SARSOP LB = {:.4}, our UB - SARSOP UB = {:+.4}",
+            "  SARSOP ({secs} s): LB {lb:.4}  UB {ub:.4}  alphas {alphas}  -> our LB / SARSOP LB = {:.4} (our LB - SARSOP LB = {:+.4}), our UB - SARSOP UB = {:+.4}",
             r.lower_bound / lb,
+            r.lower_bound - lb,
             r.upper_bound - ub
         );
     }
@@ -181,6 +212,15 @@ fn main() {
     if ts_only {
         models.clear();
     }
+    // `--only NAME` keeps the models whose file name contains NAME (and skips target search).
+    let args: Vec<String> = std::env::args().collect();
+    let only = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|p| args.get(p + 1).cloned());
+    if let Some(o) = &only {
+        models.retain(|(f, _)| f.contains(o.as_str()));
+    }
     for (file, sarsop) in models {
         let m = cassandra::load(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
         run(file, &m, &checkpoints, Some(sarsop));
@@ -189,7 +229,12 @@ fn main() {
     // Target search on synthetic grids (1.5 m spacing, TPR 0.85, FPR 0.05, spec defaults):
     // the spec's model (3 observations) and the variant that observes the robot's waypoint,
     // both with the sweep-controller lower-bound seeds.
-    for (rows, cols) in [(2, 3), (2, 5), (4, 4)] {
+    let grids: &[(usize, usize)] = if only.is_some() {
+        &[]
+    } else {
+        &[(2, 3), (2, 5), (4, 4)]
+    };
+    for &(rows, cols) in grids {
         let g = grid_scene(rows, cols);
         for observe in [false, true] {
             let mut p = TargetSearchParams::new(0.85, 0.05);

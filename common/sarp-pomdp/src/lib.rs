@@ -25,15 +25,18 @@
 //! **Solver** ([`solver`]). SARSOP/HSVI2-like: blind-policy lower bound improved by point-based
 //! backups (`M_ao = T_a diag(O_ao)` precomputed sparse per `(a, o)`); upper bound from QMDP then
 //! the fast informed bound (both the FIB vectors and their corner values) tightened by sawtooth
-//! interpolation over belief points; depth-first trials choosing the upper bound's greedy action
-//! (every other trial the lower bound's) and the observation of largest weighted excess
-//! uncertainty; a kept, hashed belief tree; pointwise-dominance and witness pruning. The lower
+//! interpolation over belief points; SARSOP-style trials (upper-bound actions, every other
+//! trial the lower bound's; the observation of largest weighted excess uncertainty; L/U target
+//! levels with the upper bound standing in for SARSOP's value prediction, and deeper sampling
+//! by `kappa`), every belief of a trial backed up deepest first; a kept, hashed belief tree
+//! with per-node cached bounds; pointwise-dominance pruning and rare witness pruning at the
+//! backed-up beliefs that keeps the blind-policy vectors. The lower
 //! bound can also be seeded with exactly evaluated finite-state controllers ([`controller`]);
 //! the target-search model offers sweep controllers, without which blind policies leave search
 //! problems with many waypoints far from a useful policy. What is
-//! simplified relative to SARSOP: no learned value prediction (selective deep sampling with
-//! L/U targets), no upper-bound point pruning beyond "only add improving points", no MOMDP
-//! factoring. Deterministic with a backup budget ([`SolveOptions::max_backups`]).
+//! simplified relative to SARSOP: no learned value prediction, upper-bound points pruned
+//! only by replacement at the same belief, no MOMDP
+//! //! factoring. Deterministic with a backup budget ([`SolveOptions::max_backups`]).
 //!
 //! **Policies** ([`policy`]). `argmax_alpha alpha . b`, our versioned JSON format, and SARSOP's
 //! `.policy` XML (APPL's `AlphaPlanePoolSet::writeToFile` layout) in both directions.

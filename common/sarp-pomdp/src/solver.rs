@@ -7,26 +7,44 @@
 //!   `R_max / (1 - gamma)`, so stopping early still leaves a valid bound). It is used twice: its
 //!   Q-vectors (`V*(b) <= max_a b . Q_a`) and its corner values, which anchor the sawtooth
 //!   interpolation over belief/value points; the bound at a belief is the smaller of the two.
-//! * Sampling: depth-first trials from `b0`; at each belief the action with the largest upper
-//!   Q-value and the observation with the largest weighted excess uncertainty
-//!   `p(o | b, a) * (gap(b') - eps * gamma^-(t+1))`; a trial stops where the gap is below
-//!   `eps * gamma^-t`, with `eps = trial_improvement * gap(b0)` (SARSOP's trial improvement
-//!   factor, HSVI2's termination). Every other trial follows the lower bound's greedy action
-//!   instead ([`SolveOptions::lower_bound_trial_every`]): on search problems with a cheap
-//!   "look again" action the optimistic trials alone leave the lower bound (the policy) behind
-//!   for a long time. Both bounds are backed up along the path on the way back.
+//!   An action whose observation can leave the belief unchanged (a self-loop, e.g. looking
+//!   again where the target is known not to be) gets the fixed point of its backup,
+//!   `(R + gamma sum_other p U) / (1 - gamma p_self)`, instead of one step of it: FIB rates
+//!   such cheap looks as if they revealed the state, and one step at a time the optimism
+//!   only fades by `1 - gamma p_self` per backup while trials keep going round the loop.
+//! * Sampling: depth-first trials from `b0` in SARSOP's manner. At each belief the action
+//!   with the largest upper Q-value and the observation with the largest weighted excess
+//!   uncertainty `p(o | b, a) * (gap(b') - kappa eps gamma^-(t+1))`, with
+//!   `eps = trial_improvement * gap(b0)`. SARSOP's target levels are carried down the path
+//!   (`L_0 = L(b0)`, `U_0 = L(b0) + eps`, rescaled through each chosen action and observation
+//!   with the siblings' bounds), and a trial stops where the gap is below
+//!   `kappa eps gamma^-t` ([`SolveOptions::deep_sampling`]) or where the upper bound is below
+//!   the lower-bound target (SARSOP's stop rule with its value prediction replaced by the
+//!   upper bound). This samples deeper than HSVI2 where the lower bound lags, which is what
+//!   the maze models (tiger-grid, Hallway, Hallway2) need. Every belief of the path is then
+//!   backed up, deepest first. Every other trial follows the lower bound's greedy action
+//!   ([`SolveOptions::lower_bound_trial_every`]): on search problems with a cheap "look
+//!   again" action optimistic trials alone leave the policy behind for a long time. A trial
+//!   that changed nothing would repeat itself (everything is deterministic), so the next one
+//!   uses HSVI2's rule (`kappa = 1`, no targets), whose deepest backup always shrinks a gap.
 //! * The belief tree is kept: children of a belief (per action and observation) are computed
-//!   once; identical beliefs reached along different paths share a node (hashed).
-//! * Pruning: a new vector that does not improve the value at its belief is dropped; vectors
-//!   pointwise dominated by a new one are retired; periodically, vectors that are not the best at
-//!   any belief of the tree (no witness) are removed. Upper-bound points are only added when they
-//!   lower the interpolated value.
+//!   once; identical beliefs reached along different paths share a node (hashed). Each node
+//!   caches its bounds incrementally (new vectors, new points) and the id of its best vector,
+//!   so a backup reads the children's best vectors without scanning the set.
+//! * Pruning: a new vector dominated pointwise is dropped and the vectors it dominates are
+//!   retired; rarely (when the live set has doubled), vectors that are not the best at any
+//!   backed-up belief are removed, except the blind-policy vectors (exact values of "do `a`
+//!   forever", e.g. "report j now" in target search, which certain beliefs need even if no
+//!   sampled belief was certain). The upper bound keeps one point per belief (a newer,
+//!   lower value replaces the older), points are only added when they lower the bound, and
+//!   each carries a support bitmask so that a point whose support is not inside the
+//!   belief's is skipped with one test; the sawtooth scan stops a point as soon as its ratio
+//!   cannot lower the bound.
 //!
-//! What is simplified relative to SARSOP: no learned value prediction for selective deep
-//! sampling (the L/U target levels), no alpha-vector "delayed" pruning by belief-bound
-//! comparison of the whole tree, corner upper-bound values stay at FIB. Sparsity: per `(a, o)`
-//! the matrix `M_ao(s, s') = T(s, a, s') O(s', a, o)` is precomputed in CSR form; beliefs are
-//! sparse; alpha vectors are dense (`|S|` values).
+//! What is simplified relative to SARSOP: no learned value prediction (the upper bound
+//! stands in), no belief-tree pruning by bound comparison, corner upper-bound values stay at
+//! FIB. Sparsity: per `(a, o)` the matrix `M_ao(s, s') = T(s, a, s') O(s', a, o)` is
+//! precomputed in CSR form; beliefs are sparse; alpha vectors are dense (`|S|` values).
 //!
 //! Determinism: all iteration orders are fixed and ties go to the lowest index; with
 //! `max_backups` (and no time limit) two runs give identical policies.
@@ -55,6 +73,10 @@ pub struct SolveOptions {
     /// bound's (0 = never). Upper-bound trials alone explore optimistic actions (e.g. cheap
     /// repeated looks) for a long time before the lower bound of the actual search improves.
     pub lower_bound_trial_every: u64,
+    /// SARSOP's `kappa`: a trial stops where the gap is below `kappa * eps * gamma^-t` (or
+    /// where the upper bound is below the lower-bound target); below 1 it samples deeper than
+    /// HSVI's `eps * gamma^-t`, where the lower bound still has to catch up.
+    pub deep_sampling: f64,
 }
 
 impl Default for SolveOptions {
@@ -66,6 +88,7 @@ impl Default for SolveOptions {
             trial_improvement: 0.5,
             max_depth: 2000,
             lower_bound_trial_every: 2,
+            deep_sampling: 0.5,
         }
     }
 }
@@ -107,12 +130,25 @@ struct Alpha {
     action: usize,
     values: Vec<f64>,
     dead: bool,
+    /// Blind-policy vectors: exempt from witness pruning (only pointwise dominance removes
+    /// them). They are the exact values of "do `a` forever", e.g. "report j now" in target
+    /// search, which a belief certain of the target needs even when no sampled belief was.
+    keep: bool,
 }
 
 struct UbPoint {
     b: SparseVec,
+    /// Bit `s % 64` set for each state of the support: a point can only lower the sawtooth at
+    /// a belief whose support contains the point's, so most points are rejected by one test.
+    mask: u64,
     /// `v - corner . b` (< 0).
     delta: f64,
+    /// Its support in `pt_idx` / `pt_inv` (`1 / b(s)`), largest `b(s)` first: those give the
+    /// smallest ratios `b'(s) / b(s)`, so the minimum is found (or ruled out) early.
+    start: usize,
+    len: usize,
+    /// Superseded by a lower value at the same belief.
+    dead: bool,
 }
 
 struct Kids {
@@ -123,12 +159,22 @@ struct Kids {
 
 struct Node {
     b: SparseVec,
+    mask: u64,
     kids: Option<Vec<Kids>>,
+    /// Lower bound and the id of the vector reaching it, valid for vectors with id below
+    /// `lb_seen` in pruning epoch `lb_epoch`.
     lb: f64,
+    lb_arg: u64,
     lb_seen: u64,
     lb_epoch: u64,
+    /// Upper bound over the points before `ub_seen` in point epoch `ub_epoch`.
     ub: f64,
     ub_seen: usize,
+    ub_epoch: u64,
+    /// The upper-bound point stored at this belief, if any.
+    ub_point: Option<usize>,
+    /// Backed up at least once: a witness belief for pruning.
+    sampled: bool,
 }
 
 /// The solver state; keep it to continue solving with a larger budget.
@@ -145,13 +191,24 @@ pub struct Solver<'m> {
     epoch: u64,
     live_after_prune: usize,
     points: Vec<UbPoint>,
+    pt_idx: Vec<u32>,
+    pt_inv: Vec<f64>,
+    dead_points: usize,
+    ub_epoch: u64,
     nodes: Vec<Node>,
+    sampled: Vec<u32>,
     index: HashMap<u64, Vec<u32>>,
     backups: u64,
     trials: u64,
+    /// Count of bound changes (vectors or points added), to detect trials that did nothing.
+    changes: u64,
     elapsed: Duration,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
+}
+
+fn support_mask(b: &SparseVec) -> u64 {
+    b.idx.iter().fold(0u64, |m, &i| m | (1u64 << (i % 64)))
 }
 
 fn belief_hash(b: &SparseVec) -> u64 {
@@ -189,6 +246,9 @@ impl<'m> Solver<'m> {
                 "precision {} must be positive",
                 opts.precision
             )));
+        }
+        if !(opts.deep_sampling > 0.0 && opts.deep_sampling <= 1.0) {
+            return Err(SolveError::Option("deep_sampling must be in (0, 1]".into()));
         }
         if !(opts.trial_improvement > 0.0 && opts.trial_improvement < 1.0) {
             return Err(SolveError::Option(
@@ -231,10 +291,16 @@ impl<'m> Solver<'m> {
             epoch: 0,
             live_after_prune: 0,
             points: Vec::new(),
+            pt_idx: Vec::new(),
+            pt_inv: Vec::new(),
+            dead_points: 0,
+            ub_epoch: 0,
             nodes: Vec::new(),
+            sampled: Vec::new(),
             index: HashMap::new(),
             backups: 0,
             trials: 0,
+            changes: 0,
             elapsed: Duration::ZERO,
             scratch: vec![0.0; ns],
             scratch2: vec![0.0; ns],
@@ -269,7 +335,7 @@ impl<'m> Solver<'m> {
                     break;
                 }
             }
-            self.add_alpha_raw(a, alpha);
+            self.add_alpha_raw(a, alpha, true);
         }
         // Drop blind vectors dominated by another one.
         for i in 0..self.alphas.len() {
@@ -286,12 +352,13 @@ impl<'m> Solver<'m> {
         self.live_after_prune = self.alphas.len();
     }
 
-    fn add_alpha_raw(&mut self, action: usize, values: Vec<f64>) {
+    fn add_alpha_raw(&mut self, action: usize, values: Vec<f64>, keep: bool) {
         self.alphas.push(Alpha {
             id: self.next_id,
             action,
             values,
             dead: false,
+            keep,
         });
         self.next_id += 1;
     }
@@ -406,35 +473,60 @@ impl<'m> Solver<'m> {
             }
         }
         let id = self.nodes.len() as u32;
-        // FIB: V*(b) <= max_a b . Q_a, which is never above the corner interpolation.
-        let ub = self
-            .fib
-            .iter()
-            .map(|q| b.dot(q))
-            .fold(f64::NEG_INFINITY, f64::max)
-            .min(b.dot(&self.corner));
+        let ub = self.base_upper(&b);
+        let mask = support_mask(&b);
         self.nodes.push(Node {
             b,
+            mask,
             kids: None,
             lb: f64::NEG_INFINITY,
+            lb_arg: 0,
             lb_seen: 0,
             lb_epoch: u64::MAX,
             ub,
             ub_seen: 0,
+            ub_epoch: self.ub_epoch,
+            ub_point: None,
+            sampled: false,
         });
         self.index.entry(h).or_default().push(id);
         id
     }
 
-    /// Current lower bound at node (incremental over vectors added since the last look).
+    /// FIB: `V*(b) <= max_a b . Q_a`, which is never above the corner interpolation.
+    fn base_upper(&self, b: &SparseVec) -> f64 {
+        self.fib
+            .iter()
+            .map(|q| b.dot(q))
+            .fold(f64::NEG_INFINITY, f64::max)
+            .min(b.dot(&self.corner))
+    }
+
+    /// Current lower bound at node (incremental over vectors added since the last look; the
+    /// best vector's id is cached so a backup reads it without scanning the set).
     fn lower(&mut self, id: u32) -> f64 {
         let node = &mut self.nodes[id as usize];
-        let from = if node.lb_epoch == self.epoch {
-            self.alphas.partition_point(|a| a.id < node.lb_seen)
-        } else {
-            node.lb = f64::NEG_INFINITY;
-            0
-        };
+        if node.lb_epoch != self.epoch {
+            // After a prune the cached maximum still holds if its vector survived (the set
+            // only lost vectors); otherwise start over.
+            let arg = node.lb_arg;
+            let alive = node.lb_epoch != u64::MAX
+                && self
+                    .alphas
+                    .binary_search_by_key(&arg, |a| a.id)
+                    .is_ok_and(|k| !self.alphas[k].dead);
+            if alive {
+                node.lb_epoch = self.epoch;
+            } else {
+                node.lb = f64::NEG_INFINITY;
+                node.lb_seen = 0;
+                node.lb_epoch = self.epoch;
+            }
+        }
+        if node.lb_seen == self.next_id {
+            return node.lb;
+        }
+        let from = self.alphas.partition_point(|a| a.id < node.lb_seen);
         for a in &self.alphas[from..] {
             if a.dead {
                 continue;
@@ -442,6 +534,7 @@ impl<'m> Solver<'m> {
             let v = node.b.dot(&a.values);
             if v > node.lb {
                 node.lb = v;
+                node.lb_arg = a.id;
             }
         }
         node.lb_seen = self.next_id;
@@ -449,55 +542,141 @@ impl<'m> Solver<'m> {
         node.lb
     }
 
-    /// Index of the best live alpha vector for a belief (ties: lowest index).
-    fn best_alpha(&self, b: &SparseVec) -> usize {
-        let mut best = (0, f64::NEG_INFINITY);
-        for (i, a) in self.alphas.iter().enumerate() {
-            if a.dead {
-                continue;
-            }
-            let v = b.dot(&a.values);
-            if v > best.1 {
-                best = (i, v);
-            }
-        }
-        best.0
+    /// Index (in `alphas`) of the vector giving the lower bound at a node. It may have been
+    /// retired since by a vector that dominates it pointwise, which is then at least as good
+    /// here; either is a valid bound.
+    fn best_alpha_at(&mut self, id: u32) -> usize {
+        self.lower(id);
+        let arg = self.nodes[id as usize].lb_arg;
+        self.alphas
+            .binary_search_by_key(&arg, |a| a.id)
+            .unwrap_or(0)
     }
 
     /// Sawtooth upper bound at node (incremental over new points).
     fn upper(&mut self, id: u32) -> f64 {
+        let n = id as usize;
+        if self.nodes[n].ub_epoch != self.ub_epoch {
+            let base = self.base_upper(&self.nodes[n].b);
+            let node = &mut self.nodes[n];
+            node.ub = base;
+            node.ub_seen = 0;
+            node.ub_epoch = self.ub_epoch;
+        }
         let ns_scratch = &mut self.scratch;
-        let node = &mut self.nodes[id as usize];
+        let node = &mut self.nodes[n];
         if node.ub_seen == self.points.len() {
             return node.ub;
         }
-        for (i, v) in node.b.iter() {
-            ns_scratch[i] = v;
-        }
-        let base = node.b.dot(&self.corner);
+        let bmask = node.mask;
+        let mut filled = false;
+        let mut base = 0.0;
         let mut ub = node.ub;
         for p in &self.points[node.ub_seen..] {
+            if p.dead || p.mask & !bmask != 0 {
+                continue;
+            }
+            if !filled {
+                for (i, v) in node.b.iter() {
+                    ns_scratch[i] = v;
+                }
+                base = node.b.dot(&self.corner);
+                filled = true;
+            }
+            // The point lowers the bound only if phi > need (delta < 0, ub <= base).
+            let need = (ub - base) / p.delta;
+            let ix = &self.pt_idx[p.start..p.start + p.len];
+            let inv = &self.pt_inv[p.start..p.start + p.len];
             let mut phi = f64::INFINITY;
-            for (s, x) in p.b.iter() {
-                let r = ns_scratch[s] / x;
-                if r < phi {
-                    phi = r;
-                    if phi == 0.0 {
+            for (&s, &r) in ix.iter().zip(inv) {
+                let x = ns_scratch[s as usize] * r;
+                if x < phi {
+                    phi = x;
+                    if phi <= need {
                         break;
                     }
                 }
             }
-            let v = base + p.delta * phi;
-            if v < ub {
-                ub = v;
+            if phi > need {
+                ub = base + p.delta * phi;
             }
         }
-        for (i, _) in node.b.iter() {
-            ns_scratch[i] = 0.0;
+        if filled {
+            for (i, _) in node.b.iter() {
+                ns_scratch[i] = 0.0;
+            }
         }
         node.ub = ub;
         node.ub_seen = self.points.len();
         ub
+    }
+
+    /// Stores the upper-bound value `v` at node `id` (replacing the node's older point).
+    fn add_ub_point(&mut self, id: u32, v: f64) {
+        let n = id as usize;
+        let b = self.nodes[n].b.clone();
+        let delta = v - b.dot(&self.corner);
+        if delta >= 0.0 {
+            return;
+        }
+        if let Some(k) = self.nodes[n].ub_point {
+            self.points[k].dead = true;
+            self.dead_points += 1;
+        }
+        self.changes += 1;
+        self.nodes[n].ub_point = Some(self.points.len());
+        let mask = self.nodes[n].mask;
+        let start = self.push_support(&b);
+        self.points.push(UbPoint {
+            len: b.nnz(),
+            b,
+            mask,
+            delta,
+            start,
+            dead: false,
+        });
+        if self.dead_points > 1000 && self.dead_points * 2 > self.points.len() {
+            self.compact_points();
+        }
+    }
+
+    /// Appends a point's support to the arena, largest entries first; returns its start.
+    fn push_support(&mut self, b: &SparseVec) -> usize {
+        let start = self.pt_idx.len();
+        let mut order: Vec<usize> = (0..b.nnz()).collect();
+        order.sort_by(|&i, &j| b.val[j].total_cmp(&b.val[i]).then(i.cmp(&j)));
+        for k in order {
+            self.pt_idx.push(b.idx[k]);
+            self.pt_inv.push(1.0 / b.val[k]);
+        }
+        start
+    }
+
+    /// Drops superseded points; every node recomputes its upper bound on its next look.
+    fn compact_points(&mut self) {
+        let mut map = vec![usize::MAX; self.points.len()];
+        let mut kept = 0;
+        for (k, p) in self.points.iter().enumerate() {
+            if !p.dead {
+                map[k] = kept;
+                kept += 1;
+            }
+        }
+        self.points.retain(|p| !p.dead);
+        self.pt_idx.clear();
+        self.pt_inv.clear();
+        for k in 0..self.points.len() {
+            let b = std::mem::take(&mut self.points[k].b);
+            self.points[k].start = self.push_support(&b);
+            self.points[k].b = b;
+        }
+        for node in &mut self.nodes {
+            if let Some(k) = node.ub_point {
+                node.ub_point = Some(map[k]);
+            }
+        }
+        self.dead_points = 0;
+        self.ub_epoch += 1;
     }
 
     fn expand(&mut self, id: u32) {
@@ -564,13 +743,23 @@ impl<'m> Solver<'m> {
         let mut ql = Vec::with_capacity(kids.len());
         let mut qu = Vec::with_capacity(kids.len());
         for k in &kids {
-            let (mut l, mut u) = (0.0, 0.0);
+            let (mut l, mut u, mut p_self) = (0.0, 0.0, 0.0);
             for &(_, p, c) in &k.obs {
                 l += p * self.lower(c);
-                u += p * self.upper(c);
+                if c == id {
+                    p_self += p;
+                } else {
+                    u += p * self.upper(c);
+                }
             }
             ql.push(k.reward + self.gamma * l);
-            qu.push(k.reward + self.gamma * u);
+            // An observation that leaves the belief unchanged (looking again where the target
+            // is known not to be) makes the action a self-loop: `q = c + gamma p_self q` with
+            // the other children's bounds fixed, whose fixed point `c / (1 - gamma p_self)` is
+            // the limit of repeated backups (each a valid bound), so it is valid too. Without
+            // it the optimistic upper bound of such a loop only shrinks by `1 - gamma p_self`
+            // per backup and trials spend their depth going round it.
+            qu.push((k.reward + self.gamma * u) / (1.0 - self.gamma * p_self));
         }
         self.nodes[id as usize].kids = Some(kids);
         (ql, qu)
@@ -580,15 +769,15 @@ impl<'m> Solver<'m> {
     fn backup(&mut self, id: u32) {
         let (ql, qu) = self.q_values(id);
         self.backups += 1;
+        if !self.nodes[id as usize].sampled {
+            self.nodes[id as usize].sampled = true;
+            self.sampled.push(id);
+        }
         // Upper bound: add a point when it improves the interpolation.
         let ub_new = qu.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let ub_old = self.upper(id);
         if ub_new < ub_old - 1e-12 * (1.0 + ub_old.abs()) {
-            let b = self.nodes[id as usize].b.clone();
-            let delta = ub_new - b.dot(&self.corner);
-            if delta < 0.0 {
-                self.points.push(UbPoint { b, delta });
-            }
+            self.add_ub_point(id, ub_new);
         }
         // Lower bound: build the vector for the best lower-bound action only.
         let mut a_best = 0;
@@ -605,24 +794,32 @@ impl<'m> Solver<'m> {
         let (ns, no) = (model.num_states(), model.num_observations());
         let mut alpha: Vec<f64> = model.rewards(a_best).to_vec();
         let kids = self.nodes[id as usize].kids.take().expect("expanded");
-        let b = self.nodes[id as usize].b.clone();
-        let fallback = self.best_alpha(&b);
-        let mut g = vec![0.0; ns];
+        let fallback = self.best_alpha_at(id);
+        let mut g = std::mem::take(&mut self.scratch2);
+        let mut e = 0;
         for o in 0..no {
             let mo = &self.m[a_best * no + o];
             if mo.nnz() == 0 {
                 continue;
             }
             // Best vector for the child reached by o (if reachable), else the one best at b.
-            let k = match kids[a_best].obs.iter().find(|e| e.0 as usize == o) {
-                Some(&(_, _, c)) => self.best_alpha(&self.nodes[c as usize].b),
-                None => fallback,
+            let obs = &kids[a_best].obs;
+            while e < obs.len() && (obs[e].0 as usize) < o {
+                e += 1;
+            }
+            let k = if e < obs.len() && obs[e].0 as usize == o {
+                self.best_alpha_at(obs[e].2)
+            } else {
+                fallback
             };
+            let mo = &self.m[a_best * no + o];
             mo.mul_dense(&self.alphas[k].values, &mut g);
             for s in 0..ns {
                 alpha[s] += self.gamma * g[s];
+                g[s] = 0.0;
             }
         }
+        self.scratch2 = g;
         self.nodes[id as usize].kids = Some(kids);
         self.insert_alpha(a_best, alpha, true);
     }
@@ -639,27 +836,27 @@ impl<'m> Solver<'m> {
                 a.dead = true;
             }
         }
-        self.add_alpha_raw(action, values);
+        self.add_alpha_raw(action, values, false);
+        self.changes += 1;
         let live = self.alphas.iter().filter(|a| !a.dead).count();
-        if may_prune && live > self.live_after_prune + self.live_after_prune / 2 + 16 {
+        if may_prune && live > 2 * self.live_after_prune + 64 {
             self.prune();
         }
     }
 
-    /// Witness pruning: keep the vectors that are best at some belief of the tree (leaves
-    /// included: their lower bounds feed their parents' backups).
+    /// Witness pruning, done rarely: keep the vectors that are best at some sampled (backed
+    /// up) belief, the blind-policy vectors, and nothing pointwise dominated. Vectors best
+    /// only at unsampled leaves go; the backups of their parents already used them.
     fn prune(&mut self) {
-        let mut keep = vec![false; self.alphas.len()];
-        for id in 0..self.nodes.len() {
-            let k = self.best_alpha(&self.nodes[id].b);
-            keep[k] = true;
+        let mut keep_ids: Vec<u64> = Vec::with_capacity(self.sampled.len());
+        for k in 0..self.sampled.len() {
+            let id = self.sampled[k];
+            self.lower(id);
+            keep_ids.push(self.nodes[id as usize].lb_arg);
         }
-        let mut i = 0;
-        self.alphas.retain(|a| {
-            let k = keep[i] && !a.dead;
-            i += 1;
-            k
-        });
+        keep_ids.sort_unstable();
+        self.alphas
+            .retain(|a| !a.dead && (a.keep || keep_ids.binary_search(&a.id).is_ok()));
         self.epoch += 1;
         self.live_after_prune = self.alphas.len();
     }
@@ -711,35 +908,61 @@ impl<'m> Solver<'m> {
             time_cap.is_some_and(|t| start.elapsed() >= t)
                 || backup_cap.is_some_and(|b| s.backups >= b)
         };
+        // A trial that changes no bound anywhere would repeat itself (everything here is
+        // deterministic); the next one then uses HSVI's rule (stop where the gap is below
+        // `eps gamma^-t`, upper-bound actions), whose deepest backup always shrinks a gap.
+        // Three unchanged HSVI trials in a row mean the bounds are stuck numerically.
+        let mut plain = false;
         let mut stalled = 0;
-        let mut last = self.bounds();
-        while !self.converged() && !out_of_budget(self) && stalled < 500 {
+        while !self.converged() && !out_of_budget(self) && stalled < 3 {
             let (l, u) = self.bounds();
             let eps = (self.opts.trial_improvement * (u - l)).max(self.opts.precision * 0.5);
             self.trials += 1;
             let before = self.backups;
+            let changes = self.changes;
             let k = self.opts.lower_bound_trial_every;
-            let by_lower = k > 0 && self.trials % k == 0;
-            self.trial(eps, by_lower, &out_of_budget);
+            let by_lower = !plain && k > 0 && self.trials % k == 0;
+            self.trial(eps, by_lower, plain, &out_of_budget);
             if self.backups == before {
                 // Nothing was sampled: back up the root so progress never stalls.
                 self.backup(0);
             }
-            let now = self.bounds();
-            stalled = if now == last { stalled + 1 } else { 0 };
-            last = now;
+            if self.changes == changes {
+                if plain {
+                    stalled += 1;
+                }
+                plain = true;
+            } else {
+                plain = false;
+                stalled = 0;
+            }
         }
         self.elapsed = base_elapsed + start.elapsed();
         self.report()
     }
 
-    fn trial(&mut self, eps: f64, by_lower: bool, stop: &dyn Fn(&Solver) -> bool) {
+    /// One trial from the root (SARSOP's sampling with `V^ = U`): at depth `t` with
+    /// `thr = eps gamma^-t`, stop where `U - L <= kappa thr`, or where `U <= L_t` (even the
+    /// upper bound cannot reach the lower-bound target, so this path cannot raise `L(b0)` to
+    /// its target). Targets start at `L_0 = L(b0)`, `U_0 = L(b0) + eps` and are carried down
+    /// through the chosen action and observation so that reaching them at the child would
+    /// reach them at the parent, the siblings keeping their bounds. This goes deeper than
+    /// HSVI's `U - L <= thr` where the lower bound lags. Then every belief of the path is
+    /// backed up, deepest first.
+    fn trial(&mut self, eps: f64, by_lower: bool, plain: bool, stop: &dyn Fn(&Solver) -> bool) {
         let mut path: Vec<u32> = Vec::new();
         let mut id = 0u32;
         let mut thresh = eps;
+        let kappa = if plain { 1.0 } else { self.opts.deep_sampling };
+        let mut lt = self.lower(0);
+        let mut ut = lt + eps;
+        let g = self.gamma;
         for _ in 0..self.opts.max_depth {
-            let gap = self.upper(id) - self.lower(id);
-            if gap <= thresh || stop(self) {
+            let (lo, up) = (self.lower(id), self.upper(id));
+            if up - lo <= kappa * thresh
+                || (!plain && up <= lt && up <= ut.max(lo + thresh))
+                || stop(self)
+            {
                 break;
             }
             path.push(id);
@@ -751,24 +974,38 @@ impl<'m> Solver<'m> {
                     a = i;
                 }
             }
-            let next_thresh = thresh / self.gamma;
-            let obs: Vec<(u32, f64, u32)> =
-                self.nodes[id as usize].kids.as_ref().expect("expanded")[a]
-                    .obs
-                    .clone();
-            let mut best: Option<(f64, u32)> = None;
-            for (_, p, c) in obs {
-                let excess = p * (self.upper(c) - self.lower(c) - next_thresh);
+            let ql_max = ql.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let l1 = lt.max(ql_max);
+            let u1 = ut.max(ql_max + thresh);
+            let next_thresh = thresh / g;
+            let (reward, obs) = {
+                let k = &self.nodes[id as usize].kids.as_ref().expect("expanded")[a];
+                (k.reward, k.obs.clone())
+            };
+            let mut best: Option<(f64, usize)> = None;
+            let mut sum_l = 0.0;
+            let mut sum_u = 0.0;
+            let mut child_bounds = Vec::with_capacity(obs.len());
+            for (k, &(_, p, c)) in obs.iter().enumerate() {
+                let (cl, cu) = (self.lower(c), self.upper(c));
+                sum_l += p * cl;
+                sum_u += p * cu;
+                child_bounds.push((cl, cu));
+                let excess = p * (cu - cl - kappa * next_thresh);
                 if best.is_none_or(|(e, _)| excess > e) {
-                    best = Some((excess, c));
+                    best = Some((excess, k));
                 }
             }
             match best {
-                Some((e, c)) if e > 0.0 => {
+                Some((_, k)) => {
+                    let (_, p, c) = obs[k];
+                    let (cl, cu) = child_bounds[k];
+                    lt = ((l1 - reward) / g - (sum_l - p * cl)) / p;
+                    ut = ((u1 - reward) / g - (sum_u - p * cu)) / p;
                     id = c;
                     thresh = next_thresh;
                 }
-                _ => break,
+                None => break,
             }
         }
         for &n in path.iter().rev() {
@@ -824,7 +1061,7 @@ impl<'m> Solver<'m> {
             .map(|q| b.dot(q))
             .fold(f64::NEG_INFINITY, f64::max)
             .min(base);
-        for p in &self.points {
+        for p in self.points.iter().filter(|p| !p.dead) {
             let phi =
                 p.b.iter()
                     .map(|(s, x)| dense[s] / x)

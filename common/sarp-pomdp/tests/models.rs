@@ -92,49 +92,71 @@ fn rocksample_4x4_converges_to_sarsop_value() {
     assert!(r.lower_bound <= r.upper_bound + 1e-9, "{r:?}");
 }
 
-/// Fixed deterministic budgets per model. Where the budget reaches SARSOP's lower bound within
-/// 0.5% the test demands it; for the rest (see the bench for time-based comparisons) it checks
-/// that the bounds are consistent with SARSOP's: LB <= our UB, LB above the blind-policy bound,
-/// SARSOP's LB <= our UB and our LB <= SARSOP's UB.
+/// Solves `name` with a fixed deterministic backup budget and checks the bounds against
+/// SARSOP's 60/120 s figures (README table): LB <= our UB, LB at least the blind-policy bound,
+/// SARSOP's LB <= our UB, our LB <= SARSOP's UB, and our LB no more than 0.5% below SARSOP's.
+fn check_against_sarsop(name: &str, budget: u64) {
+    let (_, _, sarsop_lb, sarsop_ub) = MODELS
+        .into_iter()
+        .find(|m| m.0 == name)
+        .expect("a shipped model");
+    let m = common::load(name);
+    let mut s = Solver::new(&m, backups(budget)).unwrap();
+    let blind = s.report().lower_bound;
+    let r = s.run(Budget::default());
+    eprintln!("{name}: blind {blind:.5} -> {r:?}");
+    assert!(r.lower_bound <= r.upper_bound + 1e-9, "{name}: {r:?}");
+    assert!(r.lower_bound >= blind - 1e-9, "{name}: {r:?}");
+    assert!(
+        r.upper_bound >= sarsop_lb - 1e-3 * sarsop_lb.abs().max(1.0),
+        "{name}: UB below SARSOP's LB: {r:?}"
+    );
+    assert!(
+        r.lower_bound <= sarsop_ub + 1e-3 * sarsop_ub.abs().max(1.0),
+        "{name}: LB above SARSOP's UB: {r:?}"
+    );
+    let tol = 5e-3 * sarsop_lb.abs();
+    assert!(
+        r.lower_bound >= sarsop_lb - tol,
+        "{name}: LB {} more than 0.5% below SARSOP's {sarsop_lb}",
+        r.lower_bound
+    );
+    // The policy's value at b0 is the reported lower bound.
+    let v = s.policy().value(m.initial_belief()).unwrap();
+    assert!(
+        (v - r.lower_bound).abs() < 1e-9,
+        "{name}: policy value {v} vs {r:?}"
+    );
+}
+
+/// Every shipped model but the three mazes (one test each below, they take longer).
 #[test]
 fn bounds_after_a_fixed_budget_are_consistent_with_sarsop() {
-    let budgets: [(&str, u64, bool); 9] = [
-        ("Tiger.pomdp", 5_000, true),
-        ("tiger-grid.pomdp", 400, false),
-        ("Hallway.pomdp", 400, false),
-        ("Hallway2.pomdp", 300, false),
-        ("TagAvoid.pomdp", 1_000, false),
-        ("RockSample_4_4.pomdp", 30_000, true),
-        ("RockSample_5_5.pomdp", 5_000, true),
-        ("RockSample_5_7.pomdp", 300, false),
-        ("RockSample_7_8.pomdp.gz", 100, false),
-    ];
-    for ((name, n, strict), (name2, _, sarsop_lb, sarsop_ub)) in budgets.into_iter().zip(MODELS) {
-        assert_eq!(name, name2);
-        let m = common::load(name);
-        let mut s = Solver::new(&m, backups(n)).unwrap();
-        let blind = s.report().lower_bound;
-        let r = s.run(Budget::default());
-        eprintln!("{name}: blind {blind:.5} -> {r:?}");
-        assert!(r.lower_bound <= r.upper_bound + 1e-9, "{name}: {r:?}");
-        assert!(r.lower_bound >= blind - 1e-9, "{name}: {r:?}");
-        assert!(
-            r.upper_bound >= sarsop_lb - 1e-3 * sarsop_lb.abs().max(1.0),
-            "{name}: UB below SARSOP's LB: {r:?}"
-        );
-        assert!(
-            r.lower_bound <= sarsop_ub + 1e-3 * sarsop_ub.abs().max(1.0),
-            "{name}: LB above SARSOP's UB: {r:?}"
-        );
-        if strict {
-            let tol = 5e-3 * sarsop_lb.abs();
-            assert!(
-                r.lower_bound >= sarsop_lb - tol,
-                "{name}: LB {} more than 0.5% below SARSOP's {sarsop_lb}",
-                r.lower_bound
-            );
-        }
+    for (name, n) in [
+        ("Tiger.pomdp", 5_000),
+        ("TagAvoid.pomdp", 4_000),
+        ("RockSample_4_4.pomdp", 30_000),
+        ("RockSample_5_5.pomdp", 5_000),
+        ("RockSample_5_7.pomdp", 2_000),
+        ("RockSample_7_8.pomdp.gz", 2_000),
+    ] {
+        check_against_sarsop(name, n);
     }
+}
+
+#[test]
+fn tiger_grid_reaches_sarsop_lower_bound_within_a_fixed_budget() {
+    check_against_sarsop("tiger-grid.pomdp", 20_000);
+}
+
+#[test]
+fn hallway_reaches_sarsop_lower_bound_within_a_fixed_budget() {
+    check_against_sarsop("Hallway.pomdp", 34_000);
+}
+
+#[test]
+fn hallway2_reaches_sarsop_lower_bound_within_a_fixed_budget() {
+    check_against_sarsop("Hallway2.pomdp", 20_000);
 }
 
 #[test]
@@ -147,17 +169,23 @@ fn backup_budget_makes_the_solver_deterministic() {
     assert_eq!(r1.upper_bound, r2.upper_bound);
 }
 
+/// The check (1000 runs of 100 steps) and a sharper one. A run's discounted return
+/// has a standard deviation of about 30 on Tiger (one wrong door costs 110), so 1000 runs only
+/// pin the mean to +-1.9; 100 steps also cut off `gamma^100 V ~ 0.11` of the value. With 20000
+/// runs of 300 steps (cut-off below 1e-5) the mean must match the bound to +-0.45.
 #[test]
 fn tiger_policy_simulates_to_its_lower_bound() {
     let m = common::load("Tiger.pomdp");
     let (p, r) = sarp_pomdp::solve(&m, &backups(20_000)).unwrap();
-    let sim = simulate(&m, &p, 1000, 100, 7).unwrap();
-    eprintln!("{sim:?} vs LB {}", r.lower_bound);
-    assert!(
-        (sim.mean - r.lower_bound).abs() <= sim.ci95,
-        "{sim:?} vs {}",
-        r.lower_bound
-    );
+    for (runs, steps) in [(1000, 100), (20_000, 300)] {
+        let sim = simulate(&m, &p, runs, steps, 7).unwrap();
+        eprintln!("{sim:?} vs LB {}", r.lower_bound);
+        assert!(
+            (sim.mean - r.lower_bound).abs() <= sim.ci95,
+            "{sim:?} vs {}",
+            r.lower_bound
+        );
+    }
 }
 
 #[test]

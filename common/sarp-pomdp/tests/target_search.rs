@@ -323,3 +323,33 @@ fn observed_robot_variant_and_sweep_seeds() {
     bad.actions[0] = 99;
     assert!(bad.evaluate(pomdp).is_err());
 }
+
+/// A belief certain of the target must get "report j" even when the solver never sampled
+/// one (small budget, many waypoints): the blind "report j now" vectors are exact values and
+/// are kept through witness pruning.
+#[test]
+fn certain_beliefs_report_after_a_small_budget() {
+    let g = line_graph(8);
+    let p = TargetSearchParams::new(0.85, 0.05);
+    let m = TargetSearchModel::build(&g, &p).unwrap();
+    for budget in [200, 3_000] {
+        let (policy, _) = m
+            .solve(&SolveOptions {
+                max_backups: Some(budget),
+                ..SolveOptions::default()
+            })
+            .unwrap();
+        for j in 0..8 {
+            let mut b = vec![0.0; 8];
+            b[j] = 1.0;
+            for r in 0..8 {
+                let a = policy.action(&m.full_belief(&b, r).unwrap()).unwrap();
+                assert_eq!(
+                    m.decode_action(a),
+                    Some(SearchAction::Report(j)),
+                    "budget {budget}: target certainly at {j}, robot at {r}"
+                );
+            }
+        }
+    }
+}

@@ -78,6 +78,11 @@ impl Keys {
     pub fn robot_alive(&self, robot: &str) -> String {
         format!("{}/alive", self.robot_prefix(robot))
     }
+    /// A robot process's periodic status: inside its own prefix, where access control lets it
+    /// publish (services use [`Keys::status`]).
+    pub fn robot_status(&self, robot: &str) -> String {
+        format!("{}/status", self.robot_prefix(robot))
+    }
     /// Validated local scene graphs, published by the perception relay.
     pub fn local_graph(&self, robot: &str) -> String {
         format!("{}/graph/local/{robot}", self.root)
@@ -93,26 +98,20 @@ impl Keys {
     pub fn graph_snapshot(&self) -> String {
         format!("{}/graph/snapshot", self.root)
     }
-    /// Likelihood requests of one task, to the inference service.
-    pub fn likelihood_request(&self, task: &str) -> String {
-        format!("{}/inference/request/{task}", self.root)
+    /// Likelihood requests to the inference service (every task's: the task id is in the
+    /// message). Keys carry no task id: Zenoh keeps routing state per distinct key, so a key
+    /// per task would grow every session's memory with every task a fleet ever ran.
+    pub fn likelihood_requests(&self) -> String {
+        format!("{}/inference/request", self.root)
     }
-    pub fn likelihood_request_any(&self) -> String {
-        self.likelihood_request("*")
+    /// Likelihood replies from the inference service.
+    pub fn likelihood_replies(&self) -> String {
+        format!("{}/inference/reply", self.root)
     }
-    /// Likelihood replies of one task, from the inference service.
-    pub fn likelihood_reply(&self, task: &str) -> String {
-        format!("{}/inference/reply/{task}", self.root)
-    }
-    pub fn likelihood_reply_any(&self) -> String {
-        self.likelihood_reply("*")
-    }
-    /// Task lifecycle: assignment, robot lost, end.
-    pub fn task(&self, task: &str) -> String {
-        format!("{}/task/{task}", self.root)
-    }
-    pub fn task_any(&self) -> String {
-        self.task("*")
+    /// Task lifecycle of every task: assignment, robot lost, end (the task id is in the
+    /// message; see [`Keys::likelihood_requests`] for why it is not in the key).
+    pub fn tasks(&self) -> String {
+        format!("{}/tasks", self.root)
     }
     /// A service's periodic status.
     pub fn status(&self, service: &str, instance: &str) -> String {
@@ -164,12 +163,13 @@ pub fn type_of_key(key: &str) -> Option<&'static str> {
         ["robot", _, "perception", "raw"] => "sarp.RawPerception",
         ["robot", _, "observation"] => "sarp.Observation",
         ["robot", _, "command"] => "sarp.Command",
+        ["robot", _, "status"] => "sarp.Status",
         ["graph", "local", _] => "sarp.LocalSceneGraph",
         ["graph", "delta"] => "sarp.GraphDelta",
         ["graph", "snapshot"] => "sarp.GraphSnapshot",
-        ["inference", "request", _] => "sarp.LikelihoodRequest",
-        ["inference", "reply", _] => "sarp.LikelihoodReply",
-        ["task", _] => "sarp.TaskEvent",
+        ["inference", "request"] => "sarp.LikelihoodRequest",
+        ["inference", "reply"] => "sarp.LikelihoodReply",
+        ["tasks"] => "sarp.TaskEvent",
         ["status", _, _] => "sarp.Status",
         ["selftest"] => "sarp.Ping",
         _ => return None,
@@ -204,6 +204,12 @@ pub fn keys_table() -> Vec<(&'static str, &'static str, &'static str, &'static s
             "fleet-monitor, policy, recorder",
         ),
         (
+            "sarp/<fleet>/robot/<id>/status",
+            "Envelope<Status>",
+            "robot / sim-robot",
+            "fleet-monitor",
+        ),
+        (
             "sarp/<fleet>/graph/local/<id>",
             "Envelope<LocalSceneGraph>",
             "perception-relay",
@@ -222,19 +228,19 @@ pub fn keys_table() -> Vec<(&'static str, &'static str, &'static str, &'static s
             "inference (late join), tools",
         ),
         (
-            "sarp/<fleet>/inference/request/<task>",
+            "sarp/<fleet>/inference/request",
             "Envelope<LikelihoodRequest>",
             "policy",
             "inference",
         ),
         (
-            "sarp/<fleet>/inference/reply/<task>",
+            "sarp/<fleet>/inference/reply",
             "Envelope<LikelihoodReply>",
             "inference",
             "policy",
         ),
         (
-            "sarp/<fleet>/task/<task>",
+            "sarp/<fleet>/tasks",
             "Envelope<TaskEvent>",
             "sarp search / policy",
             "policy, sim-robot, fleet-monitor",
@@ -300,7 +306,7 @@ mod tests {
         );
         assert_eq!(type_of_key(&k.graph_delta()), Some("sarp.GraphDelta"));
         assert_eq!(
-            type_of_key(&k.likelihood_reply("t1")),
+            type_of_key(&k.likelihood_replies()),
             Some("sarp.LikelihoodReply")
         );
         assert_eq!(type_of_key(&k.status("policy", "0")), Some("sarp.Status"));

@@ -192,7 +192,7 @@ pub struct TaskOutcome {
     pub reason: String,
 }
 
-/// Task lifecycle messages on `sarp/<fleet>/task/<id>`.
+/// Task lifecycle messages on `sarp/<fleet>/tasks`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum TaskEvent {
     Assigned(TaskSpec),

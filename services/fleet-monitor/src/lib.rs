@@ -12,7 +12,7 @@ use sarp_wire::envelope::peek_header;
 use sarp_wire::keys::type_of_key;
 use sarp_wire::{Command, Envelope, Observation, SeqTracker, Status, TaskEvent};
 use serde_json::json;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 use zenoh::bytes::Encoding;
 use zenoh::sample::SampleKind;
@@ -41,20 +41,30 @@ impl Default for MonitorSettings {
 pub struct FleetState {
     /// Liveliness key -> alive now.
     pub alive: BTreeMap<String, bool>,
-    /// (time ns, key, joined) of every presence change.
-    pub history: Vec<(u64, String, bool)>,
+    /// (time ns, key, joined) of the last [`HISTORY_WINDOW`] presence changes.
+    pub history: VecDeque<(u64, String, bool)>,
+    /// Presence changes seen in all.
+    pub presence_changes: u64,
     /// Messages per key class (the key's wire type).
     pub counts: BTreeMap<String, u64>,
     /// Per sender and key: sequence bookkeeping.
     pub seq: SeqTracker,
     /// (robot, step) -> stamp of its observation.
     observed: BTreeMap<(String, u32), u64>,
-    /// Observation-to-command latencies (ms).
-    pub latencies_ms: Vec<f64>,
-    /// Task id -> progress.
+    /// The last [`LATENCY_WINDOW`] observation-to-command latencies (ms).
+    pub latencies_ms: VecDeque<f64>,
+    /// Task id -> progress (running tasks, and the last [`ENDED_TASKS_KEPT`] ended ones).
     pub tasks: BTreeMap<String, serde_json::Value>,
+    ended: VecDeque<String>,
     pub statuses: BTreeMap<String, Status>,
 }
+
+/// The monitor runs for months: what it keeps per event is bounded, so its memory stays flat.
+pub const LATENCY_WINDOW: usize = 10_000;
+pub const HISTORY_WINDOW: usize = 1_000;
+pub const ENDED_TASKS_KEPT: usize = 100;
+/// Observations waiting for their command; older ones (a lost robot's) are dropped.
+const OBSERVED_KEPT: usize = 10_000;
 
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     if sorted.is_empty() {
@@ -67,7 +77,11 @@ fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
 impl FleetState {
     pub fn on_liveliness(&mut self, key: &str, joined: bool, now: u64) {
         self.alive.insert(key.to_owned(), joined);
-        self.history.push((now, key.to_owned(), joined));
+        self.history.push_back((now, key.to_owned(), joined));
+        self.presence_changes += 1;
+        while self.history.len() > HISTORY_WINDOW {
+            self.history.pop_front();
+        }
     }
 
     /// One sample of any sarp key.
@@ -82,14 +96,21 @@ impl FleetState {
                 if let Ok(e) = decode::<Envelope<Observation>>(key, bytes) {
                     self.observed
                         .insert((e.body.robot_id, e.body.step), e.stamp_ns);
+                    if self.observed.len() > OBSERVED_KEPT {
+                        // The smallest keys: a robot that went silent long ago.
+                        self.observed.pop_first();
+                    }
                 }
             }
             "sarp.Command" => {
                 if let Ok(e) = decode::<Envelope<Command>>(key, bytes) {
                     let prev = (e.body.robot_id.clone(), e.body.step.saturating_sub(1));
-                    if let Some(t) = self.observed.get(&prev) {
+                    if let Some(t) = self.observed.remove(&prev) {
                         self.latencies_ms
-                            .push(e.stamp_ns.saturating_sub(*t) as f64 / 1e6);
+                            .push_back(e.stamp_ns.saturating_sub(t) as f64 / 1e6);
+                        while self.latencies_ms.len() > LATENCY_WINDOW {
+                            self.latencies_ms.pop_front();
+                        }
                     }
                     let p = self
                         .tasks
@@ -124,6 +145,12 @@ impl FleetState {
                                 .or_insert_with(|| json!({}));
                             p["state"] = json!("ended");
                             p["outcome"] = serde_json::to_value(&o).unwrap_or_default();
+                            self.ended.push_back(o.task_id.clone());
+                            while self.ended.len() > ENDED_TASKS_KEPT {
+                                if let Some(old) = self.ended.pop_front() {
+                                    self.tasks.remove(&old);
+                                }
+                            }
                         }
                     }
                 }
@@ -140,7 +167,7 @@ impl FleetState {
 
     /// The JSON summary after `elapsed_s` seconds of monitoring.
     pub fn summary(&self, elapsed_s: f64) -> serde_json::Value {
-        let mut lat = self.latencies_ms.clone();
+        let mut lat: Vec<f64> = self.latencies_ms.iter().copied().collect();
         lat.sort_by(f64::total_cmp);
         let rates: BTreeMap<&String, f64> = self
             .counts
@@ -163,7 +190,7 @@ impl FleetState {
             "elapsed_s": elapsed_s,
             "alive": alive,
             "left": left,
-            "presence_changes": self.history.len(),
+            "presence_changes": self.presence_changes,
             "tasks": self.tasks,
             "messages": self.counts,
             "rates_per_s": rates,
@@ -272,7 +299,7 @@ mod tests {
             biased: false,
         };
         s.on_sample(ck, &encode(&Envelope::new("policy", 0, 3_500_000, cmd)));
-        assert_eq!(s.latencies_ms, vec![2.5]);
+        assert_eq!(s.latencies_ms, [2.5]);
         // seq 3 after 0: two lost; then 3 again: a duplicate.
         s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
         s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
@@ -284,5 +311,56 @@ mod tests {
         assert_eq!(j["left"][0], "sarp/f/robot/r1/alive");
         assert_eq!(j["messages"]["sarp.Observation"], 3);
         assert_eq!(j["latency_ms"]["p50"], 2.5);
+    }
+
+    #[test]
+    fn what_the_monitor_keeps_is_bounded() {
+        let mut s = FleetState::default();
+        let ok = "sarp/f/robot/r1/observation";
+        let ck = "sarp/f/robot/r1/command";
+        let tk = "sarp/f/tasks";
+        for step in 0..(LATENCY_WINDOW as u32 + 50) {
+            let mut o = obs(step);
+            o.step = step;
+            s.on_sample(ok, &encode(&Envelope::new("r1", step as u64, 1, o)));
+            let cmd = Command {
+                task_id: "t".into(),
+                robot_id: "r1".into(),
+                step: step + 1,
+                action: Action::Go(0),
+                belief: vec![1.0],
+                biased: false,
+            };
+            s.on_sample(ck, &encode(&Envelope::new("policy", step as u64, 2, cmd)));
+        }
+        assert_eq!(s.latencies_ms.len(), LATENCY_WINDOW);
+        assert!(s.observed.is_empty(), "used observations are dropped");
+        for i in 0..(ENDED_TASKS_KEPT + 20) {
+            let o = sarp_wire::TaskOutcome {
+                task_id: format!("t{i}"),
+                reported_location: None,
+                total_cost: 0.0,
+                steps: 1,
+                reason: "reported".into(),
+            };
+            s.on_sample(
+                tk,
+                &encode(&Envelope::new("policy", i as u64, 3, TaskEvent::Ended(o))),
+            );
+        }
+        assert_eq!(
+            s.tasks.len(),
+            ENDED_TASKS_KEPT + 1,
+            "the last ended tasks and t"
+        );
+        assert!(!s.tasks.contains_key("t0"));
+        for i in 0..(HISTORY_WINDOW + 10) {
+            s.on_liveliness("sarp/f/robot/r1/alive", i % 2 == 0, i as u64);
+        }
+        assert_eq!(s.history.len(), HISTORY_WINDOW);
+        assert_eq!(
+            s.summary(1.0)["presence_changes"],
+            HISTORY_WINDOW as u64 + 10
+        );
     }
 }

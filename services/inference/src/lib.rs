@@ -135,7 +135,7 @@ pub async fn run(
     // Subscribe before the snapshot, so no delta falls between the two.
     let deltas = bus.subscribe::<GraphDelta>(&keys.graph_delta()).await?;
     let requests = bus
-        .subscribe::<LikelihoodRequest>(&keys.likelihood_request_any())
+        .subscribe::<LikelihoodRequest>(&keys.likelihood_requests())
         .await?;
     let _presence = ctx.announce().await?;
     let mut follower = Follower::new().map_err(|e| BusError::Zenoh {
@@ -229,7 +229,7 @@ pub async fn run(
                 );
             }
             match answer(&follower.graph, &dataset, &req) {
-                Ok(reply) => match bus.put(&keys.likelihood_reply(&req.task_id), reply).await {
+                Ok(reply) => match bus.put(&keys.likelihood_replies(), reply).await {
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
                 },

@@ -101,6 +101,11 @@ impl From<Box<sarp_eval::EvalError>> for PolicyError {
     }
 }
 
+/// How many ended task ids the policy remembers (to drop their late observations), and how
+/// many not-yet-assigned tasks it buffers observations for.
+const ENDED_TASKS_KEPT: usize = 1_000;
+const EARLY_TASKS_KEPT: usize = 64;
+
 /// Runs the policy service until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
@@ -109,12 +114,12 @@ pub async fn run(
 ) -> Result<(), PolicyError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
-    let tasks = bus.subscribe::<TaskEvent>(&keys.task_any()).await?;
+    let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
     let observations = bus
         .subscribe::<Observation>(&keys.observation_any())
         .await?;
     let replies = bus
-        .subscribe::<LikelihoodReply>(&keys.likelihood_reply_any())
+        .subscribe::<LikelihoodReply>(&keys.likelihood_replies())
         .await?;
     let deltas = bus.subscribe::<GraphDelta>(&keys.graph_delta()).await?;
     let alive = bus
@@ -131,7 +136,12 @@ pub async fn run(
     let (fused_tx, fused_rx) = watch::channel(Fused::default());
     let mut running: HashMap<String, (Vec<String>, mpsc::UnboundedSender<TaskInput>)> =
         HashMap::new();
+    // Observations of a task whose assignment has not arrived yet (a robot may be quicker than
+    // the policy's subscription), and the tasks that ended (their late observations are
+    // dropped): both bounded, the policy runs for months.
     let mut early: HashMap<String, Vec<Observation>> = HashMap::new();
+    let mut early_order: std::collections::VecDeque<String> = Default::default();
+    let mut ended: std::collections::VecDeque<String> = Default::default();
     tracing::info!("policy up");
     loop {
         tokio::select! {
@@ -158,11 +168,20 @@ pub async fn run(
                             if let Err(e) = run_task(&ctx, setup, &settings, spec, rx, fused).await {
                                 tracing::error!(task, "task failed: {e}");
                                 let outcome = TaskOutcome { task_id: task.clone(), reported_location: None, total_cost: 0.0, steps: 0, reason: format!("failed: {e}") };
-                                let _ = ctx.bus.put(&ctx.bus.keys().task(&task), TaskEvent::Ended(outcome)).await;
+                                let _ = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await;
                             }
                         });
                     }
-                    TaskEvent::Ended(o) => { running.remove(&o.task_id); }
+                    TaskEvent::Ended(o) => {
+                        running.remove(&o.task_id);
+                        early.remove(&o.task_id);
+                        if !ended.contains(&o.task_id) {
+                            ended.push_back(o.task_id);
+                            if ended.len() > ENDED_TASKS_KEPT {
+                                ended.pop_front();
+                            }
+                        }
+                    }
                     TaskEvent::RobotLost { .. } => {}
                 }
             }
@@ -178,7 +197,23 @@ pub async fn run(
                 }
                 match running.get(&o.task_id) {
                     Some((_, tx)) => { let _ = tx.send(TaskInput::Observation(o)); }
-                    None => early.entry(o.task_id.clone()).or_default().push(o),
+                    None if ended.contains(&o.task_id) => {
+                        ctx.counters.add_extra("late_observations", 1.0);
+                        tracing::debug!(task = o.task_id, robot = o.robot_id, "observation after the task ended; dropped");
+                    }
+                    None => {
+                        if !early.contains_key(&o.task_id) {
+                            early_order.push_back(o.task_id.clone());
+                            while early_order.len() > EARLY_TASKS_KEPT {
+                                if let Some(old) = early_order.pop_front() {
+                                    if early.remove(&old).is_some() {
+                                        tracing::warn!(task = old, "observations of a task never assigned; dropped");
+                                    }
+                                }
+                            }
+                        }
+                        early.entry(o.task_id.clone()).or_default().push(o);
+                    }
                 }
             }
             msg = replies.recv() => {
@@ -333,7 +368,7 @@ async fn run_task(
                         active.remove(i);
                         round.remove(&r);
                         bus.put(
-                            &keys.task(&task),
+                            &keys.tasks(),
                             TaskEvent::RobotLost {
                                 task_id: task.clone(),
                                 robot_id: r,
@@ -353,7 +388,7 @@ async fn run_task(
                         tracing::warn!(task, robot = r, step, "no observation in time: robot lost");
                         active.retain(|a| *a != r);
                         bus.put(
-                            &keys.task(&task),
+                            &keys.tasks(),
                             TaskEvent::RobotLost {
                                 task_id: task.clone(),
                                 robot_id: r,
@@ -410,7 +445,7 @@ async fn run_task(
                     waypoints: waypoints.positions.clone(),
                     radius_m: sarp_world::VISIBILITY_M,
                 };
-                bus.put(&keys.likelihood_request(&task), req).await?;
+                bus.put(&keys.likelihood_requests(), req).await?;
                 ctx.counters.published();
                 let deadline = tokio::time::Instant::now()
                     + Duration::from_millis(settings.likelihood_timeout_ms);
@@ -431,7 +466,7 @@ async fn run_task(
                             if active.contains(&r) {
                                 active.retain(|a| *a != r);
                                 bus.put(
-                                    &keys.task(&task),
+                                    &keys.tasks(),
                                     TaskEvent::RobotLost {
                                         task_id: task.clone(),
                                         robot_id: r,
@@ -511,8 +546,7 @@ async fn run_task(
         }
     };
     tracing::info!(task, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
-    bus.put(&keys.task(&task), TaskEvent::Ended(outcome))
-        .await?;
+    bus.put(&keys.tasks(), TaskEvent::Ended(outcome)).await?;
     ctx.counters.add_extra("tasks_ended", 1.0);
     Ok(())
 }

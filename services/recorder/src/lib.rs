@@ -4,6 +4,9 @@
 //! one thread owns the [`sarp_mcap::RecordingWriter`] and drains it. Nothing is dropped: the
 //! channel grows instead, and the counts of received and written messages are reported at the
 //! end. The embedded mode (`sarp search`) runs this same function inside its process.
+//! [`replay`] is the way back: a recording published onto the bus again.
+
+pub mod replay;
 
 use sarp_mcap::{Incoming, RecordingWriter};
 use std::fs::File;
@@ -13,6 +16,31 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use zenoh::sample::SampleKind;
 use zenoh::Session;
+
+/// The keys without those another key already covers: `sarp/f/**` and `sarp/f/**/alive`
+/// together would record every liveliness change twice.
+fn cover(keys: &[String]) -> Result<Vec<String>, RecorderError> {
+    let parsed = keys
+        .iter()
+        .map(|k| {
+            zenoh::key_expr::KeyExpr::try_from(k.clone()).map_err(|e| RecorderError::Subscribe {
+                key: k.clone(),
+                message: format!("not a key expression: {e}"),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut out: Vec<String> = Vec::new();
+    for (i, k) in parsed.iter().enumerate() {
+        let covered = parsed
+            .iter()
+            .enumerate()
+            .any(|(j, o)| j != i && o.includes(k) && (!k.includes(o) || j < i));
+        if !covered {
+            out.push(k.to_string());
+        }
+    }
+    Ok(out)
+}
 
 /// What the recorder did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -48,6 +76,9 @@ impl Counters {
     }
 }
 
+/// How often a recorder closes its open chunk by default.
+pub const DEFAULT_FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Options of one recording.
 #[derive(Debug, Clone)]
 pub struct RecorderOptions {
@@ -55,6 +86,9 @@ pub struct RecorderOptions {
     /// Key expressions to record (data and liveliness). Default: `sarp/**`.
     pub keys: Vec<String>,
     pub chunk_size: u64,
+    /// Close the open chunk at least this often (zero: only when it is full), so a killed
+    /// recorder loses at most this much of a quiet fleet's traffic, not a whole chunk's worth.
+    pub flush_interval: std::time::Duration,
 }
 
 impl RecorderOptions {
@@ -63,6 +97,7 @@ impl RecorderOptions {
             out: out.into(),
             keys: vec!["sarp/**".into()],
             chunk_size: sarp_mcap::writer::DEFAULT_CHUNK_SIZE,
+            flush_interval: DEFAULT_FLUSH_INTERVAL,
         }
     }
 }
@@ -98,6 +133,7 @@ impl Recorder {
         options: &RecorderOptions,
     ) -> Result<Self, RecorderError> {
         let mut writer = create(&options.out, options.chunk_size)?;
+        let flush_interval = options.flush_interval;
         let (tx, rx) = mpsc::channel::<Incoming>();
         let out = options.out.clone();
         let written = Arc::new(AtomicU64::new(0));
@@ -106,15 +142,36 @@ impl Recorder {
             .name("mcap-writer".into())
             .spawn(move || {
                 let mut errors = 0u64;
-                for msg in rx {
-                    match writer.write(&msg) {
-                        Ok(()) => {
-                            written_by_thread.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(e) => {
+                // When the open chunk got its first message since the last flush.
+                let mut dirty_since: Option<std::time::Instant> = None;
+                let wait = if flush_interval.is_zero() {
+                    std::time::Duration::from_secs(3600)
+                } else {
+                    flush_interval
+                };
+                loop {
+                    match rx.recv_timeout(wait) {
+                        Ok(msg) => match writer.write(&msg) {
+                            Ok(()) => {
+                                written_by_thread.fetch_add(1, Ordering::Relaxed);
+                                dirty_since.get_or_insert_with(std::time::Instant::now);
+                            }
+                            Err(e) => {
+                                errors += 1;
+                                tracing::error!(key = %msg.key, error = %e, "cannot write message");
+                            }
+                        },
+                        Err(mpsc::RecvTimeoutError::Timeout) => {}
+                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                    if !flush_interval.is_zero()
+                        && dirty_since.is_some_and(|t| t.elapsed() >= flush_interval)
+                    {
+                        if let Err(e) = writer.flush() {
                             errors += 1;
-                            tracing::error!(key = %msg.key, error = %e, "cannot write message");
+                            tracing::error!(error = %e, "cannot flush the recording");
                         }
+                        dirty_since = None;
                     }
                 }
                 let written = writer.written();
@@ -129,7 +186,7 @@ impl Recorder {
             })?;
         let received = Arc::new(AtomicU64::new(0));
         let mut subscribers = Vec::new();
-        for key in &options.keys {
+        for key in &cover(&options.keys)? {
             let (tx_data, n_data) = (tx.clone(), received.clone());
             let data = session
                 .declare_subscriber(key.clone())
@@ -236,5 +293,25 @@ impl Recorder {
             tracing::info!(?stats, out = %self.out.display(), "recording finished");
         }
         Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cover;
+
+    #[test]
+    fn overlapping_keys_are_subscribed_once() {
+        let keys = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert_eq!(
+            cover(&keys(&["sarp/f/**", "sarp/f/**/alive", "sarp/f/**"])).unwrap(),
+            keys(&["sarp/f/**"])
+        );
+        assert_eq!(
+            cover(&keys(&["sarp/a/**", "sarp/b/x"])).unwrap(),
+            keys(&["sarp/a/**", "sarp/b/x"])
+        );
+        let err = cover(&keys(&["sarp//x"])).unwrap_err().to_string();
+        assert!(err.contains("sarp//x"), "{err}");
     }
 }

@@ -19,6 +19,10 @@ struct Cli {
     /// Uncompressed MCAP chunk size in bytes: smaller loses less if the recorder is killed.
     #[arg(long, default_value_t = sarp_mcap::writer::DEFAULT_CHUNK_SIZE)]
     chunk_size: u64,
+    /// Close the open chunk at least every this many seconds (0: only when full), bounding
+    /// what a killed recorder loses.
+    #[arg(long, default_value_t = 1.0)]
+    flush_interval: f64,
     /// Seconds between status messages (counters) on `sarp/<fleet>/status/recorder/<instance>`;
     /// 0 turns them off.
     #[arg(long, default_value_t = 1.0)]
@@ -49,6 +53,12 @@ async fn main() -> anyhow::Result<()> {
         options.keys = cli.keys.clone();
     }
     options.chunk_size = cli.chunk_size;
+    anyhow::ensure!(
+        cli.flush_interval.is_finite() && cli.flush_interval >= 0.0,
+        "--flush-interval {}: expected a non-negative number of seconds",
+        cli.flush_interval
+    );
+    options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
     let recorder = Recorder::start(bus.session(), &options).await?;
     let alive_key = bus.keys().service_alive("recorder", &cli.instance);
     let token = bus

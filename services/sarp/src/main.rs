@@ -7,11 +7,15 @@ use clap::{Parser, Subcommand};
 
 mod bp;
 mod eval;
+mod launch;
 mod mcap_cmd;
 mod pomdp_cmd;
+mod replay_cmd;
+mod router;
 mod search;
 mod selftest;
 mod solve;
+mod task;
 
 /// SARP: scene analysis for robot planning. Multi-robot object search with scene graphs, POMDPs
 /// and belief propagation, over Zenoh.
@@ -28,14 +32,22 @@ enum Command {
     Bp(bp::BpArgs),
     /// The paper's experiments: Table I and the H-2 scalability study.
     Eval(eval::EvalArgs),
+    /// Start a deployment's processes (router, services, robots) and watch them until Ctrl-C.
+    Launch(launch::LaunchArgs),
     /// Inspect MCAP recordings.
     Mcap(mcap_cmd::McapArgs),
     /// POMDP model tools: export the SARP target-search model as a .pomdp file.
     Pomdp(pomdp_cmd::PomdpArgs),
+    /// Publish a recording back onto the bus with its keys, encodings and (scaled) timing.
+    Replay(replay_cmd::ReplayArgs),
+    /// Run a Zenoh router in this process, from a zenohd JSON5 config (for users without zenohd).
+    Router(router::RouterArgs),
     /// Solve a .pomdp model with the point-based solver (like SARSOP's pomdpsol).
     Solve(solve::SolveArgs),
     /// Search for an object with every service embedded in this process (simulated robots).
     Search(search::SearchArgs),
+    /// Assign a search task to a running deployment (separate processes) and follow it.
+    Task(task::TaskArgs),
     /// Check the bus and the recorder end to end in one process, writing a short recording.
     Selftest(selftest::SelftestArgs),
 }
@@ -51,11 +63,15 @@ fn main() -> std::process::ExitCode {
     let result = match &cli.command {
         Command::Bp(a) => bp::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Launch(a) => launch::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),
         Command::Pomdp(a) => pomdp_cmd::run(a),
+        Command::Replay(a) => replay_cmd::run(a),
+        Command::Router(a) => router::run(a),
         Command::Search(a) => search::run(a),
         Command::Selftest(a) => selftest::run(a),
         Command::Solve(a) => solve::run(a),
+        Command::Task(a) => task::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -32,6 +32,11 @@ pub struct SearchArgs {
     /// announces it lost and the others carry on.
     #[arg(long, value_name = "ROBOT:STEP")]
     drop_robot: Option<String>,
+    /// Fault injection: before the task, publish malformed perception input (bad JSON, a score
+    /// out of range, a spoofed robot id, a dangling relation, truncated bincode) on r1's raw
+    /// key; the relay rejects and counts each, and the search is unaffected.
+    #[arg(long)]
+    inject_malformed: bool,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 120)]
     timeout_s: u64,
@@ -61,6 +66,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         data_dir: args.data_dir.clone(),
         zenoh: args.zenoh.clone(),
         timeout: Duration::from_secs(args.timeout_s),
+        inject_malformed: args.inject_malformed,
         ..Default::default()
     };
     config.policy.carry_bias = args.carry_bias;

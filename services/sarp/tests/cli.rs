@@ -47,3 +47,99 @@ fn usage_errors_exit_2() {
     let (code, err) = sarp(&["pomdp", "export", "--tpr", "0.9"]);
     assert_eq!(code, 2, "{err}");
 }
+
+fn repo_root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Every deployment description resolves for each of its hosts, and the systemd units start
+/// the launcher with arguments it accepts (checked with `--dry-run`, from the repo root).
+#[test]
+fn deployment_descriptions_and_systemd_units_are_valid() {
+    let root = repo_root();
+    let run = |args: &[String]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
+            .current_dir(&root)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "sarp {args:?}: {err}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    for d in [
+        "deployments/demo.deploy.json5",
+        "deployments/soak.deploy.json5",
+    ] {
+        let all = run(&["launch".into(), d.into(), "--dry-run".into()]);
+        assert!(
+            all.lines().any(|l| l.starts_with("router (first): ")),
+            "{d}: {all}"
+        );
+    }
+    let units = root.join("deployments/systemd");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&units).unwrap().flatten() {
+        let text = std::fs::read_to_string(entry.path()).unwrap();
+        let exec = text
+            .lines()
+            .find_map(|l| l.strip_prefix("ExecStart="))
+            .unwrap_or_else(|| panic!("{}: no ExecStart", entry.path().display()));
+        let args: Vec<String> = exec
+            .split_whitespace()
+            .skip(1)
+            .map(|a| {
+                a.replace("%i", "r1")
+                    .replace("${SARP_ROUTER}", "tcp/10.0.0.2:7447")
+            })
+            .chain(["--dry-run".to_owned()])
+            .collect();
+        assert_eq!(args[0], "launch", "{exec}");
+        let out = run(&args);
+        assert!(
+            !out.is_empty(),
+            "{}: starts nothing",
+            entry.path().display()
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
+    // A mistake in the arguments is named.
+    let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
+        .current_dir(&root)
+        .args([
+            "launch",
+            "deployments/demo.deploy.json5",
+            "--host",
+            "r9",
+            "--dry-run",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--host r9"));
+}
+
+#[test]
+fn replay_and_router_arguments_are_checked() {
+    let root = repo_root();
+    let (code, err) = sarp(&["replay", "/nonexistent/run.mcap", "--no-multicast-scouting"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("/nonexistent/run.mcap"), "{err}");
+    let selftest = root.join("recordings/selftest.mcap");
+    let (code, err) = sarp(&[
+        "replay",
+        selftest.to_str().unwrap(),
+        "--speed",
+        "0",
+        "--no-multicast-scouting",
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("--speed 0"), "{err}");
+    let (code, err) = sarp(&["router", "--mode", "peer", "--no-multicast-scouting"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("--mode peer"), "{err}");
+    let (code, err) = sarp(&["router", "--config", "/nonexistent/router.json5"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("/nonexistent/router.json5"), "{err}");
+}

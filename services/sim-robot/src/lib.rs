@@ -209,15 +209,10 @@ pub async fn run(
         })?;
     let scene = world.scene_of(trial)?;
     let waypoints = world.waypoints(&settings.floor_plan)?;
-    let tasks = bus.subscribe::<TaskEvent>(&keys.task_any()).await?;
+    let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
     let commands = bus.subscribe::<Command>(&keys.command(&id)).await?;
+    // The context comes from `ServiceContext::for_robot`: the token is `robot/<id>/alive`.
     let _presence = ctx.announce().await?;
-    let _token = bus
-        .session()
-        .liveliness()
-        .declare_token(keys.robot_alive(&id))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the robot's liveliness token: {e}"))?;
     tracing::info!(robot = id, floor_plan = settings.floor_plan, "sim robot up");
     let mut current: Option<(TaskSpec, SimRobot)> = None;
     let mut last_step = 0u32;

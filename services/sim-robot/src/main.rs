@@ -11,15 +11,23 @@ use std::sync::Arc;
 struct Args {
     #[command(flatten)]
     zenoh: ZenohArgs,
-    /// The robot's id (a key chunk).
+    /// The robot's id (a key chunk). Repeatable: several robots in one process (a simulated
+    /// fleet, e.g. for soak tests), each with its own Zenoh session, sharing one world.
     #[arg(long, default_value = "r1")]
-    robot: String,
+    robot: Vec<String>,
     /// The floor plan it stands in.
     #[arg(long, default_value = "FloorPlan1")]
     scene: String,
-    /// Index of the ALFRED placement among the floor plan's trials.
-    #[arg(long, default_value_t = 0)]
-    placement: usize,
+    /// Index of the ALFRED placement among the floor plan's trials (default 0).
+    #[arg(long, conflicts_with = "seed")]
+    placement: Option<usize>,
+    /// Stand in the placement that `sarp search --seed SEED` (and `sarp task --seed SEED`)
+    /// draws, so a deployment's search is the embedded one.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// With `--seed`: the target type `sarp task --target` names (it narrows the draw).
+    #[arg(long, requires = "seed")]
+    target: Option<String>,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -34,11 +42,45 @@ async fn main() -> anyhow::Result<()> {
         ..Default::default()
     })
     .context("loading the world")?;
-    let ctx = sarp_bus::service::open_service(&args.zenoh, "sim-robot", &args.robot).await?;
-    let settings = sim_robot::SimRobotSettings {
-        robot_id: args.robot.clone(),
-        floor_plan: args.scene.clone(),
-        placement: args.placement,
+    let placement = match (args.placement, args.seed) {
+        (Some(p), _) => p,
+        (None, Some(seed)) => {
+            match &args.target {
+                Some(t) => sarp_eval::sample_trial_for_target(&setup, &args.scene, t, seed, 0)?,
+                None => sarp_eval::sample_trial(&setup, &args.scene, seed, 0)?,
+            }
+            .placement
+        }
+        (None, None) => 0,
     };
-    sim_robot::run(ctx, Arc::new(setup), settings).await
+    let setup = Arc::new(setup);
+    let shutdown = sarp_bus::service::Shutdown::on_signals();
+    let mut robots = tokio::task::JoinSet::new();
+    for id in &args.robot {
+        let bus = sarp_bus::Bus::open(&args.zenoh, &format!("sim-robot.{id}")).await?;
+        let ctx =
+            sarp_bus::service::ServiceContext::for_robot(bus, "sim-robot", id, shutdown.clone());
+        let settings = sim_robot::SimRobotSettings {
+            robot_id: id.clone(),
+            floor_plan: args.scene.clone(),
+            placement,
+        };
+        let setup = setup.clone();
+        let id = id.clone();
+        robots.spawn(async move { (id, sim_robot::run(ctx, setup, settings).await) });
+    }
+    let mut failed = None;
+    while let Some(done) = robots.join_next().await {
+        match done {
+            Ok((_, Ok(()))) => {}
+            Ok((id, Err(e))) => {
+                tracing::error!(robot = id, "stopped: {e:#}");
+                failed.get_or_insert(anyhow::anyhow!("robot {id}: {e:#}"));
+            }
+            Err(e) => {
+                failed.get_or_insert(anyhow::anyhow!("a robot task panicked: {e}"));
+            }
+        }
+    }
+    failed.map_or(Ok(()), Err)
 }

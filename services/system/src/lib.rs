@@ -39,6 +39,9 @@ pub struct SearchConfig {
     /// Fault injection: stop this robot (its session and liveliness token go away) once it
     /// has been given the command of this step, to show the task carrying on without it.
     pub drop_robot: Option<(String, u32)>,
+    /// Fault injection: before the task, publish malformed perception input on the first
+    /// robot's raw key (see [`MALFORMED_INPUTS`]); the relay must reject and count each one.
+    pub inject_malformed: bool,
 }
 
 impl Default for SearchConfig {
@@ -57,6 +60,7 @@ impl Default for SearchConfig {
             policy: policy::PolicySettings::default(),
             timeout: Duration::from_secs(120),
             drop_robot: None,
+            inject_malformed: false,
         }
     }
 }
@@ -135,6 +139,9 @@ fn peer_args(base: &ZenohArgs, listen: Vec<String>, connect: Vec<String>) -> Zen
     let mut a = base.clone();
     a.mode.get_or_insert(sarp_bus::Mode::Peer);
     a.no_multicast_scouting = true;
+    // Explicit endpoints only, so nothing to scout for: don't wait out the scouting delay in
+    // `open` (a user's own `--cfg scouting/delay:...` still wins, it comes later).
+    a.cfg.insert(0, "scouting/delay:0".to_owned());
     a.listen = listen
         .into_iter()
         .chain(base.listen.iter().cloned())
@@ -152,26 +159,64 @@ struct Running {
     handle: tokio::task::JoinHandle<anyhow::Result<()>>,
 }
 
-/// Runs one search with every service embedded. `on_row` sees each decision as it is made.
-pub async fn run_search(
-    config: &SearchConfig,
-    setup: Arc<Setup>,
-    mut on_row: impl FnMut(&StepRow),
-) -> anyhow::Result<SearchReport> {
-    if config.robots == 0 {
+/// Malformed perception inputs, one per way a foreign perception network can get it wrong:
+/// (what is wrong, Zenoh encoding, payload). `sarp search --inject-malformed` sends them.
+pub const MALFORMED_INPUTS: [(&str, &str, &[u8]); 5] = [
+    ("not JSON", "application/json", b"{\"robot_id\": \"r1\", "),
+    (
+        "score out of range",
+        "application/json",
+        br#"{"robot_id":"r1","seq":900,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[{"label":"Apple","score":1.5,"bbox_xyxy":[0,0,10,10],"centroid_camera":[0.5,-1.0,0.0]}],"relations":[]}"#,
+    ),
+    (
+        "another robot's id on r1's key",
+        "application/json",
+        br#"{"robot_id":"r2","seq":901,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[],"relations":[]}"#,
+    ),
+    (
+        "relation to a missing object",
+        "application/json",
+        br#"{"robot_id":"r1","seq":902,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[],"relations":[{"subject":0,"predicate":"on","object":3,"score":0.5}]}"#,
+    ),
+    (
+        "truncated bincode",
+        "application/octet-stream;sarp.RawPerception",
+        &[2, 0, 0],
+    ),
+];
+
+/// A task ready to assign: the spec, the ALFRED placement its robots must stand in, and where
+/// the target truly is (for the report, never for the policy).
+#[derive(Debug, Clone)]
+pub struct PlannedTask {
+    pub spec: TaskSpec,
+    pub placement: usize,
+    pub truth: Vec<u32>,
+}
+
+/// The task `sarp search --seed S` runs, whether the robots are embedded or separate processes
+/// (`sim-robot --seed S` stands in the same placement): placement, target and first start drawn
+/// as the evaluation draws a trial, the other robots spread evenly over the waypoints.
+pub fn plan_task(
+    setup: &Setup,
+    scene: &str,
+    target: Option<&str>,
+    robots: usize,
+    seed: u64,
+) -> anyhow::Result<PlannedTask> {
+    if robots == 0 {
         bail!("--robots must be at least 1");
     }
-    let spec = match &config.target {
-        Some(t) => sarp_eval::sample_trial_for_target(&setup, &config.scene, t, config.seed, 0)?,
-        None => sarp_eval::sample_trial(&setup, &config.scene, config.seed, 0)?,
+    let spec = match target {
+        Some(t) => sarp_eval::sample_trial_for_target(setup, scene, t, seed, 0)?,
+        None => sarp_eval::sample_trial(setup, scene, seed, 0)?,
     };
-    let waypoints = setup.world.waypoints(&config.scene)?;
-    let n = waypoints.len();
+    let n = setup.world.waypoints(scene)?.len();
     let trial = setup
         .world
-        .trials(&config.scene)
+        .trials(scene)
         .nth(spec.placement)
-        .ok_or_else(|| anyhow!("{} has no placement {}", config.scene, spec.placement))?;
+        .ok_or_else(|| anyhow!("{scene} has no placement {}", spec.placement))?;
     let truth: Vec<u32> = setup
         .world
         .scene_of(trial)?
@@ -179,11 +224,133 @@ pub async fn run_search(
         .into_iter()
         .map(|w| w as u32)
         .collect();
-    let robots: Vec<String> = (1..=config.robots).map(|i| format!("r{i}")).collect();
-    let starts: Vec<u32> = (0..config.robots)
-        .map(|i| ((spec.start + i * n / config.robots) % n) as u32)
+    let names: Vec<String> = (1..=robots).map(|i| format!("r{i}")).collect();
+    let starts: Vec<u32> = (0..robots)
+        .map(|i| ((spec.start + i * n / robots) % n) as u32)
         .collect();
+    Ok(PlannedTask {
+        spec: TaskSpec {
+            task_id: format!("search-{seed}"),
+            scene: scene.to_owned(),
+            target: spec.target.clone(),
+            robots: names,
+            start_waypoints: starts,
+            seed: spec.seed,
+        },
+        placement: spec.placement,
+        truth,
+    })
+}
 
+/// What one task did, as seen on the bus.
+#[derive(Debug, Clone)]
+pub struct TaskRun {
+    pub outcome: TaskOutcome,
+    pub rows: Vec<StepRow>,
+    pub latencies_ms: Vec<f64>,
+    pub lost: Vec<String>,
+}
+
+/// Assigns `spec` on the bus and follows it to its end: every command becomes a [`StepRow`]
+/// (`on_row`), and `failed` is asked after each message whether a process it watches has
+/// stopped (its name ends the task with an error). The services and robots must be up.
+pub async fn drive_task(
+    hub: &Bus,
+    spec: &TaskSpec,
+    timeout: Duration,
+    mut on_row: impl FnMut(&StepRow),
+    failed: impl Fn() -> Option<String>,
+) -> anyhow::Result<TaskRun> {
+    let keys = hub.keys().clone();
+    let task_id = spec.task_id.clone();
+    let events = hub.subscribe::<TaskEvent>(&keys.tasks()).await?;
+    let commands = hub.subscribe::<Command>(&keys.command_any()).await?;
+    let observations = hub
+        .subscribe::<Observation>(&keys.observation_any())
+        .await?;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let task = spec.clone();
+    hub.put(&keys.tasks(), TaskEvent::Assigned(task)).await?;
+
+    let mut last_obs: BTreeMap<String, (u32, TargetObservation)> = BTreeMap::new();
+    let mut obs_stamp: BTreeMap<(String, u32), u64> = BTreeMap::new();
+    let mut latencies_ms = Vec::new();
+    let mut rows = Vec::new();
+    let mut lost = Vec::new();
+    let deadline = tokio::time::Instant::now() + timeout;
+    let outcome: TaskOutcome = loop {
+        // Commands and observations first: the final report command is printed before the end.
+        tokio::select! {
+            biased;
+            o = observations.recv() => {
+                if let Ok(r) = o? {
+                    let o = r.envelope.body;
+                    if o.task_id == task_id {
+                        obs_stamp.insert((o.robot_id.clone(), o.step), r.envelope.stamp_ns);
+                        last_obs.insert(o.robot_id.clone(), (o.waypoint, o.observation));
+                    }
+                }
+            }
+            c = commands.recv() => {
+                if let Ok(r) = c? {
+                    let c = r.envelope.body;
+                    if c.task_id != task_id { continue; }
+                    if let Some(t) = obs_stamp.get(&(c.robot_id.clone(), c.step.saturating_sub(1))) {
+                        latencies_ms.push(r.envelope.stamp_ns.saturating_sub(*t) as f64 / 1e6);
+                    }
+                    let (at, z) = last_obs.get(&c.robot_id).copied().unwrap_or((0, TargetObservation::NotApplicable));
+                    let row = StepRow {
+                        step: c.step,
+                        robot: c.robot_id.clone(),
+                        at,
+                        observation: if c.step <= 1 { "-".into() } else { obs_str(z).into() },
+                        biased: c.biased,
+                        belief: c.belief.clone(),
+                        action: action_str(&c.action),
+                    };
+                    on_row(&row);
+                    rows.push(row);
+                }
+            }
+            e = events.recv() => {
+                if let Ok(r) = e? {
+                    // One key carries every task's events.
+                    match r.envelope.body {
+                        TaskEvent::Ended(o) if o.task_id == task_id => break o,
+                        TaskEvent::RobotLost { task_id: t, robot_id } if t == task_id => lost.push(robot_id),
+                        _ => {}
+                    }
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {timeout:?}"),
+        }
+        if let Some(failed) = failed() {
+            bail!("{failed} stopped during the search");
+        }
+    };
+
+    Ok(TaskRun {
+        outcome,
+        rows,
+        latencies_ms,
+        lost,
+    })
+}
+
+/// Runs one search with every service embedded. `on_row` sees each decision as it is made.
+pub async fn run_search(
+    config: &SearchConfig,
+    setup: Arc<Setup>,
+    mut on_row: impl FnMut(&StepRow),
+) -> anyhow::Result<SearchReport> {
+    let planned = plan_task(
+        &setup,
+        &config.scene,
+        config.target.as_deref(),
+        config.robots,
+        config.seed,
+    )?;
+    let robots = planned.spec.robots.clone();
     let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
     let hub = Bus::open(
         &peer_args(&config.zenoh, vec![endpoint.clone()], vec![]),
@@ -205,8 +372,6 @@ pub async fn run_search(
     };
     let mut running: Vec<Running> = Vec::new();
     let mut robot_triggers = BTreeMap::new();
-    let mut dropped: Vec<String> = Vec::new();
-    let mut lost: Vec<String> = Vec::new();
     async fn open(
         args: &ZenohArgs,
         name: &str,
@@ -260,11 +425,12 @@ pub async fn run_search(
                 });
             }
             robot_triggers.insert(r.clone(), robot_trigger);
-            let ctx = open(&connect(), "sim-robot", r, &robot_shutdown).await?;
+            let bus = Bus::open(&connect(), &format!("sim-robot.{r}")).await?;
+            let ctx = ServiceContext::for_robot(bus, "sim-robot", r, robot_shutdown.clone());
             let settings = sim_robot::SimRobotSettings {
                 robot_id: r.clone(),
                 floor_plan: config.scene.clone(),
-                placement: spec.placement,
+                placement: planned.placement,
             };
             let s = setup.clone();
             running.push(Running {
@@ -285,7 +451,7 @@ pub async fn run_search(
 
     // Wait until every service has declared its liveliness token (they do so after their
     // subscriptions), then a little longer for the declarations to reach every peer.
-    let expected = 5 + 2 * config.robots;
+    let expected = 5 + config.robots;
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
     loop {
         let replies = hub
@@ -313,91 +479,59 @@ pub async fn run_search(
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     tokio::time::sleep(Duration::from_millis(200)).await;
-
-    let task_id = format!("search-{}", config.seed);
-    let events = hub.subscribe::<TaskEvent>(&keys.task(&task_id)).await?;
-    let commands = hub.subscribe::<Command>(&keys.command_any()).await?;
-    let observations = hub
-        .subscribe::<Observation>(&keys.observation_any())
-        .await?;
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let task = TaskSpec {
-        task_id: task_id.clone(),
-        scene: config.scene.clone(),
-        target: spec.target.clone(),
-        robots: robots.clone(),
-        start_waypoints: starts,
-        seed: spec.seed,
-    };
-    hub.put(&keys.task(&task_id), TaskEvent::Assigned(task))
-        .await?;
-
-    let mut last_obs: BTreeMap<String, (u32, TargetObservation)> = BTreeMap::new();
-    let mut obs_stamp: BTreeMap<(String, u32), u64> = BTreeMap::new();
-    let mut latencies_ms = Vec::new();
-    let mut rows = Vec::new();
-    let deadline = tokio::time::Instant::now() + config.timeout;
-    let outcome: TaskOutcome = loop {
-        // Commands and observations first: the final report command is printed before the end.
-        tokio::select! {
-            biased;
-            o = observations.recv() => {
-                if let Ok(r) = o? {
-                    let o = r.envelope.body;
-                    if o.task_id == task_id {
-                        obs_stamp.insert((o.robot_id.clone(), o.step), r.envelope.stamp_ns);
-                        last_obs.insert(o.robot_id.clone(), (o.waypoint, o.observation));
-                    }
-                }
-            }
-            c = commands.recv() => {
-                if let Ok(r) = c? {
-                    let c = r.envelope.body;
-                    if c.task_id != task_id { continue; }
-                    if let Some(t) = obs_stamp.get(&(c.robot_id.clone(), c.step.saturating_sub(1))) {
-                        latencies_ms.push(r.envelope.stamp_ns.saturating_sub(*t) as f64 / 1e6);
-                    }
-                    let (at, z) = last_obs.get(&c.robot_id).copied().unwrap_or((0, TargetObservation::NotApplicable));
-                    let row = StepRow {
-                        step: c.step,
-                        robot: c.robot_id.clone(),
-                        at,
-                        observation: if c.step <= 1 { "-".into() } else { obs_str(z).into() },
-                        biased: c.biased,
-                        belief: c.belief.clone(),
-                        action: action_str(&c.action),
-                    };
-                    on_row(&row);
-                    rows.push(row);
-                    if let Some((robot, at)) = &config.drop_robot {
-                        if *robot == c.robot_id && c.step >= *at && !dropped.contains(robot) {
-                            tracing::warn!(robot, step = c.step, "fault injection: stopping the robot");
-                            if let Some(t) = robot_triggers.get(robot) {
-                                t.trigger();
-                            }
-                            dropped.push(robot.clone());
-                        }
-                    }
-                }
-            }
-            e = events.recv() => {
-                if let Ok(r) = e? {
-                    match r.envelope.body {
-                        TaskEvent::Ended(o) => break o,
-                        TaskEvent::RobotLost { robot_id, .. } => lost.push(robot_id),
-                        TaskEvent::Assigned(_) => {}
-                    }
-                }
-            }
-            _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {:?}", config.timeout),
+    if config.inject_malformed {
+        let key = keys.perception_raw(&robots[0]);
+        for (what, encoding, bytes) in MALFORMED_INPUTS {
+            tracing::info!(key, what, "fault injection: malformed perception input");
+            hub.put_raw(&key, bytes.to_vec(), zenoh::bytes::Encoding::from(encoding))
+                .await?;
         }
-        if let Some(failed) = running.iter().find(|r| {
-            r.handle.is_finished() && !dropped.iter().any(|d| r.name == format!("sim-robot/{d}"))
-        }) {
-            bail!("{} stopped during the search", failed.name);
-        }
-    };
+    }
 
+    let drop = config.drop_robot.clone().map(|(robot, step)| {
+        let trigger = robot_triggers.get(&robot).cloned();
+        (robot, step, trigger)
+    });
+    let dropped = std::cell::RefCell::new(Vec::<String>::new());
+    let run = drive_task(
+        &hub,
+        &planned.spec,
+        config.timeout,
+        |row| {
+            on_row(row);
+            if let Some((robot, at, trigger)) = &drop {
+                let mut dropped = dropped.borrow_mut();
+                if *robot == row.robot && row.step >= *at && !dropped.contains(robot) {
+                    tracing::warn!(
+                        robot,
+                        step = row.step,
+                        "fault injection: stopping the robot"
+                    );
+                    if let Some(t) = trigger {
+                        t.trigger();
+                    }
+                    dropped.push(robot.clone());
+                }
+            }
+        },
+        || {
+            let dropped = dropped.borrow();
+            running
+                .iter()
+                .find(|r| {
+                    r.handle.is_finished()
+                        && !dropped.iter().any(|d| r.name == format!("sim-robot/{d}"))
+                })
+                .map(|r| r.name.clone())
+        },
+    )
+    .await?;
+    let TaskRun {
+        outcome,
+        rows,
+        latencies_ms,
+        lost,
+    } = run;
     let graph = graph_fusion::query_snapshot(&hub, Duration::from_secs(2))
         .await?
         .map(|e| e.body);
@@ -434,16 +568,16 @@ pub async fn run_search(
     Ok(SearchReport {
         found: outcome
             .reported_location
-            .is_some_and(|j| truth.contains(&j)),
+            .is_some_and(|j| planned.truth.contains(&j)),
         reported_location: outcome.reported_location,
-        true_location: truth,
+        true_location: planned.truth.clone(),
         total_cost: outcome.total_cost,
         steps: outcome.steps,
         robots: config.robots,
         messages_recorded,
-        target: spec.target,
+        target: planned.spec.target.clone(),
         scene: config.scene.clone(),
-        placement: spec.placement,
+        placement: planned.placement,
         reason: outcome.reason,
         rows,
         graph,

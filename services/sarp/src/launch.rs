@@ -1,0 +1,617 @@
+//! `sarp launch DEPLOYMENT.deploy.json5 [--host NAME]...`: starts the processes a deployment
+//! description gives for this machine as separate OS processes, waits until each is up (its
+//! liveliness token), reports any that dies, and stops them all cleanly on Ctrl-C or SIGTERM.
+//!
+//! A description (see `deployments/demo.deploy.json5`) names `{variables}` with defaults,
+//! the launcher's own Zenoh arguments (`monitor`, to watch liveliness), and per host the
+//! processes: the command line, the liveliness key that says it is up, and whether it must be
+//! up before the others start (the router). Relative paths are relative to the current
+//! directory: run it from the repository root, as the configs under `deployments/` assume.
+
+use anyhow::{anyhow, bail, Context};
+use clap::{Args, Parser};
+use sarp_bus::ZenohArgs;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Args)]
+pub struct LaunchArgs {
+    /// The deployment description (JSON5).
+    description: PathBuf,
+    /// Start the processes of this host only (repeatable; default: every host, all on this
+    /// machine, as the integration test does).
+    #[arg(long, value_name = "NAME")]
+    host: Vec<String>,
+    /// Override a variable of the description: `--set router=tcp/10.0.0.2:7447` (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+    /// Write each process's stdout and stderr to DIR/<name>.log instead of the terminal.
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// How long processes may take to come up.
+    #[arg(long, default_value_t = 90)]
+    ready_timeout_s: u64,
+    /// How long a process may take to stop after SIGTERM before it is killed.
+    #[arg(long, default_value_t = 10)]
+    grace_s: u64,
+    /// Stop everything when one process exits (for supervisors such as systemd, which then
+    /// restart the whole host). Default: report it and keep the others running.
+    #[arg(long)]
+    stop_on_exit: bool,
+    /// Print the processes that would be started, with variables filled in, and exit.
+    #[arg(long)]
+    dry_run: bool,
+}
+
+/// A deployment description, as written in the file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deployment {
+    /// Defaults of the `{name}` variables used in the strings below.
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+    /// The launcher's own Zenoh arguments (as on a command line), to watch liveliness.
+    pub monitor: Vec<String>,
+    /// Per host, its processes in start order.
+    pub hosts: BTreeMap<String, Vec<ProcessSpec>>,
+}
+
+/// One process of a host.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    pub name: String,
+    /// Program and arguments. A program without `/` is looked up next to the `sarp` binary
+    /// first (a cargo build puts every binary of the workspace there), then on `PATH`.
+    pub run: Vec<String>,
+    /// The liveliness key expression whose token says the process is up. None: up once its
+    /// Zenoh router link is (for the router itself) or once started.
+    #[serde(default)]
+    pub ready: Option<String>,
+    /// Start it, and wait until it is up, before the other processes.
+    #[serde(default)]
+    pub first: bool,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+}
+
+/// Fills `{name}` from `vars`; `{{` is a literal brace. An unknown name is an error.
+pub fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some(i) = rest.find(['{', '}']) {
+        out.push_str(&rest[..i]);
+        let c = rest.as_bytes()[i];
+        if rest[i + 1..].starts_with(c as char) {
+            out.push(c as char);
+            rest = &rest[i + 2..];
+            continue;
+        }
+        if c == b'}' {
+            return Err(format!("unmatched '}}' in {s:?}"));
+        }
+        let end = rest[i..]
+            .find('}')
+            .ok_or_else(|| format!("unclosed '{{' in {s:?}"))?;
+        let name = &rest[i + 1..i + end];
+        let value = vars
+            .get(name)
+            .ok_or_else(|| format!("unknown variable {{{name}}} in {s:?}"))?;
+        out.push_str(value);
+        rest = &rest[i + end + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+impl Deployment {
+    /// Parses a description; errors name the file and the place.
+    pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
+        let d: Deployment = json5::from_str(text).map_err(|e| anyhow!("{origin}: {e}"))?;
+        for (host, procs) in &d.hosts {
+            for (i, p) in procs.iter().enumerate() {
+                if p.run.is_empty() {
+                    bail!("{origin}: hosts.{host}[{i}] ({}): `run` is empty", p.name);
+                }
+            }
+        }
+        Ok(d)
+    }
+
+    /// The processes of the chosen hosts (all when `hosts` is empty), variables filled in.
+    pub fn resolve(
+        &self,
+        hosts: &[String],
+        overrides: &[String],
+    ) -> anyhow::Result<(Vec<String>, Vec<ProcessSpec>)> {
+        let mut vars = self.vars.clone();
+        for o in overrides {
+            let (k, v) = o
+                .split_once('=')
+                .filter(|(k, _)| !k.is_empty())
+                .ok_or_else(|| anyhow!("--set {o:?}: expected NAME=VALUE"))?;
+            if !vars.contains_key(k) {
+                bail!(
+                    "--set {k}: the description has no variable {k:?} (it has: {})",
+                    vars.keys().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+            vars.insert(k.to_owned(), v.to_owned());
+        }
+        for h in hosts {
+            if !self.hosts.contains_key(h) {
+                bail!(
+                    "--host {h}: not in the description (hosts: {})",
+                    self.hosts.keys().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+        }
+        let sub = |s: &str, what: &str| substitute(s, &vars).map_err(|e| anyhow!("{what}: {e}"));
+        let monitor = self
+            .monitor
+            .iter()
+            .map(|a| sub(a, "monitor"))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let mut out = Vec::new();
+        for (host, procs) in &self.hosts {
+            if !hosts.is_empty() && !hosts.contains(host) {
+                continue;
+            }
+            for p in procs {
+                let what = format!("hosts.{host}.{}", p.name);
+                out.push(ProcessSpec {
+                    name: sub(&p.name, &what)?,
+                    run: p
+                        .run
+                        .iter()
+                        .map(|a| sub(a, &what))
+                        .collect::<anyhow::Result<_>>()?,
+                    ready: p.ready.as_deref().map(|r| sub(r, &what)).transpose()?,
+                    first: p.first,
+                    env: p
+                        .env
+                        .iter()
+                        .map(|(k, v)| Ok((k.clone(), sub(v, &what)?)))
+                        .collect::<anyhow::Result<_>>()?,
+                });
+            }
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for p in &out {
+            if !names.insert(p.name.clone()) {
+                bail!("two processes are named {:?}", p.name);
+            }
+        }
+        Ok((monitor, out))
+    }
+}
+
+#[derive(Debug, Parser)]
+#[command(name = "monitor")]
+struct MonitorArgs {
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+struct Running {
+    spec: ProcessSpec,
+    child: Child,
+    exited: Option<ExitStatus>,
+}
+
+fn program(name: &str) -> PathBuf {
+    if name.contains('/') {
+        return PathBuf::from(name);
+    }
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+    {
+        let candidate = dir.join(name);
+        if candidate.is_file() {
+            return candidate;
+        }
+    }
+    PathBuf::from(name)
+}
+
+fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(program(&spec.run[0]));
+    cmd.args(&spec.run[1..])
+        .envs(&spec.env)
+        .stdin(Stdio::null());
+    if let Some(dir) = log_dir {
+        let path = dir.join(format!("{}.log", spec.name.replace('/', "_")));
+        let file = std::fs::File::create(&path)
+            .with_context(|| format!("creating log file {}", path.display()))?;
+        cmd.stdout(file.try_clone()?).stderr(file);
+    }
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: only async-signal-safe calls between fork and exec. Its own process group
+        // keeps a terminal's Ctrl-C from reaching it before the launcher stops it in order;
+        // the parent-death signal takes it down if the launcher itself is killed.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::setpgid(0, 0);
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+    }
+    cmd.spawn()
+        .with_context(|| format!("starting {} ({})", spec.name, spec.run.join(" ")))
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill(2) on a pid we own.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, sig);
+    }
+}
+
+fn status_str(s: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(sig)) => format!("signal {sig}"),
+        _ => "unknown status".into(),
+    }
+}
+
+/// Checks every running child; returns those that exited since the last call.
+fn reap(running: &mut [Running]) -> Vec<(String, ExitStatus)> {
+    let mut out = Vec::new();
+    for r in running.iter_mut().filter(|r| r.exited.is_none()) {
+        if let Ok(Some(s)) = r.child.try_wait() {
+            r.exited = Some(s);
+            out.push((r.spec.name.clone(), s));
+        }
+    }
+    out
+}
+
+/// Stops children in reverse start order: SIGTERM, then SIGKILL after the grace period.
+/// Returns whether every one exited cleanly (code 0).
+fn stop_all(running: &mut [Running], grace: Duration) -> bool {
+    let mut clean = true;
+    for r in running.iter_mut().rev() {
+        if r.exited.is_some() {
+            continue;
+        }
+        signal(&r.child, libc::SIGTERM);
+        let deadline = Instant::now() + grace;
+        let status = loop {
+            match r.child.try_wait() {
+                Ok(Some(s)) => break Some(s),
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(50))
+                }
+                _ => break None,
+            }
+        };
+        let status = match status {
+            Some(s) => s,
+            None => {
+                eprintln!(
+                    "launch: {} did not stop within {grace:?}; killing it",
+                    r.spec.name
+                );
+                let _ = r.child.kill();
+                match r.child.wait() {
+                    Ok(s) => s,
+                    Err(_) => continue,
+                }
+            }
+        };
+        clean &= status.success();
+        println!("launch: {} stopped ({})", r.spec.name, status_str(&status));
+        r.exited = Some(status);
+    }
+    clean
+}
+
+pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.description)
+        .with_context(|| format!("reading {}", args.description.display()))?;
+    let deployment = Deployment::parse(&text, &args.description.display().to_string())?;
+    let (monitor, procs) = deployment.resolve(&args.host, &args.set)?;
+    if procs.is_empty() {
+        bail!("no processes to start");
+    }
+    let monitor = MonitorArgs::try_parse_from(std::iter::once("monitor".to_owned()).chain(monitor))
+        .map_err(|e| anyhow!("monitor arguments of {}: {e}", args.description.display()))?
+        .zenoh;
+    if args.dry_run {
+        for p in &procs {
+            println!(
+                "{}{}: {}{}",
+                p.name,
+                if p.first { " (first)" } else { "" },
+                p.run.join(" "),
+                p.ready
+                    .as_ref()
+                    .map(|r| format!("  [ready: {r}]"))
+                    .unwrap_or_default()
+            );
+        }
+        return Ok(());
+    }
+    if let Some(dir) = &args.log_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    crate::runtime()?.block_on(launch(args, monitor, procs))
+}
+
+async fn launch(
+    args: &LaunchArgs,
+    monitor: ZenohArgs,
+    procs: Vec<ProcessSpec>,
+) -> anyhow::Result<()> {
+    let shutdown = sarp_bus::service::Shutdown::on_signals();
+    let mut running: Vec<Running> = Vec::new();
+    let grace = Duration::from_secs(args.grace_s);
+    let result = bring_up(args, &monitor, &procs, &mut running, &shutdown).await;
+    let (hub, up) = match result {
+        Ok(hub) => (Some(hub), true),
+        Err(e) => {
+            eprintln!("launch: start-up failed: {e:#}");
+            (None, false)
+        }
+    };
+    let mut failures = Vec::new();
+    if up {
+        println!("launch: all {} processes up", running.len());
+        loop {
+            tokio::select! {
+                _ = shutdown.wait() => break,
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+            }
+            for (name, status) in reap(&mut running) {
+                println!(
+                    "launch: {name} exited unexpectedly ({})",
+                    status_str(&status)
+                );
+                tracing::error!(process = name, status = %status_str(&status), "process exited");
+                failures.push(name);
+            }
+            if args.stop_on_exit && !failures.is_empty() {
+                break;
+            }
+            if running.iter().all(|r| r.exited.is_some()) {
+                break;
+            }
+        }
+    }
+    if let Some(hub) = hub {
+        hub.close().await;
+    }
+    let clean = tokio::task::block_in_place(|| stop_all(&mut running, grace));
+    println!("launch: stopped");
+    if !up {
+        bail!("the deployment did not come up");
+    }
+    if !failures.is_empty() {
+        bail!("processes exited unexpectedly: {}", failures.join(", "));
+    }
+    if !clean {
+        bail!("some processes did not stop cleanly");
+    }
+    Ok(())
+}
+
+async fn bring_up(
+    args: &LaunchArgs,
+    monitor: &ZenohArgs,
+    procs: &[ProcessSpec],
+    running: &mut Vec<Running>,
+    shutdown: &sarp_bus::service::Shutdown,
+) -> anyhow::Result<sarp_bus::Bus> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(args.ready_timeout_s);
+    let log_dir = args.log_dir.as_deref();
+    for p in procs.iter().filter(|p| p.first) {
+        let child = start(p, log_dir)?;
+        println!("launch: started {} (pid {})", p.name, child.id());
+        running.push(Running {
+            spec: p.clone(),
+            child,
+            exited: None,
+        });
+    }
+    // The router may not listen yet: a client config with the default single attempt fails
+    // `open`, one that waits without end blocks in it. Retry the first, bound the second.
+    let hub = loop {
+        let attempt = tokio::select! {
+            hub = sarp_bus::Bus::open(monitor, "launcher") => Some(hub),
+            _ = tokio::time::sleep_until(deadline) => None,
+        };
+        match attempt {
+            Some(Ok(hub)) => break hub,
+            Some(Err(e)) if tokio::time::Instant::now() < deadline && !shutdown.is_triggered() => {
+                check_alive(running)?;
+                tracing::debug!("the launcher's session did not open yet: {e}");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Some(Err(e)) => return Err(e.into()),
+            None => {
+                check_alive(running)?;
+                bail!(
+                    "the launcher's Zenoh session did not open within {:?}",
+                    Duration::from_secs(args.ready_timeout_s)
+                );
+            }
+        }
+    };
+    // The first processes are up once the launcher has a link (the router accepts it).
+    if procs.iter().any(|p| p.first && p.ready.is_none()) {
+        loop {
+            if hub.session().info().routers_zid().await.next().is_some()
+                || hub.session().info().peers_zid().await.next().is_some()
+            {
+                break;
+            }
+            check_alive(running)?;
+            if tokio::time::Instant::now() > deadline || shutdown.is_triggered() {
+                bail!(
+                    "no Zenoh link to the router within {:?}",
+                    Duration::from_secs(args.ready_timeout_s)
+                );
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+    wait_ready(&hub, running, deadline, shutdown).await?;
+    for p in procs.iter().filter(|p| !p.first) {
+        let child = start(p, log_dir)?;
+        println!("launch: started {} (pid {})", p.name, child.id());
+        running.push(Running {
+            spec: p.clone(),
+            child,
+            exited: None,
+        });
+    }
+    wait_ready(&hub, running, deadline, shutdown).await?;
+    Ok(hub)
+}
+
+fn check_alive(running: &mut [Running]) -> anyhow::Result<()> {
+    if let Some((name, status)) = reap(running).into_iter().next() {
+        bail!("{name} exited during start-up ({})", status_str(&status));
+    }
+    Ok(())
+}
+
+async fn wait_ready(
+    hub: &sarp_bus::Bus,
+    running: &mut [Running],
+    deadline: tokio::time::Instant,
+    shutdown: &sarp_bus::service::Shutdown,
+) -> anyhow::Result<()> {
+    let mut pending: Vec<(String, String)> = running
+        .iter()
+        .filter_map(|r| r.spec.ready.clone().map(|k| (r.spec.name.clone(), k)))
+        .collect();
+    while !pending.is_empty() {
+        let mut still = Vec::new();
+        for (name, key) in pending {
+            let replies = hub
+                .session()
+                .liveliness()
+                .get(key.clone())
+                .timeout(Duration::from_millis(500))
+                .await
+                .map_err(|e| anyhow!("liveliness query {key}: {e}"))?;
+            let mut up = false;
+            while let Ok(r) = replies.recv_async().await {
+                up |= r.result().is_ok();
+            }
+            if up {
+                println!("launch: {name} is up ({key})");
+            } else {
+                still.push((name, key));
+            }
+        }
+        pending = still;
+        if pending.is_empty() {
+            break;
+        }
+        check_alive(running)?;
+        if shutdown.is_triggered() {
+            bail!("interrupted during start-up");
+        }
+        if tokio::time::Instant::now() > deadline {
+            bail!(
+                "not up in time: {}",
+                pending
+                    .iter()
+                    .map(|(n, k)| format!("{n} (no token on {k})"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DESC: &str = r#"{
+        vars: { router: "tcp/127.0.0.1:7447", fleet: "demo" },
+        monitor: ["--mode", "client", "--connect", "{router}", "--fleet", "{fleet}"],
+        hosts: {
+            base: [
+                { name: "router", run: ["sarp", "router", "--listen", "{router}"], first: true },
+                { name: "policy", run: ["policy", "--connect", "{router}"], ready: "sarp/{fleet}/service/policy/0/alive" },
+            ],
+            r1: [ { name: "sim-robot-r1", run: ["sim-robot", "--robot", "r1"], env: { RUST_LOG: "info" } } ],
+        },
+    }"#;
+
+    #[test]
+    fn variables_are_filled_and_overridden() {
+        let d = Deployment::parse(DESC, "test").unwrap();
+        let (monitor, procs) = d
+            .resolve(&["base".into()], &["router=tcp/127.0.0.1:9999".into()])
+            .unwrap();
+        assert_eq!(monitor[3], "tcp/127.0.0.1:9999");
+        assert_eq!(procs.len(), 2);
+        assert_eq!(
+            procs[0].run,
+            vec!["sarp", "router", "--listen", "tcp/127.0.0.1:9999"]
+        );
+        assert!(procs[0].first);
+        assert_eq!(
+            procs[1].ready.as_deref(),
+            Some("sarp/demo/service/policy/0/alive")
+        );
+        let (_, all) = d.resolve(&[], &[]).unwrap();
+        assert_eq!(all.len(), 3);
+        assert_eq!(all[2].env["RUST_LOG"], "info");
+    }
+
+    #[test]
+    fn mistakes_are_named() {
+        let d = Deployment::parse(DESC, "test").unwrap();
+        let e = d.resolve(&["nope".into()], &[]).unwrap_err().to_string();
+        assert!(e.contains("--host nope") && e.contains("base, r1"), "{e}");
+        let e = d.resolve(&[], &["routr=x".into()]).unwrap_err().to_string();
+        assert!(e.contains("routr"), "{e}");
+        let e = d.resolve(&[], &["router".into()]).unwrap_err().to_string();
+        assert!(e.contains("NAME=VALUE"), "{e}");
+        let bad = DESC.replace("{fleet}\"]", "{flee}\"]");
+        let e = Deployment::parse(&bad, "test")
+            .unwrap()
+            .resolve(&[], &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("{flee}"), "{e}");
+        let e = Deployment::parse("{ hosts: {}, monitr: [] }", "d.json5")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("d.json5:") && e.contains("monitr"), "{e}");
+        let e = Deployment::parse(
+            r#"{ monitor: [], hosts: { a: [ { name: "x", run: [] } ] } }"#,
+            "d.json5",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("hosts.a[0] (x)"), "{e}");
+    }
+
+    #[test]
+    fn substitution_syntax() {
+        let vars: BTreeMap<String, String> = [("a".to_owned(), "1".to_owned())].into();
+        assert_eq!(substitute("x{a}y{{z}}", &vars).unwrap(), "x1y{z}");
+        assert!(substitute("{a", &vars).is_err());
+        assert!(substitute("a}", &vars).is_err());
+        assert!(substitute("{b}", &vars).unwrap_err().contains("{b}"));
+    }
+}

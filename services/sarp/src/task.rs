@@ -1,0 +1,181 @@
+//! `sarp task`: assign one search task to a running deployment and follow it to its end.
+//!
+//! The same task as `sarp search --seed S` (placement, target, start waypoints, seeds), but
+//! nothing is embedded: the services and the robots (`sim-robot --seed S`) run as their own
+//! processes behind a router. The command waits until the policy and every robot of the task
+//! are up (their liveliness tokens), assigns the task, prints each decision and the outcome.
+
+use anyhow::{anyhow, bail, Context};
+use clap::Args;
+use sarp_bus::{Bus, ZenohArgs};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Debug, Args)]
+pub struct TaskArgs {
+    /// The AI2-THOR floor plan the robots stand in.
+    #[arg(long, default_value = "FloorPlan1")]
+    scene: String,
+    /// The object type to find; default: the one `--seed` draws.
+    #[arg(long)]
+    target: Option<String>,
+    /// How many robots (r1..rK) share the task.
+    #[arg(long, default_value_t = 2)]
+    robots: usize,
+    /// The seed that draws the placement, target and starts, as `sarp search --seed`.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// How long to wait for the policy and the robots to be up.
+    #[arg(long, default_value_t = 30)]
+    wait_s: u64,
+    /// Give up on the task after this many seconds.
+    #[arg(long, default_value_t = 120)]
+    timeout_s: u64,
+    /// Print one JSON object with the result instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+pub fn run(args: &TaskArgs) -> anyhow::Result<()> {
+    let setup = sarp_system::load_setup(args.data_dir.clone())?;
+    let planned = sarp_system::plan_task(
+        &setup,
+        &args.scene,
+        args.target.as_deref(),
+        args.robots,
+        args.seed,
+    )?;
+    drop(setup);
+    crate::runtime()?.block_on(task(args, planned))
+}
+
+async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Result<()> {
+    let hub = Bus::open(&args.zenoh, "sarp-task").await?;
+    let keys = hub.keys().clone();
+    let mut needed: Vec<String> = planned
+        .spec
+        .robots
+        .iter()
+        .map(|r| keys.robot_alive(r))
+        .collect();
+    needed.push(keys.service_alive("policy", "*"));
+    needed.push(keys.service_alive("inference", "*"));
+    needed.push(keys.service_alive("graph-fusion", "*"));
+    needed.push(keys.service_alive("perception-relay", "*"));
+    wait_alive(&hub, &needed, Duration::from_secs(args.wait_s)).await?;
+    // The liveliness tokens are declared after the subscriptions, but the subscriptions'
+    // declarations may still be on their way to the router.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let json = args.json;
+    if !json {
+        println!(
+            "{:>4}  {:<6} {:>3}  {:<12} {:<6}  {:<8}  b'",
+            "step", "robot", "at", "observation", "biased", "action"
+        );
+    }
+    let run = sarp_system::drive_task(
+        &hub,
+        &planned.spec,
+        Duration::from_secs(args.timeout_s),
+        |row| {
+            if !json {
+                println!(
+                    "{:>4}  {:<6} {:>3}  {:<12} {:<6}  {:<8}  {:.2?}",
+                    row.step,
+                    row.robot,
+                    row.at,
+                    row.observation,
+                    if row.biased { "yes" } else { "no" },
+                    row.action,
+                    row.belief
+                );
+            }
+        },
+        || None,
+    )
+    .await
+    .context("running the task")?;
+    hub.close().await;
+    let o = &run.outcome;
+    let found = o
+        .reported_location
+        .is_some_and(|j| planned.truth.contains(&j));
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": planned.spec.task_id,
+                "scene": planned.spec.scene,
+                "placement": planned.placement,
+                "target": planned.spec.target,
+                "robots": planned.spec.robots,
+                "found": found,
+                "reported_location": o.reported_location,
+                "true_location": planned.truth,
+                "total_cost": o.total_cost,
+                "steps": o.steps,
+                "reason": o.reason,
+                "lost": run.lost,
+                "commands": run.rows.len(),
+            })
+        );
+    } else {
+        println!(
+            "{} {} in {}: reported waypoint {}, target at waypoint(s) {:?}, cost {:.1}, {} rounds, robots {}{}",
+            if found { "FOUND" } else { "NOT FOUND" },
+            planned.spec.target,
+            planned.spec.scene,
+            o.reported_location
+                .map_or_else(|| "none".to_owned(), |l| l.to_string()),
+            planned.truth,
+            o.total_cost,
+            o.steps,
+            planned.spec.robots.join(", "),
+            if run.lost.is_empty() {
+                String::new()
+            } else {
+                format!(", lost {}", run.lost.join(", "))
+            },
+        );
+    }
+    Ok(())
+}
+
+/// Waits until every pattern has at least one liveliness token; names the missing ones.
+pub async fn wait_alive(hub: &Bus, patterns: &[String], wait: Duration) -> anyhow::Result<()> {
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        let mut missing = Vec::new();
+        for p in patterns {
+            let replies = hub
+                .session()
+                .liveliness()
+                .get(p.clone())
+                .timeout(Duration::from_millis(500))
+                .await
+                .map_err(|e| anyhow!("liveliness query {p}: {e}"))?;
+            let mut found = false;
+            while let Ok(r) = replies.recv_async().await {
+                found |= r.result().is_ok();
+            }
+            if !found {
+                missing.push(p.clone());
+            }
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        if tokio::time::Instant::now() > deadline {
+            bail!(
+                "not up within {wait:?}: no liveliness token on {}",
+                missing.join(", ")
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}

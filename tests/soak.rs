@@ -1,0 +1,296 @@
+//! Soak: 20 simulated robots on 5 concurrent tasks (4 robots each), round after round, through
+//! a Zenoh router, every service its own process (`deployments/soak.deploy.json5`).
+//!
+//! Checked: every task ends (a report, or the step limit); no message is lost or duplicated (the sequence
+//! numbers seen by this client, by every service's status and by the fleet monitor); and the
+//! services' resident memory stays flat from the first round to the last. `SARP_SOAK_ROUNDS`
+//! sets the number of rounds (10 in CI); the figures are printed (`-- --nocapture`).
+
+use sarp_bus::{Bus, ZenohArgs};
+use sarp_tests::{bin, repo_root, ChildGuard};
+use sarp_wire::envelope::peek_header;
+use sarp_wire::{SeqTracker, Status, TaskSpec};
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const TASKS: usize = 5;
+const ROBOTS_PER_TASK: usize = 4;
+
+fn data_dir() -> std::path::PathBuf {
+    std::env::var_os("SARP_DATA_DIR")
+        .map(Into::into)
+        .unwrap_or_else(|| repo_root().join("../shared/data"))
+}
+
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// The round's tasks: one placement (where the robots stand), five targets of it.
+fn tasks(setup: &sarp_eval::Setup, round: usize) -> Vec<TaskSpec> {
+    let planned = sarp_system::plan_task(setup, "FloorPlan1", None, ROBOTS_PER_TASK, 1).unwrap();
+    let trial = setup
+        .world
+        .trials("FloorPlan1")
+        .nth(planned.placement)
+        .unwrap();
+    let scene = setup.world.scene_of(trial).unwrap();
+    let mut labels: Vec<String> = scene
+        .targets()
+        .map(|e| scene.entities[e].label.clone())
+        .collect();
+    labels.sort();
+    labels.dedup();
+    let n = setup.world.waypoints("FloorPlan1").unwrap().len();
+    (0..TASKS)
+        .map(|t| TaskSpec {
+            task_id: format!("soak-{round}-{t}"),
+            scene: "FloorPlan1".into(),
+            target: labels[(t + round) % labels.len()].clone(),
+            robots: (0..ROBOTS_PER_TASK)
+                .map(|i| format!("r{}", t * ROBOTS_PER_TASK + i + 1))
+                .collect(),
+            start_waypoints: (0..ROBOTS_PER_TASK)
+                .map(|i| ((t + round + i * n / ROBOTS_PER_TASK) % n) as u32)
+                .collect(),
+            seed: (round * 100 + t) as u64,
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn twenty_robots_five_tasks_no_loss_flat_memory() {
+    let rounds: usize = std::env::var("SARP_SOAK_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10)
+        .max(2);
+    let sarp = bin("sarp", "sarp");
+    for (package, name) in [
+        ("perception-relay", "perception-relay"),
+        ("graph-fusion", "graph-fusion"),
+        ("inference", "inference"),
+        ("policy", "policy"),
+        ("fleet-monitor", "fleet-monitor"),
+        ("sim-robot", "sim-robot"),
+    ] {
+        bin(package, name);
+    }
+    let setup = sarp_system::load_setup(Some(data_dir())).unwrap();
+    let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
+    let logs = tempfile::tempdir().unwrap();
+    let mut launcher = ChildGuard::spawn(
+        "sarp launch",
+        Command::new(&sarp)
+            .current_dir(repo_root())
+            .env("SARP_DATA_DIR", data_dir())
+            .args(["launch", "deployments/soak.deploy.json5"])
+            .args(["--set", &format!("router={router}")])
+            .arg("--log-dir")
+            .arg(logs.path())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+    );
+    let (tx, rx) = mpsc::channel::<String>();
+    let stdout = launcher.child.as_mut().unwrap().stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut lines = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| panic!("the soak deployment did not come up: {lines:#?}"));
+        assert!(!line.contains("start-up failed"), "{line}: {lines:#?}");
+        let up = line.starts_with("launch: all ");
+        lines.push(line);
+        if up {
+            break;
+        }
+    }
+    let pids: BTreeMap<String, u32> = lines
+        .iter()
+        .filter_map(|l| {
+            let (name, pid) = l.strip_prefix("launch: started ")?.split_once(" (pid ")?;
+            Some((name.to_owned(), pid.trim_end_matches(')').parse().ok()?))
+        })
+        .collect();
+    assert_eq!(pids.len(), 7, "{lines:#?}");
+
+    let hub = Arc::new(
+        Bus::open(
+            &ZenohArgs {
+                mode: Some(sarp_bus::Mode::Client),
+                connect: vec![router.clone()],
+                no_multicast_scouting: true,
+                fleet: "soak".into(),
+                ..Default::default()
+            },
+            "soak-driver",
+        )
+        .await
+        .unwrap(),
+    );
+    // Everything this client sees: sequence numbers per (sender, key), and the last status of
+    // every service and robot.
+    let seen = Arc::new(Mutex::new((SeqTracker::default(), 0u64)));
+    let statuses: Arc<Mutex<BTreeMap<String, Status>>> = Default::default();
+    let summary: Arc<Mutex<serde_json::Value>> = Default::default();
+    let (seen_cb, statuses_cb, summary_cb) = (seen.clone(), statuses.clone(), summary.clone());
+    let _all = tokio::time::timeout(
+        Duration::from_secs(5),
+        hub.session()
+            .declare_subscriber("sarp/soak/**")
+            .callback(move |s| {
+                let key = s.key_expr().as_str();
+                let bytes = s.payload().to_bytes();
+                if key == "sarp/soak/fleet/summary" {
+                    if let Ok(v) = serde_json::from_slice(&bytes) {
+                        *summary_cb.lock().unwrap() = v;
+                    }
+                    return;
+                }
+                if let Some(h) = peek_header(&bytes) {
+                    let mut seen = seen_cb.lock().unwrap();
+                    seen.0.observe(&format!("{}@{key}", h.sender), h.seq);
+                    seen.1 += 1;
+                }
+                if key.contains("/status") {
+                    if let Ok(e) =
+                        sarp_wire::codec::decode::<sarp_wire::Envelope<Status>>(key, &bytes)
+                    {
+                        statuses_cb
+                            .lock()
+                            .unwrap()
+                            .insert(format!("{}/{}", e.body.service, e.body.instance), e.body);
+                    }
+                }
+            }),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    let started = Instant::now();
+    let mut rss: Vec<BTreeMap<String, u64>> = Vec::new();
+    let mut ended = 0;
+    let mut reasons: BTreeMap<String, u32> = BTreeMap::new();
+    for round in 0..rounds {
+        let mut set = tokio::task::JoinSet::new();
+        for spec in tasks(&setup, round) {
+            let hub = hub.clone();
+            set.spawn(async move {
+                sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)
+                    .await
+                    .map(|run| (spec.task_id.clone(), run))
+            });
+        }
+        while let Some(done) = set.join_next().await {
+            let (task, run) = done.unwrap().unwrap();
+            // A search may run out of steps (the policy's call, not the bus's); it must end.
+            assert!(
+                ["reported", "step limit"].contains(&run.outcome.reason.as_str()),
+                "{task}: {:?}",
+                run.outcome
+            );
+            *reasons.entry(run.outcome.reason.clone()).or_insert(0u32) += 1;
+            assert!(run.lost.is_empty(), "{task}: lost {:?}", run.lost);
+            ended += 1;
+        }
+        rss.push(
+            pids.iter()
+                .filter(|(n, _)| *n != "router")
+                .map(|(n, p)| (n.clone(), rss_kib(*p).unwrap_or(0)))
+                .collect(),
+        );
+        println!(
+            "soak: round {} done, RSS KiB {:?}",
+            round + 1,
+            rss.last().unwrap()
+        );
+        if round == 0 || round + 1 == rounds {
+            // What graph fusion holds: its memory follows the graph, which grows with every
+            // false positive of the detector at a new place.
+            let g = graph_fusion::query_snapshot(&hub, Duration::from_secs(5))
+                .await
+                .unwrap()
+                .map(|e| e.body);
+            if let Some(g) = g {
+                println!(
+                    "soak: global graph after round {}: version {}, {} instances, {} relations",
+                    round + 1,
+                    g.version,
+                    g.instances.len(),
+                    g.relations.len()
+                );
+            }
+        }
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    // The last statuses (1 s period) and summary.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+
+    let (tracker, messages) = {
+        let s = seen.lock().unwrap();
+        (s.0.clone(), s.1)
+    };
+    println!(
+        "soak: {rounds} rounds, {ended} tasks ({reasons:?}), {messages} enveloped messages in {elapsed:.1} s ({:.0}/s)",
+        messages as f64 / elapsed
+    );
+    assert_eq!(ended, rounds * TASKS);
+    assert_eq!(
+        (tracker.gaps, tracker.duplicates),
+        (0, 0),
+        "seen by this client"
+    );
+    let statuses = statuses.lock().unwrap().clone();
+    assert!(statuses.len() >= 5 + 20, "{:?}", statuses.keys());
+    for (who, s) in &statuses {
+        assert_eq!((s.gaps, s.duplicates), (0, 0), "{who}: {s:?}");
+    }
+    let summary = summary.lock().unwrap().clone();
+    println!(
+        "soak: fleet monitor: lost {} gaps {} duplicates {}, latency {}",
+        summary["lost"], summary["gaps"], summary["duplicates"], summary["latency_ms"]
+    );
+    assert_eq!(summary["lost"], 0, "{summary}");
+    assert_eq!(summary["duplicates"], 0, "{summary}");
+    // Flat memory: after a warm-up of a fifth of the rounds (the policy service caches one
+    // solved policy per target and start waypoint, 30 here), to the end of the last round,
+    // no service grows by more than 10% + 4 MiB.
+    let warm = (rounds / 5).max(1) - 1;
+    let (first, last) = (&rss[warm], &rss[rss.len() - 1]);
+    let mut grew = Vec::new();
+    for (name, kib) in last {
+        let base = first[name];
+        println!(
+            "soak: {name}: {base} KiB -> {kib} KiB ({:+.1}%)",
+            (*kib as f64 / base.max(1) as f64 - 1.0) * 100.0
+        );
+        assert!(base > 0, "{name}: no RSS reading");
+        if *kib > base + base / 10 + 4096 {
+            grew.push(format!("{name} from {base} KiB to {kib} KiB"));
+        }
+    }
+    assert!(
+        grew.is_empty(),
+        "memory grew over {rounds} rounds: {grew:?}"
+    );
+    drop(_all);
+    Arc::try_unwrap(hub).ok().unwrap().close().await;
+    assert_eq!(launcher.terminate(Duration::from_secs(60)), Some(0));
+}
