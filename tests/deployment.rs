@@ -5,17 +5,9 @@
 //! search; SIGTERM to the launcher stops everything, leaving no process behind.
 
 use sarp_mcap::Recording;
-use sarp_tests::{bin, repo_root, ChildGuard};
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
-
-fn data_dir() -> std::path::PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| repo_root().join("../shared/data"))
-}
+use sarp_tests::{bin, repo_root};
+use std::process::Command;
+use std::time::Duration;
 
 fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
     assert!(
@@ -48,66 +40,28 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
     let dir = tempfile::tempdir().unwrap();
     let recording = dir.path().join("demo.mcap");
     let logs = dir.path().join("logs");
-    let mut launcher = ChildGuard::spawn(
-        "sarp launch",
-        Command::new(&sarp)
-            .current_dir(repo_root())
-            .env("SARP_DATA_DIR", data_dir())
-            .args(["launch", "deployments/demo.deploy.json5"])
-            .args(["--set", &format!("router={router}")])
-            .args(["--set", &format!("router_listen={router}")])
-            .arg("--set")
-            .arg(format!("recording={}", recording.display()))
-            .arg("--log-dir")
-            .arg(&logs)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit()),
+    let sets = [
+        format!("router={router}"),
+        format!("router_listen={router}"),
+        format!("recording={}", recording.display()),
+    ];
+    let sarp_tests::Launched {
+        mut launcher,
+        lines: rx,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/demo.deploy.json5",
+        &sets,
+        &logs,
+        Duration::from_secs(120),
     );
-    // The launcher's stdout, line by line, on a thread (so every wait has a timeout).
-    let (tx, rx) = mpsc::channel::<String>();
-    let stdout = launcher.child.as_mut().unwrap().stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut lines = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(line) => {
-                let up = line.starts_with("launch: all ");
-                let failed = line.contains("start-up failed");
-                lines.push(line);
-                assert!(
-                    !failed,
-                    "launch failed: {lines:#?}; logs in {}",
-                    logs.display()
-                );
-                if up {
-                    break;
-                }
-            }
-            Err(_) => panic!("the deployment did not come up in 120 s: {lines:#?}"),
-        }
-    }
-    let pids: Vec<(String, u32)> = lines
-        .iter()
-        .filter_map(|l| {
-            let rest = l.strip_prefix("launch: started ")?;
-            let (name, pid) = rest.split_once(" (pid ")?;
-            Some((name.to_owned(), pid.trim_end_matches(')').parse().ok()?))
-        })
-        .collect();
-    assert_eq!(pids.len(), 9, "{lines:#?}");
+    let pids: Vec<(String, u32)> = pids.into_iter().collect();
+    assert_eq!(pids.len(), 9, "{pids:?}");
 
     // The search, assigned by an operator client with the services' credentials.
     let task = Command::new(&sarp)
         .current_dir(repo_root())
-        .env("SARP_DATA_DIR", data_dir())
+        .env("SARP_DATA_DIR", sarp_tests::data_dir())
         .args([
             "task",
             "--config",
@@ -130,7 +84,7 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
     // The same search embedded in one process.
     let embedded = Command::new(&sarp)
         .current_dir(repo_root())
-        .env("SARP_DATA_DIR", data_dir())
+        .env("SARP_DATA_DIR", sarp_tests::data_dir())
         .args(["search", "--robots", "2", "--seed", "1", "--json"])
         .output()
         .unwrap();

@@ -20,12 +20,6 @@ fn graph(robot: &str, seq: u64, label: &str) -> Vec<u8> {
     .into_bytes()
 }
 
-fn data_dir() -> std::path::PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| sarp_tests::repo_root().join("../shared/data"))
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn relay_process_forwards_valid_json_and_counts_the_rest() {
     let relay_bin = bin("perception-relay", "perception-relay");
@@ -42,7 +36,7 @@ async fn relay_process_forwards_valid_json_and_counts_the_rest() {
                 &fleet,
             ])
             .arg("--data-dir")
-            .arg(data_dir())
+            .arg(sarp_tests::data_dir())
             .stdout(Stdio::null())
             .stderr(Stdio::piped()),
     );

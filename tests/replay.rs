@@ -23,16 +23,10 @@ fn recording_path(name: &str) -> PathBuf {
     repo_root().join("recordings").join(name)
 }
 
-fn data_dir() -> PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| repo_root().join("../shared/data"))
-}
-
 fn setup() -> Arc<sarp_eval::Setup> {
     static SETUP: OnceLock<Arc<sarp_eval::Setup>> = OnceLock::new();
     SETUP
-        .get_or_init(|| Arc::new(sarp_system::load_setup(Some(data_dir())).unwrap()))
+        .get_or_init(|| Arc::new(sarp_system::load_setup(Some(sarp_tests::data_dir())).unwrap()))
         .clone()
 }
 
@@ -518,4 +512,61 @@ fn the_malformed_input_recording_shows_the_rejections() {
         .unwrap();
     assert_eq!(status.rejected, sarp_system::MALFORMED_INPUTS.len() as u64);
     assert_eq!(status.received, status.published + status.rejected);
+}
+
+/// An as-fast-as-possible replay into a subscriber that is slower than the replay, with a
+/// small queue: the replay waits for it (blocking congestion control, reliable delivery)
+/// instead of overflowing it; every message arrives, in order.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_fast_replay_waits_for_a_slow_subscriber() {
+    let rec = Recording::open(&recording_path("selftest.mcap")).unwrap();
+    let fleet = fleet_of(&rec);
+    let ep = loopback_endpoint(free_port().unwrap());
+    let sink = peer(&fleet, vec![ep.clone()], vec![], "slow-sink").await;
+    let sub = timeout(
+        Duration::from_secs(5),
+        sink.session()
+            .declare_subscriber(format!("sarp/{fleet}/**"))
+            .with(zenoh::handlers::FifoChannel::new(4)),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let source = peer(&fleet, vec![], vec![ep], "replayer").await;
+    assert!(source.wait_for_link(Duration::from_secs(10)).await);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let expected: Vec<Vec<u8>> = rec
+        .messages
+        .iter()
+        .filter(|m| !m.is_liveliness())
+        .map(|m| m.data.clone())
+        .collect();
+    let options = recorder::replay::ReplayOptions {
+        pace: recorder::replay::Pace::AsFastAsPossible,
+        liveliness: false,
+        ..Default::default()
+    };
+    let replay = tokio::spawn(async move {
+        let r = recorder::replay::replay(source.session(), &rec, &options, |_| {}).await;
+        source.close().await;
+        r
+    });
+    let mut got = Vec::new();
+    while got.len() < expected.len() {
+        let s = timeout(Duration::from_secs(20), sub.recv_async())
+            .await
+            .expect("every replayed message arrives")
+            .unwrap();
+        got.push(s.payload().to_bytes().into_owned());
+        // Slower than the replay: 2 ms per message.
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let report = timeout(Duration::from_secs(20), replay)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(report.published as usize, expected.len());
+    assert!(got == expected, "messages lost or reordered");
+    sink.close().await;
 }

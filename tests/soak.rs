@@ -7,23 +7,15 @@
 //! sets the number of rounds (10 in CI); the figures are printed (`-- --nocapture`).
 
 use sarp_bus::{Bus, ZenohArgs};
-use sarp_tests::{bin, repo_root, ChildGuard};
+use sarp_tests::bin;
 use sarp_wire::envelope::peek_header;
 use sarp_wire::{SeqTracker, Status, TaskSpec};
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use std::sync::{mpsc, Arc, Mutex};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const TASKS: usize = 5;
 const ROBOTS_PER_TASK: usize = 4;
-
-fn data_dir() -> std::path::PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| repo_root().join("../shared/data"))
-}
 
 fn rss_kib(pid: u32) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -72,7 +64,6 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(10)
         .max(2);
-    let sarp = bin("sarp", "sarp");
     for (package, name) in [
         ("perception-relay", "perception-relay"),
         ("graph-fusion", "graph-fusion"),
@@ -83,51 +74,20 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     ] {
         bin(package, name);
     }
-    let setup = sarp_system::load_setup(Some(data_dir())).unwrap();
+    let setup = sarp_system::load_setup(Some(sarp_tests::data_dir())).unwrap();
     let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
     let logs = tempfile::tempdir().unwrap();
-    let mut launcher = ChildGuard::spawn(
-        "sarp launch",
-        Command::new(&sarp)
-            .current_dir(repo_root())
-            .env("SARP_DATA_DIR", data_dir())
-            .args(["launch", "deployments/soak.deploy.json5"])
-            .args(["--set", &format!("router={router}")])
-            .arg("--log-dir")
-            .arg(logs.path())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit()),
+    let sarp_tests::Launched {
+        mut launcher,
+        pids,
+        lines: _lines,
+    } = sarp_tests::launch(
+        "deployments/soak.deploy.json5",
+        &[format!("router={router}")],
+        logs.path(),
+        Duration::from_secs(120),
     );
-    let (tx, rx) = mpsc::channel::<String>();
-    let stdout = launcher.child.as_mut().unwrap().stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut lines = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let line = rx
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .unwrap_or_else(|_| panic!("the soak deployment did not come up: {lines:#?}"));
-        assert!(!line.contains("start-up failed"), "{line}: {lines:#?}");
-        let up = line.starts_with("launch: all ");
-        lines.push(line);
-        if up {
-            break;
-        }
-    }
-    let pids: BTreeMap<String, u32> = lines
-        .iter()
-        .filter_map(|l| {
-            let (name, pid) = l.strip_prefix("launch: started ")?.split_once(" (pid ")?;
-            Some((name.to_owned(), pid.trim_end_matches(')').parse().ok()?))
-        })
-        .collect();
-    assert_eq!(pids.len(), 7, "{lines:#?}");
+    assert_eq!(pids.len(), 7, "{pids:?}");
 
     let hub = Arc::new(
         Bus::open(

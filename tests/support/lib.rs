@@ -143,17 +143,7 @@ pub fn unique_fleet(prefix: &str) -> String {
 pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait: Duration) {
     let deadline = tokio::time::Instant::now() + wait;
     loop {
-        let replies = bus
-            .session()
-            .liveliness()
-            .get(pattern.to_owned())
-            .timeout(Duration::from_millis(300))
-            .await
-            .expect("a liveliness query");
-        let mut count = 0;
-        while let Ok(r) = replies.recv_async().await {
-            count += usize::from(r.result().is_ok());
-        }
+        let count = bus.alive_count(pattern).await.expect("a liveliness query");
         if count >= n {
             return;
         }
@@ -163,4 +153,82 @@ pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait:
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// A `sarp launch` run whose processes are all up.
+pub struct Launched {
+    pub launcher: ChildGuard,
+    /// The launcher's later stdout lines.
+    pub lines: std::sync::mpsc::Receiver<String>,
+    /// Process name -> pid, from the launcher's `started` lines.
+    pub pids: std::collections::BTreeMap<String, u32>,
+}
+
+/// Runs `sarp launch DESCRIPTION --set ...` from the repo root with the logs in `log_dir`, and
+/// waits (up to `wait`) for its "all N processes up" line; panics with what it printed if the
+/// deployment fails or is late. The launcher is killed with the returned guard.
+pub fn launch(description: &str, sets: &[String], log_dir: &Path, wait: Duration) -> Launched {
+    use std::io::BufRead;
+    let mut cmd = Command::new(bin("sarp", "sarp"));
+    cmd.current_dir(repo_root())
+        .env("SARP_DATA_DIR", data_dir())
+        .args(["launch", description])
+        .arg("--log-dir")
+        .arg(log_dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit());
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let mut launcher = ChildGuard::spawn("sarp launch", &mut cmd);
+    let (tx, lines) = std::sync::mpsc::channel::<String>();
+    let stdout = launcher.child.as_mut().and_then(|c| c.stdout.take());
+    let stdout = stdout.expect("the launcher's stdout is piped");
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    let deadline = Instant::now() + wait;
+    loop {
+        let line = lines
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .unwrap_or_else(|_| {
+                panic!("{description} did not come up in {wait:?}: {seen:#?}; logs in {log_dir:?}")
+            });
+        assert!(
+            !line.contains("start-up failed"),
+            "{line}: {seen:#?}; logs in {log_dir:?}"
+        );
+        let up = line.starts_with("launch: all ");
+        seen.push(line);
+        if up {
+            break;
+        }
+    }
+    let pids = seen
+        .iter()
+        .filter_map(|l| {
+            let (name, pid) = l.strip_prefix("launch: started ")?.split_once(" (pid ")?;
+            Some((name.to_owned(), pid.trim_end_matches(')').parse().ok()?))
+        })
+        .collect();
+    Launched {
+        launcher,
+        lines,
+        pids,
+    }
+}
+
+/// The data directory the tests read: `SARP_DATA_DIR`, else `../shared/data` beside the repo.
+pub fn data_dir() -> PathBuf {
+    std::env::var_os("SARP_DATA_DIR")
+        .map(Into::into)
+        .unwrap_or_else(|| repo_root().join("../shared/data"))
 }

@@ -77,6 +77,9 @@ pub struct Bus {
     seqs: Mutex<HashMap<String, Arc<tokio::sync::Mutex<u64>>>>,
 }
 
+/// How long a liveliness query waits for replies.
+pub const LIVELINESS_QUERY_TIMEOUT: Duration = Duration::from_millis(500);
+
 /// A decoded message with what Zenoh said about it.
 #[derive(Debug, Clone)]
 pub struct Received<B> {
@@ -206,6 +209,24 @@ impl Bus {
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
+    }
+
+    /// How many liveliness tokens match `pattern` now (one query, bounded by
+    /// [`LIVELINESS_QUERY_TIMEOUT`]): how launchers and clients tell that a service or robot
+    /// is up, since every one declares its token after its subscriptions.
+    pub async fn alive_count(&self, pattern: &str) -> Result<usize, BusError> {
+        let replies = self
+            .session
+            .liveliness()
+            .get(pattern.to_owned())
+            .timeout(LIVELINESS_QUERY_TIMEOUT)
+            .await
+            .map_err(zerr(format!("liveliness query {pattern}")))?;
+        let mut count = 0;
+        while let Ok(r) = replies.recv_async().await {
+            count += usize::from(r.result().is_ok());
+        }
+        Ok(count)
     }
 
     /// Closes the session, giving up after [`CLOSE_TIMEOUT`].

@@ -17,6 +17,15 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+/// A progress line on stdout. A closed stdout (a supervisor or pipe gone) must not take the
+/// launcher down before it has stopped its processes, so write errors are ignored.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 #[derive(Debug, Args)]
 pub struct LaunchArgs {
     /// The deployment description (JSON5).
@@ -219,7 +228,8 @@ fn program(name: &str) -> PathBuf {
     PathBuf::from(name)
 }
 
-fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Child> {
+/// Starts one process; says so on stdout (with its pid, which tests and scripts read).
+fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Running> {
     let mut cmd = Command::new(program(&spec.run[0]));
     cmd.args(&spec.run[1..])
         .envs(&spec.env)
@@ -244,8 +254,15 @@ fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Child> {
             });
         }
     }
-    cmd.spawn()
-        .with_context(|| format!("starting {} ({})", spec.name, spec.run.join(" ")))
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("starting {} ({})", spec.name, spec.run.join(" ")))?;
+    say!("launch: started {} (pid {})", spec.name, child.id());
+    Ok(Running {
+        spec: spec.clone(),
+        child,
+        exited: None,
+    })
 }
 
 fn signal(child: &Child, sig: i32) {
@@ -310,7 +327,7 @@ fn stop_all(running: &mut [Running], grace: Duration) -> bool {
             }
         };
         clean &= status.success();
-        println!("launch: {} stopped ({})", r.spec.name, status_str(&status));
+        say!("launch: {} stopped ({})", r.spec.name, status_str(&status));
         r.exited = Some(status);
     }
     clean
@@ -329,7 +346,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         .zenoh;
     if args.dry_run {
         for p in &procs {
-            println!(
+            say!(
                 "{}{}: {}{}",
                 p.name,
                 if p.first { " (first)" } else { "" },
@@ -366,14 +383,14 @@ async fn launch(
     };
     let mut failures = Vec::new();
     if up {
-        println!("launch: all {} processes up", running.len());
+        say!("launch: all {} processes up", running.len());
         loop {
             tokio::select! {
                 _ = shutdown.wait() => break,
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {}
             }
             for (name, status) in reap(&mut running) {
-                println!(
+                say!(
                     "launch: {name} exited unexpectedly ({})",
                     status_str(&status)
                 );
@@ -392,7 +409,7 @@ async fn launch(
         hub.close().await;
     }
     let clean = tokio::task::block_in_place(|| stop_all(&mut running, grace));
-    println!("launch: stopped");
+    say!("launch: stopped");
     if !up {
         bail!("the deployment did not come up");
     }
@@ -415,13 +432,7 @@ async fn bring_up(
     let deadline = tokio::time::Instant::now() + Duration::from_secs(args.ready_timeout_s);
     let log_dir = args.log_dir.as_deref();
     for p in procs.iter().filter(|p| p.first) {
-        let child = start(p, log_dir)?;
-        println!("launch: started {} (pid {})", p.name, child.id());
-        running.push(Running {
-            spec: p.clone(),
-            child,
-            exited: None,
-        });
+        running.push(start(p, log_dir)?);
     }
     // The router may not listen yet: a client config with the default single attempt fails
     // `open`, one that waits without end blocks in it. Retry the first, bound the second.
@@ -467,13 +478,7 @@ async fn bring_up(
     }
     wait_ready(&hub, running, deadline, shutdown).await?;
     for p in procs.iter().filter(|p| !p.first) {
-        let child = start(p, log_dir)?;
-        println!("launch: started {} (pid {})", p.name, child.id());
-        running.push(Running {
-            spec: p.clone(),
-            child,
-            exited: None,
-        });
+        running.push(start(p, log_dir)?);
     }
     wait_ready(&hub, running, deadline, shutdown).await?;
     Ok(hub)
@@ -499,19 +504,8 @@ async fn wait_ready(
     while !pending.is_empty() {
         let mut still = Vec::new();
         for (name, key) in pending {
-            let replies = hub
-                .session()
-                .liveliness()
-                .get(key.clone())
-                .timeout(Duration::from_millis(500))
-                .await
-                .map_err(|e| anyhow!("liveliness query {key}: {e}"))?;
-            let mut up = false;
-            while let Ok(r) = replies.recv_async().await {
-                up |= r.result().is_ok();
-            }
-            if up {
-                println!("launch: {name} is up ({key})");
+            if hub.alive_count(&key).await? > 0 {
+                say!("launch: {name} is up ({key})");
             } else {
                 still.push((name, key));
             }

@@ -5,7 +5,7 @@
 //! processes behind a router. The command waits until the policy and every robot of the task
 //! are up (their liveliness tokens), assigns the task, prints each decision and the outcome.
 
-use anyhow::{anyhow, bail, Context};
+use anyhow::{bail, Context};
 use clap::Args;
 use sarp_bus::{Bus, ZenohArgs};
 use std::path::PathBuf;
@@ -147,23 +147,12 @@ async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Res
 }
 
 /// Waits until every pattern has at least one liveliness token; names the missing ones.
-pub async fn wait_alive(hub: &Bus, patterns: &[String], wait: Duration) -> anyhow::Result<()> {
+async fn wait_alive(hub: &Bus, patterns: &[String], wait: Duration) -> anyhow::Result<()> {
     let deadline = tokio::time::Instant::now() + wait;
     loop {
         let mut missing = Vec::new();
         for p in patterns {
-            let replies = hub
-                .session()
-                .liveliness()
-                .get(p.clone())
-                .timeout(Duration::from_millis(500))
-                .await
-                .map_err(|e| anyhow!("liveliness query {p}: {e}"))?;
-            let mut found = false;
-            while let Ok(r) = replies.recv_async().await {
-                found |= r.result().is_ok();
-            }
-            if !found {
+            if hub.alive_count(p).await? == 0 {
                 missing.push(p.clone());
             }
         }

@@ -454,19 +454,7 @@ pub async fn run_search(
     let expected = 5 + config.robots;
     let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
     loop {
-        let replies = hub
-            .session()
-            .liveliness()
-            .get(keys.alive_all())
-            .timeout(Duration::from_millis(500))
-            .await
-            .map_err(|e| anyhow!("liveliness query: {e}"))?;
-        let mut count = 0;
-        while let Ok(r) = replies.recv_async().await {
-            if r.result().is_ok() {
-                count += 1;
-            }
-        }
+        let count = hub.alive_count(&keys.alive_all()).await?;
         if count >= expected {
             break;
         }
