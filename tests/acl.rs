@@ -179,7 +179,35 @@ async fn serve(
 
 /// Starts the router from the repo root (its config names the credentials file relative to
 /// the current directory) and waits for its `up` line.
+/// The router of `deployments/base-station/router.json5` on `endpoint`: `sarp router`, or
+/// zenohd when `SARP_ZENOHD` names a zenohd 1.10.2 binary (the same config must work with
+/// both; zenohd prints no ready line, so its port is polled).
 fn start_router(endpoint: &str) -> ChildGuard {
+    if let Some(zenohd) = std::env::var_os("SARP_ZENOHD") {
+        let router = ChildGuard::spawn(
+            "zenohd",
+            Command::new(zenohd)
+                .current_dir(repo_root())
+                .args([
+                    "-c",
+                    "deployments/base-station/router.json5",
+                    "-l",
+                    endpoint,
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null()),
+        );
+        let addr = endpoint.trim_start_matches("tcp/");
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while std::net::TcpStream::connect(addr).is_err() {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "zenohd did not listen on {addr} within 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        return router;
+    }
     let mut router = ChildGuard::spawn(
         "sarp router",
         Command::new(bin("sarp", "sarp"))

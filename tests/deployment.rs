@@ -65,7 +65,7 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
         .args([
             "task",
             "--config",
-            "deployments/base-station/clients/services.json5",
+            "deployments/base-station/clients/operator.json5",
         ])
         .args([
             "--connect",
