@@ -469,6 +469,42 @@ async fn robots_are_confined_to_their_own_keys() {
         "an intruder's put arrived"
     );
 
+    // --- a service kind writes only its own outputs: the perception relay may publish local
+    // graphs and its status, not robot commands, graph deltas or task events ---
+    let relay = login(
+        "deployments/base-station/clients/perception-relay.json5",
+        &endpoint,
+        "perception-relay",
+    )
+    .await;
+    let sr = relay.session();
+    for key in [
+        "sarp/demo/robot/r1/command",
+        "sarp/demo/graph/delta",
+        "sarp/demo/tasks",
+        "sarp/demo/status/policy/0",
+    ] {
+        put(sr, key, "relay-denied").await;
+    }
+    let (ok, mut seen) =
+        put_until_received(sr, "sarp/demo/graph/local/r1", "relay-control", &everything).await;
+    assert!(
+        ok,
+        "the relay's own output (the control message) never arrived"
+    );
+    seen.extend(drain(&everything, SETTLE).await);
+    let leaked: Vec<_> = seen.iter().filter(|(_, p)| p == "relay-denied").collect();
+    assert!(
+        leaked.is_empty(),
+        "the relay wrote where it may not: {leaked:?}"
+    );
+    // It reads the fleet: robots' raw perception reaches it.
+    let raw = subscribe(sr, "sarp/demo/robot/*/perception/raw").await;
+    let (ok, _) =
+        put_until_received(s1, "sarp/demo/robot/r1/perception/raw", "to-relay", &raw).await;
+    assert!(ok, "r1's raw perception never reached the relay");
+    relay.close().await;
+
     drop(tokens);
     for bus in [r1, r2, services] {
         bus.close().await;

@@ -158,6 +158,24 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
             .is_some_and(|o| o["steps"] == result["steps"])),
         "{events:#?}"
     );
+    // Every service kind (its own user, confined by the router to its own outputs) and every
+    // robot got its status through.
+    for who in [
+        "status/recorder/0",
+        "status/perception-relay/0",
+        "status/graph-fusion/0",
+        "status/inference/0",
+        "status/policy/0",
+        "status/fleet-monitor/0",
+        "robot/r1/status",
+        "robot/r2/status",
+        "fleet/summary",
+    ] {
+        assert!(
+            count(&format!("sarp/demo/{who}")) > 0,
+            "nothing recorded on {who}"
+        );
+    }
     // Every robot and service came and went: a put and a delete of each liveliness token.
     for token in [
         "sarp/demo/robot/r1/alive",
