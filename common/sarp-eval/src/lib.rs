@@ -31,5 +31,6 @@ pub use h2::{run_h2, H2Config, H2Result};
 pub use setup::{CostUnit, Setup, SetupConfig, SolveBudget};
 pub use table1::{run_table1, Table1Config, Table1Result};
 pub use trial::{
-    run_trial, sample_trial, sample_trial_for_target, Method, TrialOutcome, TrialSpec,
+    run_trial, sample_trial, sample_trial_for_target, sample_trial_with, Method, TrialOutcome,
+    TrialSpec,
 };

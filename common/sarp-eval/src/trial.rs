@@ -189,6 +189,19 @@ pub fn sample_trial_for_target(
     sample(setup, floor_plan, Some(target), seed, index)
 }
 
+/// [`sample_trial`], or [`sample_trial_for_target`] when a target is given: the one draw behind
+/// every `--seed S [--target T]` command line, so that `sarp search`, `sarp task` and
+/// `sim-robot` agree on the placement, target and start.
+pub fn sample_trial_with(
+    setup: &Setup,
+    floor_plan: &str,
+    target: Option<&str>,
+    seed: u64,
+    index: u64,
+) -> Result<TrialSpec, EvalError> {
+    sample(setup, floor_plan, target, seed, index)
+}
+
 fn sample(
     setup: &Setup,
     floor_plan: &str,

@@ -29,6 +29,17 @@ pub enum Pace {
     AsFastAsPossible,
 }
 
+impl Pace {
+    /// The speed factor (`None`: as fast as possible), or the error a bad factor is.
+    pub fn speed(self) -> Result<Option<f64>, ReplayError> {
+        match self {
+            Pace::Speed(s) if s.is_finite() && s > 0.0 => Ok(Some(s)),
+            Pace::Speed(s) => Err(ReplayError::Speed(s)),
+            Pace::AsFastAsPossible => Ok(None),
+        }
+    }
+}
+
 /// What to replay.
 #[derive(Debug, Clone)]
 pub struct ReplayOptions {
@@ -123,11 +134,7 @@ pub async fn replay(
     options: &ReplayOptions,
     mut on_message: impl FnMut(&RecordedMessage),
 ) -> Result<ReplayReport, ReplayError> {
-    let speed = match options.pace {
-        Pace::Speed(s) if s.is_finite() && s > 0.0 => Some(s),
-        Pace::Speed(s) => return Err(ReplayError::Speed(s)),
-        Pace::AsFastAsPossible => None,
-    };
+    let speed = options.pace.speed()?;
     let selected = select(recording, options);
     let mut report = ReplayReport {
         filtered_out: (recording.messages.len() - selected.len()) as u64,

@@ -56,12 +56,8 @@ async fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         topics: args.topic.clone(),
         liveliness: !args.no_liveliness,
     };
-    if let Pace::Speed(s) = options.pace {
-        anyhow::ensure!(
-            s.is_finite() && s > 0.0,
-            "--speed {s}: expected a positive, finite factor"
-        );
-    }
+    // Before the session opens: a bad factor is an argument error, not a bus one.
+    options.pace.speed()?;
     let config = args.zenoh.to_config()?;
     let session = zenoh::open(config)
         .await

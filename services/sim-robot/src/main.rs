@@ -45,11 +45,8 @@ async fn main() -> anyhow::Result<()> {
     let placement = match (args.placement, args.seed) {
         (Some(p), _) => p,
         (None, Some(seed)) => {
-            match &args.target {
-                Some(t) => sarp_eval::sample_trial_for_target(&setup, &args.scene, t, seed, 0)?,
-                None => sarp_eval::sample_trial(&setup, &args.scene, seed, 0)?,
-            }
-            .placement
+            sarp_eval::sample_trial_with(&setup, &args.scene, args.target.as_deref(), seed, 0)?
+                .placement
         }
         (None, None) => 0,
     };

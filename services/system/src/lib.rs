@@ -207,10 +207,7 @@ pub fn plan_task(
     if robots == 0 {
         bail!("--robots must be at least 1");
     }
-    let spec = match target {
-        Some(t) => sarp_eval::sample_trial_for_target(setup, scene, t, seed, 0)?,
-        None => sarp_eval::sample_trial(setup, scene, seed, 0)?,
-    };
+    let spec = sarp_eval::sample_trial_with(setup, scene, target, seed, 0)?;
     let n = setup.world.waypoints(scene)?.len();
     let trial = setup
         .world
