@@ -3,12 +3,12 @@
 //! an unknown label. Valid ones come out as local scene graphs, the others are counted as
 //! rejected in the relay's status, the relay keeps running, and it exits 0 on SIGTERM.
 
+use sarp_bus::bus::ZEncoding;
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
 use sarp_tests::{bin, unique_fleet, ChildGuard};
 use sarp_wire::{LocalSceneGraph, Status};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use zenoh::bytes::Encoding;
 
 fn graph(robot: &str, seq: u64, label: &str) -> Vec<u8> {
     format!(
@@ -60,21 +60,9 @@ async fn relay_process_forwards_valid_json_and_counts_the_rest() {
         .await
         .unwrap();
     let raw_key = keys.perception_raw("r1");
-    let publisher = bus
-        .session()
-        .declare_publisher(raw_key.clone())
+    bus.wait_for_subscribers(&raw_key, Duration::from_secs(20))
         .await
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !publisher
-        .matching_status()
-        .await
-        .map(|m| m.matching())
-        .unwrap_or(false)
-    {
-        assert!(Instant::now() < deadline, "the relay never subscribed");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+        .expect("the relay subscribes");
 
     let inputs: Vec<Vec<u8>> = vec![
         graph("r1", 0, "Apple"),
@@ -84,7 +72,7 @@ async fn relay_process_forwards_valid_json_and_counts_the_rest() {
         graph("r1", 3, "Bowl"),                       // still running
     ];
     for bytes in inputs {
-        bus.put_raw(&raw_key, bytes, Encoding::APPLICATION_JSON)
+        bus.put_raw(&raw_key, bytes, ZEncoding::APPLICATION_JSON)
             .await
             .unwrap();
     }

@@ -7,6 +7,7 @@
 //!    and policy services reproduces, message for message and by content, the global graph
 //!    deltas, the likelihood replies and the commands that were recorded, and the outcome.
 
+use sarp_bus::bus::ZEncoding;
 use sarp_bus::service::{ServiceContext, Shutdown};
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
 use sarp_mcap::Recording;
@@ -15,7 +16,7 @@ use sarp_wire::codec::decode;
 use sarp_wire::{Command, Envelope, GraphDelta, LikelihoodReply, TaskEvent, TaskOutcome};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::time::timeout;
 
@@ -23,11 +24,8 @@ fn recording_path(name: &str) -> PathBuf {
     repo_root().join("recordings").join(name)
 }
 
-fn setup() -> Arc<sarp_eval::Setup> {
-    static SETUP: OnceLock<Arc<sarp_eval::Setup>> = OnceLock::new();
-    SETUP
-        .get_or_init(|| Arc::new(sarp_system::load_setup(Some(sarp_tests::data_dir())).unwrap()))
-        .clone()
+fn setup() -> Arc<sarp_system::SystemSetup> {
+    sarp_tests::system_setup()
 }
 
 /// The fleet of a recording, from its first `sarp/<fleet>/...` topic.
@@ -64,19 +62,14 @@ async fn replay_all_and_compare(rec: &Recording, what: &str) {
     let got_cb = got.clone();
     let _sub = timeout(
         Duration::from_secs(5),
-        sink.session()
-            .declare_subscriber(format!("sarp/{fleet}/**"))
-            .callback(move |s| {
-                got_cb
-                    .lock()
-                    .unwrap()
-                    .entry(s.key_expr().as_str().to_owned())
-                    .or_default()
-                    .push((
-                        s.payload().to_bytes().into_owned(),
-                        s.encoding().to_string(),
-                    ));
-            }),
+        sink.subscribe_raw_with(&format!("sarp/{fleet}/**"), move |s| {
+            got_cb
+                .lock()
+                .unwrap()
+                .entry(s.key)
+                .or_default()
+                .push((s.payload, s.encoding.to_string()));
+        }),
     )
     .await
     .unwrap()
@@ -91,7 +84,7 @@ async fn replay_all_and_compare(rec: &Recording, what: &str) {
     };
     let report = timeout(
         Duration::from_secs(30),
-        recorder::replay::replay(source.session(), rec, &options, |_| {}),
+        recorder::replay::replay(&source, rec, &options, |_| {}),
     )
     .await
     .unwrap()
@@ -236,7 +229,7 @@ async fn replay_keeps_the_recorded_timing() {
     };
     let report = timeout(
         Duration::from_secs(30),
-        recorder::replay::replay(bus.session(), &rec, &options, |_| {}),
+        recorder::replay::replay(&bus, &rec, &options, |_| {}),
     )
     .await
     .unwrap()
@@ -252,7 +245,7 @@ async fn replay_keeps_the_recorded_timing() {
         pace: recorder::replay::Pace::Speed(0.0),
         ..Default::default()
     };
-    let e = recorder::replay::replay(bus.session(), &rec, &bad, |_| {})
+    let e = recorder::replay::replay(&bus, &rec, &bad, |_| {})
         .await
         .unwrap_err();
     assert!(e.to_string().contains("--speed 0"), "{e}");
@@ -306,15 +299,18 @@ async fn replay_into_fresh_services(name: &str) {
             .map(|_| ())
             .map_err(|e| e.to_string())
     }));
-    let data = Arc::new(setup.dataset.clone());
+    let data = setup.dataset.clone();
     tasks.push(tokio::spawn(async move {
         inference::run(inference, data, inference::InferenceSettings::default())
             .await
             .map_err(|e| e.to_string())
     }));
-    let s = setup.clone();
+    let maps = policy::Maps {
+        world: setup.world.clone(),
+        planner: setup.planner.clone(),
+    };
     tasks.push(tokio::spawn(async move {
-        policy::run(policy, s, policy::PolicySettings::default())
+        policy::run(policy, maps, policy::PolicySettings::default())
             .await
             .map_err(|e| e.to_string())
     }));
@@ -349,13 +345,13 @@ async fn replay_into_fresh_services(name: &str) {
             )
         })
         .expect("a task assignment in the recording");
-    hub.session()
-        .put(assigned.topic.clone(), assigned.data.clone())
-        .encoding(zenoh::bytes::Encoding::from(
-            assigned.zenoh_encoding.clone().unwrap_or_default(),
-        ))
-        .await
-        .unwrap();
+    hub.put_raw(
+        &assigned.topic,
+        assigned.data.clone(),
+        ZEncoding::from(assigned.zenoh_encoding.clone().unwrap_or_default()),
+    )
+    .await
+    .unwrap();
     // The robots' side: every local scene graph in the recorded order (the order graph
     // fusion saw them in: one publisher, the relay), each followed by its observation. A
     // robot's step-k messages go out once the fresh policy has sent it the command of step k,
@@ -402,12 +398,11 @@ async fn replay_into_fresh_services(name: &str) {
             for m in msgs {
                 timeout(
                     Duration::from_secs(5),
-                    replayer
-                        .session()
-                        .put(m.topic.clone(), m.data.clone())
-                        .encoding(zenoh::bytes::Encoding::from(
-                            m.zenoh_encoding.clone().unwrap_or_default(),
-                        )),
+                    replayer.put_raw(
+                        &m.topic,
+                        m.data.clone(),
+                        ZEncoding::from(m.zenoh_encoding.clone().unwrap_or_default()),
+                    ),
                 )
                 .await
                 .unwrap()
@@ -547,7 +542,7 @@ async fn a_fast_replay_waits_for_a_slow_subscriber() {
         ..Default::default()
     };
     let replay = tokio::spawn(async move {
-        let r = recorder::replay::replay(source.session(), &rec, &options, |_| {}).await;
+        let r = recorder::replay::replay(&source, &rec, &options, |_| {}).await;
         source.close().await;
         r
     });

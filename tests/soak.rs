@@ -26,7 +26,7 @@ fn rss_kib(pid: u32) -> Option<u64> {
 }
 
 /// The round's tasks: one placement (where the robots stand), five targets of it.
-fn tasks(setup: &sarp_eval::Setup, round: usize) -> Vec<TaskSpec> {
+fn tasks(setup: &sarp_system::SystemSetup, round: usize) -> Vec<TaskSpec> {
     let planned = sarp_system::plan_task(setup, "FloorPlan1", None, ROBOTS_PER_TASK, 1).unwrap();
     let trial = setup
         .world
@@ -74,7 +74,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     ] {
         bin(package, name);
     }
-    let setup = sarp_system::load_setup(Some(sarp_tests::data_dir())).unwrap();
+    let setup = sarp_tests::system_setup();
     let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
     let logs = tempfile::tempdir().unwrap();
     let sarp_tests::Launched {
@@ -111,33 +111,29 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     let (seen_cb, statuses_cb, summary_cb) = (seen.clone(), statuses.clone(), summary.clone());
     let _all = tokio::time::timeout(
         Duration::from_secs(5),
-        hub.session()
-            .declare_subscriber("sarp/soak/**")
-            .callback(move |s| {
-                let key = s.key_expr().as_str();
-                let bytes = s.payload().to_bytes();
-                if key == "sarp/soak/fleet/summary" {
-                    if let Ok(v) = serde_json::from_slice(&bytes) {
-                        *summary_cb.lock().unwrap() = v;
-                    }
-                    return;
+        hub.subscribe_raw_with("sarp/soak/**", move |s| {
+            let (key, bytes) = (s.key.as_str(), s.payload);
+            if key == "sarp/soak/fleet/summary" {
+                if let Ok(v) = serde_json::from_slice(&bytes) {
+                    *summary_cb.lock().unwrap() = v;
                 }
-                if let Some(h) = peek_header(&bytes) {
-                    let mut seen = seen_cb.lock().unwrap();
-                    seen.0.observe(&format!("{}@{key}", h.sender), h.seq);
-                    seen.1 += 1;
+                return;
+            }
+            if let Some(h) = peek_header(&bytes) {
+                let mut seen = seen_cb.lock().unwrap();
+                seen.0.observe(&format!("{}@{key}", h.sender), h.seq);
+                seen.1 += 1;
+            }
+            if key.contains("/status") {
+                if let Ok(e) = sarp_wire::codec::decode::<sarp_wire::Envelope<Status>>(key, &bytes)
+                {
+                    statuses_cb
+                        .lock()
+                        .unwrap()
+                        .insert(format!("{}/{}", e.body.service, e.body.instance), e.body);
                 }
-                if key.contains("/status") {
-                    if let Ok(e) =
-                        sarp_wire::codec::decode::<sarp_wire::Envelope<Status>>(key, &bytes)
-                    {
-                        statuses_cb
-                            .lock()
-                            .unwrap()
-                            .insert(format!("{}/{}", e.body.service, e.body.instance), e.body);
-                    }
-                }
-            }),
+            }
+        }),
     )
     .await
     .unwrap()
@@ -184,7 +180,8 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         if round == 0 || round + 1 == rounds {
             // What graph fusion holds: its memory follows the graph, which grows with every
             // false positive of the detector at a new place.
-            let g = graph_fusion::query_snapshot(&hub, Duration::from_secs(5))
+            let g = hub
+                .query_snapshot(Duration::from_secs(5))
                 .await
                 .unwrap()
                 .map(|e| e.body);

@@ -96,31 +96,17 @@ async fn late_inference_answers_like_the_early_one() {
         .subscribe::<LikelihoodReply>(&keys.likelihood_replies())
         .await
         .unwrap();
-    // Wait for both services' liveliness.
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let r = client
-            .session()
-            .liveliness()
-            .get(format!("sarp/{fleet}/service/**"))
-            .timeout(Duration::from_millis(300))
-            .await
-            .unwrap();
-        let mut n = 0;
-        while let Ok(x) = r.recv_async().await {
-            if x.result().is_ok() {
-                n += 1;
-            }
-        }
-        if n >= 2 {
-            break;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "services did not come up"
-        );
-    }
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Both services up: their tokens follow their subscriptions and queryables.
+    client
+        .wait_alive(
+            &[
+                keys.service_alive("graph-fusion", "0"),
+                keys.service_alive("inference", "early"),
+            ],
+            Duration::from_secs(10),
+        )
+        .await
+        .expect("services come up");
     let graphs = [
         local("r1", 0, 0.0, &["Apple", "CounterTop"]),
         local("r2", 0, 3.0, &["Fridge", "Sink"]),
@@ -154,30 +140,13 @@ async fn late_inference_answers_like_the_early_one() {
         data.clone(),
         inference::InferenceSettings::default(),
     ));
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let r = client
-            .session()
-            .liveliness()
-            .get(keys.service_alive("inference", "late"))
-            .timeout(Duration::from_millis(300))
-            .await
-            .unwrap();
-        let mut n = 0;
-        while let Ok(x) = r.recv_async().await {
-            if x.result().is_ok() {
-                n += 1;
-            }
-        }
-        if n >= 1 {
-            break;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "the late service did not come up"
-        );
-    }
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    client
+        .wait_alive(
+            &[keys.service_alive("inference", "late")],
+            Duration::from_secs(10),
+        )
+        .await
+        .expect("the late service comes up");
     let req = LikelihoodRequest {
         task_id: "t1".into(),
         request_id: 7,

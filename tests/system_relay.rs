@@ -108,7 +108,7 @@ async fn relay_forwards_valid_and_counts_bad_input() {
 
     let snap = tokio::time::timeout(
         Duration::from_secs(5),
-        graph_fusion::query_snapshot(&robot, Duration::from_secs(3)),
+        robot.query_snapshot(Duration::from_secs(3)),
     )
     .await
     .unwrap()

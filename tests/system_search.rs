@@ -6,22 +6,11 @@ use sarp_bus::ZenohArgs;
 use sarp_mcap::Recording;
 use sarp_system::{run_search, SearchConfig};
 use sarp_tests::unique_fleet;
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 use std::time::Duration;
 
-fn setup() -> Arc<sarp_eval::Setup> {
-    static SETUP: OnceLock<Arc<sarp_eval::Setup>> = OnceLock::new();
-    SETUP
-        .get_or_init(|| {
-            let dir = std::env::var_os("SARP_DATA_DIR")
-                .map(std::path::PathBuf::from)
-                .unwrap_or_else(|| sarp_tests::repo_root().join("../shared/data"));
-            let t0 = std::time::Instant::now();
-            let s = sarp_system::load_setup(Some(dir)).expect("the data directory loads");
-            eprintln!("setup loaded in {:.1} s", t0.elapsed().as_secs_f64());
-            Arc::new(s)
-        })
-        .clone()
+fn setup() -> Arc<sarp_system::SystemSetup> {
+    sarp_tests::system_setup()
 }
 
 fn config(robots: usize, seed: u64, fleet: &str) -> SearchConfig {
@@ -154,8 +143,11 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
             rounds[k] += report.steps;
             if robots == 1 {
                 // One robot on the bus is the library's SARP trial with the same seed.
-                let spec = sarp_eval::sample_trial(&setup, "FloorPlan1", seed, 0).unwrap();
-                let lib = sarp_eval::run_trial(&setup, &spec, sarp_eval::Method::Sarp).unwrap();
+                let eval = sarp_tests::eval_setup();
+                let draw = sarp_sim::TrialDraw::default();
+                let spec =
+                    sarp_sim::sample_trial(&eval.world, "FloorPlan1", draw, seed, 0).unwrap();
+                let lib = sarp_eval::run_trial(&eval, &spec, sarp_eval::Method::Sarp).unwrap();
                 assert_eq!(
                     report.reported_location,
                     lib.reported.map(|j| j as u32),

@@ -232,3 +232,40 @@ pub fn data_dir() -> PathBuf {
         .map(Into::into)
         .unwrap_or_else(|| repo_root().join("../shared/data"))
 }
+
+/// The evaluation's set-up, loaded once per test binary.
+pub fn eval_setup() -> std::sync::Arc<sarp_eval::Setup> {
+    static SETUP: std::sync::OnceLock<std::sync::Arc<sarp_eval::Setup>> =
+        std::sync::OnceLock::new();
+    SETUP
+        .get_or_init(|| {
+            let t0 = Instant::now();
+            let s = sarp_eval::Setup::load(sarp_eval::SetupConfig {
+                data_dir: Some(data_dir()),
+                ..Default::default()
+            })
+            .expect("the data directory loads");
+            eprintln!("setup loaded in {:.1} s", t0.elapsed().as_secs_f64());
+            std::sync::Arc::new(s)
+        })
+        .clone()
+}
+
+/// What the embedded services share, made of the evaluation's parts (one load per test
+/// binary, and the library runs and the services share one policy cache).
+pub fn system_setup() -> std::sync::Arc<sarp_system::SystemSetup> {
+    static SETUP: std::sync::OnceLock<std::sync::Arc<sarp_system::SystemSetup>> =
+        std::sync::OnceLock::new();
+    SETUP
+        .get_or_init(|| {
+            let s = eval_setup();
+            std::sync::Arc::new(sarp_system::SystemSetup {
+                world: s.world.clone(),
+                planner: s.planner.clone(),
+                dataset: s.dataset.clone(),
+                detector: s.detector.clone(),
+                model: s.config.model(),
+            })
+        })
+        .clone()
+}

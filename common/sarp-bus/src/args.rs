@@ -77,17 +77,16 @@ fn json5_list(items: &[String]) -> String {
 impl ZenohArgs {
     /// Arguments for an isolated peer on loopback: no multicast scouting, listening on
     /// `listen`, connecting to `connect`. What tests and the embedded mode use.
+    ///
+    /// Zenoh's `scouting/delay` keeps its default: a peer with `connect` endpoints waits in
+    /// `open` (up to that delay) until it is linked to the peers it connects to and to those
+    /// they gossip about, and has their declarations (`open/return_conditions`), so its first
+    /// puts find their subscribers. Setting the delay to 0 skips that wait and makes Zenoh warn
+    /// "Scouting delay elapsed before start conditions are met". A peer that only listens,
+    /// with multicast scouting off, does not wait at all.
     pub fn loopback_peer(fleet: &str, listen: Vec<String>, connect: Vec<String>) -> Self {
-        // A peer that only listens has nobody to scout for: don't make `open` wait for the
-        // scouting delay (and warn that it elapsed).
-        let cfg = if connect.is_empty() {
-            vec!["scouting/delay:0".to_owned()]
-        } else {
-            vec![]
-        };
         Self {
             mode: Some(Mode::Peer),
-            cfg,
             listen,
             connect,
             no_multicast_scouting: true,

@@ -3,17 +3,22 @@
 use crate::args::{ConfigError, ZenohArgs};
 use sarp_wire::codec::{decode, encode, DecodeError};
 use sarp_wire::keys::{KeyError, Keys};
-use sarp_wire::{Envelope, WireType};
+use sarp_wire::{Envelope, GraphSnapshot, WireType};
 use std::collections::HashMap;
 use std::marker::PhantomData;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
-use zenoh::bytes::Encoding as ZEncoding;
+/// Zenoh's encoding of a payload (MIME type and schema), re-exported so that callers of
+/// [`Bus::put_raw`] and readers of [`RawSample::encoding`] need no Zenoh dependency.
+pub use zenoh::bytes::Encoding as ZEncoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
-use zenoh::sample::Sample;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::{Locality, Sample, SampleKind};
 use zenoh::Session;
+
+pub use zenoh::liveliness::LivelinessToken;
 
 /// Queue length of typed subscribers. Zenoh's default (256) blocks its own thread when full;
 /// a larger queue absorbs bursts (a recording replayed as fast as possible, 20 robots).
@@ -28,17 +33,44 @@ pub enum BusError {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Key(#[from] KeyError),
-    #[error("zenoh: {context}: {message}")]
-    Zenoh { context: String, message: String },
+    /// Zenoh refused an operation; `context` says which (the source says why).
+    #[error("zenoh: {context}")]
+    Zenoh {
+        context: String,
+        #[source]
+        source: zenoh::Error,
+    },
     #[error("subscriber on {key} closed")]
     Closed { key: String },
+    /// [`Bus::wait_alive`]: some expected liveliness tokens did not appear in time.
+    #[error("not up within {waited:?}: no liveliness token on {}", missing.join(", "))]
+    NotAlive {
+        missing: Vec<String>,
+        waited: Duration,
+    },
+    /// [`Bus::wait_for_subscribers`]: nobody else subscribed to `key` in time.
+    #[error("no subscriber on {key} within {waited:?}")]
+    NoSubscribers { key: String, waited: Duration },
 }
 
 fn zerr(context: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
     let context = context.into();
-    move |e| BusError::Zenoh {
-        context,
-        message: e.to_string(),
+    move |source| BusError::Zenoh { context, source }
+}
+
+/// Shows an error with its sources, `outer: inner: innermost` (what anyhow's `{:#}` prints),
+/// for log lines: `tracing::warn!("cannot publish: {}", ErrorChain(&e))`.
+pub struct ErrorChain<'a>(pub &'a (dyn std::error::Error + 'static));
+
+impl std::fmt::Display for ErrorChain<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut source = self.0.source();
+        while let Some(e) = source {
+            write!(f, ": {e}")?;
+            source = e.source();
+        }
+        Ok(())
     }
 }
 
@@ -229,6 +261,234 @@ impl Bus {
         Ok(count)
     }
 
+    /// How many peers and routers this session has a link to now.
+    pub async fn link_count(&self) -> usize {
+        let info = self.session.info();
+        info.peers_zid().await.count() + info.routers_zid().await.count()
+    }
+
+    /// Declares a liveliness token on `key`: others see it appear now and disappear when the
+    /// token is dropped, the session closes or its lease expires.
+    pub async fn declare_token(&self, key: &str) -> Result<LivelinessToken, BusError> {
+        self.session
+            .liveliness()
+            .declare_token(key.to_owned())
+            .await
+            .map_err(zerr(format!("declaring the liveliness token {key}")))
+    }
+
+    /// Subscribes to the liveliness tokens matching `pattern`: a [`LivelinessChange`] when one
+    /// appears or disappears. With `history`, the tokens alive now come first.
+    pub async fn subscribe_liveliness(
+        &self,
+        pattern: &str,
+        history: bool,
+    ) -> Result<LivelinessSubscriber, BusError> {
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(pattern.to_owned())
+            .history(history)
+            .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
+            .await
+            .map_err(zerr(format!("subscribing to liveliness {pattern}")))?;
+        Ok(LivelinessSubscriber {
+            subscriber,
+            key: pattern.to_owned(),
+        })
+    }
+
+    /// [`Bus::subscribe_liveliness`] with a callback run on Zenoh's thread for each change
+    /// (it must not block; the recorder pushes into a channel).
+    pub async fn subscribe_liveliness_with(
+        &self,
+        pattern: &str,
+        history: bool,
+        callback: impl Fn(LivelinessChange) + Send + Sync + 'static,
+    ) -> Result<CallbackSubscriber, BusError> {
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(pattern.to_owned())
+            .history(history)
+            .callback(move |sample| callback(LivelinessChange::of(&sample)))
+            .await
+            .map_err(zerr(format!("subscribing to liveliness {pattern}")))?;
+        Ok(CallbackSubscriber(subscriber))
+    }
+
+    /// Subscribes to `key` without decoding: foreign input (JSON perception), or everything
+    /// on the fleet's keys whatever its type (the monitor).
+    pub async fn subscribe_raw(&self, key: &str) -> Result<RawSubscriber, BusError> {
+        let subscriber = self
+            .session
+            .declare_subscriber(key.to_owned())
+            .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
+            .await
+            .map_err(zerr(format!("subscribing to {key}")))?;
+        Ok(RawSubscriber {
+            subscriber,
+            key: key.to_owned(),
+        })
+    }
+
+    /// [`Bus::subscribe_raw`] with a callback run on Zenoh's thread for each sample (it must
+    /// not block). Nothing is queued, so nothing is dropped or held up by a full queue.
+    pub async fn subscribe_raw_with(
+        &self,
+        key: &str,
+        callback: impl Fn(RawSample) + Send + Sync + 'static,
+    ) -> Result<CallbackSubscriber, BusError> {
+        let subscriber = self
+            .session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| callback(RawSample::of(&sample)))
+            .await
+            .map_err(zerr(format!("subscribing to {key}")))?;
+        Ok(CallbackSubscriber(subscriber))
+    }
+
+    /// Declares a queryable on `key` that answers with `B` in an envelope (its own sequence
+    /// numbers, this bus's sender).
+    pub async fn queryable<B>(&self, key: &str) -> Result<TypedQueryable<B>, BusError>
+    where
+        Envelope<B>: WireType,
+    {
+        let queryable = self
+            .session
+            .declare_queryable(key.to_owned())
+            .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
+            .await
+            .map_err(zerr(format!("declaring a queryable on {key}")))?;
+        Ok(TypedQueryable {
+            queryable,
+            sender: self.sender.clone(),
+            key: key.to_owned(),
+            seq: tokio::sync::Mutex::new(0),
+            _body: PhantomData,
+        })
+    }
+
+    /// Queries `selector` and decodes every reply as `B`, waiting at most `timeout` for them.
+    /// Error replies are skipped; a reply that does not decode is an `Err` in the list.
+    pub async fn query<B>(
+        &self,
+        selector: &str,
+        timeout: Duration,
+    ) -> Result<Vec<Result<Received<B>, DecodeError>>, BusError>
+    where
+        Envelope<B>: WireType,
+    {
+        let replies = self
+            .session
+            .get(selector.to_owned())
+            .timeout(timeout)
+            .await
+            .map_err(zerr(format!("querying {selector}")))?;
+        let mut out = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            let Ok(sample) = reply.result() else { continue };
+            let key = sample.key_expr().as_str().to_owned();
+            let bytes = sample.payload().to_bytes();
+            out.push(
+                decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope }),
+            );
+        }
+        Ok(out)
+    }
+
+    /// Asks the fusion service for the global graph (what late joiners do): the newest of the
+    /// snapshots that arrive within `timeout`, `None` when no fusion service answered.
+    pub async fn query_snapshot(
+        &self,
+        timeout: Duration,
+    ) -> Result<Option<Envelope<GraphSnapshot>>, BusError> {
+        let replies = self
+            .query::<GraphSnapshot>(&self.keys.graph_snapshot(), timeout)
+            .await?;
+        let mut best: Option<Envelope<GraphSnapshot>> = None;
+        for reply in replies {
+            match reply {
+                Ok(r) => {
+                    if best
+                        .as_ref()
+                        .is_none_or(|b| b.body.version < r.envelope.body.version)
+                    {
+                        best = Some(r.envelope);
+                    }
+                }
+                Err(e) => tracing::warn!("bad snapshot reply: {e}"),
+            }
+        }
+        Ok(best)
+    }
+
+    /// Waits until every one of `keys` (token keys or patterns) has a liveliness token, or
+    /// `timeout` passes; the error names the missing ones. Every service declares its token
+    /// after its subscriptions and queryables, so a token seen means those are declared.
+    pub async fn wait_alive(&self, keys: &[String], timeout: Duration) -> Result<(), BusError> {
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<usize>();
+        let mut subscribers = Vec::with_capacity(keys.len());
+        for (i, key) in keys.iter().enumerate() {
+            let tx = tx.clone();
+            subscribers.push(
+                self.subscribe_liveliness_with(key, true, move |change| {
+                    if change.alive {
+                        let _ = tx.send(i);
+                    }
+                })
+                .await?,
+            );
+        }
+        drop(tx);
+        let mut seen = vec![false; keys.len()];
+        let all = async {
+            while seen.contains(&false) {
+                match rx.recv().await {
+                    Some(i) => seen[i] = true,
+                    None => break,
+                }
+            }
+        };
+        let in_time = tokio::time::timeout(timeout, all).await.is_ok();
+        for s in subscribers {
+            s.undeclare().await;
+        }
+        if in_time && !seen.contains(&false) {
+            return Ok(());
+        }
+        Err(BusError::NotAlive {
+            missing: keys
+                .iter()
+                .zip(&seen)
+                .filter(|(_, seen)| !**seen)
+                .map(|(k, _)| k.clone())
+                .collect(),
+            waited: timeout,
+        })
+    }
+
+    /// Waits until a subscriber in another session matches `key` (Zenoh's matching status of
+    /// a publisher that only delivers remotely), or `timeout` passes: a put after this reaches
+    /// at least one remote subscriber instead of going nowhere.
+    pub async fn wait_for_subscribers(&self, key: &str, timeout: Duration) -> Result<(), BusError> {
+        let publisher = self
+            .session
+            .declare_publisher(key.to_owned())
+            .allowed_destination(Locality::Remote)
+            .await
+            .map_err(zerr(format!("declaring a publisher on {key}")))?;
+        let matched = wait_matching(&publisher, timeout).await;
+        let _ = publisher.undeclare().await;
+        match matched? {
+            true => Ok(()),
+            false => Err(BusError::NoSubscribers {
+                key: key.to_owned(),
+                waited: timeout,
+            }),
+        }
+    }
+
     /// Closes the session, giving up after [`CLOSE_TIMEOUT`].
     pub async fn close(self) {
         let _ = tokio::time::timeout(CLOSE_TIMEOUT, self.session.close()).await;
@@ -268,16 +528,11 @@ where
         }
     }
 
-    /// Waits until a subscriber matches or `timeout` passes.
+    /// Waits until a subscriber matches (Zenoh's matching listener) or `timeout` passes.
     pub async fn wait_for_subscribers(&self, timeout: Duration) -> bool {
-        let deadline = tokio::time::Instant::now() + timeout;
-        while !self.has_subscribers().await {
-            if tokio::time::Instant::now() >= deadline {
-                return false;
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-        true
+        wait_matching(&self.publisher, timeout)
+            .await
+            .unwrap_or(false)
     }
 
     pub fn key(&self) -> &str {
@@ -309,6 +564,199 @@ where
         let key = sample.key_expr().as_str().to_owned();
         let bytes = sample.payload().to_bytes();
         Ok(decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope }))
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// Whether `publisher` has a matching subscriber within `timeout`: its matching listener is
+/// declared before the status is read, so a match in between is not missed.
+async fn wait_matching(publisher: &Publisher<'_>, timeout: Duration) -> Result<bool, BusError> {
+    let key = publisher.key_expr().as_str().to_owned();
+    let listener = publisher
+        .matching_listener()
+        .await
+        .map_err(zerr(format!("declaring a matching listener on {key}")))?;
+    let now = publisher
+        .matching_status()
+        .await
+        .map_err(zerr(format!("reading the matching status of {key}")))?;
+    if now.matching() {
+        return Ok(true);
+    }
+    let matched = async {
+        while let Ok(status) = listener.recv_async().await {
+            if status.matching() {
+                return true;
+            }
+        }
+        false
+    };
+    Ok(tokio::time::timeout(timeout, matched)
+        .await
+        .unwrap_or(false))
+}
+
+/// A liveliness token appeared (`alive`) or went away (undeclared, session closed, lease
+/// expired).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LivelinessChange {
+    pub key: String,
+    pub alive: bool,
+}
+
+impl LivelinessChange {
+    fn of(sample: &Sample) -> Self {
+        Self {
+            key: sample.key_expr().as_str().to_owned(),
+            alive: sample.kind() == SampleKind::Put,
+        }
+    }
+}
+
+/// Liveliness changes on a pattern ([`Bus::subscribe_liveliness`]).
+pub struct LivelinessSubscriber {
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+}
+
+impl LivelinessSubscriber {
+    /// The next change; `Err` once the subscriber is closed.
+    pub async fn recv(&self) -> Result<LivelinessChange, BusError> {
+        let sample = self
+            .subscriber
+            .recv_async()
+            .await
+            .map_err(|_| BusError::Closed {
+                key: self.key.clone(),
+            })?;
+        Ok(LivelinessChange::of(&sample))
+    }
+
+    /// A change already received, if any.
+    pub fn try_recv(&self) -> Option<LivelinessChange> {
+        self.subscriber
+            .try_recv()
+            .ok()
+            .flatten()
+            .map(|s| LivelinessChange::of(&s))
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// A sample as it came, undecoded ([`Bus::subscribe_raw`]).
+#[derive(Debug, Clone)]
+pub struct RawSample {
+    pub key: String,
+    pub encoding: ZEncoding,
+    pub payload: Vec<u8>,
+}
+
+impl RawSample {
+    fn of(sample: &Sample) -> Self {
+        Self {
+            key: sample.key_expr().as_str().to_owned(),
+            encoding: sample.encoding().clone(),
+            payload: sample.payload().to_bytes().into_owned(),
+        }
+    }
+}
+
+/// Undecoded samples on a key expression ([`Bus::subscribe_raw`]).
+pub struct RawSubscriber {
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+}
+
+impl RawSubscriber {
+    /// The next sample; `Err` once the subscriber is closed.
+    pub async fn recv(&self) -> Result<RawSample, BusError> {
+        let sample = self
+            .subscriber
+            .recv_async()
+            .await
+            .map_err(|_| BusError::Closed {
+                key: self.key.clone(),
+            })?;
+        Ok(RawSample::of(&sample))
+    }
+
+    /// A sample already received, if any (draining the queue at shutdown).
+    pub fn try_recv(&self) -> Option<RawSample> {
+        self.subscriber
+            .try_recv()
+            .ok()
+            .flatten()
+            .map(|s| RawSample::of(&s))
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// A subscriber that runs a callback ([`Bus::subscribe_raw_with`],
+/// [`Bus::subscribe_liveliness_with`]); dropping it undeclares it.
+pub struct CallbackSubscriber(Subscriber<()>);
+
+impl CallbackSubscriber {
+    /// Undeclares the subscriber now: no callback runs after this returns.
+    pub async fn undeclare(self) {
+        let _ = self.0.undeclare().await;
+    }
+}
+
+/// A query waiting for its reply ([`TypedQueryable::recv`]).
+pub struct IncomingQuery(Query);
+
+impl IncomingQuery {
+    /// The selector's parameters (`key?parameters`), empty when there are none.
+    pub fn parameters(&self) -> &str {
+        self.0.parameters().as_str()
+    }
+}
+
+/// A queryable that answers with `B` in an envelope ([`Bus::queryable`]).
+pub struct TypedQueryable<B> {
+    queryable: Queryable<FifoChannelHandler<Query>>,
+    sender: String,
+    key: String,
+    seq: tokio::sync::Mutex<u64>,
+    _body: PhantomData<fn(B)>,
+}
+
+impl<B> TypedQueryable<B>
+where
+    Envelope<B>: WireType,
+{
+    /// The next query; `Err` once the queryable is closed.
+    pub async fn recv(&self) -> Result<IncomingQuery, BusError> {
+        self.queryable
+            .recv_async()
+            .await
+            .map(IncomingQuery)
+            .map_err(|_| BusError::Closed {
+                key: self.key.clone(),
+            })
+    }
+
+    /// Answers `query` with `body` (next sequence number, current time) on this queryable's key.
+    pub async fn reply(&self, query: &IncomingQuery, body: B) -> Result<Envelope<B>, BusError> {
+        let mut next = self.seq.lock().await;
+        let envelope = Envelope::new(self.sender.clone(), *next, now_ns(), body);
+        *next += 1;
+        query
+            .0
+            .reply(self.key.clone(), encode(&envelope))
+            .encoding(bincode_encoding(<Envelope<B>>::TYPE_NAME))
+            .await
+            .map_err(zerr(format!("replying to a query on {}", self.key)))?;
+        Ok(envelope)
     }
 
     pub fn key(&self) -> &str {

@@ -6,7 +6,10 @@
 //!   `zenoh::Config`.
 //! * [`bus`]: a session bound to a fleet's key space with typed publish and subscribe of the
 //!   wire types: every message is wrapped in an envelope with a per-key sequence number, and
-//!   every received payload is decoded into `Result<_, DecodeError>`, never a panic.
+//!   every received payload is decoded into `Result<_, DecodeError>`, never a panic. It also
+//!   holds everything else services do on the bus (liveliness tokens and subscribers, raw
+//!   subscribers, queryables and queries, the graph snapshot query, readiness waits), so no
+//!   service needs the Zenoh session itself.
 //! * [`service`]: the boilerplate every service shares (liveliness, status, counters,
 //!   shutdown, tracing, settings files).
 //! * [`net`]: free loopback ports and link waiting for tests and the embedded mode.
@@ -17,5 +20,9 @@ pub mod net;
 pub mod service;
 
 pub use args::{Mode, ZenohArgs};
-pub use bus::{now_ns, Bus, BusError, Received, TypedPublisher, TypedSubscriber};
+pub use bus::{
+    now_ns, Bus, BusError, CallbackSubscriber, ErrorChain, IncomingQuery, LivelinessChange,
+    LivelinessSubscriber, LivelinessToken, RawSample, RawSubscriber, Received, TypedPublisher,
+    TypedQueryable, TypedSubscriber,
+};
 pub use net::{free_port, loopback_endpoint};

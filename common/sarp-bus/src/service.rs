@@ -249,18 +249,13 @@ impl ServiceContext {
     }
 
     /// Declares the service's liveliness token and starts the status loop; both end when the
-    /// returned guard is dropped or the shutdown fires. Call once at the start of `run`.
+    /// returned guard is dropped or the shutdown fires. Call once at the start of `run`, after
+    /// the service's subscriptions and queryables: whoever sees the token knows them.
+    ///
+    /// On shutdown the last status goes out before the token is undeclared, on the same
+    /// links: whoever sees the token go has everything the status loop published.
     pub async fn announce(&self) -> Result<Presence, BusError> {
-        let token = self
-            .bus
-            .session()
-            .liveliness()
-            .declare_token(self.alive_key.clone())
-            .await
-            .map_err(|e| BusError::Zenoh {
-                context: "declaring the liveliness token".into(),
-                message: e.to_string(),
-            })?;
+        let token = self.bus.declare_token(&self.alive_key).await?;
         let status_key = self.status_key.clone();
         let ctx = self.clone();
         let started = Instant::now();
@@ -277,16 +272,16 @@ impl ServiceContext {
                     started.elapsed().as_secs_f64(),
                 );
                 if let Err(e) = ctx.bus.put(&status_key, status).await {
-                    tracing::warn!("cannot publish status: {e}");
+                    tracing::warn!("cannot publish status: {}", crate::bus::ErrorChain(&e));
                 }
                 if last {
                     break;
                 }
             }
+            drop(token);
         });
         Ok(Presence {
-            _token: token,
-            task,
+            task: Some(task),
             shutdown: self.shutdown.clone(),
         })
     }
@@ -298,19 +293,34 @@ impl ServiceContext {
     }
 }
 
-/// The liveliness token and status loop of a running service.
+/// The liveliness token and status loop of a running service (the loop owns the token).
 pub struct Presence {
-    _token: zenoh::liveliness::LivelinessToken,
-    task: tokio::task::JoinHandle<()>,
+    task: Option<tokio::task::JoinHandle<()>>,
     shutdown: Shutdown,
+}
+
+impl Presence {
+    /// Ends the presence: after a shutdown, waits (up to [`crate::bus::CLOSE_TIMEOUT`]) for the
+    /// last status and the token's undeclaration to go out; otherwise stops at once. A service
+    /// calls it last, so that a binary does not exit before its last status has left.
+    pub async fn close(mut self) {
+        let Some(task) = self.task.take() else { return };
+        if self.shutdown.is_triggered() {
+            let _ = tokio::time::timeout(crate::bus::CLOSE_TIMEOUT, task).await;
+        } else {
+            task.abort();
+        }
+    }
 }
 
 impl Drop for Presence {
     /// On shutdown the status loop publishes a last status and ends by itself; dropped for
     /// any other reason (the service failed), it is stopped at once.
     fn drop(&mut self) {
-        if !self.shutdown.is_triggered() {
-            self.task.abort();
+        if let Some(task) = &self.task {
+            if !self.shutdown.is_triggered() {
+                task.abort();
+            }
         }
     }
 }

@@ -32,6 +32,68 @@ use crate::dataset::CooccurrenceCounts;
 /// The pseudo-count added to every cell, see the module docs.
 pub const DEFAULT_PSEUDO_COUNT: f64 = 0.5;
 
+/// How Algorithm 2's counts become an edge's potential (algorithm.md Section 5). Every reading
+/// keeps the pseudo-count of [`CalcPhi::pseudo_count`] on every cell.
+///
+/// * [`Potentials::Joint`] (the default, today's behaviour): all four cells divided by `m`, the
+///   fourth being `#(v, v', not epsilon)` on predicate edges and `N - m` ("neither") on
+///   co-occurrence edges ([`CalcPhi::counts`]). Summing a free label out of its `Q - v` edge
+///   leaves `Q` with its prior odds, so every free label re-applies them: in a star network
+///   `lambda` is an unnormalised naive-Bayes product. Kept as the ablation that reproduces
+///   the original Table I.
+/// * [`Potentials::Conditional`] (the paper's intent as the spec reads it): the counts
+///   `#(v, v', epsilon)`, `#(v' without v)`, `#(v without v')` and `N - m` normalised row by
+///   row into `P(child | parent)`, the parent being the side nearer the target (see
+///   [`crate::network`]), with `Q`'s prior `#Q / N` placed once on the `Q - Q'` edge. A free
+///   label is neutral, a clamped one multiplies `Q`'s odds by `P(v | Q) / P(v | not Q)`, and
+///   `lambda` is a probability.
+/// * [`Potentials::Literal`]: Algorithm 2 word for word, all four cells divided by `m` with the
+///   fourth "v and v' but not epsilon" also on co-occurrence edges, where it is 0 (the
+///   pseudo-count aside). Clamping a co-occurring label then *lowers* `Q`'s marginal by
+///   `P(v | Q)`; kept to show why the literal reading cannot be meant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Potentials {
+    Conditional,
+    #[default]
+    Joint,
+    Literal,
+}
+
+impl Potentials {
+    pub const ALL: [Potentials; 3] = [
+        Potentials::Conditional,
+        Potentials::Joint,
+        Potentials::Literal,
+    ];
+
+    /// The CLI spelling (`--potentials conditional|joint|literal`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Potentials::Conditional => "conditional",
+            Potentials::Joint => "joint",
+            Potentials::Literal => "literal",
+        }
+    }
+}
+
+impl std::fmt::Display for Potentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Potentials {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Potentials::ALL
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| {
+                format!("unknown potentials {s:?}; expected conditional, joint or literal")
+            })
+    }
+}
+
 /// What an edge of the Markov network stands for.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Relation {
@@ -93,6 +155,64 @@ impl CalcPhi {
             counts: [[n00, nw - both], [nv - both, n11]],
             m,
         }
+    }
+
+    /// The four counts of an edge as `potentials` reads them (see [`Potentials`]): for
+    /// [`Potentials::Joint`] exactly [`CalcPhi::counts`]; for [`Potentials::Conditional`] the
+    /// fourth cell is `N - m` on every edge; for [`Potentials::Literal`] it is
+    /// `#(v, v', not epsilon)` on every edge (0 on co-occurrence edges and on every edge of a
+    /// source without predicates). `counts[x_v][x_w]`, `m = #(v or w)` as before.
+    pub fn counts_for(
+        potentials: Potentials,
+        data: &(impl CooccurrenceCounts + ?Sized),
+        v: &str,
+        relation: &Relation,
+        w: &str,
+    ) -> EdgeCounts {
+        let mut c = Self::counts(data, v, relation, w);
+        match potentials {
+            Potentials::Joint => {}
+            Potentials::Conditional => {
+                c.counts[0][0] = data.total_images().saturating_sub(c.m);
+            }
+            Potentials::Literal => {
+                let both = c.m - c.counts[0][1] - c.counts[1][0];
+                c.counts[0][0] = both - c.counts[1][1];
+            }
+        }
+        c
+    }
+
+    /// `P(w = x_w | v = x_v)` as a table `[x_v][x_w]` (each row sums to 1), from counts in the
+    /// `[x_v][x_w]` layout of [`EdgeCounts`], with the pseudo-count on every cell. With
+    /// `given_first == false` the conditioning side is `w`: the result is `P(v = x_v | w = x_w)`,
+    /// still indexed `[x_v][x_w]` (each column sums to 1).
+    pub fn conditional(&self, c: &EdgeCounts, given_first: bool) -> PairPotential {
+        let a = self.pseudo_count;
+        let n = |i: usize, j: usize| c.counts[i][j] as f64 + a;
+        let mut p = [[0.0; 2]; 2];
+        if given_first {
+            for (i, row) in p.iter_mut().enumerate() {
+                let z = n(i, 0) + n(i, 1);
+                *row = [n(i, 0) / z, n(i, 1) / z];
+            }
+        } else {
+            let z = [n(0, 0) + n(1, 0), n(0, 1) + n(1, 1)];
+            p = [
+                [n(0, 0) / z[0], n(0, 1) / z[1]],
+                [n(1, 0) / z[0], n(1, 1) / z[1]],
+            ];
+        }
+        p
+    }
+
+    /// `Q`'s prior `[P(Q = 0), P(Q = 1)]` from `#Q` of `N` images, with the pseudo-count:
+    /// `P(Q = 1) = (#Q + alpha) / (N + 2 alpha)`.
+    pub fn prior(&self, count: u64, total: u64) -> [f64; 2] {
+        let a = self.pseudo_count;
+        let total = total.max(count);
+        let z = total as f64 + 2.0 * a;
+        [((total - count) as f64 + a) / z, (count as f64 + a) / z]
     }
 
     /// The edge potential of `(v, relation, w)`.

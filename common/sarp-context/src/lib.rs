@@ -12,6 +12,7 @@ pub mod calc_phi;
 pub mod dataset;
 pub mod exact;
 pub mod factor_graph;
+pub mod lambda;
 pub mod likelihood;
 pub mod marginals;
 pub mod network;
@@ -20,15 +21,18 @@ pub mod uai;
 pub mod vg;
 
 pub use bp::{bp_marginals, BpOptions, BpResult, LoopyBp};
-pub use calc_phi::{CalcPhi, PairPotential, Relation, DEFAULT_PSEUDO_COUNT};
+pub use calc_phi::{
+    CalcPhi, EdgeCounts, PairPotential, Potentials, Relation, DEFAULT_PSEUDO_COUNT,
+};
 pub use dataset::{
     read_jsonl, read_jsonl_file, write_jsonl, CooccurrenceCounts, DatasetError, ImageRecord, Query,
     SceneGraphDataset, Triplet,
 };
 pub use exact::exact_marginals;
 pub use factor_graph::{Evidence, Factor, FactorError, FactorGraph, InferenceError};
+pub use lambda::{context_lambda, context_prior, ContextOptions, Lambda};
 pub use likelihood::{likelihoods, likelihoods_with, LikelihoodReport};
 pub use marginals::{marginals_report, MarginalsReport};
-pub use network::{Edge, MarkovNetwork, Q_NODE, Q_PRIME_NODE};
+pub use network::{Edge, MarkovNetwork, Topology, Q_NODE, Q_PRIME_NODE};
 pub use uai::{read_evidence, read_uai, write_evidence, write_uai, UaiError};
 pub use vg::{TotalImages, VgCooccurrence, VgTable};

@@ -184,6 +184,9 @@ mod tests {
         assert_eq!(likelihoods(&net, &locs).unwrap(), rep.values);
     }
 
+    /// Pins the joint/star ablation (today's default network): every free label re-applies
+    /// `Q`'s prior odds, so `lambda` underflows. Conditional potentials never do this (see
+    /// `tests/context_options.rs`).
     #[test]
     fn log_values_survive_underflow() {
         // A rare target and 400 unobserved labels: pr(Q = 1) is far below f64's range.

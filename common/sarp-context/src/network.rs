@@ -11,13 +11,35 @@
 //! Table" and "Table on Apple" are two edges. Relations of a label with itself are skipped (a
 //! pairwise network has no self-loops).
 //!
+//! **Topology** ([`Topology`]). The above is [`Topology::Star`], the default and today's
+//! network. [`Topology::Paper`] is Algorithm 1's (lines 3 and 7): the same nodes, but the only
+//! edges are `Q - Q'` and the local graphs' relations, so a label is tied to `Q` only through
+//! relations the target took part in ("Banana on DiningTable"), or through a chain of relations.
+//!
+//! **Potentials** ([`Potentials`]). With [`Potentials::Joint`] (default) and
+//! [`Potentials::Literal`] every edge keeps the CALC phi table it got when added, loops and
+//! parallel edges included, and BP runs on the whole network (today's behaviour). With
+//! [`Potentials::Conditional`] the network is read as a Bayesian network rooted at `Q`: a
+//! breadth-first spanning forest from `Q` (edges in insertion order, then the remaining
+//! components from their lowest node) orients each tree edge from the node nearer `Q` (the
+//! target's side on `Q`'s own edges) to the other, whose potential becomes
+//! `P(child | parent)`, and `Q - Q'` carries `Q`'s prior once. Edges that would close a loop
+//! or duplicate a tied pair (e.g. "Apple on Table" after "Apple near Table"), and edges into a
+//! label `D` has never seen (whose pseudo-counts alone would claim a likelihood ratio of about
+//! `1 / P(Q)`), are inactive: they stay in [`MarkovNetwork::edges`] for inspection but are left
+//! out of the factor graph. That is what makes every free label exactly neutral (summing a
+//! leaf's conditional gives 1) and BP exact (a forest); the spec's "read from the target's or
+//! the subject's side" is this rule wherever the relations form a tree hanging from `Q` with
+//! subjects nearer `Q`. The orientation is recomputed from the stored counts after each local
+//! graph, without new dataset queries.
+//!
 //! The network grows incrementally, as the paper's implementation does: adding a local scene
 //! graph computes potentials only for the nodes and edges that are new; existing edges keep the
 //! potential they were given.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{HashMap, HashSet, VecDeque};
 
-use crate::calc_phi::{CalcPhi, PairPotential, Relation};
+use crate::calc_phi::{CalcPhi, EdgeCounts, PairPotential, Potentials, Relation};
 use crate::dataset::{CooccurrenceCounts, Triplet};
 use crate::factor_graph::{FactorError, FactorGraph};
 
@@ -26,53 +48,127 @@ pub const Q_NODE: usize = 0;
 /// Node index of the duplicate `Q'`.
 pub const Q_PRIME_NODE: usize = 1;
 
+/// Which edges the Markov network has (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Topology {
+    /// Algorithm 1's network: `Q - Q'` and the local graphs' relations only.
+    Paper,
+    /// Today's network (the default): a `Q - v` co-occurrence edge for every label, plus the
+    /// relations. With joint potentials it is the ablation behind the original Table I; with
+    /// conditional potentials and no relations it is the naive-Bayes context prior.
+    #[default]
+    Star,
+}
+
+impl Topology {
+    pub const ALL: [Topology; 2] = [Topology::Paper, Topology::Star];
+
+    /// The CLI spelling (`--network paper|star`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Topology::Paper => "paper",
+            Topology::Star => "star",
+        }
+    }
+}
+
+impl std::fmt::Display for Topology {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Topology {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Topology::ALL
+            .into_iter()
+            .find(|t| t.as_str() == s)
+            .ok_or_else(|| format!("unknown network {s:?}; expected paper or star"))
+    }
+}
+
 /// One edge and its potential `phi[x_a][x_b]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Edge {
     pub a: usize,
     pub b: usize,
     pub relation: Relation,
+    /// The potential in the factor graph (for conditional potentials: `P(child | parent)`,
+    /// times `Q`'s prior on `Q - Q'`).
     pub phi: PairPotential,
+    /// The counts behind `phi`, as the network's [`Potentials`] read them.
+    pub counts: EdgeCounts,
+    /// Whether the edge is in the factor graph (always, except for conditional potentials:
+    /// module docs).
+    pub active: bool,
 }
 
 #[derive(Debug, Clone)]
 pub struct MarkovNetwork {
     target: String,
     calc: CalcPhi,
+    topology: Topology,
+    potentials: Potentials,
     /// Node names; `names[0]` is the target, `names[1]` is `"<target>'"`.
     names: Vec<String>,
     index: HashMap<String, usize>,
+    /// `#images containing the node's label` (conditional potentials only, else empty).
+    label_counts: Vec<u64>,
     edges: Vec<Edge>,
     edge_keys: HashSet<(usize, Relation, usize)>,
 }
 
 impl MarkovNetwork {
-    /// The initial network `{Q, Q'}` with the `Q - Q'` edge.
+    /// The initial network `{Q, Q'}` with the `Q - Q'` edge: today's star topology with joint
+    /// potentials.
     pub fn new(target: &str, data: &(impl CooccurrenceCounts + ?Sized), calc: CalcPhi) -> Self {
-        let phi = calc.phi(data, target, &Relation::CoOccurrence, target);
+        Self::with_options(target, data, calc, Topology::Star, Potentials::Joint)
+    }
+
+    /// The initial network `{Q, Q'}` with the given topology and potentials.
+    pub fn with_options(
+        target: &str,
+        data: &(impl CooccurrenceCounts + ?Sized),
+        calc: CalcPhi,
+        topology: Topology,
+        potentials: Potentials,
+    ) -> Self {
+        let counts = CalcPhi::counts_for(potentials, data, target, &Relation::CoOccurrence, target);
         let mut index = HashMap::new();
         index.insert(target.to_owned(), Q_NODE);
         let mut net = Self {
             target: target.to_owned(),
             calc,
+            topology,
+            potentials,
             names: vec![target.to_owned(), format!("{target}'")],
             index,
+            label_counts: Vec::new(),
             edges: Vec::new(),
             edge_keys: HashSet::new(),
         };
+        if potentials == Potentials::Conditional {
+            let n = data.label_count(target);
+            net.label_counts = vec![n, n];
+        }
         net.edge_keys
             .insert((Q_NODE, Relation::CoOccurrence, Q_PRIME_NODE));
-        net.edges.push(Edge {
-            a: Q_NODE,
-            b: Q_PRIME_NODE,
-            relation: Relation::CoOccurrence,
-            phi,
-        });
+        net.push_edge(Q_NODE, Q_PRIME_NODE, Relation::CoOccurrence, counts);
+        net.orient();
         net
     }
 
     pub fn target(&self) -> &str {
         &self.target
+    }
+
+    pub fn topology(&self) -> Topology {
+        self.topology
+    }
+
+    pub fn potentials(&self) -> Potentials {
+        self.potentials
     }
 
     /// Node of a label (`Q_NODE` for the target's label).
@@ -92,6 +188,20 @@ impl MarkovNetwork {
         &self.edges
     }
 
+    fn push_edge(&mut self, a: usize, b: usize, relation: Relation, counts: EdgeCounts) {
+        // Joint and literal potentials are fixed when the edge is added (today's behaviour);
+        // conditional ones are set by `orient`.
+        let phi = self.calc.normalise(&counts);
+        self.edges.push(Edge {
+            a,
+            b,
+            relation,
+            phi,
+            counts,
+            active: true,
+        });
+    }
+
     fn ensure_node(&mut self, label: &str, data: &(impl CooccurrenceCounts + ?Sized)) -> usize {
         if let Some(&n) = self.index.get(label) {
             return n;
@@ -99,16 +209,20 @@ impl MarkovNetwork {
         let n = self.names.len();
         self.names.push(label.to_owned());
         self.index.insert(label.to_owned(), n);
-        let phi = self
-            .calc
-            .phi(data, &self.target, &Relation::CoOccurrence, label);
-        self.edge_keys.insert((Q_NODE, Relation::CoOccurrence, n));
-        self.edges.push(Edge {
-            a: Q_NODE,
-            b: n,
-            relation: Relation::CoOccurrence,
-            phi,
-        });
+        if self.potentials == Potentials::Conditional {
+            self.label_counts.push(data.label_count(label));
+        }
+        if self.topology == Topology::Star {
+            let counts = CalcPhi::counts_for(
+                self.potentials,
+                data,
+                &self.target,
+                &Relation::CoOccurrence,
+                label,
+            );
+            self.edge_keys.insert((Q_NODE, Relation::CoOccurrence, n));
+            self.push_edge(Q_NODE, n, Relation::CoOccurrence, counts);
+        }
         n
     }
 
@@ -134,22 +248,77 @@ impl MarkovNetwork {
             if self.edge_keys.contains(&(a, rel.clone(), b)) {
                 continue;
             }
-            let phi = self.calc.phi(data, s, &rel, o);
+            let counts = CalcPhi::counts_for(self.potentials, data, s, &rel, o);
             self.edge_keys.insert((a, rel.clone(), b));
-            self.edges.push(Edge {
-                a,
-                b,
-                relation: rel,
-                phi,
-            });
+            self.push_edge(a, b, rel, counts);
         }
+        self.orient();
         self.edges.len() - before
     }
 
-    /// The network as a factor graph: variable i is node i (binary), one factor per edge.
+    /// Conditional potentials: the spanning forest from `Q` and each tree edge's
+    /// `P(child | parent)` (module docs). A no-op for joint and literal potentials.
+    fn orient(&mut self) {
+        if self.potentials != Potentials::Conditional {
+            return;
+        }
+        let n = self.names.len();
+        let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (i, e) in self.edges.iter().enumerate() {
+            adj[e.a].push(i);
+            adj[e.b].push(i);
+        }
+        let mut visited = vec![false; n];
+        let mut active = vec![false; self.edges.len()];
+        let mut parent_is_a = vec![true; self.edges.len()];
+        let mut queue = VecDeque::new();
+        for root in std::iter::once(Q_NODE).chain(0..n) {
+            if visited[root] {
+                continue;
+            }
+            visited[root] = true;
+            queue.push_back(root);
+            while let Some(u) = queue.pop_front() {
+                for &i in &adj[u] {
+                    let e = &self.edges[i];
+                    let w = if e.a == u { e.b } else { e.a };
+                    // A label D never saw carries no information; its pseudo-counts alone
+                    // would (module docs). Q' is Q's duplicate, always tied.
+                    if visited[w] || (w != Q_PRIME_NODE && self.label_counts[w] == 0) {
+                        continue;
+                    }
+                    visited[w] = true;
+                    active[i] = true;
+                    parent_is_a[i] = e.a == u;
+                    queue.push_back(w);
+                }
+            }
+        }
+        let prior = {
+            let c = &self.edges[0].counts;
+            // Q - Q' counts: [[N - #Q, 0], [0, #Q]].
+            self.calc
+                .prior(c.counts[1][1], c.counts[0][0] + c.counts[1][1])
+        };
+        for (i, e) in self.edges.iter_mut().enumerate() {
+            e.active = active[i];
+            e.phi = if active[i] {
+                self.calc.conditional(&e.counts, parent_is_a[i])
+            } else {
+                [[1.0; 2]; 2]
+            };
+        }
+        // Edge 0 is Q - Q', always active with Q as parent: Q's prior, once.
+        for (x, row) in self.edges[0].phi.iter_mut().enumerate() {
+            row.iter_mut().for_each(|p| *p *= prior[x]);
+        }
+    }
+
+    /// The network as a factor graph: variable i is node i (binary), one factor per active
+    /// edge (every edge but those conditional potentials leave out).
     pub fn to_factor_graph(&self) -> Result<FactorGraph, FactorError> {
         let mut g = FactorGraph::new(vec![2; self.names.len()])?;
-        for e in &self.edges {
+        for e in self.edges.iter().filter(|e| e.active) {
             let p = e.phi;
             g.add_factor(vec![e.a, e.b], vec![p[0][0], p[0][1], p[1][0], p[1][1]])?;
         }

@@ -6,7 +6,7 @@
 //! (5 floor plans per room type x 100 trials); `SARP_BENCH_TRIALS_PER_SCENE=N` runs a fraction
 //! and extrapolates linearly in the number of trials (labelled as such).
 
-use sarp_eval::{run_table1, run_trial, sample_trial, Method, Setup, SetupConfig, Table1Config};
+use sarp_eval::{run_table1, run_trial, Method, Setup, SetupConfig, Table1Config};
 use std::time::Instant;
 
 /// `SARP_DATA_DIR`, else the repo's `../shared/data` (cargo runs benches in the crate dir).
@@ -33,7 +33,10 @@ fn main() {
     let specs: Vec<_> = plans
         .iter()
         .flat_map(|p| (0..25).map(move |i| (p, i)))
-        .map(|(p, i)| sample_trial(&setup, p, 99, i).expect("trial"))
+        .map(|(p, i)| {
+            sarp_sim::sample_trial(&setup.world, p, sarp_sim::TrialDraw::default(), 99, i)
+                .expect("trial")
+        })
         .collect();
     // Warm the policy cache so that the timing below is the agents alone.
     let t1 = Instant::now();

@@ -50,6 +50,34 @@ pub enum EvalError {
     },
     #[error("plot {}: {message}", path.display())]
     Plot { path: PathBuf, message: String },
-    #[error("bad configuration: {0}")]
-    Config(String),
+    #[error(transparent)]
+    Agent(#[from] sarp_agent::AgentError),
+    #[error(transparent)]
+    Sim(#[from] sarp_sim::SimError),
+    #[error("start waypoint {start} out of range: {floor_plan} has {waypoints} waypoints")]
+    Start {
+        floor_plan: String,
+        start: usize,
+        waypoints: usize,
+    },
+    #[error("a trial needs at least one robot")]
+    NoRobots,
+    #[error("CORPP's prior needs a whole floor plan's waypoints, not a sub-map")]
+    CorppNeedsFloorPlan,
+    #[error("no floor plan among {plans} has three waypoints with {extra_objects} single-instance objects and a target")]
+    NoH2Arena { plans: String, extra_objects: usize },
+    #[error(
+        "the joint observation of {flags} detection flags at waypoint {at} is not in the H-2 model"
+    )]
+    JointObservation { flags: usize, at: usize },
+    #[error("--threads must be at least 1")]
+    ZeroThreads,
+    #[error("thread pool of {threads}: {source}")]
+    ThreadPool {
+        threads: usize,
+        #[source]
+        source: rayon::ThreadPoolBuildError,
+    },
+    #[error("no method to run")]
+    NoMethods,
 }

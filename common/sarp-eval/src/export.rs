@@ -35,10 +35,11 @@ pub fn target_search_model_for(
     }
     let wps = setup.world.waypoints(floor_plan)?;
     if start >= wps.len() {
-        return Err(EvalError::Config(format!(
-            "start waypoint {start} out of range: {floor_plan} has {} waypoints",
-            wps.len()
-        )));
+        return Err(EvalError::Start {
+            floor_plan: floor_plan.to_string(),
+            start,
+            waypoints: wps.len(),
+        });
     }
     let graph = waypoint_graph(wps, floor_plan)?;
     let (raw_tpr, raw_fpr) = setup.raw_rates(target);

@@ -22,14 +22,15 @@ use crate::map::{SearchMap, SubMap};
 use crate::setup::{solve_model, Setup, Solved};
 use crate::stats::{summarise, Summary};
 use crate::trial::{
-    decode, finish, go_cost, mix_seed, run_episode, step_limit, Episode, Method, Robot, Step,
-    TrialOutcome,
+    finish, mix_seed, run_episode, step_limit, Episode, Method, Step, TrialOutcome,
 };
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use sarp_agent::AgentSpec;
 use sarp_pomdp::target_search::{ObjectDetector, SearchAction, WaypointGraph};
+use sarp_sim::{Motion, SimRobot};
 use sarp_world::{eval_floor_plans, EntityKind, Scene, SceneRelation};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -211,11 +212,10 @@ fn find_arena(setup: &Setup, config: &H2Config) -> Result<Arena, EvalError> {
             });
         }
     }
-    Err(EvalError::Config(format!(
-        "no floor plan among {} has three waypoints with {} single-instance objects and a target",
-        plans.join(", "),
-        config.max_extra_objects
-    )))
+    Err(EvalError::NoH2Arena {
+        plans: plans.join(", "),
+        extra_objects: config.max_extra_objects,
+    })
 }
 
 /// The scene restricted to the given labels at the sub-map's waypoints (relations among kept
@@ -269,9 +269,9 @@ fn sub_graph(map: &SubMap) -> Result<WaypointGraph, EvalError> {
 /// The uniform POMDP with k extra objects: full belief over `S^E x X^k x S^R`, joint
 /// observations, the robot's known position conditioned on after every update.
 fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutcome, EvalError> {
-    let (setup, scene, truth, target, start, seed, solved) = (
-        ep.setup, ep.scene, ep.truth, ep.target, ep.start, ep.seed, ep.solved,
-    );
+    let (setup, scene, truth, target, seed, solved) =
+        (ep.setup, ep.scene, ep.truth, ep.target, ep.seed, &ep.solved);
+    let start = ep.starts[0];
     let n = map.len();
     let model = &solved.model;
     let pomdp = model.pomdp();
@@ -286,15 +286,29 @@ fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutco
     let mut b = model
         .full_belief(&vec![1.0 / n as f64; n], start)
         .map_err(model_err)?;
-    let mut robot = Robot::new(setup, n, start, seed);
-    robot.look(scene, map);
+    let mut robot = SimRobot::new(
+        &setup.detector,
+        scene,
+        map,
+        "r1",
+        target,
+        start,
+        seed,
+        Motion::of(&solved.params),
+    )?;
+    robot.look();
     let mut steps = Vec::new();
     let mut reported = None;
     for _ in 0..step_limit(n) {
-        let r = robot.at;
-        let j = match decode(model, solved.policy.action(&b)?)? {
+        let r = robot.at();
+        let a = solved.policy.action(&b)?;
+        let action = model
+            .decode_action(a)
+            .ok_or(sarp_agent::AgentError::UnknownAction { action: a })?;
+        let j = match action {
             SearchAction::Report(j) => {
                 steps.push(Step {
+                    robot: 0,
                     report: true,
                     waypoint: j,
                     from: r,
@@ -308,26 +322,29 @@ fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutco
             }
             SearchAction::Go(j) => j,
         };
-        let (cost, d) = go_cost(&solved.params, map, r, j);
-        let moved = robot.go(j, map, solved.params.p_move);
-        let image = robot.look(scene, map);
-        let at = robot.at;
+        let m = robot.go(j);
+        let image = robot.look();
+        let at = robot.at();
         let flags: Vec<bool> = std::iter::once(target)
             .chain(extras.iter().map(String::as_str))
             .map(|l| map.detected_at(&image, l, at))
             .collect();
         steps.push(Step {
+            robot: 0,
             report: false,
             waypoint: j,
             from: r,
             to: at,
-            cost,
-            distance_m: if moved { d } else { 0.0 },
+            cost: m.cost,
+            distance_m: m.distance_m,
             detected: Some(flags[0]),
         });
         let z = model
             .observation(&flags, at)
-            .ok_or_else(|| EvalError::Config("joint observation size".into()))?;
+            .ok_or(EvalError::JointObservation {
+                flags: flags.len(),
+                at,
+            })?;
         let next = sarp_pomdp::belief::update(pomdp, &b, model.go(j), z).map_err(belief_err)?;
         // The robot is localised: keep the states with the robot where it is.
         let mut dense = vec![0.0; pomdp.num_states()];
@@ -409,29 +426,35 @@ pub fn run_h2(
                 let mut params = setup.params(full, q, start);
                 params.start = start;
                 let joint = cache.get((k, q.0, q.1, start), true, || {
-                    solve_model(
+                    Ok(solve_model(
                         &graph,
                         params.clone(),
                         &detectors,
                         &arena.floor_plan,
                         &budget,
-                    )
+                    )?)
                 })?;
                 let single = cache.get((usize::MAX, q.0, q.1, start), false, || {
-                    solve_model(&graph, params.clone(), &[], &arena.floor_plan, &budget)
+                    Ok(solve_model(
+                        &graph,
+                        params.clone(),
+                        &[],
+                        &arena.floor_plan,
+                        &budget,
+                    )?)
                 })?;
                 let mut ep = Episode {
                     setup,
                     scene: &world,
                     truth: &truth,
                     target: &target,
-                    start,
+                    starts: vec![start],
                     seed,
-                    solved: &joint,
+                    solved: joint,
                 };
                 let uniform = run_joint(&ep, &map, extras)?;
-                ep.solved = &single;
-                let sarp = run_episode(&ep, &map, Method::Sarp, None)?;
+                ep.solved = single;
+                let sarp = run_episode(&ep, &map, AgentSpec::Sarp { carry_bias: false }, None)?;
                 progress(
                     done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
                     total,

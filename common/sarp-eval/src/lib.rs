@@ -3,8 +3,9 @@
 //!
 //! * [`setup`]: what every trial shares (world, detector rates, dataset `D`, CORPP rules) and
 //!   the cache of offline-solved policies.
-//! * [`trial`]: one trial: the agents running Algorithm 1's loop (SARP, SARP with carried bias,
-//!   CORPP, uniform POMDP, predefined tour) on identical seeded perception.
+//! * [`trial`]: one trial: the simulated world (`sarp_sim`) and in-process perception feeding
+//!   the agent (`sarp_agent`: SARP, SARP with carried bias, CORPP, uniform POMDP, predefined
+//!   tour) on identical seeded perception.
 //! * [`map`]: the search locations agents run on (a floor plan's waypoints or H-2's sub-map).
 //! * [`corpp`]: CORPP's hand-written rules from AI2-THOR's compatible-receptacle table.
 //! * [`table1`] / [`h2`]: the two experiments, their printed, CSV and JSON outputs;
@@ -30,7 +31,4 @@ pub use export::target_search_model_for;
 pub use h2::{run_h2, H2Config, H2Result};
 pub use setup::{CostUnit, Setup, SetupConfig, SolveBudget};
 pub use table1::{run_table1, Table1Config, Table1Result};
-pub use trial::{
-    run_trial, sample_trial, sample_trial_for_target, sample_trial_with, Method, TrialOutcome,
-    TrialSpec,
-};
+pub use trial::{run_team_trial, run_trial, Method, TrialOutcome, TrialSpec};

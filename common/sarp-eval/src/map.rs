@@ -3,45 +3,8 @@
 
 use nalgebra::Point3;
 use sarp_wire::LocalSceneGraph;
+pub use sarp_world::SearchMap;
 use sarp_world::{target_detected_at, WaypointMap};
-
-/// What an agent needs to know about the search locations.
-pub trait SearchMap {
-    fn len(&self) -> usize;
-    fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    fn position(&self, i: usize) -> Point3<f64>;
-    fn neighbours(&self, i: usize) -> Vec<usize>;
-    fn is_adjacent(&self, i: usize, j: usize) -> bool {
-        self.neighbours(i).contains(&j)
-    }
-    /// Path length in metres.
-    fn distance_m(&self, i: usize, j: usize) -> f64;
-    /// The POMDP observation: a detection of `label` lying in location `i`'s region.
-    fn detected_at(&self, g: &LocalSceneGraph, label: &str, i: usize) -> bool;
-}
-
-impl SearchMap for WaypointMap {
-    fn len(&self) -> usize {
-        WaypointMap::len(self)
-    }
-    fn position(&self, i: usize) -> Point3<f64> {
-        self.positions[i]
-    }
-    fn neighbours(&self, i: usize) -> Vec<usize> {
-        WaypointMap::neighbours(self, i).to_vec()
-    }
-    fn is_adjacent(&self, i: usize, j: usize) -> bool {
-        WaypointMap::is_adjacent(self, i, j)
-    }
-    fn distance_m(&self, i: usize, j: usize) -> f64 {
-        WaypointMap::distance_m(self, i, j)
-    }
-    fn detected_at(&self, g: &LocalSceneGraph, label: &str, i: usize) -> bool {
-        target_detected_at(g, label, i, self)
-    }
-}
 
 /// Some waypoints of a floor plan, with the adjacency among them (kept from the full map,
 /// plus an edge between two chosen waypoints that are otherwise unconnected within the

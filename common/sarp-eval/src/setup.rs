@@ -1,69 +1,24 @@
 //! Everything the trials share, loaded once: the world, the simulated detector and its measured
-//! rates, the scene-graph dataset `D`, CORPP's rules, and the cache of solved policies.
-//!
-//! # Policies and their cache
-//!
-//! The POMDP of a trial depends on the floor plan (waypoints, distances), the target class's
-//! detector rates and the start waypoint (the solver explores the belief tree from the initial
-//! belief, the robot's start being part of it). The rates are quantised ([`RATE_QUANTUM_TPR`],
-//! [`RATE_QUANTUM_FPR`]) so that one floor plan needs a handful of solves, not one per class;
-//! the quantised rates are also what the agents' Bayes updates use, so model and update agree.
-//! FPRs are small (a few percent) and are quantised finer, with a floor, because an FPR of 0
-//! would make a false detection impossible in the model.
-//!
-//! Solves are capped by a backup budget ([`SolveBudget`]), not by wall-clock time, so that a
-//! policy, and with it every trial, is the same whatever the machine's load or thread count.
-//! Each key is solved once, by whichever thread asks first; others wait for it.
-//!
-//! # Cost unit
-//!
-//! algorithm.md: `go_j` costs `10 x path distance / unit distance`; the paper: "the reward for
-//! all actions go_i is -10". [`CostUnit::MeanNeighbourDistance`] (the default) takes as unit the
-//! floor plan's mean distance between adjacent waypoints, so a typical move costs 10 as in the
-//! paper while longer moves cost more; [`CostUnit::Metres`] uses a fixed length instead.
+//! rates, the scene-graph dataset `D`, CORPP's rules, and the agent's [`Planner`] (the model
+//! parameters and the cache of solved policies, `sarp_agent::cache`).
 
 use crate::corpp::{CorppRules, OBJECT_TYPES_FILE};
 use crate::error::EvalError;
+use sarp_agent::{DetectorRates, ModelConfig, Planner};
 use sarp_context::SceneGraphDataset;
-use sarp_pomdp::target_search::{TargetSearchModel, TargetSearchParams, WaypointGraph};
-use sarp_pomdp::{AlphaPolicy, SolveOptions, SolveReport};
-use sarp_world::split::{floor_plans_of, Split};
+use sarp_pomdp::target_search::TargetSearchParams;
 use sarp_world::{ClassRates, DataDir, DatasetConfig, DetectorModel, WaypointMap, World};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::sync::Arc;
 
-/// TPRs are rounded to multiples of this.
-pub const RATE_QUANTUM_TPR: f64 = 0.05;
-/// FPRs are rounded to multiples of this, and at least this.
-pub const RATE_QUANTUM_FPR: f64 = 0.01;
+pub use sarp_agent::{
+    solve_model, waypoint_graph, CostUnit, SolveBudget, SolveStats, Solved, RATE_QUANTUM_FPR,
+    RATE_QUANTUM_TPR,
+};
 
-/// The length that one unit of `go` cost (10) stands for.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum CostUnit {
-    /// The floor plan's mean distance between adjacent waypoints.
-    MeanNeighbourDistance,
-    /// A fixed length in metres.
-    Metres(f64),
-}
-
-/// The deterministic budget of one offline solve.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolveBudget {
-    pub max_backups: u64,
-    /// Stop earlier when the bounds at the initial belief are this close.
-    pub precision: f64,
-}
-
-impl Default for SolveBudget {
-    fn default() -> Self {
-        Self {
-            max_backups: 1000,
-            precision: 0.5,
-        }
-    }
-}
+/// The evaluation keeps every policy it solves (Table I needs about 500).
+const EVAL_POLICY_CACHE_CAP: usize = 1 << 16;
 
 /// How to build a [`Setup`].
 #[derive(Debug, Clone, PartialEq)]
@@ -81,6 +36,8 @@ pub struct SetupConfig {
     pub solve: SolveBudget,
     /// `go_j` success probability of the model and of the simulated robot.
     pub p_move: f64,
+    /// The Markov network and potentials behind `lambda`.
+    pub context: sarp_context::ContextOptions,
 }
 
 impl Default for SetupConfig {
@@ -88,48 +45,49 @@ impl Default for SetupConfig {
         Self {
             data_dir: None,
             placements: None,
-            training_trials_per_scene: Some(20),
+            training_trials_per_scene: Some(sarp_sim::training::TRAINING_TRIALS_PER_SCENE),
             training_seed: 1,
             detector: DetectorModel::default(),
             cost_unit: CostUnit::MeanNeighbourDistance,
             solve: SolveBudget::default(),
             p_move: 0.95,
+            context: sarp_context::ContextOptions::default(),
         }
     }
-}
-
-/// A solved target-search POMDP.
-#[derive(Debug)]
-pub struct Solved {
-    pub model: TargetSearchModel,
-    pub policy: AlphaPolicy,
-    pub report: SolveReport,
-    pub params: TargetSearchParams,
-}
-
-type PolicyKey = (String, u32, u32, usize);
-type Slot = Arc<Mutex<Option<Arc<Solved>>>>;
-
-/// Totals of the offline solves done so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SolveStats {
-    pub solves: usize,
-    pub seconds: f64,
 }
 
 /// The shared state of an evaluation.
 #[derive(Debug)]
 pub struct Setup {
-    pub world: World,
+    pub world: Arc<World>,
     pub detector: DetectorModel,
     /// Per-label detector rates measured on the training floor plans.
     pub rates: BTreeMap<String, ClassRates>,
-    pub dataset: SceneGraphDataset,
+    pub dataset: Arc<SceneGraphDataset>,
     pub rules: CorppRules,
     pub config: SetupConfig,
-    pooled_rates: ClassRates,
-    cache: Mutex<HashMap<PolicyKey, Slot>>,
-    stats: Mutex<SolveStats>,
+    /// Model parameters and the policy cache, as the policy service has them.
+    pub planner: Arc<Planner>,
+}
+
+impl SetupConfig {
+    /// The model parameters of the agent.
+    pub fn model(&self) -> ModelConfig {
+        ModelConfig {
+            cost_unit: self.cost_unit,
+            p_move: self.p_move,
+            solve: self.solve,
+        }
+    }
+
+    /// The training images' configuration (detector rates and `D`).
+    pub fn training(&self) -> DatasetConfig {
+        DatasetConfig {
+            trials_per_scene: self.training_trials_per_scene,
+            seed: self.training_seed,
+            model: self.detector.clone(),
+        }
+    }
 }
 
 impl Setup {
@@ -150,96 +108,39 @@ impl Setup {
         rules: CorppRules,
         config: SetupConfig,
     ) -> Result<Self, EvalError> {
-        if !(config.p_move > 0.0 && config.p_move <= 1.0) {
-            return Err(EvalError::Config(format!(
-                "p_move {} must be in (0, 1]",
-                config.p_move
-            )));
-        }
-        if let CostUnit::Metres(u) = config.cost_unit {
-            if !(u.is_finite() && u > 0.0) {
-                return Err(EvalError::Config(format!(
-                    "cost unit {u} m must be positive"
-                )));
-            }
-        }
-        let train = floor_plans_of(world.layouts(), Split::Train);
-        let rates = sarp_world::measure_rates(
-            &world,
-            &train,
-            &config.detector,
-            config.training_trials_per_scene,
-            config.training_seed,
+        config.model().validate()?;
+        let training = config.training();
+        let rates = sarp_sim::training_rates(&world, &training)?;
+        let dataset = sarp_sim::training_dataset(&world, &training)?;
+        let planner = Planner::new(
+            DetectorRates::new(rates.clone()),
+            config.model(),
+            EVAL_POLICY_CACHE_CAP,
         )?;
-        let images = sarp_world::build_dataset(
-            &world,
-            &DatasetConfig {
-                trials_per_scene: config.training_trials_per_scene,
-                seed: config.training_seed,
-                model: config.detector.clone(),
-            },
-        )?;
-        let mut dataset = SceneGraphDataset::new();
-        for im in &images {
-            dataset.push_image(&im.labels, &im.triplets)?;
-        }
-        let mut pooled_rates = ClassRates::default();
-        for r in rates.values() {
-            pooled_rates.present += r.present;
-            pooled_rates.detected_present += r.detected_present;
-            pooled_rates.absent += r.absent;
-            pooled_rates.detected_absent += r.detected_absent;
-        }
         Ok(Self {
-            world,
+            world: Arc::new(world),
             detector: config.detector.clone(),
             rates,
-            dataset,
+            dataset: Arc::new(dataset),
             rules,
             config,
-            pooled_rates,
-            cache: Mutex::new(HashMap::new()),
-            stats: Mutex::new(SolveStats::default()),
+            planner: Arc::new(planner),
         })
     }
 
-    /// The measured (TPR, FPR) of a class; a class never present in training (no counts) gets
-    /// the rates pooled over all classes.
+    /// The measured (TPR, FPR) of a class (pooled for a class never present in training).
     pub fn raw_rates(&self, label: &str) -> (f64, f64) {
-        match self.rates.get(label) {
-            Some(r) if r.present > 0 => (r.tpr(), r.fpr()),
-            _ => (self.pooled_rates.tpr(), self.pooled_rates.fpr()),
-        }
+        self.planner.rates.raw(label)
     }
 
     /// The quantised rates the POMDP uses, as multiples of the quanta.
     pub fn quantised_rates(&self, label: &str) -> (u32, u32) {
-        let (tpr, fpr) = self.raw_rates(label);
-        let t = (tpr / RATE_QUANTUM_TPR).round().clamp(1.0, 19.0) as u32;
-        let f = (fpr / RATE_QUANTUM_FPR).round().clamp(1.0, 50.0) as u32;
-        (t, f)
+        self.planner.quantised_rates(label)
     }
 
     /// The unit distance of `go` costs in a floor plan, in metres.
     pub fn unit_distance(&self, waypoints: &WaypointMap) -> f64 {
-        match self.config.cost_unit {
-            CostUnit::Metres(u) => u,
-            CostUnit::MeanNeighbourDistance => {
-                let mut sum = 0.0;
-                let mut count = 0usize;
-                for i in 0..waypoints.len() {
-                    for &j in waypoints.neighbours(i) {
-                        sum += waypoints.distance_m(i, j);
-                        count += 1;
-                    }
-                }
-                if count == 0 || sum <= 0.0 {
-                    1.0
-                } else {
-                    sum / count as f64
-                }
-            }
-        }
+        self.planner.config.unit_distance(waypoints)
     }
 
     /// The model parameters of a target class in a floor plan, robot starting at `start`.
@@ -249,16 +150,7 @@ impl Setup {
         q: (u32, u32),
         start: usize,
     ) -> TargetSearchParams {
-        let mut p = TargetSearchParams::new(
-            f64::from(q.0) * RATE_QUANTUM_TPR,
-            f64::from(q.1) * RATE_QUANTUM_FPR,
-        );
-        p.p_move = self.config.p_move;
-        // The simulated robot is localised: observations carry its waypoint.
-        p.observe_robot = true;
-        p.unit_distance = self.unit_distance(waypoints);
-        p.start = start;
-        p
+        self.planner.params(waypoints, q, start)
     }
 
     /// The solved POMDP for (floor plan, quantised rates, start), from the cache or solved now.
@@ -268,113 +160,12 @@ impl Setup {
         q: (u32, u32),
         start: usize,
     ) -> Result<Arc<Solved>, EvalError> {
-        let key = (floor_plan.to_string(), q.0, q.1, start);
-        let slot = {
-            let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
-            cache.entry(key).or_default().clone()
-        };
-        let mut guard = slot.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(s) = guard.as_ref() {
-            return Ok(s.clone());
-        }
         let waypoints = self.world.waypoints(floor_plan)?;
-        let graph = waypoint_graph(waypoints, floor_plan)?;
-        let params = self.params(waypoints, q, start);
-        let t0 = Instant::now();
-        let solved = Arc::new(solve_model(
-            &graph,
-            params,
-            &[],
-            floor_plan,
-            &self.config.solve,
-        )?);
-        {
-            let mut st = self.stats.lock().unwrap_or_else(|e| e.into_inner());
-            st.solves += 1;
-            st.seconds += t0.elapsed().as_secs_f64();
-        }
-        *guard = Some(solved.clone());
-        Ok(solved)
+        Ok(self.planner.policy(floor_plan, waypoints, q, start)?)
     }
 
     /// How many solves were done and how long they took, in total.
     pub fn solve_stats(&self) -> SolveStats {
-        *self.stats.lock().unwrap_or_else(|e| e.into_inner())
+        self.planner.solve_stats()
     }
-}
-
-/// The POMDP crate's waypoint graph of a floor plan's waypoints.
-pub fn waypoint_graph(w: &WaypointMap, floor_plan: &str) -> Result<WaypointGraph, EvalError> {
-    let n = w.len();
-    WaypointGraph::new(
-        (0..n).map(|i| format!("l{i}")).collect(),
-        (0..n).map(|i| w.neighbours(i).to_vec()).collect(),
-        (0..n)
-            .map(|i| (0..n).map(|j| w.distance_m(i, j)).collect())
-            .collect(),
-    )
-    .map_err(|source| EvalError::Model {
-        floor_plan: floor_plan.to_string(),
-        source,
-    })
-}
-
-/// The solver's lower-bound policy plus, for every `report_j`, the exact value vector of
-/// "report j now" (`R(s, report_j)`, then the terminal state's 0). Adding exact values of real
-/// policies keeps the set a valid lower bound and only changes the action where reporting is
-/// better. Without them, a belief certain of the target that the solver's belief tree never
-/// reached can be left with only `go` vectors, and the agent looks forever (observed with a
-/// 3,000-backup budget on FloorPlan212: b = 1.0 at the robot's waypoint, action `go`).
-fn with_report_vectors(
-    model: &TargetSearchModel,
-    policy: AlphaPolicy,
-) -> Result<AlphaPolicy, EvalError> {
-    let pomdp = model.pomdp();
-    let mut vectors = policy.vectors().to_vec();
-    for j in 0..model.num_waypoints() {
-        let a = model.report(j);
-        vectors.push(sarp_pomdp::policy::AlphaVector {
-            action: a,
-            values: pomdp.rewards(a).to_vec(),
-        });
-    }
-    Ok(AlphaPolicy::new(
-        pomdp.num_states(),
-        policy.action_names().to_vec(),
-        vectors,
-    )?)
-}
-
-/// Builds and solves a target-search model (optionally with H-2's extra objects).
-pub fn solve_model(
-    graph: &WaypointGraph,
-    params: TargetSearchParams,
-    objects: &[sarp_pomdp::target_search::ObjectDetector],
-    floor_plan: &str,
-    budget: &SolveBudget,
-) -> Result<Solved, EvalError> {
-    let model =
-        TargetSearchModel::build_with_objects(graph, &params, objects).map_err(|source| {
-            EvalError::Model {
-                floor_plan: floor_plan.to_string(),
-                source,
-            }
-        })?;
-    let opts = SolveOptions {
-        precision: budget.precision,
-        max_backups: Some(budget.max_backups),
-        time_limit: None,
-        ..SolveOptions::default()
-    };
-    let (policy, report) = model.solve(&opts).map_err(|source| EvalError::Solve {
-        floor_plan: floor_plan.to_string(),
-        source,
-    })?;
-    let policy = with_report_vectors(&model, policy)?;
-    Ok(Solved {
-        model,
-        policy,
-        report,
-        params,
-    })
 }

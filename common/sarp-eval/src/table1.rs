@@ -9,8 +9,9 @@
 use crate::error::EvalError;
 use crate::setup::Setup;
 use crate::stats::{summarise, Summary};
-use crate::trial::{run_trial, sample_trial, Method, TrialOutcome, TrialSpec};
+use crate::trial::{run_trial, Method, TrialOutcome, TrialSpec};
 use rayon::prelude::*;
+use sarp_sim::{sample_trial, TrialDraw};
 use sarp_world::{eval_floor_plans, RoomType};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -89,11 +90,11 @@ pub fn run_table1(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Table1Result, EvalError> {
     match config.threads {
-        Some(0) => Err(EvalError::Config("threads must be at least 1".into())),
+        Some(0) => Err(EvalError::ZeroThreads),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()
-            .map_err(|e| EvalError::Config(format!("thread pool of {n}: {e}")))?
+            .map_err(|source| EvalError::ThreadPool { threads: n, source })?
             .install(|| run_in_pool(setup, config, progress)),
         None => run_in_pool(setup, config, progress),
     }
@@ -105,7 +106,7 @@ fn run_in_pool(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Table1Result, EvalError> {
     if config.methods.is_empty() {
-        return Err(EvalError::Config("no method to run".into()));
+        return Err(EvalError::NoMethods);
     }
     let plans: Vec<String> = match &config.floor_plans {
         Some(p) => p.clone(),
@@ -135,7 +136,7 @@ fn run_in_pool(
         .par_iter()
         .map(|&(s, i)| -> Result<TrialRecord, EvalError> {
             let plan = &plans[s];
-            let spec = sample_trial(setup, plan, config.seed, i)?;
+            let spec = sample_trial(&setup.world, plan, TrialDraw::default(), config.seed, i)?;
             let outcomes = config
                 .methods
                 .iter()

@@ -1,13 +1,35 @@
 //! End-to-end checks of the evaluation on the real data (few trials, fast in debug).
 
+use sarp_agent::{predefined_route, step_limit};
 use sarp_eval::map::SearchMap;
-use sarp_eval::trial::{predefined_route, step_limit};
 use sarp_eval::{
-    run_h2, run_table1, run_trial, sample_trial, sample_trial_for_target, target_search_model_for,
-    H2Config, Method, Setup, SetupConfig, Table1Config,
+    run_h2, run_table1, run_trial, target_search_model_for, H2Config, Method, Setup, SetupConfig,
+    Table1Config,
 };
 use std::path::PathBuf;
 use std::sync::OnceLock;
+
+fn sample_trial(
+    s: &Setup,
+    plan: &str,
+    seed: u64,
+    i: u64,
+) -> Result<sarp_eval::TrialSpec, sarp_sim::SimError> {
+    sarp_sim::sample_trial(&s.world, plan, sarp_sim::TrialDraw::default(), seed, i)
+}
+
+fn sample_trial_for_target(
+    s: &Setup,
+    plan: &str,
+    target: &str,
+    seed: u64,
+    i: u64,
+) -> Result<sarp_eval::TrialSpec, sarp_sim::SimError> {
+    let draw = sarp_sim::TrialDraw {
+        target: Some(target),
+    };
+    sarp_sim::sample_trial(&s.world, plan, draw, seed, i)
+}
 
 fn data_dir() -> PathBuf {
     match std::env::var_os("SARP_DATA_DIR").filter(|v| !v.is_empty()) {

@@ -6,10 +6,13 @@
 //! robot at waypoint `r`" (named `t{e}_r{r}`), and the terminal state is last. In the H-2
 //! variant the state also holds the location of every extra object:
 //! `((e * N + x_1) * N + ... + x_k) * N + r`, named `t{e}_x{x_1}_..._x{x_k}_r{r}`.
-//! Actions are `go_j` (index `j`) then `report_j` (index `N + j`).
+//! Actions are `go_j` (index `j`) then, with [`Termination::Anywhere`] (the default, today's
+//! model), `report_j` (index `N + j`); with [`Termination::Here`] (the paper's), one
+//! `terminate` (index `N`) that reports the robot's own waypoint.
 //!
 //! Choices where the spec is silent (see also docs): `go_r` at the robot's own waypoint looks
-//! again and costs `stay_cost` (default 1, a look takes time); `go_j` to a non-neighbour leaves the
+//! again and costs `stay_cost` (default 1, a look takes time; the paper's "the reward for all
+//! actions go_i is -10" is [`PAPER_LOOK_COST`], a named setting for now); `go_j` to a non-neighbour leaves the
 //! robot in place but is still charged its path distance (so it is never preferred to a real
 //! move); the terminal state absorbs every action with reward 0 and observation `NotApplicable`.
 //! The robot position is not observed by the POMDP (it only sees Detected/NotDetected), but a
@@ -210,6 +213,50 @@ impl WaypointGraph {
     }
 }
 
+/// The paper's cost of looking again (`go_i` at i): "the reward for all actions go_i is -10".
+pub const PAPER_LOOK_COST: f64 = 10.0;
+
+/// How an episode ends (algorithm.md Section 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Termination {
+    /// The paper's single `terminate` action: the robot reports its own waypoint (+100 if the
+    /// target is there, else -100) and the episode ends (observation `NotApplicable`).
+    Here,
+    /// `report_j` for every waypoint j, wherever the robot stands (the default, today's
+    /// model): a robot may end the search from afar on a belief alone.
+    #[default]
+    Anywhere,
+}
+
+impl Termination {
+    pub const ALL: [Termination; 2] = [Termination::Here, Termination::Anywhere];
+
+    /// The CLI spelling (`--termination here|anywhere`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Termination::Here => "here",
+            Termination::Anywhere => "anywhere",
+        }
+    }
+}
+
+impl std::fmt::Display for Termination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Termination {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Termination::ALL
+            .into_iter()
+            .find(|t| t.as_str() == s)
+            .ok_or_else(|| format!("unknown termination {s:?}; expected here or anywhere"))
+    }
+}
+
 /// Parameters of the target-search model; defaults follow algorithm.md Section 2 except the
 /// detector rates, which must come from the perception's measurements.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -224,7 +271,8 @@ pub struct TargetSearchParams {
     pub move_cost: f64,
     /// The distance that costs `move_cost`.
     pub unit_distance: f64,
-    /// Cost of `go_r` at the robot's own waypoint (look again).
+    /// Cost of `go_r` at the robot's own waypoint (look again). Default 1 (today's model);
+    /// the paper's is [`PAPER_LOOK_COST`].
     pub stay_cost: f64,
     /// Reward of a correct report.
     pub correct_report: f64,
@@ -240,6 +288,9 @@ pub struct TargetSearchParams {
     /// robot's position is uncertain to the policy. On, the model matches a localised robot.
     #[serde(default)]
     pub observe_robot: bool,
+    /// How the episode ends (default [`Termination::Anywhere`], today's model).
+    #[serde(default)]
+    pub termination: Termination,
 }
 
 impl TargetSearchParams {
@@ -257,6 +308,7 @@ impl TargetSearchParams {
             discount: 0.99,
             start: 0,
             observe_robot: false,
+            termination: Termination::Anywhere,
         }
     }
 }
@@ -273,7 +325,8 @@ pub struct ObjectDetector {
 pub enum SearchAction {
     /// Move to (or look again at) waypoint j.
     Go(usize),
-    /// Report the target at waypoint j (ends the episode).
+    /// Report the target at waypoint j (ends the episode). Under [`Termination::Here`] this is
+    /// `terminate`, j being the robot's waypoint.
     Report(usize),
 }
 
@@ -295,6 +348,7 @@ pub struct TargetSearchModel {
     start: usize,
     /// Robot positions distinguished by observations (N when observed, else 1).
     npos: usize,
+    termination: Termination,
 }
 
 impl TargetSearchModel {
@@ -359,7 +413,8 @@ impl TargetSearchModel {
         };
         let ns = combos * n + 1;
         let terminal = ns - 1;
-        let na = 2 * n;
+        let here = p.termination == Termination::Here;
+        let na = if here { n + 1 } else { 2 * n };
         let n_joint = 1usize << (k + 1);
         let npos = if p.observe_robot { n } else { 1 };
         let no = n_joint * npos + 1;
@@ -379,10 +434,17 @@ impl TargetSearchModel {
             }
         }
         state_names.push("terminal".to_string());
-        let action_names: Vec<String> = (0..n)
-            .map(|j| format!("go_{j}"))
-            .chain((0..n).map(|j| format!("report_{j}")))
-            .collect();
+        let action_names: Vec<String> = if here {
+            (0..n)
+                .map(|j| format!("go_{j}"))
+                .chain(std::iter::once("terminate".to_string()))
+                .collect()
+        } else {
+            (0..n)
+                .map(|j| format!("go_{j}"))
+                .chain((0..n).map(|j| format!("report_{j}")))
+                .collect()
+        };
         let mut base_names = Vec::with_capacity(n_joint);
         if k == 0 {
             base_names.extend(["Detected".to_string(), "NotDetected".to_string()]);
@@ -476,8 +538,22 @@ impl TargetSearchModel {
             }
             observations.push(Csr::from_rows(no, o_rows));
         }
+        // terminate (the robot's own waypoint)
+        if here {
+            let a = n;
+            transitions.push(Csr::from_rows(ns, vec![vec![(terminal as u32, 1.0)]; ns]));
+            observations.push(Csr::from_rows(no, vec![vec![(not_applicable, 1.0)]; ns]));
+            for s in 0..terminal {
+                let target = (s / n) / combos_div(n, k);
+                rewards[a * ns + s] = if target == s % n {
+                    p.correct_report
+                } else {
+                    p.wrong_report
+                };
+            }
+        }
         // report_j
-        for j in 0..n {
+        for j in (0..n).filter(|_| !here) {
             let a = n + j;
             transitions.push(Csr::from_rows(ns, vec![vec![(terminal as u32, 1.0)]; ns]));
             observations.push(Csr::from_rows(no, vec![vec![(not_applicable, 1.0)]; ns]));
@@ -510,6 +586,7 @@ impl TargetSearchModel {
             graph: graph.clone(),
             start: p.start,
             npos,
+            termination: p.termination,
         })
     }
 
@@ -689,18 +766,43 @@ impl TargetSearchModel {
     pub fn go(&self, j: usize) -> usize {
         j
     }
-    /// Action index of `report_j`.
-    pub fn report(&self, j: usize) -> usize {
-        self.n + j
+    /// How the model's episodes end.
+    pub fn termination(&self) -> Termination {
+        self.termination
     }
-    /// What action `a` does.
+    /// Action index of `report_j`; under [`Termination::Here`] the `terminate` action, which
+    /// reports j only when the robot stands at j.
+    pub fn report(&self, j: usize) -> usize {
+        match self.termination {
+            Termination::Anywhere => self.n + j,
+            Termination::Here => {
+                let _ = j;
+                self.n
+            }
+        }
+    }
+    /// Action index of `terminate` (None under [`Termination::Anywhere`]).
+    pub fn terminate(&self) -> Option<usize> {
+        (self.termination == Termination::Here).then_some(self.n)
+    }
+    /// What action `a` does, for models built with [`Termination::Anywhere`]. Under
+    /// [`Termination::Here`] `terminate` reports the robot's waypoint, which only
+    /// [`Self::decode_action_at`] knows: this returns None for it.
     pub fn decode_action(&self, a: usize) -> Option<SearchAction> {
         if a < self.n {
             Some(SearchAction::Go(a))
-        } else if a < 2 * self.n {
+        } else if self.termination == Termination::Anywhere && a < 2 * self.n {
             Some(SearchAction::Report(a - self.n))
         } else {
             None
+        }
+    }
+    /// What action `a` does with the robot at waypoint `robot`: for both terminations,
+    /// `Report(j)` is the waypoint reported (`robot` itself for `terminate`).
+    pub fn decode_action_at(&self, a: usize, robot: usize) -> Option<SearchAction> {
+        match self.termination {
+            Termination::Here if a == self.n && robot < self.n => Some(SearchAction::Report(robot)),
+            _ => self.decode_action(a),
         }
     }
     /// Observation index of a joint detection outcome (`detected[0]` is the target, then the

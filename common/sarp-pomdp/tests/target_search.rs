@@ -4,7 +4,8 @@
 use sarp_pomdp::belief::{self, Evidence, SarpBelief};
 use sarp_pomdp::solver::SolveOptions;
 use sarp_pomdp::target_search::{
-    ObjectDetector, SearchAction, TargetSearchModel, TargetSearchParams, WaypointGraph,
+    ObjectDetector, SearchAction, TargetSearchModel, TargetSearchParams, Termination,
+    WaypointGraph, PAPER_LOOK_COST,
 };
 use sarp_pomdp::{cassandra, SparseVec};
 
@@ -352,4 +353,134 @@ fn certain_beliefs_report_after_a_small_budget() {
             }
         }
     }
+}
+
+fn here_params(tpr: f64, fpr: f64) -> TargetSearchParams {
+    TargetSearchParams {
+        termination: Termination::Here,
+        ..TargetSearchParams::new(tpr, fpr)
+    }
+}
+
+#[test]
+fn termination_defaults_to_anywhere_and_names_parse() {
+    let p = TargetSearchParams::new(0.9, 0.05);
+    assert_eq!(p.termination, Termination::Anywhere);
+    assert_eq!(p.stay_cost, 1.0);
+    for t in Termination::ALL {
+        assert_eq!(t.as_str().parse::<Termination>().unwrap(), t);
+    }
+    assert!("there".parse::<Termination>().is_err());
+    // Old parameter files (without the field) still read, as Anywhere.
+    let mut v = serde_json::to_value(&p).unwrap();
+    v.as_object_mut().unwrap().remove("termination");
+    let back: TargetSearchParams = serde_json::from_value(v).unwrap();
+    assert_eq!(back, p);
+    let here: TargetSearchParams =
+        serde_json::from_str(&serde_json::to_string(&here_params(0.9, 0.05)).unwrap()).unwrap();
+    assert_eq!(here.termination, Termination::Here);
+}
+
+#[test]
+fn the_papers_terminate_reports_the_robots_own_waypoint() {
+    let g = line_graph(4);
+    let p = TargetSearchParams {
+        stay_cost: PAPER_LOOK_COST,
+        ..here_params(0.9, 0.05)
+    };
+    let m = TargetSearchModel::build(&g, &p).unwrap();
+    let pomdp = m.pomdp();
+    // go_0..go_3 and one terminate; every row of T and O sums to 1 (Pomdp::new checks it to
+    // 1e-9; checked again here).
+    assert_eq!(pomdp.num_actions(), 5);
+    assert_eq!(pomdp.action_names()[4], "terminate");
+    assert_eq!(m.terminate(), Some(4));
+    for a in 0..pomdp.num_actions() {
+        for s in 0..pomdp.num_states() {
+            let (_, t) = pomdp.transition(a).row(s);
+            assert!((t.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            let (_, o) = pomdp.observation(a).row(s);
+            assert!((o.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        }
+    }
+    let t = m.terminate().unwrap();
+    for e in 0..4 {
+        for r in 0..4 {
+            let s = m.state_index(e, &[], r).unwrap();
+            let want = if e == r { 100.0 } else { -100.0 };
+            assert_eq!(pomdp.reward(s, t), want, "target {e} robot {r}");
+            assert_eq!(pomdp.transition(t).get(s, m.terminal()), 1.0);
+            assert_eq!(pomdp.observation(t).get(s, m.not_applicable()), 1.0);
+        }
+    }
+    assert_eq!(pomdp.reward(m.terminal(), t), 0.0);
+    // Looking again costs the paper's -10 here; moves as before.
+    let s = m.state_index(2, &[], 0).unwrap();
+    assert_eq!(pomdp.reward(s, m.go(0)), -10.0);
+    assert_eq!(pomdp.reward(s, m.go(1)), -10.0);
+    // Decoding: terminate is a report of the robot's waypoint.
+    assert_eq!(m.report(3), t);
+    assert_eq!(m.decode_action_at(t, 2), Some(SearchAction::Report(2)));
+    assert_eq!(m.decode_action_at(1, 2), Some(SearchAction::Go(1)));
+    assert_eq!(m.decode_action(t), None);
+    assert_eq!(m.decode_action_at(5, 2), None);
+    // Anywhere keeps today's indices, with or without the robot.
+    let any = TargetSearchModel::build(&g, &TargetSearchParams::new(0.9, 0.05)).unwrap();
+    assert_eq!(any.terminate(), None);
+    assert_eq!(
+        any.decode_action_at(any.report(3), 0),
+        Some(SearchAction::Report(3))
+    );
+    assert_eq!(
+        any.decode_action(any.report(3)),
+        Some(SearchAction::Report(3))
+    );
+}
+
+#[test]
+fn both_terminations_round_trip_through_the_cassandra_format() {
+    let g = line_graph(3);
+    for termination in Termination::ALL {
+        let p = TargetSearchParams {
+            termination,
+            ..TargetSearchParams::new(0.8, 0.1)
+        };
+        let m = TargetSearchModel::build(&g, &p).unwrap();
+        let text = cassandra::to_string(m.pomdp());
+        let back = cassandra::parse(&text).unwrap();
+        assert!(&back == m.pomdp(), "{termination}");
+        assert_eq!(
+            text.contains("terminate"),
+            termination == Termination::Here,
+            "{termination}"
+        );
+        // And the H-2 variant.
+        let m =
+            TargetSearchModel::build_with_objects(&g, &p, &[ObjectDetector { tpr: 0.7, fpr: 0.1 }])
+                .unwrap();
+        let back = cassandra::parse(&cassandra::to_string(m.pomdp())).unwrap();
+        assert!(&back == m.pomdp(), "{termination} with an object");
+    }
+}
+
+#[test]
+fn a_here_policy_walks_to_the_likely_waypoint_before_terminating() {
+    let g = line_graph(2);
+    let mut p = here_params(0.9, 0.1);
+    p.discount = 0.95;
+    let m = TargetSearchModel::build(&g, &p).unwrap();
+    let opts = SolveOptions {
+        max_backups: Some(20_000),
+        ..SolveOptions::default()
+    };
+    let (policy, _) = m.solve(&opts).unwrap();
+    let act = |b: &[f64], r: usize| {
+        m.decode_action_at(policy.action(&m.full_belief(b, r).unwrap()).unwrap(), r)
+            .unwrap()
+    };
+    // Sure it is here: terminate, reporting where the robot stands.
+    assert_eq!(act(&[0.995, 0.005], 0), SearchAction::Report(0));
+    // Sure it is at the other waypoint: go there first; no report from afar.
+    assert_eq!(act(&[0.005, 0.995], 0), SearchAction::Go(1));
+    assert_eq!(act(&[0.005, 0.995], 1), SearchAction::Report(1));
 }

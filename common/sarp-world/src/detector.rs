@@ -17,6 +17,20 @@
 //! * Relations: every ground-truth [`crate::scene::SceneRelation`] whose two entities were both
 //!   detected, score 0.9. False positives take part in none.
 //!
+//! The above is [`DetectorRegime::Ideal`], the default and today's model. [`DetectorRegime::Yolo`]
+//! replaces the rates (algorithm.md Section 4): each class's true-positive rate is the one
+//! COS-POMDP measured for YOLOv5 in AI2-THOR ([`YOLO_RATES`]), with no distance falloff (the
+//! measured rate is per image with the object in view, whatever its distance), and its
+//! false-positive rate per image is the measured one: for every label of the scene's pool with
+//! no entity in view, one spurious detection with that probability per image, exactly the
+//! Ideal generator with a per-class probability. A class COS-POMDP did not measure takes the
+//! mean of its group's measured classes ([`yolo_rates`]).
+//!
+//! [`DetectorModel::fp_relations`] (off by default): a scene-graph network relates every box it
+//! outputs, so each false positive is related (`near`, score 0.9) to the true detection whose
+//! (jittered) centroid is nearest to it, when the image has one. The relation uses no
+//! randomness, so the detections are the same with the option on or off.
+//!
 //! Centroids are in the camera frame: `pose⁻¹ · world point`, so that fusion's `pose · centroid`
 //! gets the world point back. The randomness comes only from the caller's RNG, so a seeded
 //! ChaCha gives the same images on every machine.
@@ -48,7 +62,7 @@ pub enum SizeClass {
     Small,
 }
 
-const FURNITURE: &[&str] = &[
+pub(crate) const FURNITURE: &[&str] = &[
     "ArmChair",
     "Bathtub",
     "BathtubBasin",
@@ -87,7 +101,7 @@ const FURNITURE: &[&str] = &[
     "DogBed",
 ];
 
-const SMALL: &[&str] = &[
+pub(crate) const SMALL: &[&str] = &[
     "ButterKnife",
     "CD",
     "CellPhone",
@@ -120,9 +134,111 @@ pub fn size_class(label: &str) -> SizeClass {
     }
 }
 
-/// The detector's parameters; see the module doc for the model.
+/// Which detection rates the simulated perception has (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum DetectorRegime {
+    /// Today's model (the default): size-class TPRs 0.95/0.85/0.65 with distance falloff, 2%
+    /// false positives per label and image.
+    #[default]
+    Ideal,
+    /// COS-POMDP's per-class YOLOv5 rates in AI2-THOR ([`YOLO_RATES`]).
+    Yolo,
+}
+
+impl DetectorRegime {
+    pub const ALL: [DetectorRegime; 2] = [DetectorRegime::Ideal, DetectorRegime::Yolo];
+
+    /// The CLI spelling (`--detector ideal|yolo`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DetectorRegime::Ideal => "ideal",
+            DetectorRegime::Yolo => "yolo",
+        }
+    }
+}
+
+impl std::fmt::Display for DetectorRegime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for DetectorRegime {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        DetectorRegime::ALL
+            .into_iter()
+            .find(|r| r.as_str() == s)
+            .ok_or_else(|| format!("unknown detector {s:?}; expected ideal or yolo"))
+    }
+}
+
+/// The group whose mean a class COS-POMDP did not measure takes in the Yolo regime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum YoloGroup {
+    /// Furniture and appliances: Television and Faucet (the spec's choice; Faucet is
+    /// [`SizeClass::Medium`] in the Ideal model's lists but is a fixture).
+    Furniture,
+    /// Hand-sized objects: the measured classes of [`SizeClass::Small`] (Knife, PepperShaker,
+    /// CreditCard, RemoteControl, CellPhone).
+    Small,
+    /// Everything else: the remaining measured classes, all hand-held but larger than a hand
+    /// (Bowl, AlarmClock, Book, Candle, ScrubBrush). The spec leaves this group open; these
+    /// are the measured classes [`size_class`] calls medium.
+    Medium,
+}
+
+/// COS-POMDP's YOLOv5 rates in AI2-THOR (`experiments/thor/detector_params.csv`, as listed in
+/// algorithm.md Section 4): class, true-positive rate, false-positive rate per image, group.
+pub const YOLO_RATES: &[(&str, f64, f64, YoloGroup)] = &[
+    ("Bowl", 0.606, 0.115, YoloGroup::Medium),
+    ("Knife", 0.381, 0.094, YoloGroup::Small),
+    ("PepperShaker", 0.377, 0.087, YoloGroup::Small),
+    ("CreditCard", 0.429, 0.043, YoloGroup::Small),
+    ("RemoteControl", 0.696, 0.045, YoloGroup::Small),
+    ("Television", 0.853, 0.052, YoloGroup::Furniture),
+    ("AlarmClock", 0.796, 0.074, YoloGroup::Medium),
+    ("Book", 0.626, 0.049, YoloGroup::Medium),
+    ("CellPhone", 0.500, 0.039, YoloGroup::Small),
+    ("Candle", 0.643, 0.099, YoloGroup::Medium),
+    ("Faucet", 0.904, 0.137, YoloGroup::Furniture),
+    ("ScrubBrush", 0.294, 0.024, YoloGroup::Medium),
+];
+
+/// The mean (TPR, FPR) of a group's measured classes.
+pub fn yolo_group_rates(group: YoloGroup) -> (f64, f64) {
+    let (mut t, mut f, mut n) = (0.0, 0.0, 0.0);
+    for &(_, tpr, fpr, g) in YOLO_RATES {
+        if g == group {
+            t += tpr;
+            f += fpr;
+            n += 1.0;
+        }
+    }
+    (t / n, f / n)
+}
+
+/// The Yolo regime's (TPR, FPR per image) of a label: its measured rates, else its group's
+/// mean (furniture for [`SizeClass::Furniture`], small for [`SizeClass::Small`], else medium).
+pub fn yolo_rates(label: &str) -> (f64, f64) {
+    if let Some(&(_, t, f, _)) = YOLO_RATES.iter().find(|r| r.0 == label) {
+        return (t, f);
+    }
+    yolo_group_rates(match size_class(label) {
+        SizeClass::Furniture => YoloGroup::Furniture,
+        SizeClass::Small => YoloGroup::Small,
+        SizeClass::Medium => YoloGroup::Medium,
+    })
+}
+
+/// The detector's parameters; see the module doc for the model. The size-class TPRs, the
+/// falloff and `false_positive_rate` are the Ideal regime's; the Yolo regime ignores them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectorModel {
+    /// Which rates (default: [`DetectorRegime::Ideal`], today's).
+    pub regime: DetectorRegime,
+    /// Relate each false positive to the nearest true detection (default off).
+    pub fp_relations: bool,
     pub range_m: f64,
     pub tpr_furniture: f64,
     pub tpr_medium: f64,
@@ -135,6 +251,8 @@ pub struct DetectorModel {
 impl Default for DetectorModel {
     fn default() -> Self {
         Self {
+            regime: DetectorRegime::Ideal,
+            fp_relations: false,
             range_m: crate::waypoints::VISIBILITY_M,
             tpr_furniture: 0.95,
             tpr_medium: 0.85,
@@ -147,11 +265,23 @@ impl Default for DetectorModel {
 }
 
 impl DetectorModel {
+    /// The default model in the given regime.
+    pub fn with_regime(regime: DetectorRegime) -> Self {
+        Self {
+            regime,
+            ..Self::default()
+        }
+    }
+
+    /// The true-positive rate of `label` at the robot's feet.
     pub fn base_tpr(&self, label: &str) -> f64 {
-        match size_class(label) {
-            SizeClass::Furniture => self.tpr_furniture,
-            SizeClass::Medium => self.tpr_medium,
-            SizeClass::Small => self.tpr_small,
+        match self.regime {
+            DetectorRegime::Ideal => match size_class(label) {
+                SizeClass::Furniture => self.tpr_furniture,
+                SizeClass::Medium => self.tpr_medium,
+                SizeClass::Small => self.tpr_small,
+            },
+            DetectorRegime::Yolo => yolo_rates(label).0,
         }
     }
 
@@ -160,8 +290,22 @@ impl DetectorModel {
         if d > self.range_m {
             return 0.0;
         }
-        let f = 1.0 - self.distance_falloff * d / self.range_m;
-        (self.base_tpr(label) * f).clamp(0.0, 1.0)
+        match self.regime {
+            DetectorRegime::Ideal => {
+                let f = 1.0 - self.distance_falloff * d / self.range_m;
+                (self.base_tpr(label) * f).clamp(0.0, 1.0)
+            }
+            DetectorRegime::Yolo => self.base_tpr(label).clamp(0.0, 1.0),
+        }
+    }
+
+    /// Probability per image of a spurious detection of `label` when no entity of it is in
+    /// view.
+    pub fn false_positive_probability(&self, label: &str) -> f64 {
+        match self.regime {
+            DetectorRegime::Ideal => self.false_positive_rate,
+            DetectorRegime::Yolo => yolo_rates(label).1,
+        }
     }
 
     /// One image of `scene` from the camera at `pose`. Its time stamp is `seq` (simulated time;
@@ -200,8 +344,11 @@ impl DetectorModel {
                 centroid_camera: pose.inverse_transform_point(&(e.position + noise)),
             });
         }
+        let true_detections = detections.len();
         for label in &scene.labels {
-            if in_view.contains(label.as_str()) || rng.gen::<f64>() >= self.false_positive_rate {
+            if in_view.contains(label.as_str())
+                || rng.gen::<f64>() >= self.false_positive_probability(label)
+            {
                 continue;
             }
             let r = self.range_m * rng.gen::<f64>().sqrt();
@@ -218,7 +365,7 @@ impl DetectorModel {
                 centroid_camera: pose.inverse_transform_point(&p),
             });
         }
-        let relations = scene
+        let mut relations: Vec<Relation> = scene
             .relations
             .iter()
             .filter_map(|r| {
@@ -230,6 +377,24 @@ impl DetectorModel {
                 })
             })
             .collect();
+        if self.fp_relations && true_detections > 0 {
+            for f in true_detections..detections.len() {
+                let p = detections[f].centroid_camera;
+                let nearest = (0..true_detections)
+                    .min_by(|&a, &b| {
+                        let da = (detections[a].centroid_camera - p).norm();
+                        let db = (detections[b].centroid_camera - p).norm();
+                        da.total_cmp(&db)
+                    })
+                    .unwrap_or(0);
+                relations.push(Relation {
+                    subject: f as u32,
+                    predicate: crate::support::Predicate::Near.as_str().to_string(),
+                    object: nearest as u32,
+                    score: 0.9,
+                });
+            }
+        }
         LocalSceneGraph {
             robot_id: robot_id.to_string(),
             seq,
@@ -357,6 +522,117 @@ mod tests {
         let expected = m.detection_probability("Apple", 0.6);
         let got = hits as f64 / n as f64;
         assert!((got - expected).abs() < 0.03, "{got} vs {expected}");
+    }
+
+    #[test]
+    fn the_default_is_todays_ideal_model() {
+        let m = DetectorModel::default();
+        assert_eq!(m.regime, DetectorRegime::Ideal);
+        assert!(!m.fp_relations);
+        assert_eq!(
+            (
+                m.tpr_furniture,
+                m.tpr_medium,
+                m.tpr_small,
+                m.false_positive_rate
+            ),
+            (0.95, 0.85, 0.65, 0.02)
+        );
+        assert_eq!(m.base_tpr("CounterTop"), 0.95);
+        assert_eq!(m.false_positive_probability("Bowl"), 0.02);
+        let f = 1.0 - 0.25 * 0.6 / m.range_m;
+        assert_eq!(
+            m.detection_probability("Apple", 0.6),
+            (0.85 * f).clamp(0.0, 1.0)
+        );
+        for r in DetectorRegime::ALL {
+            assert_eq!(r.as_str().parse::<DetectorRegime>().unwrap(), r);
+        }
+        assert!("perfect".parse::<DetectorRegime>().is_err());
+    }
+
+    #[test]
+    fn yolo_rates_are_the_measured_ones_or_their_groups_mean() {
+        assert_eq!(yolo_rates("Bowl"), (0.606, 0.115));
+        assert_eq!(yolo_rates("ScrubBrush"), (0.294, 0.024));
+        let close = |a: (f64, f64), b: (f64, f64)| {
+            assert!(
+                (a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12,
+                "{a:?} {b:?}"
+            )
+        };
+        close(
+            yolo_rates("Fridge"),
+            ((0.853 + 0.904) / 2.0, (0.052 + 0.137) / 2.0),
+        );
+        close(
+            yolo_rates("Fork"),
+            (
+                (0.381 + 0.377 + 0.429 + 0.696 + 0.500) / 5.0,
+                (0.094 + 0.087 + 0.043 + 0.045 + 0.039) / 5.0,
+            ),
+        );
+        close(
+            yolo_rates("Apple"),
+            (
+                (0.606 + 0.796 + 0.626 + 0.643 + 0.294) / 5.0,
+                (0.115 + 0.074 + 0.049 + 0.099 + 0.024) / 5.0,
+            ),
+        );
+        let m = DetectorModel::with_regime(DetectorRegime::Yolo);
+        assert_eq!(m.detection_probability("Bowl", 1.4), 0.606);
+        assert_eq!(m.detection_probability("Bowl", 1.6), 0.0);
+        assert_eq!(m.false_positive_probability("Bowl"), 0.115);
+    }
+
+    #[test]
+    fn yolo_images_follow_the_measured_rates() {
+        let m = DetectorModel::with_regime(DetectorRegime::Yolo);
+        let pose = camera_pose(&Point3::origin(), 0.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 6000;
+        let (mut apple, mut bowl) = (0, 0);
+        for i in 0..n {
+            let g = m.observe(&scene(), &pose, "r", i, &mut rng);
+            apple += usize::from(g.detections.iter().any(|d| d.label == "Apple"));
+            // No bowl in the scene: every bowl is a false positive.
+            bowl += usize::from(g.detections.iter().any(|d| d.label == "Bowl"));
+        }
+        let (tpr, _) = yolo_rates("Apple");
+        let got = apple as f64 / n as f64;
+        assert!((got - tpr).abs() < 0.02, "apple {got} vs {tpr}");
+        let got = bowl as f64 / n as f64;
+        assert!((got - 0.115).abs() < 0.015, "bowl fp {got}");
+    }
+
+    #[test]
+    fn fp_relations_tie_each_false_positive_to_the_nearest_true_detection() {
+        let base = DetectorModel {
+            tpr_furniture: 1.0,
+            tpr_medium: 1.0,
+            distance_falloff: 0.0,
+            false_positive_rate: 1.0,
+            centroid_sigma_m: 0.0,
+            ..DetectorModel::default()
+        };
+        let on = DetectorModel {
+            fp_relations: true,
+            ..base.clone()
+        };
+        let pose = camera_pose(&Point3::origin(), 0.0);
+        let a = base.observe(&scene(), &pose, "r", 0, &mut ChaCha8Rng::seed_from_u64(2));
+        let b = on.observe(&scene(), &pose, "r", 0, &mut ChaCha8Rng::seed_from_u64(2));
+        assert_eq!(a.detections, b.detections, "the option draws no randomness");
+        assert_eq!(&b.relations[..a.relations.len()], &a.relations[..]);
+        // CounterTop and Apple are true; Mug (out of view) and Bowl are false positives.
+        let fps: Vec<_> = b.relations[a.relations.len()..].to_vec();
+        assert_eq!(fps.len(), 2);
+        for r in &fps {
+            assert!(r.subject >= 2 && r.object < 2 && r.predicate == "near");
+            let p = b.detections[r.subject as usize].centroid_camera;
+            let d = |i: usize| (b.detections[i].centroid_camera - p).norm();
+            assert!(d(r.object as usize) <= d(1 - r.object as usize));
+        }
     }
 
     #[test]

@@ -23,11 +23,18 @@ pub enum WorldError {
         line: usize,
         message: String,
     },
-    #[error("{source_name} line {line}: unknown object type {object_type:?} (not in any floor plan's types)")]
+    #[error("{source_name} line {line}: unknown object type {object_type:?} (not in any floor plan's types{})", if *with_table { " nor in the object-types table; pass --skip-unknown-types to skip such objects" } else { "" })]
     UnknownObjectType {
         source_name: String,
         line: usize,
         object_type: String,
+        /// Whether the object-types table was consulted too.
+        with_table: bool,
+    },
+    #[error("{source_name}: {message}")]
+    BadObjectTypes {
+        source_name: String,
+        message: String,
     },
     #[error("unknown floor plan {name:?}; valid ones include {}", examples.join(", "))]
     UnknownFloorPlan { name: String, examples: Vec<String> },

@@ -16,9 +16,11 @@ pub mod detector;
 pub mod error;
 mod grid;
 pub mod layout;
+pub mod object_types;
 pub mod placements;
 pub mod rates;
 pub mod scene;
+pub mod search_map;
 pub mod split;
 pub mod support;
 pub mod waypoints;
@@ -26,12 +28,17 @@ pub mod world;
 
 pub use data_dir::DataDir;
 pub use dataset::{build_dataset, write_dataset, DatasetConfig, Image};
-pub use detector::{camera_pose, DetectorModel, SizeClass};
+pub use detector::{
+    camera_pose, yolo_group_rates, yolo_rates, DetectorModel, DetectorRegime, SizeClass, YoloGroup,
+    YOLO_RATES,
+};
 pub use error::WorldError;
 pub use layout::{FloorPlan, Layouts, Receptacle, RoomType};
-pub use placements::{PlacedObject, Placements, Trial};
+pub use object_types::{ObjectTypes, OBJECT_TYPES_FILE};
+pub use placements::{PlacedObject, PlacementOptions, Placements, Trial, UnknownTypes};
 pub use rates::{measure_rates, target_detected_at, ClassRates};
 pub use scene::{Entity, EntityKind, Scene, SceneRelation};
+pub use search_map::SearchMap;
 pub use split::{eval_floor_plans, split_of, Split};
 pub use support::Predicate;
 pub use waypoints::{WaypointMap, VISIBILITY_M};

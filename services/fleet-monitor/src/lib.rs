@@ -5,6 +5,7 @@
 //!
 //! [`FleetState`] is the bookkeeping, with no I/O; [`run`] feeds it from the bus.
 
+use sarp_bus::bus::ZEncoding;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{now_ns, BusError};
 use sarp_wire::codec::decode;
@@ -14,8 +15,6 @@ use sarp_wire::{Command, Envelope, Observation, SeqTracker, Status, TaskEvent};
 use serde_json::json;
 use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
-use zenoh::bytes::Encoding;
-use zenoh::sample::SampleKind;
 
 /// Settings of the monitor (`--service-config`).
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -210,57 +209,49 @@ pub async fn run(
 ) -> Result<serde_json::Value, BusError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
-    let zerr = |context: &'static str| {
-        move |e: zenoh::Error| BusError::Zenoh {
-            context: context.into(),
-            message: e.to_string(),
-        }
-    };
-    let alive = bus
-        .session()
-        .liveliness()
-        .declare_subscriber(keys.alive_all())
-        .history(true)
-        .await
-        .map_err(zerr("subscribing to liveliness"))?;
-    let all = bus
-        .session()
-        .declare_subscriber(keys.all())
-        .with(zenoh::handlers::FifoChannel::new(
-            sarp_bus::bus::SUBSCRIBER_QUEUE,
-        ))
-        .await
-        .map_err(zerr("subscribing to the fleet"))?;
-    let _presence = ctx.announce().await?;
+    let alive = bus.subscribe_liveliness(&keys.alive_all(), true).await?;
+    let all = bus.subscribe_raw(&keys.all()).await?;
+    let presence = ctx.announce().await?;
     let summary_key = keys.fleet_summary();
     let started = std::time::Instant::now();
     let mut state = FleetState::default();
     let mut tick = tokio::time::interval(Duration::from_millis(settings.summary_period_ms.max(10)));
     loop {
         tokio::select! {
-            s = alive.recv_async() => {
-                let Ok(s) = s else { break };
-                state.on_liveliness(s.key_expr().as_str(), s.kind() == SampleKind::Put, now_ns());
+            change = alive.recv() => {
+                let Ok(change) = change else { break };
+                state.on_liveliness(&change.key, change.alive, now_ns());
             }
-            s = all.recv_async() => {
+            s = all.recv() => {
                 let Ok(s) = s else { break };
-                let key = s.key_expr().as_str();
-                if key == summary_key { continue; }
+                if s.key == summary_key { continue; }
                 ctx.counters.received_raw();
-                state.on_sample(key, &s.payload().to_bytes());
+                state.on_sample(&s.key, &s.payload);
             }
             _ = tick.tick() => {
                 let summary = state.summary(started.elapsed().as_secs_f64());
                 if settings.print {
                     println!("{summary}");
                 }
-                if bus.put_raw(&summary_key, summary.to_string().into_bytes(), Encoding::APPLICATION_JSON).await.is_ok() {
+                if bus.put_raw(&summary_key, summary.to_string().into_bytes(), ZEncoding::APPLICATION_JSON).await.is_ok() {
                     ctx.counters.published();
                 }
             }
             _ = ctx.shutdown.wait() => break,
         }
     }
+    // What arrived before the shutdown still counts (`sarp search` stops the monitor once it
+    // has everyone's last message).
+    while let Some(change) = alive.try_recv() {
+        state.on_liveliness(&change.key, change.alive, now_ns());
+    }
+    while let Some(s) = all.try_recv() {
+        if s.key != summary_key {
+            ctx.counters.received_raw();
+            state.on_sample(&s.key, &s.payload);
+        }
+    }
+    presence.close().await;
     Ok(state.summary(started.elapsed().as_secs_f64()))
 }
 

@@ -7,12 +7,20 @@
 //! base_version`): followers ignore it, but it tells the policy that the robot's image has been
 //! fused, so it can ask inference about a graph that contains it.
 
-use sarp_bus::bus::bincode_encoding;
 use sarp_bus::service::ServiceContext;
-use sarp_bus::{now_ns, BusError};
-use sarp_fusion::{FusionConfig, GlobalGraph};
-use sarp_wire::codec::encode;
-use sarp_wire::{Envelope, GraphDelta, GraphSnapshot, LocalSceneGraph, WireType};
+use sarp_bus::{BusError, ErrorChain};
+use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
+use sarp_wire::{Envelope, GraphDelta, GraphSnapshot, LocalSceneGraph};
+
+/// Why the fusion service stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum FusionServiceError {
+    /// The settings do not make a fusion configuration.
+    #[error("fusion settings")]
+    Settings(#[source] FusionError),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
 
 /// Settings of the fusion service (`--service-config`).
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -44,33 +52,22 @@ impl FusionSettings {
     }
 }
 
-fn zerr(context: &str) -> impl FnOnce(zenoh::Error) -> BusError + '_ {
-    move |e| BusError::Zenoh {
-        context: context.to_owned(),
-        message: e.to_string(),
-    }
-}
-
 /// Runs fusion until the shutdown fires; returns the final graph.
-pub async fn run(ctx: ServiceContext, settings: FusionSettings) -> Result<GlobalGraph, BusError> {
+pub async fn run(
+    ctx: ServiceContext,
+    settings: FusionSettings,
+) -> Result<GlobalGraph, FusionServiceError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
-    let mut graph = GlobalGraph::new(settings.config()).map_err(|e| BusError::Zenoh {
-        context: "fusion settings".into(),
-        message: e.to_string(),
-    })?;
+    let mut graph = GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
     let locals = bus
         .subscribe::<LocalSceneGraph>(&keys.local_graph_any())
         .await?;
     let deltas = bus.publisher::<GraphDelta>(&keys.graph_delta()).await?;
-    let snapshot_key = keys.graph_snapshot();
-    let queryable = bus
-        .session()
-        .declare_queryable(snapshot_key.clone())
-        .await
-        .map_err(zerr("declaring the snapshot queryable"))?;
-    let _presence = ctx.announce().await?;
-    let mut snapshot_seq = 0u64;
+    let snapshots = bus
+        .queryable::<GraphSnapshot>(&keys.graph_snapshot())
+        .await?;
+    let presence = ctx.announce().await?;
     tracing::info!("graph fusion up");
     loop {
         tokio::select! {
@@ -91,7 +88,7 @@ pub async fn run(ctx: ServiceContext, settings: FusionSettings) -> Result<Global
                     Ok(delta) => {
                         match deltas.put(delta).await {
                             Ok(_) => ctx.counters.published(),
-                            Err(e) => tracing::warn!("cannot publish a delta: {e}"),
+                            Err(e) => tracing::warn!("cannot publish a delta: {}", ErrorChain(&e)),
                         }
                         ctx.counters.set_extra("graph_version", graph.version() as f64);
                         ctx.counters.set_extra("instances", graph.len() as f64);
@@ -102,53 +99,25 @@ pub async fn run(ctx: ServiceContext, settings: FusionSettings) -> Result<Global
                     }
                 }
             }
-            query = queryable.recv_async() => {
+            query = snapshots.recv() => {
                 let Ok(query) = query else { break };
-                let envelope = Envelope::new(bus.sender(), snapshot_seq, now_ns(), graph.snapshot());
-                snapshot_seq += 1;
-                let reply = query
-                    .reply(snapshot_key.clone(), encode(&envelope))
-                    .encoding(bincode_encoding(<Envelope<GraphSnapshot>>::TYPE_NAME))
-                    .await;
-                match reply {
-                    Ok(()) => ctx.counters.add_extra("snapshots_served", 1.0),
-                    Err(e) => tracing::warn!("cannot reply to a snapshot query: {e}"),
+                match snapshots.reply(&query, graph.snapshot()).await {
+                    Ok(_) => ctx.counters.add_extra("snapshots_served", 1.0),
+                    Err(e) => tracing::warn!("cannot reply to a snapshot query: {}", ErrorChain(&e)),
                 }
             }
             _ = ctx.shutdown.wait() => break,
         }
     }
+    presence.close().await;
     Ok(graph)
 }
 
-/// Asks the fusion service for the global graph (what late joiners do). `None` when no
-/// fusion service answered within `timeout`.
+/// Asks the fusion service for the global graph. Moved to [`sarp_bus::Bus::query_snapshot`]:
+/// this only forwards to it, and goes once the last callers (inference) have switched.
 pub async fn query_snapshot(
     bus: &sarp_bus::Bus,
     timeout: std::time::Duration,
 ) -> Result<Option<Envelope<GraphSnapshot>>, BusError> {
-    let key = bus.keys().graph_snapshot();
-    let replies = bus
-        .session()
-        .get(key.clone())
-        .timeout(timeout)
-        .await
-        .map_err(zerr("querying the graph snapshot"))?;
-    let mut best: Option<Envelope<GraphSnapshot>> = None;
-    while let Ok(reply) = replies.recv_async().await {
-        let Ok(sample) = reply.result() else { continue };
-        let bytes = sample.payload().to_bytes();
-        match sarp_wire::codec::decode::<Envelope<GraphSnapshot>>(&key, &bytes) {
-            Ok(env) => {
-                if best
-                    .as_ref()
-                    .is_none_or(|b| b.body.version < env.body.version)
-                {
-                    best = Some(env);
-                }
-            }
-            Err(e) => tracing::warn!("bad snapshot reply: {e}"),
-        }
-    }
-    Ok(best)
+    bus.query_snapshot(timeout).await
 }

@@ -9,15 +9,12 @@
 //! reply says which version that was.
 //!
 //! The Markov network is built afresh for each request from the graph's labels and relations
-//! (CALC phi on `D`), so two services with equal graphs give bit-identical answers however they
-//! got there. `lambda` is returned scaled so that its largest value is 1: on networks with many
-//! labels the raw values underflow, and only ratios matter once the belief is renormalised.
+//! (CALC phi on `D`) by `sarp_context::context_lambda`, so two services with equal graphs, and
+//! the evaluation with the same images, give bit-identical answers however they got there.
 
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
-use sarp_context::{
-    likelihoods_with, BpOptions, CalcPhi, InferenceError, MarkovNetwork, SceneGraphDataset,
-};
+use sarp_context::{context_lambda, ContextOptions, InferenceError, SceneGraphDataset};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
 use sarp_wire::{GraphDelta, LikelihoodReply, LikelihoodRequest};
 use std::sync::Arc;
@@ -42,43 +39,34 @@ impl Default for InferenceSettings {
     }
 }
 
-/// `lambda` for a request on a graph: pure, deterministic, no I/O.
+/// `lambda` for a request on a graph, by the one function the evaluation calls too
+/// (`sarp_context::context_lambda`): the same graph gives the same vector to the last bit.
 pub fn answer(
     graph: &GlobalGraph,
     dataset: &SceneGraphDataset,
     req: &LikelihoodRequest,
+    options: &ContextOptions,
 ) -> Result<LikelihoodReply, InferenceError> {
-    let mut network = MarkovNetwork::new(&req.target, dataset, CalcPhi::default());
-    network.add_local_graph(&graph.labels(), &graph.triplets(), dataset);
     let locations: Vec<Vec<String>> = req
         .waypoints
         .iter()
         .map(|p| graph.labels_near(p, req.radius_m))
         .collect();
-    let rep = likelihoods_with(&network, &locations, &BpOptions::default())?;
-    let max = rep
-        .log_values
-        .iter()
-        .copied()
-        .fold(f64::NEG_INFINITY, f64::max);
-    let lambda = rep
-        .log_values
-        .iter()
-        .map(|l| {
-            if max.is_finite() {
-                (l - max).exp()
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    let lambda = context_lambda(
+        dataset,
+        &req.target,
+        &graph.labels(),
+        &graph.triplets(),
+        &locations,
+        options,
+    )?;
     Ok(LikelihoodReply {
         task_id: req.task_id.clone(),
         request_id: req.request_id,
         graph_version: graph.version(),
-        lambda,
-        converged: rep.converged.iter().all(|c| *c),
-        iterations: rep.iterations as u32,
+        lambda: lambda.values,
+        converged: lambda.converged,
+        iterations: lambda.iterations as u32,
     })
 }
 
@@ -106,7 +94,7 @@ impl Follower {
     }
 
     async fn resync(&mut self, bus: &sarp_bus::Bus, timeout: Duration) -> Result<bool, BusError> {
-        if let Some(env) = graph_fusion::query_snapshot(bus, timeout).await? {
+        if let Some(env) = bus.query_snapshot(timeout).await? {
             if env.body.version >= self.graph.version() {
                 match GlobalGraph::from_snapshot(&env.body, FusionConfig::default()) {
                     Ok(g) => {
@@ -122,12 +110,21 @@ impl Follower {
     }
 }
 
+/// Why the inference service stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum InferenceServiceError {
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("the follower graph: {0}")]
+    Graph(#[from] FusionError),
+}
+
 /// Runs inference until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
     dataset: Arc<SceneGraphDataset>,
     settings: InferenceSettings,
-) -> Result<(), BusError> {
+) -> Result<(), InferenceServiceError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let snapshot_timeout = Duration::from_millis(settings.snapshot_timeout_ms);
@@ -138,10 +135,7 @@ pub async fn run(
         .subscribe::<LikelihoodRequest>(&keys.likelihood_requests())
         .await?;
     let _presence = ctx.announce().await?;
-    let mut follower = Follower::new().map_err(|e| BusError::Zenoh {
-        context: "graph".into(),
-        message: e.to_string(),
-    })?;
+    let mut follower = Follower::new()?;
     // A query sent before the session has a link goes nowhere and returns at once.
     bus.wait_for_link(snapshot_timeout).await;
     let mut last_resync = Instant::now();
@@ -228,7 +222,7 @@ pub async fn run(
                     "answering on an older graph after the timeout"
                 );
             }
-            match answer(&follower.graph, &dataset, &req) {
+            match answer(&follower.graph, &dataset, &req, &ContextOptions::default()) {
                 Ok(reply) => match bus.put(&keys.likelihood_replies(), reply).await {
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
@@ -241,9 +235,4 @@ pub async fn run(
         }
     }
     Ok(())
-}
-
-/// Builds `D` from the training floor plans, as the evaluation does.
-pub fn dataset_from_training(setup: &sarp_eval::Setup) -> SceneGraphDataset {
-    setup.dataset.clone()
 }

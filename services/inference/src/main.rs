@@ -28,13 +28,10 @@ async fn main() -> anyhow::Result<()> {
         Some(path) => sarp_context::SceneGraphDataset::load_jsonl(path)
             .with_context(|| format!("loading the dataset {}", path.display()))?,
         None => {
-            let config = sarp_eval::SetupConfig {
-                data_dir: args.data_dir.clone(),
-                ..Default::default()
-            };
-            let setup = sarp_eval::Setup::load(config)
-                .context("building D from the training floor plans")?;
-            inference::dataset_from_training(&setup)
+            let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+            let world = sarp_world::World::load(&dir).context("loading the floor plans")?;
+            sarp_sim::training_dataset(&world, &sarp_sim::default_training())
+                .context("building D from the training floor plans")?
         }
     };
     let ctx = args.service.open("inference").await?;

@@ -10,7 +10,7 @@
 
 use sarp_bus::bus::split_encoding;
 use sarp_bus::service::ServiceContext;
-use sarp_bus::BusError;
+use sarp_bus::{BusError, ErrorChain};
 use sarp_wire::codec::decode_as;
 use sarp_wire::perception::{LabelSet, RawPerception};
 use sarp_wire::{LocalSceneGraph, WireType};
@@ -59,33 +59,22 @@ pub fn convert(
 pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
-    let sub = bus
-        .session()
-        .declare_subscriber(keys.perception_raw_any())
-        .with(zenoh::handlers::FifoChannel::new(
-            sarp_bus::bus::SUBSCRIBER_QUEUE,
-        ))
-        .await
-        .map_err(|e| BusError::Zenoh {
-            context: "subscribing to raw perception".into(),
-            message: e.to_string(),
-        })?;
-    let _presence = ctx.announce().await?;
+    let sub = bus.subscribe_raw(&keys.perception_raw_any()).await?;
+    let presence = ctx.announce().await?;
     tracing::info!(labels = labels.len(), "perception relay up");
     loop {
         let sample = tokio::select! {
-            s = sub.recv_async() => match s {
+            s = sub.recv() => match s {
                 Ok(s) => s,
                 Err(_) => break,
             },
             _ = ctx.shutdown.wait() => break,
         };
         ctx.counters.received_raw();
-        let key = sample.key_expr().as_str().to_owned();
-        let (mime, _) = split_encoding(sample.encoding());
-        let bytes = sample.payload().to_bytes();
+        let key = sample.key;
+        let (mime, _) = split_encoding(&sample.encoding);
         let result = match keys.robot_of(&key) {
-            Some(robot) => convert(&key, robot, &mime, &bytes, &labels),
+            Some(robot) => convert(&key, robot, &mime, &sample.payload, &labels),
             None => Err(Rejection::NoRobot(key.clone())),
         };
         match result {
@@ -93,7 +82,7 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
                 let out = keys.local_graph(&graph.robot_id);
                 match bus.put(&out, graph).await {
                     Ok(_) => ctx.counters.published(),
-                    Err(e) => tracing::warn!("cannot forward to {out}: {e}"),
+                    Err(e) => tracing::warn!("cannot forward to {out}: {}", ErrorChain(&e)),
                 }
             }
             Err(why) => {
@@ -102,6 +91,7 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
             }
         }
     }
+    presence.close().await;
     Ok(())
 }
 

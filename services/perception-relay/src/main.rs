@@ -19,11 +19,13 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
+    // The relay has no settings; a --service-config file must be `{}`. Checked first: a
+    // mistake in the arguments is reported before anything is loaded.
+    let _: sarp_bus::service::NoSettings = args.service.settings()?;
+    args.service.zenoh.to_config()?;
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let layouts = sarp_world::Layouts::load(&dir.layouts())
         .with_context(|| format!("loading {}", dir.layouts().display()))?;
-    // The relay has no settings; a --service-config file must be `{}`.
-    let _: sarp_bus::service::NoSettings = args.service.settings()?;
     let ctx = args.service.open("perception-relay").await?;
     let bus = ctx.bus.clone();
     perception_relay::run(ctx, layouts.labels()).await?;

@@ -1,19 +1,23 @@
-//! The relay's command line: a data directory that does not exist is named in the error.
+//! The relay's command line: a bad service config, Zenoh flag or data directory is named in a
+//! clear error, never a panic (`sarp_testkit::cli`). Also makes `cargo test --workspace` build
+//! the binary that the process tests and `sarp launch` run.
 
-use std::process::Command;
+const RELAY: &str = env!("CARGO_BIN_EXE_perception-relay");
+
+#[test]
+fn bad_arguments_are_named() {
+    sarp_testkit::cli::bad_service_arguments_are_named(RELAY);
+}
 
 #[test]
 fn a_missing_data_dir_is_named() {
-    let out = Command::new(env!("CARGO_BIN_EXE_perception-relay"))
-        .args([
+    let err = sarp_testkit::cli::fails(
+        RELAY,
+        &[
             "--data-dir",
             "/nonexistent/sarp-data",
             "--no-multicast-scouting",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+        ],
+    );
     assert!(err.contains("/nonexistent/sarp-data"), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
 }

@@ -1,46 +1,41 @@
-//! The policy service: for each task it gets the solved POMDP policy of (floor plan, target
-//! class's detector rates, start) from `sarp_eval::Setup`'s policy cache (solved once, offline
-//! style, then reused), keeps Algorithm 1's two beliefs `b` and `b'` (`SarpBelief`), and drives
-//! the task's robots.
+//! The policy service: the bus adapter of `sarp_agent::Task`. It turns each task's robot
+//! observations into the agent's round inputs, fetches `lambda` from inference when the round
+//! calls for it, and publishes the agent's actions as commands. Every decision is the agent's
+//! (see `sarp_agent::task` for the round semantics); this crate only waits for messages.
 //!
-//! # Several robots, one belief
-//!
-//! All robots of a task share one belief over the target's location; each acts from its own
-//! waypoint (`pi(b')` evaluated with the robot placed at its waypoint). The task proceeds in
-//! rounds, so that a run is deterministic whatever the message timing: the policy waits for
-//! every active robot's observation of the round, applies them in a fixed order (robots whose
-//! detector saw nothing first, then those that detected the target, each in task order: Bayes
-//! updates commute, and Algorithm 1 sets `b'` from the last update, so a detection's context
-//! bias is never overwritten by a later miss of the same round), then decides every robot's
-//! next action. On a detection it waits until fusion has fused the round's images, asks
-//! inference for `lambda` at that graph version, and biases `b'`. The first robot whose action
-//! is `report_j` ends the task with `TaskEvent::Ended`.
-//!
-//! A robot whose liveliness token disappears (or that stays silent past a timeout) is
-//! announced with `TaskEvent::RobotLost`; the task goes on with the others.
+//! A round waits for every active robot's observation of that round. When the agent wants
+//! `lambda`, the service waits until fusion has fused the round's images (the graph deltas name
+//! each image's robot and seq), asks inference at that graph version and passes the reply to
+//! the step; without a reply in time the step runs with no bias (`lambda = 1`), and the
+//! `likelihood_timeouts` counter says so. A robot whose liveliness token disappears, or that
+//! stays silent past a timeout, is announced with `TaskEvent::RobotLost`; the task goes on
+//! with the others.
 
+mod round;
+
+use round::{collect_round, fetch_lambda, Fused, TaskInput};
+use sarp_agent::{build_agent, predefined_route, AgentSpec, Method, Planner, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
-use sarp_eval::Setup;
-use sarp_pomdp::belief::{Evidence, SarpBelief};
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{
-    Action, Command, GraphDelta, LikelihoodReply, LikelihoodRequest, Observation,
-    TargetObservation, TaskEvent, TaskOutcome, TaskSpec,
+    Action, Command, GraphDelta, LikelihoodReply, Observation, TaskEvent, TaskOutcome, TaskSpec,
 };
-use std::collections::{BTreeMap, HashMap};
+use sarp_world::World;
+use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
-use std::time::Duration;
 use tokio::sync::{mpsc, watch};
-use zenoh::sample::SampleKind;
 
 /// Settings of the policy service (`--service-config`).
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PolicySettings {
-    /// Carry the context bias into later Bayes updates (algorithm.md Section 3; off = Algorithm 1).
+    /// The agent: `sarp` (Algorithm 1), `sarp_carry_bias`, `uniform` or `predefined`. CORPP
+    /// needs its rules table and runs only in the evaluation.
+    pub method: String,
+    /// Carry the context bias into later Bayes updates (same as `method: sarp_carry_bias`).
     pub carry_bias: bool,
-    /// Rounds before the task is given up; `None`: the evaluation's limit (4 N + 10).
+    /// Rounds before the task is given up; `None`: the agent's step limit (4 N + 10).
     pub max_rounds: Option<u32>,
     /// How long to wait for a robot's observation before it counts as lost (ms).
     pub observation_timeout_ms: u64,
@@ -53,6 +48,7 @@ pub struct PolicySettings {
 impl Default for PolicySettings {
     fn default() -> Self {
         Self {
+            method: "sarp".into(),
             carry_bias: false,
             max_rounds: None,
             observation_timeout_ms: 20_000,
@@ -62,17 +58,23 @@ impl Default for PolicySettings {
     }
 }
 
-/// What the policy knows about fusion's progress: per robot, the last fused image seq.
-#[derive(Debug, Clone, Default)]
-pub struct Fused {
-    pub version: u64,
-    pub per_robot: BTreeMap<String, u64>,
+impl PolicySettings {
+    /// The method these settings select.
+    pub fn method(&self) -> Result<Method, PolicyError> {
+        match Method::parse(&self.method) {
+            Some(Method::Sarp) if self.carry_bias => Ok(Method::SarpCarryBias),
+            Some(Method::Corpp) | None => Err(PolicyError::Method(self.method.clone())),
+            Some(m) => Ok(m),
+        }
+    }
 }
 
-enum TaskInput {
-    Observation(Observation),
-    Reply(LikelihoodReply),
-    Lost(String),
+/// What the policy plans with: the maps (floor plans and their waypoints) and the planner
+/// (measured detector rates, policy cache).
+#[derive(Debug, Clone)]
+pub struct Maps {
+    pub world: Arc<World>,
+    pub planner: Arc<Planner>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -80,25 +82,17 @@ pub enum PolicyError {
     #[error(transparent)]
     Bus(#[from] BusError),
     #[error(transparent)]
-    Eval(Box<sarp_eval::EvalError>),
+    Agent(#[from] sarp_agent::AgentError),
     #[error(transparent)]
     World(#[from] sarp_world::WorldError),
-    #[error("belief: {0}")]
-    Belief(#[from] sarp_pomdp::belief::BeliefError),
-    #[error("task {task}: {message}")]
-    Task { task: String, message: String },
-}
-
-impl From<sarp_eval::EvalError> for PolicyError {
-    fn from(e: sarp_eval::EvalError) -> Self {
-        PolicyError::Eval(Box::new(e))
-    }
-}
-
-impl From<Box<sarp_eval::EvalError>> for PolicyError {
-    fn from(e: Box<sarp_eval::EvalError>) -> Self {
-        PolicyError::Eval(e)
-    }
+    #[error("unknown or unsupported method {0:?}: the policy service runs sarp, sarp_carry_bias, uniform and predefined")]
+    Method(String),
+    #[error("task {task}: the solver thread failed: {source}")]
+    Solver {
+        task: String,
+        #[source]
+        source: tokio::task::JoinError,
+    },
 }
 
 /// How many ended task ids the policy remembers (to drop their late observations), and how
@@ -109,9 +103,10 @@ const EARLY_TASKS_KEPT: usize = 64;
 /// Runs the policy service until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
-    setup: Arc<Setup>,
+    maps: Maps,
     settings: PolicySettings,
 ) -> Result<(), PolicyError> {
+    let method = settings.method()?;
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
@@ -123,26 +118,18 @@ pub async fn run(
         .await?;
     let deltas = bus.subscribe::<GraphDelta>(&keys.graph_delta()).await?;
     let alive = bus
-        .session()
-        .liveliness()
-        .declare_subscriber(keys.robot_alive("*"))
-        .history(true)
-        .await
-        .map_err(|e| BusError::Zenoh {
-            context: "subscribing to robot liveliness".into(),
-            message: e.to_string(),
-        })?;
+        .subscribe_liveliness(&keys.robot_alive("*"), true)
+        .await?;
     let _presence = ctx.announce().await?;
     let (fused_tx, fused_rx) = watch::channel(Fused::default());
     let mut running: HashMap<String, (Vec<String>, mpsc::UnboundedSender<TaskInput>)> =
         HashMap::new();
-    // Observations of a task whose assignment has not arrived yet (a robot may be quicker than
-    // the policy's subscription), and the tasks that ended (their late observations are
-    // dropped): both bounded, the policy runs for months.
+    // Observations of a task whose assignment has not arrived yet, and the tasks that ended
+    // (their late observations are dropped): both bounded, the policy runs for months.
     let mut early: HashMap<String, Vec<Observation>> = HashMap::new();
-    let mut early_order: std::collections::VecDeque<String> = Default::default();
-    let mut ended: std::collections::VecDeque<String> = Default::default();
-    tracing::info!("policy up");
+    let mut early_order: VecDeque<String> = VecDeque::new();
+    let mut ended: VecDeque<String> = VecDeque::new();
+    tracing::info!(method = method.as_str(), "policy up");
     loop {
         tokio::select! {
             msg = tasks.recv() => {
@@ -150,28 +137,31 @@ pub async fn run(
                 let Ok(r) = msg else { ctx.counters.rejected(); continue };
                 ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
                 match r.envelope.body {
-                    TaskEvent::Assigned(spec) => {
-                        if running.contains_key(&spec.task_id) {
-                            continue;
-                        }
+                    TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) => {
                         let (tx, rx) = mpsc::unbounded_channel();
                         for o in early.remove(&spec.task_id).unwrap_or_default() {
                             let _ = tx.send(TaskInput::Observation(o));
                         }
                         running.insert(spec.task_id.clone(), (spec.robots.clone(), tx));
-                        let ctx = ctx.clone();
-                        let setup = setup.clone();
-                        let settings = settings.clone();
-                        let fused = fused_rx.clone();
+                        let (ctx, maps, settings, fused) = (ctx.clone(), maps.clone(), settings.clone(), fused_rx.clone());
                         tokio::spawn(async move {
                             let task = spec.task_id.clone();
-                            if let Err(e) = run_task(&ctx, setup, &settings, spec, rx, fused).await {
-                                tracing::error!(task, "task failed: {e}");
-                                let outcome = TaskOutcome { task_id: task.clone(), reported_location: None, total_cost: 0.0, steps: 0, reason: format!("failed: {e}") };
-                                let _ = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await;
+                            let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused).await {
+                                Ok(Some(o)) => o,
+                                Ok(None) => return,
+                                Err(e) => {
+                                    tracing::error!(task, "task failed: {e}");
+                                    TaskOutcome { task_id: task, reported_location: None, total_cost: 0.0, steps: 0, reason: format!("failed: {e}") }
+                                }
+                            };
+                            tracing::info!(task = outcome.task_id, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
+                            if let Err(e) = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await {
+                                tracing::warn!("cannot publish the end of a task: {e}");
                             }
+                            ctx.counters.add_extra("tasks_ended", 1.0);
                         });
                     }
+                    TaskEvent::Assigned(_) | TaskEvent::RobotLost { .. } => {}
                     TaskEvent::Ended(o) => {
                         running.remove(&o.task_id);
                         early.remove(&o.task_id);
@@ -182,7 +172,6 @@ pub async fn run(
                             }
                         }
                     }
-                    TaskEvent::RobotLost { .. } => {}
                 }
             }
             msg = observations.recv() => {
@@ -193,27 +182,22 @@ pub async fn run(
                 if keys.robot_of(&r.key) != Some(o.robot_id.as_str()) {
                     ctx.counters.rejected();
                     tracing::warn!(key = r.key, robot = o.robot_id, "observation for another robot's key; rejected");
-                    continue;
-                }
-                match running.get(&o.task_id) {
-                    Some((_, tx)) => { let _ = tx.send(TaskInput::Observation(o)); }
-                    None if ended.contains(&o.task_id) => {
-                        ctx.counters.add_extra("late_observations", 1.0);
-                        tracing::debug!(task = o.task_id, robot = o.robot_id, "observation after the task ended; dropped");
-                    }
-                    None => {
-                        if !early.contains_key(&o.task_id) {
-                            early_order.push_back(o.task_id.clone());
-                            while early_order.len() > EARLY_TASKS_KEPT {
-                                if let Some(old) = early_order.pop_front() {
-                                    if early.remove(&old).is_some() {
-                                        tracing::warn!(task = old, "observations of a task never assigned; dropped");
-                                    }
+                } else if let Some((_, tx)) = running.get(&o.task_id) {
+                    let _ = tx.send(TaskInput::Observation(o));
+                } else if ended.contains(&o.task_id) {
+                    ctx.counters.add_extra("late_observations", 1.0);
+                } else {
+                    if !early.contains_key(&o.task_id) {
+                        early_order.push_back(o.task_id.clone());
+                        while early_order.len() > EARLY_TASKS_KEPT {
+                            if let Some(old) = early_order.pop_front() {
+                                if early.remove(&old).is_some() {
+                                    tracing::warn!(task = old, "observations of a task never assigned; dropped");
                                 }
                             }
                         }
-                        early.entry(o.task_id.clone()).or_default().push(o);
                     }
+                    early.entry(o.task_id.clone()).or_default().push(o);
                 }
             }
             msg = replies.recv() => {
@@ -229,16 +213,12 @@ pub async fn run(
                 let Ok(r) = msg else { ctx.counters.rejected(); continue };
                 ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
                 let d = r.envelope.body;
-                fused_tx.send_modify(|f| {
-                    f.version = f.version.max(d.version);
-                    let e = f.per_robot.entry(d.source_robot.clone()).or_insert(d.source_seq);
-                    *e = (*e).max(d.source_seq);
-                });
+                fused_tx.send_modify(|f| f.record(&d));
             }
-            sample = alive.recv_async() => {
-                let Ok(sample) = sample else { break };
-                if sample.kind() == SampleKind::Delete {
-                    if let Some(robot) = keys.robot_of(sample.key_expr().as_str()) {
+            change = alive.recv() => {
+                let Ok(change) = change else { break };
+                if !change.alive {
+                    if let Some(robot) = keys.robot_of(&change.key) {
                         tracing::warn!(robot, "robot liveliness lost");
                         for (robots, tx) in running.values() {
                             if robots.iter().any(|r| r == robot) {
@@ -262,291 +242,122 @@ fn to_wire(a: SearchAction) -> Action {
     }
 }
 
-/// The decision of one robot from its waypoint on the shared `b'`.
-pub fn decide(
-    solved: &sarp_eval::setup::Solved,
-    acting: &[f64],
-    robot_at: usize,
-) -> Result<SearchAction, Box<sarp_eval::EvalError>> {
-    let config = |m: String| Box::new(sarp_eval::EvalError::Config(m));
-    let full = solved
-        .model
-        .full_belief(acting, robot_at)
-        .map_err(|e| config(format!("belief at waypoint {robot_at}: {e}")))?;
-    let a = solved
-        .policy
-        .action(&full)
-        .map_err(|e| config(format!("policy: {e}")))?;
-    solved
-        .model
-        .decode_action(a)
-        .ok_or_else(|| config(format!("policy chose action {a} outside the model")))
-}
-
+/// Drives one task to its end; `None` when the service shuts down first.
 async fn run_task(
     ctx: &ServiceContext,
-    setup: Arc<Setup>,
+    maps: &Maps,
     settings: &PolicySettings,
+    method: Method,
     spec: TaskSpec,
     mut inbox: mpsc::UnboundedReceiver<TaskInput>,
     mut fused: watch::Receiver<Fused>,
-) -> Result<(), PolicyError> {
-    let bus = &ctx.bus;
-    let keys = bus.keys().clone();
-    let task = spec.task_id.clone();
-    let terr = |message: String| PolicyError::Task {
-        task: task.clone(),
-        message,
-    };
-    if spec.robots.is_empty() || spec.start_waypoints.len() != spec.robots.len() {
-        return Err(terr(
-            "a task needs robots and one start waypoint per robot".into(),
-        ));
+) -> Result<Option<TaskOutcome>, PolicyError> {
+    let waypoints = maps.world.waypoints(&spec.scene)?;
+    let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
+    if spec.robots.is_empty() || starts.len() != spec.robots.len() {
+        return Err(sarp_agent::AgentError::Robots {
+            robots: spec.robots.len(),
+            starts: starts.len(),
+        }
+        .into());
     }
-    let waypoints = setup.world.waypoints(&spec.scene)?;
-    let n = waypoints.len();
-    let start0 = spec.start_waypoints[0] as usize;
-    let q = setup.quantised_rates(&spec.target);
+    let q = maps.planner.quantised_rates(&spec.target);
     let solved = {
-        let setup = setup.clone();
-        let scene = spec.scene.clone();
-        tokio::task::spawn_blocking(move || setup.policy(&scene, q, start0).map_err(Box::new))
-            .await
-            .map_err(|e| terr(format!("solver thread: {e}")))??
+        let (world, planner, scene, start) = (
+            maps.world.clone(),
+            maps.planner.clone(),
+            spec.scene.clone(),
+            starts[0],
+        );
+        tokio::task::spawn_blocking(move || {
+            planner
+                .policy(&scene, world.waypoints(&scene)?, q, start)
+                .map_err(PolicyError::from)
+        })
+        .await
+        .map_err(|source| PolicyError::Solver {
+            task: spec.task_id.clone(),
+            source,
+        })??
     };
     ctx.counters.add_extra("policies_used", 1.0);
-    let model = &solved.model;
-    let mut belief = SarpBelief::new(model, start0, settings.carry_bias)?;
-    let max_rounds = settings
-        .max_rounds
-        .unwrap_or(sarp_eval::trial::step_limit(n) as u32);
-    let mut active: Vec<String> = spec.robots.clone();
-    let mut at: BTreeMap<String, usize> = BTreeMap::new();
-    let mut buffered: Vec<Observation> = Vec::new();
-    let mut total_cost = 0.0;
-    let mut request_id = 0u64;
-    let mut step = 0u32;
-    tracing::info!(task, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
-    let end = |reported: Option<u32>, steps: u32, cost: f64, reason: &str| TaskOutcome {
-        task_id: task.clone(),
-        reported_location: reported,
-        total_cost: cost,
-        steps,
-        reason: reason.to_owned(),
-    };
-    let outcome = loop {
-        // Collect this round's observations.
-        let mut round: BTreeMap<String, Observation> = BTreeMap::new();
-        buffered.retain(|o| {
-            if o.step == step && active.contains(&o.robot_id) {
-                round.insert(o.robot_id.clone(), o.clone());
-                false
-            } else {
-                o.step > step
-            }
-        });
-        let deadline =
-            tokio::time::Instant::now() + Duration::from_millis(settings.observation_timeout_ms);
-        while active.iter().any(|r| !round.contains_key(r)) {
-            let input = tokio::select! {
-                i = inbox.recv() => i,
-                _ = tokio::time::sleep_until(deadline) => None,
-                _ = ctx.shutdown.wait() => return Ok(()),
-            };
-            match input {
-                Some(TaskInput::Observation(o)) => {
-                    if !spec.robots.contains(&o.robot_id) {
-                        ctx.counters.rejected();
-                    } else if o.step == step && active.contains(&o.robot_id) {
-                        round.insert(o.robot_id.clone(), o);
-                    } else if o.step > step {
-                        buffered.push(o);
-                    }
-                }
-                Some(TaskInput::Lost(r)) => {
-                    if let Some(i) = active.iter().position(|a| *a == r) {
-                        active.remove(i);
-                        round.remove(&r);
-                        bus.put(
-                            &keys.tasks(),
-                            TaskEvent::RobotLost {
-                                task_id: task.clone(),
-                                robot_id: r,
-                            },
-                        )
-                        .await?;
-                    }
-                }
-                Some(TaskInput::Reply(_)) => {}
-                None => {
-                    let silent: Vec<String> = active
-                        .iter()
-                        .filter(|r| !round.contains_key(*r))
-                        .cloned()
-                        .collect();
-                    for r in silent {
-                        tracing::warn!(task, robot = r, step, "no observation in time: robot lost");
-                        active.retain(|a| *a != r);
-                        bus.put(
-                            &keys.tasks(),
-                            TaskEvent::RobotLost {
-                                task_id: task.clone(),
-                                robot_id: r,
-                            },
-                        )
-                        .await?;
-                    }
-                }
-            }
-        }
-        if active.is_empty() {
-            break end(None, step, total_cost, "no robots left");
-        }
-        let order: Vec<&Observation> = {
-            let mut v: Vec<&Observation> =
-                spec.robots.iter().filter_map(|r| round.get(r)).collect();
-            v.sort_by_key(|o| o.observation == TargetObservation::Detected);
-            v
-        };
-        let mut biased = false;
-        if step > 0 {
-            let detected = order
+    let agent = match method {
+        Method::Sarp => AgentSpec::Sarp { carry_bias: false },
+        Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
+        Method::Uniform => AgentSpec::Uniform,
+        Method::Predefined => AgentSpec::Predefined {
+            routes: starts
                 .iter()
-                .any(|o| o.observation == TargetObservation::Detected);
-            let lambda = if detected {
-                // Wait until fusion has the round's images, then ask inference.
-                let need: Vec<(String, u64)> = order
-                    .iter()
-                    .filter_map(|o| o.local_graph_seq.map(|s| (o.robot_id.clone(), s)))
-                    .collect();
-                let waited = tokio::time::timeout(
-                    Duration::from_millis(settings.fusion_timeout_ms),
-                    fused.wait_for(|f| {
-                        need.iter()
-                            .all(|(r, s)| f.per_robot.get(r).is_some_and(|x| x >= s))
-                    }),
-                )
-                .await
-                .is_ok();
-                if !waited {
-                    tracing::warn!(
-                        task,
-                        step,
-                        "fusion did not report the round's images in time"
-                    );
-                }
-                let version = fused.borrow().version;
-                request_id += 1;
-                let req = LikelihoodRequest {
-                    task_id: task.clone(),
-                    request_id,
-                    target: spec.target.clone(),
-                    min_graph_version: version,
-                    waypoints: waypoints.positions.clone(),
-                    radius_m: sarp_world::VISIBILITY_M,
-                };
-                bus.put(&keys.likelihood_requests(), req).await?;
-                ctx.counters.published();
-                let deadline = tokio::time::Instant::now()
-                    + Duration::from_millis(settings.likelihood_timeout_ms);
-                let mut lambda = None;
-                while lambda.is_none() {
-                    let input = tokio::select! {
-                        i = inbox.recv() => i,
-                        _ = tokio::time::sleep_until(deadline) => None,
-                        _ = ctx.shutdown.wait() => return Ok(()),
-                    };
-                    match input {
-                        Some(TaskInput::Reply(r)) if r.request_id == request_id => {
-                            lambda = Some(r.lambda)
-                        }
-                        Some(TaskInput::Reply(_)) => {}
-                        Some(TaskInput::Observation(o)) => buffered.push(o),
-                        Some(TaskInput::Lost(r)) => {
-                            if active.contains(&r) {
-                                active.retain(|a| *a != r);
-                                bus.put(
-                                    &keys.tasks(),
-                                    TaskEvent::RobotLost {
-                                        task_id: task.clone(),
-                                        robot_id: r,
-                                    },
-                                )
-                                .await?;
-                            }
-                        }
-                        None => break,
-                    }
-                }
-                if lambda.is_none() {
-                    tracing::warn!(
-                        task,
-                        step,
-                        "no likelihood from inference in time: no bias this round"
-                    );
-                    ctx.counters.add_extra("likelihood_timeouts", 1.0);
-                }
-                lambda.filter(|l| l.len() == n)
-            } else {
-                None
-            };
-            for o in &order {
-                total_cost += o.cost;
-                let Some(Action::Go(j)) = o.action else {
-                    continue;
-                };
-                let after = o.waypoint as usize;
-                let ones = vec![1.0; n];
-                let ev = match (&o.observation, &lambda) {
-                    (TargetObservation::Detected, Some(l)) => {
-                        biased = true;
-                        Evidence::Detected(l)
-                    }
-                    // No lambda from inference: Bayes only (lambda = 1 everywhere).
-                    (TargetObservation::Detected, None) => Evidence::Detected(&ones),
-                    _ => Evidence::NotDetected,
-                };
-                belief.update(model.go(j as usize), after, ev)?;
+                .map(|&s| predefined_route(waypoints, s))
+                .collect(),
+        },
+        Method::Corpp => return Err(PolicyError::Method(method.as_str().into())),
+    };
+    let mut task = Task::new(
+        build_agent(agent, waypoints.len())?,
+        solved,
+        &starts,
+        settings.max_rounds,
+    )?;
+    tracing::info!(task = spec.task_id, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
+    let mut buffered = Vec::new();
+    loop {
+        let Some(round) = collect_round(
+            ctx,
+            settings,
+            &spec,
+            &mut task,
+            &mut inbox,
+            &mut buffered,
+            waypoints.len(),
+        )
+        .await?
+        else {
+            return Ok(None);
+        };
+        let lambda = if task.needs_lambda(&round.observations) {
+            match fetch_lambda(
+                ctx,
+                settings,
+                &spec,
+                &mut task,
+                &round,
+                &mut inbox,
+                &mut fused,
+                &mut buffered,
+                &waypoints.positions,
+            )
+            .await?
+            {
+                Some(l) => l,
+                None => return Ok(None),
             }
-        }
-        for o in &order {
-            at.insert(o.robot_id.clone(), o.waypoint as usize);
-        }
-        if step >= max_rounds {
-            break end(None, step, total_cost, "step limit");
-        }
-        // Decide for each active robot, in task order; a report ends the task.
-        step += 1;
-        let mut report = None;
-        let mut commands = Vec::new();
-        for r in spec.robots.iter().filter(|r| active.contains(r)) {
-            let r_at = at.get(r).copied().unwrap_or(start0);
-            let action = to_wire(decide(&solved, belief.acting(), r_at)?);
-            commands.push((r.clone(), action));
-            if let Action::Report(j) = action {
-                report = Some(j);
-                commands.retain(|(_, a)| matches!(a, Action::Report(_)));
-                break;
-            }
-        }
-        for (r, action) in commands {
+        } else {
+            None
+        };
+        let out = task.step(&round.observations, lambda.as_deref())?;
+        for (r, action) in &out.commands {
             let cmd = Command {
-                task_id: task.clone(),
-                robot_id: r.clone(),
-                step,
-                action,
-                belief: belief.acting().to_vec(),
-                biased,
+                task_id: spec.task_id.clone(),
+                robot_id: spec.robots[*r].clone(),
+                step: task.round(),
+                action: to_wire(*action),
+                belief: task.belief().acting().to_vec(),
+                biased: out.biased,
             };
-            bus.put(&keys.command(&r), cmd).await?;
+            ctx.bus
+                .put(&ctx.bus.keys().command(&cmd.robot_id.clone()), cmd)
+                .await?;
             ctx.counters.published();
         }
-        if let Some(j) = report {
-            break end(Some(j), step, total_cost, "reported");
+        if let Some(end) = out.end {
+            return Ok(Some(TaskOutcome {
+                task_id: spec.task_id.clone(),
+                reported_location: end.reported.map(|j| j as u32),
+                total_cost: end.cost,
+                steps: end.rounds,
+                reason: end.reason.as_str().to_owned(),
+            }));
         }
-    };
-    tracing::info!(task, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
-    bus.put(&keys.tasks(), TaskEvent::Ended(outcome)).await?;
-    ctx.counters.add_extra("tasks_ended", 1.0);
-    Ok(())
+    }
 }

@@ -14,6 +14,9 @@ struct Args {
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// Solved policies kept in memory (least recently used ones are dropped).
+    #[arg(long, default_value_t = sarp_agent::DEFAULT_POLICY_CACHE_CAP)]
+    policy_cache: usize,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -21,12 +24,23 @@ async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
     let settings: policy::PolicySettings = args.service.settings()?;
-    let setup = sarp_eval::Setup::load(sarp_eval::SetupConfig {
-        data_dir: args.data_dir.clone(),
-        ..Default::default()
-    })
-    .context("loading the world and the detector rates")?;
+    settings.method()?;
+    // The policy needs the maps and the detector rates measured on the training floor plans.
+    let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+    let world = sarp_world::World::load(&dir).context("loading the floor plans")?;
+    let training = sarp_sim::default_training();
+    let rates = sarp_sim::training_rates(&world, &training)
+        .context("measuring the detector rates on the training floor plans")?;
+    let planner = sarp_agent::Planner::new(
+        sarp_agent::DetectorRates::new(rates),
+        sarp_agent::ModelConfig::default(),
+        args.policy_cache,
+    )?;
+    let maps = policy::Maps {
+        world: Arc::new(world),
+        planner: Arc::new(planner),
+    };
     let ctx = args.service.open("policy").await?;
-    policy::run(ctx, Arc::new(setup), settings).await?;
+    policy::run(ctx, maps, settings).await?;
     Ok(())
 }

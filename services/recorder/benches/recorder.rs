@@ -85,12 +85,9 @@ async fn recording_rate(n: u64, payload: usize) {
     let bare = n as f64 / t.elapsed().as_secs_f64();
 
     let (a, b) = pair("bench").await;
-    let rec = Recorder::start(
-        a.session(),
-        &RecorderOptions::new(dir.path().join("rec.mcap")),
-    )
-    .await
-    .unwrap();
+    let rec = Recorder::start(&a, &RecorderOptions::new(dir.path().join("rec.mcap")))
+        .await
+        .unwrap();
     let publisher = b.publisher::<Ping>(&b.keys().selftest()).await.unwrap();
     assert!(
         publisher

@@ -8,14 +8,13 @@
 
 pub mod replay;
 
+use sarp_bus::{Bus, BusError, CallbackSubscriber};
 use sarp_mcap::{Incoming, RecordingWriter};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
-use zenoh::sample::SampleKind;
-use zenoh::Session;
 
 /// The keys without those another key already covers: `sarp/f/**` and `sarp/f/**/alive`
 /// together would record every liveliness change twice.
@@ -23,9 +22,11 @@ fn cover(keys: &[String]) -> Result<Vec<String>, RecorderError> {
     let parsed = keys
         .iter()
         .map(|k| {
-            zenoh::key_expr::KeyExpr::try_from(k.clone()).map_err(|e| RecorderError::Subscribe {
-                key: k.clone(),
-                message: format!("not a key expression: {e}"),
+            zenoh::key_expr::KeyExpr::try_from(k.clone()).map_err(|source| {
+                RecorderError::NotAKeyExpression {
+                    key: k.clone(),
+                    source,
+                }
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -52,12 +53,44 @@ pub struct RecorderStats {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
-    #[error("cannot create {path}: {message}")]
-    Create { path: PathBuf, message: String },
-    #[error("subscribing to {key}: {message}")]
-    Subscribe { key: String, message: String },
-    #[error("finishing {path}: {message}")]
-    Finish { path: PathBuf, message: String },
+    #[error("cannot create {path}")]
+    Create {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start the recording {path}")]
+    Start {
+        path: PathBuf,
+        #[source]
+        source: sarp_mcap::McapError,
+    },
+    #[error("cannot start the writer thread of {path}")]
+    Thread {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{key:?} is not a key expression")]
+    NotAKeyExpression {
+        key: String,
+        #[source]
+        source: zenoh::Error,
+    },
+    #[error("subscribing to {key}")]
+    Subscribe {
+        key: String,
+        #[source]
+        source: BusError,
+    },
+    #[error("finishing {path}")]
+    Finish {
+        path: PathBuf,
+        #[source]
+        source: sarp_mcap::McapError,
+    },
+    #[error("finishing {path}: the writer thread panicked")]
+    WriterPanicked { path: PathBuf },
 }
 
 /// Shared views of a running recorder's counters (for status messages).
@@ -108,30 +141,34 @@ pub struct Recorder {
     tx: Option<mpsc::Sender<Incoming>>,
     received: Arc<AtomicU64>,
     written: Arc<AtomicU64>,
-    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-    writer: Option<std::thread::JoinHandle<Result<(u64, u64), String>>>,
+    subscribers: Vec<CallbackSubscriber>,
+    writer: Option<std::thread::JoinHandle<Result<(u64, u64), sarp_mcap::McapError>>>,
     out: PathBuf,
 }
 
 fn create(path: &Path, chunk_size: u64) -> Result<RecordingWriter<BufWriter<File>>, RecorderError> {
-    let err = |message: String| RecorderError::Create {
+    let io = |source| RecorderError::Create {
         path: path.to_owned(),
-        message,
+        source,
     };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+        std::fs::create_dir_all(dir).map_err(io)?;
     }
-    let file = File::create(path).map_err(|e| err(e.to_string()))?;
-    RecordingWriter::with_chunk_size(BufWriter::new(file), chunk_size)
-        .map_err(|e| err(e.to_string()))
+    let file = File::create(path).map_err(io)?;
+    RecordingWriter::with_chunk_size(BufWriter::new(file), chunk_size).map_err(|source| {
+        RecorderError::Start {
+            path: path.to_owned(),
+            source,
+        }
+    })
 }
 
 impl Recorder {
-    /// Starts recording on `session`. Returns once every subscriber is declared.
-    pub async fn start(
-        session: &Session,
-        options: &RecorderOptions,
-    ) -> Result<Self, RecorderError> {
+    /// Starts recording on `bus`. Returns once every subscriber is declared in its session:
+    /// this return is the recorder's acknowledgement that it records from now on. Others learn
+    /// of its subscriptions no later than of a liveliness token its host declares after this
+    /// (the binary's and `sarp search`'s `service/recorder/<instance>/alive`).
+    pub async fn start(bus: &Bus, options: &RecorderOptions) -> Result<Self, RecorderError> {
         let mut writer = create(&options.out, options.chunk_size)?;
         let flush_interval = options.flush_interval;
         let (tx, rx) = mpsc::channel::<Incoming>();
@@ -175,55 +212,47 @@ impl Recorder {
                     }
                 }
                 let written = writer.written();
-                writer
-                    .finish()
-                    .map_err(|e| e.to_string())
-                    .map(|_| (written, errors))
+                writer.finish().map(|_| (written, errors))
             })
-            .map_err(|e| RecorderError::Create {
+            .map_err(|source| RecorderError::Thread {
                 path: out.clone(),
-                message: format!("cannot start the writer thread: {e}"),
+                source,
             })?;
         let received = Arc::new(AtomicU64::new(0));
         let mut subscribers = Vec::new();
         for key in &cover(&options.keys)? {
             let (tx_data, n_data) = (tx.clone(), received.clone());
-            let data = session
-                .declare_subscriber(key.clone())
-                .callback(move |sample| {
+            let data = bus
+                .subscribe_raw_with(key, move |sample| {
                     n_data.fetch_add(1, Ordering::Relaxed);
                     let msg = Incoming {
-                        key: sample.key_expr().as_str().to_owned(),
-                        zenoh_encoding: sample.encoding().to_string(),
-                        payload: sample.payload().to_bytes().into_owned(),
+                        key: sample.key,
+                        zenoh_encoding: sample.encoding.to_string(),
+                        payload: sample.payload,
                         log_time_ns: sarp_bus::now_ns(),
                     };
                     // The receiver lives until every sender is gone: cannot fail before finish.
                     let _ = tx_data.send(msg);
                 })
                 .await
-                .map_err(|e| RecorderError::Subscribe {
+                .map_err(|source| RecorderError::Subscribe {
                     key: key.clone(),
-                    message: e.to_string(),
+                    source,
                 })?;
             let (tx_live, n_live) = (tx.clone(), received.clone());
-            let live = session
-                .liveliness()
-                .declare_subscriber(key.clone())
-                .history(true)
-                .callback(move |sample| {
+            let live = bus
+                .subscribe_liveliness_with(key, true, move |change| {
                     n_live.fetch_add(1, Ordering::Relaxed);
-                    let alive = sample.kind() == SampleKind::Put;
                     let _ = tx_live.send(Incoming::liveliness(
-                        sample.key_expr().as_str(),
-                        alive,
+                        &change.key,
+                        change.alive,
                         sarp_bus::now_ns(),
                     ));
                 })
                 .await
-                .map_err(|e| RecorderError::Subscribe {
+                .map_err(|source| RecorderError::Subscribe {
                     key: format!("liveliness {key}"),
-                    message: e.to_string(),
+                    source,
                 })?;
             subscribers.push(data);
             subscribers.push(live);
@@ -260,26 +289,19 @@ impl Recorder {
     /// index).
     pub async fn finish(mut self) -> Result<RecorderStats, RecorderError> {
         for s in self.subscribers.drain(..) {
-            let _ = s.undeclare().await;
+            s.undeclare().await;
         }
         self.tx.take();
         let handle = self.writer.take();
         let out = self.out.clone();
+        // A join error of the blocking task is a panic: the closure only joins the thread.
         let joined = tokio::task::spawn_blocking(move || handle.map(|h| h.join()))
             .await
-            .map_err(|e| RecorderError::Finish {
-                path: out.clone(),
-                message: e.to_string(),
-            })?;
+            .map_err(|_| RecorderError::WriterPanicked { path: out.clone() })?;
         let (written, write_errors) = match joined {
             Some(Ok(Ok(counts))) => counts,
-            Some(Ok(Err(message))) => return Err(RecorderError::Finish { path: out, message }),
-            Some(Err(_)) => {
-                return Err(RecorderError::Finish {
-                    path: out,
-                    message: "the writer thread panicked".into(),
-                })
-            }
+            Some(Ok(Err(source))) => return Err(RecorderError::Finish { path: out, source }),
+            Some(Err(_)) => return Err(RecorderError::WriterPanicked { path: out }),
             None => (0, 0),
         };
         let stats = RecorderStats {

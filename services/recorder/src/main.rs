@@ -59,14 +59,11 @@ async fn main() -> anyhow::Result<()> {
         cli.flush_interval
     );
     options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
-    let recorder = Recorder::start(bus.session(), &options).await?;
-    let alive_key = bus.keys().service_alive("recorder", &cli.instance);
+    let recorder = Recorder::start(&bus, &options).await?;
+    // After the subscriptions: whoever sees the token also knows them.
     let token = bus
-        .session()
-        .liveliness()
-        .declare_token(alive_key.clone())
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring liveliness token {alive_key}: {e}"))?;
+        .declare_token(&bus.keys().service_alive("recorder", &cli.instance))
+        .await?;
     // Tests and launchers wait for this line (and for the liveliness token).
     tracing::info!("recorder ready");
 
@@ -85,7 +82,7 @@ async fn main() -> anyhow::Result<()> {
         task.abort();
     }
     tracing::info!("shutting down");
-    let _ = token.undeclare().await;
+    drop(token);
     let stats = recorder.finish().await?;
     eprintln!(
         "recorder: received {} messages, wrote {} to {} ({} write errors)",

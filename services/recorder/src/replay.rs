@@ -12,13 +12,12 @@
 //! it (an as-fast-as-possible replay runs at the pace of the slowest subscriber) instead of
 //! discarding messages.
 
+use sarp_bus::bus::ZEncoding;
+use sarp_bus::{Bus, BusError, LivelinessToken};
 use sarp_mcap::reader::key_matches;
 use sarp_mcap::{RecordedMessage, Recording};
 use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
-use zenoh::bytes::Encoding;
-use zenoh::qos::{CongestionControl, Reliability};
-use zenoh::Session;
 
 /// How fast to replay.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,14 +84,19 @@ pub struct ReplayReport {
 pub enum ReplayError {
     #[error("--speed {0}: expected a positive, finite factor")]
     Speed(f64),
-    #[error("cannot publish recorded message {index} on {topic}: {message}")]
+    #[error("cannot publish recorded message {index} on {topic}")]
     Publish {
         index: usize,
         topic: String,
-        message: String,
+        #[source]
+        source: BusError,
     },
-    #[error("cannot declare recorded liveliness token {key}: {message}")]
-    Token { key: String, message: String },
+    #[error("cannot declare recorded liveliness token {key}")]
+    Token {
+        key: String,
+        #[source]
+        source: BusError,
+    },
 }
 
 /// The recorded messages a replay with these topic filters publishes, in log-time order.
@@ -126,10 +130,11 @@ fn liveliness_put(m: &RecordedMessage) -> bool {
         .unwrap_or(false)
 }
 
-/// Publishes the selected messages of `recording` on `session`. Tokens it declared are
-/// undeclared before it returns. `on_message` sees each message after it is published.
+/// Publishes the selected messages of `recording` on `bus`, as recorded (key, encoding,
+/// payload; blocking congestion control, reliable). Tokens it declared are undeclared before it
+/// returns. `on_message` sees each message after it is published.
 pub async fn replay(
-    session: &Session,
+    bus: &Bus,
     recording: &Recording,
     options: &ReplayOptions,
     mut on_message: impl FnMut(&RecordedMessage),
@@ -147,7 +152,7 @@ pub async fn replay(
     let t0 = first.log_time_ns;
     report.recorded_s = last.log_time_ns.saturating_sub(t0) as f64 / 1e9;
     let started = Instant::now();
-    let mut tokens: HashMap<String, zenoh::liveliness::LivelinessToken> = HashMap::new();
+    let mut tokens: HashMap<String, LivelinessToken> = HashMap::new();
     for (index, m) in selected.iter().enumerate() {
         if let Some(speed) = speed {
             let due =
@@ -158,13 +163,12 @@ pub async fn replay(
         }
         if let Some(key) = token_key(m) {
             if liveliness_put(m) {
-                let token = session
-                    .liveliness()
-                    .declare_token(key.to_owned())
+                let token = bus
+                    .declare_token(key)
                     .await
-                    .map_err(|e| ReplayError::Token {
+                    .map_err(|source| ReplayError::Token {
                         key: key.to_owned(),
-                        message: e.to_string(),
+                        source,
                     })?;
                 if tokens.insert(key.to_owned(), token).is_none() {
                     report.tokens_declared += 1;
@@ -177,18 +181,14 @@ pub async fn replay(
             let encoding = m
                 .zenoh_encoding
                 .as_deref()
-                .map(Encoding::from)
+                .map(ZEncoding::from)
                 .unwrap_or_default();
-            session
-                .put(m.topic.clone(), m.data.clone())
-                .encoding(encoding)
-                .congestion_control(CongestionControl::Block)
-                .reliability(Reliability::Reliable)
+            bus.put_raw(&m.topic, m.data.clone(), encoding)
                 .await
-                .map_err(|e| ReplayError::Publish {
+                .map_err(|source| ReplayError::Publish {
                     index,
                     topic: m.topic.clone(),
-                    message: e.to_string(),
+                    source,
                 })?;
             report.published += 1;
             *report.per_topic.entry(m.topic.clone()).or_default() += 1;

@@ -461,9 +461,7 @@ async fn bring_up(
     // The first processes are up once the launcher has a link (the router accepts it).
     if procs.iter().any(|p| p.first && p.ready.is_none()) {
         loop {
-            if hub.session().info().routers_zid().await.next().is_some()
-                || hub.session().info().peers_zid().await.next().is_some()
-            {
+            if hub.link_count().await > 0 {
                 break;
             }
             check_alive(running)?;

@@ -142,6 +142,7 @@ fn from_graph(a: &ExportArgs, path: &std::path::Path) -> Result<TargetSearchMode
         discount: a.discount,
         start: a.start,
         observe_robot: a.observe_robot,
+        termination: Default::default(),
     };
     let objects = a
         .objects

@@ -1,9 +1,9 @@
 //! `sarp replay FILE.mcap`: a recording published back onto the bus (see `recorder::replay`).
 
-use anyhow::{anyhow, Context};
+use anyhow::Context;
 use clap::Args;
 use recorder::replay::{Pace, ReplayOptions};
-use sarp_bus::ZenohArgs;
+use sarp_bus::{Bus, ZenohArgs};
 use sarp_mcap::Recording;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -58,15 +58,11 @@ async fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     };
     // Before the session opens: a bad factor is an argument error, not a bus one.
     options.pace.speed()?;
-    let config = args.zenoh.to_config()?;
-    let session = zenoh::open(config)
-        .await
-        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let bus = Bus::open(&args.zenoh, "replay").await?;
     if args.wait_for_links > 0 {
         let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
         loop {
-            let info = session.info();
-            let links = info.routers_zid().await.count() + info.peers_zid().await.count();
+            let links = bus.link_count().await;
             if links >= args.wait_for_links {
                 break;
             }
@@ -80,12 +76,12 @@ async fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     }
-    let report = recorder::replay::replay(&session, &recording, &options, |_| {})
+    let report = recorder::replay::replay(&bus, &recording, &options, |_| {})
         .await
         .with_context(|| format!("replaying {}", args.file.display()))?;
     // Let the last messages leave before the session closes.
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let _ = tokio::time::timeout(Duration::from_secs(5), session.close()).await;
+    bus.close().await;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

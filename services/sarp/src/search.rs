@@ -25,7 +25,12 @@ pub struct SearchArgs {
     /// Record every message to this MCAP file.
     #[arg(long, value_name = "FILE", default_missing_value = "recordings/search.mcap", num_args = 0..=1)]
     record: Option<PathBuf>,
-    /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written).
+    /// The agent the policy service runs: sarp (Algorithm 1), sarp_carry_bias, uniform (the
+    /// context-free POMDP) or predefined (a fixed tour).
+    #[arg(long, default_value = "sarp", value_parser = parse_method)]
+    method: sarp_agent::Method,
+    /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written); the same
+    /// as `--method sarp_carry_bias`.
     #[arg(long)]
     carry_bias: bool,
     /// Fault injection: stop robot ROBOT after its command of step STEP (`r2:3`); the policy
@@ -50,6 +55,15 @@ pub struct SearchArgs {
     zenoh: ZenohArgs,
 }
 
+fn parse_method(s: &str) -> Result<sarp_agent::Method, String> {
+    match s.parse::<sarp_agent::Method>()? {
+        sarp_agent::Method::Corpp => {
+            Err("corpp needs CORPP's rules table and runs only in `sarp eval`".into())
+        }
+        m => Ok(m),
+    }
+}
+
 fn belief_str(b: &[f64]) -> String {
     let parts: Vec<String> = b.iter().map(|v| format!("{v:.2}")).collect();
     format!("[{}]", parts.join(" "))
@@ -69,6 +83,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         inject_malformed: args.inject_malformed,
         ..Default::default()
     };
+    config.policy.method = args.method.as_str().to_owned();
     config.policy.carry_bias = args.carry_bias;
     if let Some(d) = &args.drop_robot {
         let (robot, step) = d

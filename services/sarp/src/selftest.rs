@@ -49,13 +49,10 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
         robot.wait_for_link(Duration::from_secs(10)).await,
         "the two peers did not connect over {endpoint}"
     );
-    let recorder = Recorder::start(base.session(), &RecorderOptions::new(&args.out)).await?;
+    let recorder = Recorder::start(&base, &RecorderOptions::new(&args.out)).await?;
     let token = robot
-        .session()
-        .liveliness()
-        .declare_token(robot.keys().robot_alive("selftest-publisher"))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring a liveliness token: {e}"))?;
+        .declare_token(&robot.keys().robot_alive("selftest-publisher"))
+        .await?;
     let publisher = robot.publisher::<Ping>(&robot.keys().selftest()).await?;
     ensure!(
         publisher
@@ -84,7 +81,7 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    let _ = token.undeclare().await;
+    drop(token);
     // The token's removal is a message too: give it a moment to arrive before finishing.
     let deadline = Instant::now() + Duration::from_secs(2);
     while recorder.received() < args.messages + 2 && Instant::now() < deadline {

@@ -5,7 +5,7 @@
 //! processes behind a router. The command waits until the policy and every robot of the task
 //! are up (their liveliness tokens), assigns the task, prints each decision and the outcome.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::Args;
 use sarp_bus::{Bus, ZenohArgs};
 use std::path::PathBuf;
@@ -67,10 +67,10 @@ async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Res
     needed.push(keys.service_alive("inference", "*"));
     needed.push(keys.service_alive("graph-fusion", "*"));
     needed.push(keys.service_alive("perception-relay", "*"));
-    wait_alive(&hub, &needed, Duration::from_secs(args.wait_s)).await?;
-    // The liveliness tokens are declared after the subscriptions, but the subscriptions'
-    // declarations may still be on their way to the router.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Each declares its token after its subscriptions, on the same link: the router (or a
+    // peer) that passed the token on to us already routes to those subscriptions.
+    hub.wait_alive(&needed, Duration::from_secs(args.wait_s))
+        .await?;
     let json = args.json;
     if !json {
         println!(
@@ -144,27 +144,4 @@ async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Res
         );
     }
     Ok(())
-}
-
-/// Waits until every pattern has at least one liveliness token; names the missing ones.
-async fn wait_alive(hub: &Bus, patterns: &[String], wait: Duration) -> anyhow::Result<()> {
-    let deadline = tokio::time::Instant::now() + wait;
-    loop {
-        let mut missing = Vec::new();
-        for p in patterns {
-            if hub.alive_count(p).await? == 0 {
-                missing.push(p.clone());
-            }
-        }
-        if missing.is_empty() {
-            return Ok(());
-        }
-        if tokio::time::Instant::now() > deadline {
-            bail!(
-                "not up within {wait:?}: no liveliness token on {}",
-                missing.join(", ")
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
 }

@@ -5,13 +5,8 @@
 use std::process::Command;
 
 fn sarp(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
-        .args(args)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!err.contains("panicked"), "sarp {args:?} panicked: {err}");
-    (out.status.code().unwrap_or(-1), err)
+    let r = sarp_testkit::cli::run(env!("CARGO_BIN_EXE_sarp"), args);
+    (r.code.unwrap_or(-1), r.stderr)
 }
 
 #[test]

@@ -37,20 +37,24 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
-    let setup = sarp_eval::Setup::load(sarp_eval::SetupConfig {
-        data_dir: args.data_dir.clone(),
-        ..Default::default()
-    })
-    .context("loading the world")?;
+    // A simulated robot needs the world only: no detector rates, no dataset.
+    let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+    let world = sarp_world::World::load(&dir).context("loading the world")?;
     let placement = match (args.placement, args.seed) {
         (Some(p), _) => p,
         (None, Some(seed)) => {
-            sarp_eval::sample_trial_with(&setup, &args.scene, args.target.as_deref(), seed, 0)?
-                .placement
+            let draw = sarp_sim::TrialDraw {
+                target: args.target.as_deref(),
+            };
+            sarp_sim::sample_trial(&world, &args.scene, draw, seed, 0)?.placement
         }
         (None, None) => 0,
     };
-    let setup = Arc::new(setup);
+    let sim = sim_robot::SimWorld {
+        world: Arc::new(world),
+        detector: sarp_sim::default_training().model,
+        model: sarp_agent::ModelConfig::default(),
+    };
     let shutdown = sarp_bus::service::Shutdown::on_signals();
     let mut robots = tokio::task::JoinSet::new();
     for id in &args.robot {
@@ -62,9 +66,9 @@ async fn main() -> anyhow::Result<()> {
             floor_plan: args.scene.clone(),
             placement,
         };
-        let setup = setup.clone();
+        let sim = sim.clone();
         let id = id.clone();
-        robots.spawn(async move { (id, sim_robot::run(ctx, setup, settings).await) });
+        robots.spawn(async move { (id, sim_robot::run(ctx, sim, settings).await) });
     }
     let mut failed = None;
     while let Some(done) = robots.join_next().await {

@@ -4,9 +4,9 @@
 //!
 //! `cargo bench -p sarp-system --bench latency` (needs the data directory).
 
+use sarp_agent::{build_agent, AgentSpec, RobotObservation, Task};
 use sarp_bus::service::{ServiceContext, Shutdown};
 use sarp_bus::{bus::bincode_encoding, free_port, loopback_endpoint, Bus, ZenohArgs};
-use sarp_pomdp::belief::{Evidence, SarpBelief};
 use sarp_system::{run_search, SearchConfig};
 use sarp_wire::perception::RawPerception;
 use sarp_wire::{LocalSceneGraph, WireType};
@@ -25,7 +25,7 @@ fn fleet(name: &str) -> String {
     format!("bench-{name}-{}", std::process::id())
 }
 
-async fn latency(setup: Arc<sarp_eval::Setup>) -> anyhow::Result<()> {
+async fn latency(setup: Arc<sarp_system::SystemSetup>) -> anyhow::Result<()> {
     let mut cfg = SearchConfig {
         robots: 1,
         seed: 1,
@@ -44,9 +44,11 @@ async fn latency(setup: Arc<sarp_eval::Setup>) -> anyhow::Result<()> {
     }
     // The same decisions by direct calls: Bayes update (+ lambda on a detection) + pi(b').
     let r = &runs[0];
-    let spec = sarp_eval::sample_trial(&setup, &r.scene, 1, 0)?;
-    let solved = setup.policy(&r.scene, setup.quantised_rates(&r.target), spec.start)?;
+    let planned = sarp_system::plan_task(&setup, &r.scene, None, 1, 1)?;
+    let start = planned.spec.start_waypoints[0] as usize;
     let waypoints = setup.world.waypoints(&r.scene)?;
+    let q = setup.planner.quantised_rates(&r.target);
+    let solved = setup.planner.policy(&r.scene, waypoints, q, start)?;
     let graph = sarp_fusion::GlobalGraph::from_snapshot(
         r.graph
             .as_ref()
@@ -61,30 +63,33 @@ async fn latency(setup: Arc<sarp_eval::Setup>) -> anyhow::Result<()> {
         waypoints: waypoints.positions.clone(),
         radius_m: sarp_world::VISIBILITY_M,
     };
+    let context = sarp_context::ContextOptions::default();
     let mut direct_ms = Vec::new();
     for _ in 0..20 {
-        let mut belief = SarpBelief::new(&solved.model, spec.start, false)?;
+        let agent = build_agent(AgentSpec::Sarp { carry_bias: false }, waypoints.len())?;
+        let mut task = Task::new(agent, solved.clone(), &[start], None)?;
         for (k, row) in r.rows.iter().enumerate() {
             let t0 = Instant::now();
-            if k > 0 {
-                let prev = &r.rows[k - 1];
-                let j: usize = prev
+            let action = (k > 0).then(|| {
+                r.rows[k - 1]
                     .action
                     .trim_start_matches("go_")
                     .parse()
-                    .unwrap_or(row.at as usize);
-                if row.observation == "Detected" {
-                    let lambda = inference::answer(&graph, &setup.dataset, &req)?.lambda;
-                    belief.update(
-                        solved.model.go(j),
-                        row.at as usize,
-                        Evidence::Detected(&lambda),
-                    )?;
-                } else {
-                    belief.update(solved.model.go(j), row.at as usize, Evidence::NotDetected)?;
-                }
-            }
-            std::hint::black_box(policy::decide(&solved, belief.acting(), row.at as usize)?);
+                    .unwrap_or(row.at as usize)
+            });
+            let obs = [RobotObservation {
+                robot: 0,
+                action,
+                waypoint: row.at as usize,
+                detected: row.observation == "Detected",
+                cost: 0.0,
+            }];
+            let lambda = if task.needs_lambda(&obs) {
+                Some(inference::answer(&graph, &setup.dataset, &req, &context)?.lambda)
+            } else {
+                None
+            };
+            std::hint::black_box(task.step(&obs, lambda.as_deref())?);
             direct_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         }
     }
@@ -101,7 +106,7 @@ async fn latency(setup: Arc<sarp_eval::Setup>) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn throughput(setup: Arc<sarp_eval::Setup>) -> anyhow::Result<()> {
+async fn throughput(setup: Arc<sarp_system::SystemSetup>) -> anyhow::Result<()> {
     const N: usize = 2000;
     let fleet = fleet("relay");
     let ep = loopback_endpoint(free_port()?);

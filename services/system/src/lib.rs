@@ -5,15 +5,17 @@
 //! no multicast scouting. K simulated robots stand in one ALFRED placement of the floor plan;
 //! one task is assigned; the recorder (when asked) writes every message to MCAP.
 
-use anyhow::{anyhow, bail, Context};
+use anyhow::{bail, Context};
 use recorder::{Recorder, RecorderOptions};
+use sarp_agent::{DetectorRates, ModelConfig, Planner, DEFAULT_POLICY_CACHE_CAP};
 use sarp_bus::service::{Counters, ServiceContext, Shutdown};
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
-use sarp_eval::{Setup, SetupConfig};
+use sarp_context::SceneGraphDataset;
 use sarp_wire::{
     Action, Command, GraphSnapshot, Observation, Status, TargetObservation, TaskEvent, TaskOutcome,
     TaskSpec,
 };
+use sarp_world::{DataDir, DetectorModel, World};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -111,13 +113,37 @@ pub struct SearchReport {
     pub lost: Vec<String>,
 }
 
-/// Loads what every embedded service shares (world, detector rates, `D`, policy cache).
-pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<Setup> {
-    Setup::load(SetupConfig {
-        data_dir,
-        ..Default::default()
+/// What the embedded services share, each taking only its part: the world (robots, relay,
+/// policy's maps), the planner (policy: measured rates, policy cache), `D` (inference), and
+/// the simulated detector (robots).
+#[derive(Debug, Clone)]
+pub struct SystemSetup {
+    pub world: Arc<World>,
+    pub planner: Arc<Planner>,
+    pub dataset: Arc<SceneGraphDataset>,
+    pub detector: DetectorModel,
+    pub model: ModelConfig,
+}
+
+/// Loads the world and measures what the services need on the training floor plans (the
+/// same training images the evaluation uses).
+pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
+    let dir = DataDir::resolve(data_dir)?;
+    let world = World::load(&dir).context("loading the floor plans and placements")?;
+    let training = sarp_sim::default_training();
+    let rates = sarp_sim::training_rates(&world, &training)
+        .context("measuring the detector rates on the training floor plans")?;
+    let dataset = sarp_sim::training_dataset(&world, &training)
+        .context("building the dataset D from the training floor plans")?;
+    let model = ModelConfig::default();
+    let planner = Planner::new(DetectorRates::new(rates), model, DEFAULT_POLICY_CACHE_CAP)?;
+    Ok(SystemSetup {
+        world: Arc::new(world),
+        planner: Arc::new(planner),
+        dataset: Arc::new(dataset),
+        detector: training.model,
+        model,
     })
-    .context("loading the world, the detector rates and the dataset D")
 }
 
 fn action_str(a: &Action) -> String {
@@ -139,9 +165,16 @@ fn peer_args(base: &ZenohArgs, listen: Vec<String>, connect: Vec<String>) -> Zen
     let mut a = base.clone();
     a.mode.get_or_insert(sarp_bus::Mode::Peer);
     a.no_multicast_scouting = true;
-    // Explicit endpoints only, so nothing to scout for: don't wait out the scouting delay in
-    // `open` (a user's own `--cfg scouting/delay:...` still wins, it comes later).
-    a.cfg.insert(0, "scouting/delay:0".to_owned());
+    // `scouting/delay` stays Zenoh's: `open` of a connecting peer returns once it is linked to
+    // the peers it knows of and has their declarations (see `ZenohArgs::loopback_peer`). Every
+    // peer listens on loopback only (an ephemeral port unless given one): Zenoh's default,
+    // `tcp/[::]:0`, gossips every interface's address, and a peer that tries one that does not
+    // answer waits out the scouting delay in `open` and warns that it elapsed.
+    let listen = if listen.is_empty() && base.listen.is_empty() {
+        vec![sarp_bus::loopback_endpoint(0)]
+    } else {
+        listen
+    };
     a.listen = listen
         .into_iter()
         .chain(base.listen.iter().cloned())
@@ -159,84 +192,79 @@ struct Running {
     handle: tokio::task::JoinHandle<anyhow::Result<()>>,
 }
 
-/// Malformed perception inputs, one per way a foreign perception network can get it wrong:
-/// (what is wrong, Zenoh encoding, payload). `sarp search --inject-malformed` sends them.
-pub const MALFORMED_INPUTS: [(&str, &str, &[u8]); 5] = [
-    ("not JSON", "application/json", b"{\"robot_id\": \"r1\", "),
-    (
-        "score out of range",
-        "application/json",
-        br#"{"robot_id":"r1","seq":900,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[{"label":"Apple","score":1.5,"bbox_xyxy":[0,0,10,10],"centroid_camera":[0.5,-1.0,0.0]}],"relations":[]}"#,
-    ),
-    (
-        "another robot's id on r1's key",
-        "application/json",
-        br#"{"robot_id":"r2","seq":901,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[],"relations":[]}"#,
-    ),
-    (
-        "relation to a missing object",
-        "application/json",
-        br#"{"robot_id":"r1","seq":902,"stamp_ns":1,"pose":{"position":[1.0,1.5,0.0],"orientation_xyzw":[0,0,0,1]},"objects":[],"relations":[{"subject":0,"predicate":"on","object":3,"score":0.5}]}"#,
-    ),
-    (
-        "truncated bincode",
-        "application/octet-stream;sarp.RawPerception",
-        &[2, 0, 0],
-    ),
-];
+/// How long start-up may take: every service and robot up, subscribers matched.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
 
-/// A task ready to assign: the spec, the ALFRED placement its robots must stand in, and where
-/// the target truly is (for the report, never for the policy).
-#[derive(Debug, Clone)]
-pub struct PlannedTask {
-    pub spec: TaskSpec,
-    pub placement: usize,
-    pub truth: Vec<u32>,
+/// How long the end may take: every service stopped and its last messages delivered.
+pub const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The liveliness tokens one session has seen go away, from the moment it is declared.
+struct Departures(
+    sarp_bus::LivelinessSubscriber,
+    std::collections::BTreeSet<String>,
+);
+
+impl Departures {
+    async fn watch(bus: &Bus, pattern: &str) -> anyhow::Result<Self> {
+        Ok(Self(
+            bus.subscribe_liveliness(pattern, false).await?,
+            Default::default(),
+        ))
+    }
+
+    /// Waits until every one of `keys` has gone (or `timeout` passes: a warning then, since
+    /// `who` may miss the last messages of those left).
+    async fn wait_gone(mut self, keys: &[String], timeout: Duration, who: &str) {
+        let gone = async {
+            while keys.iter().any(|k| !self.1.contains(k)) {
+                match self.0.recv().await {
+                    Ok(change) if !change.alive => {
+                        self.1.insert(change.key);
+                    }
+                    Ok(_) => {}
+                    Err(_) => break,
+                }
+            }
+        };
+        if tokio::time::timeout(timeout, gone).await.is_err() {
+            let left: Vec<&String> = keys.iter().filter(|k| !self.1.contains(*k)).collect();
+            tracing::warn!(
+                ?left,
+                "{who} did not see every service stop within {timeout:?}"
+            );
+        }
+    }
 }
 
+/// Resolves with the name of the first embedded process that has stopped (never, while all
+/// run): start-up gives up on it instead of waiting out [`READY_TIMEOUT`].
+async fn first_stopped(running: &[Running]) -> String {
+    loop {
+        if let Some(r) = running.iter().find(|r| r.handle.is_finished()) {
+            return r.name.clone();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+pub use sarp_sim::{PlannedTask, MALFORMED_INPUTS};
+
 /// The task `sarp search --seed S` runs, whether the robots are embedded or separate processes
-/// (`sim-robot --seed S` stands in the same placement): placement, target and first start drawn
-/// as the evaluation draws a trial, the other robots spread evenly over the waypoints.
+/// (`sim-robot --seed S` stands in the same placement): `sarp_sim::plan_task`.
 pub fn plan_task(
-    setup: &Setup,
+    setup: &SystemSetup,
     scene: &str,
     target: Option<&str>,
     robots: usize,
     seed: u64,
 ) -> anyhow::Result<PlannedTask> {
-    if robots == 0 {
-        bail!("--robots must be at least 1");
-    }
-    let spec = sarp_eval::sample_trial_with(setup, scene, target, seed, 0)?;
-    let n = setup.world.waypoints(scene)?.len();
-    let trial = setup
-        .world
-        .trials(scene)
-        .nth(spec.placement)
-        .ok_or_else(|| anyhow!("{scene} has no placement {}", spec.placement))?;
-    let truth: Vec<u32> = setup
-        .world
-        .scene_of(trial)?
-        .waypoints_of(&spec.target)
-        .into_iter()
-        .map(|w| w as u32)
-        .collect();
-    let names: Vec<String> = (1..=robots).map(|i| format!("r{i}")).collect();
-    let starts: Vec<u32> = (0..robots)
-        .map(|i| ((spec.start + i * n / robots) % n) as u32)
-        .collect();
-    Ok(PlannedTask {
-        spec: TaskSpec {
-            task_id: format!("search-{seed}"),
-            scene: scene.to_owned(),
-            target: spec.target.clone(),
-            robots: names,
-            start_waypoints: starts,
-            seed: spec.seed,
-        },
-        placement: spec.placement,
-        truth,
-    })
+    Ok(sarp_sim::plan_task(
+        &setup.world,
+        scene,
+        target,
+        robots,
+        seed,
+    )?)
 }
 
 /// What one task did, as seen on the bus.
@@ -265,48 +293,63 @@ pub async fn drive_task(
     let observations = hub
         .subscribe::<Observation>(&keys.observation_any())
         .await?;
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    // Our subscriptions are declared; they travel to every peer (or the router) ahead of the
+    // assignment, so the policy knows them before it hears of the task. The assignment itself
+    // must reach a remote subscriber (the policy, whose token the caller waited for).
+    hub.wait_for_subscribers(&keys.tasks(), READY_TIMEOUT.min(timeout))
+        .await?;
     let task = spec.clone();
     hub.put(&keys.tasks(), TaskEvent::Assigned(task)).await?;
 
-    let mut last_obs: BTreeMap<String, (u32, TargetObservation)> = BTreeMap::new();
-    let mut obs_stamp: BTreeMap<(String, u32), u64> = BTreeMap::new();
+    // Per (robot, step): the observation's stamp, waypoint and outcome. A command of step k is
+    // decided on the robot's observation of step k - 1; the two come from different sessions
+    // and may arrive in either order, so a command waits here until that observation is in.
+    let mut seen: BTreeMap<(String, u32), (u64, u32, TargetObservation)> = BTreeMap::new();
+    let mut pending: Vec<(Command, u64)> = Vec::new();
     let mut latencies_ms = Vec::new();
     let mut rows = Vec::new();
     let mut lost = Vec::new();
+    let mut emit = |c: &Command,
+                    stamp: u64,
+                    before: Option<(u64, u32, TargetObservation)>,
+                    latencies_ms: &mut Vec<f64>| {
+        if let Some((t, _, _)) = before {
+            latencies_ms.push(stamp.saturating_sub(t) as f64 / 1e6);
+        }
+        let (at, z) = before.map_or((0, TargetObservation::NotApplicable), |(_, at, z)| (at, z));
+        let row = StepRow {
+            step: c.step,
+            robot: c.robot_id.clone(),
+            at,
+            observation: if c.step <= 1 {
+                "-".into()
+            } else {
+                obs_str(z).into()
+            },
+            biased: c.biased,
+            belief: c.belief.clone(),
+            action: action_str(&c.action),
+        };
+        on_row(&row);
+        rows.push(row);
+    };
     let deadline = tokio::time::Instant::now() + timeout;
     let outcome: TaskOutcome = loop {
-        // Commands and observations first: the final report command is printed before the end.
         tokio::select! {
             biased;
             o = observations.recv() => {
                 if let Ok(r) = o? {
                     let o = r.envelope.body;
                     if o.task_id == task_id {
-                        obs_stamp.insert((o.robot_id.clone(), o.step), r.envelope.stamp_ns);
-                        last_obs.insert(o.robot_id.clone(), (o.waypoint, o.observation));
+                        seen.insert((o.robot_id.clone(), o.step), (r.envelope.stamp_ns, o.waypoint, o.observation));
                     }
                 }
             }
             c = commands.recv() => {
                 if let Ok(r) = c? {
-                    let c = r.envelope.body;
-                    if c.task_id != task_id { continue; }
-                    if let Some(t) = obs_stamp.get(&(c.robot_id.clone(), c.step.saturating_sub(1))) {
-                        latencies_ms.push(r.envelope.stamp_ns.saturating_sub(*t) as f64 / 1e6);
+                    if r.envelope.body.task_id == task_id {
+                        pending.push((r.envelope.body, r.envelope.stamp_ns));
                     }
-                    let (at, z) = last_obs.get(&c.robot_id).copied().unwrap_or((0, TargetObservation::NotApplicable));
-                    let row = StepRow {
-                        step: c.step,
-                        robot: c.robot_id.clone(),
-                        at,
-                        observation: if c.step <= 1 { "-".into() } else { obs_str(z).into() },
-                        biased: c.biased,
-                        belief: c.belief.clone(),
-                        action: action_str(&c.action),
-                    };
-                    on_row(&row);
-                    rows.push(row);
                 }
             }
             e = events.recv() => {
@@ -321,10 +364,30 @@ pub async fn drive_task(
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {timeout:?}"),
         }
+        pending.retain(|(c, stamp)| {
+            match seen
+                .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
+                .copied()
+            {
+                Some(before) => {
+                    emit(c, *stamp, Some(before), &mut latencies_ms);
+                    false
+                }
+                None => true,
+            }
+        });
         if let Some(failed) = failed() {
             bail!("{failed} stopped during the search");
         }
     };
+    // The policy published every command before the end; an observation still missing for
+    // one (a robot lost) leaves its row without a position.
+    for (c, stamp) in std::mem::take(&mut pending) {
+        let before = seen
+            .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
+            .copied();
+        emit(&c, stamp, before, &mut latencies_ms);
+    }
 
     Ok(TaskRun {
         outcome,
@@ -337,7 +400,7 @@ pub async fn drive_task(
 /// Runs one search with every service embedded. `on_row` sees each decision as it is made.
 pub async fn run_search(
     config: &SearchConfig,
-    setup: Arc<Setup>,
+    setup: Arc<SystemSetup>,
     mut on_row: impl FnMut(&StepRow),
 ) -> anyhow::Result<SearchReport> {
     let planned = plan_task(
@@ -362,8 +425,13 @@ pub async fn run_search(
             let bus = Bus::open(&connect(), "recorder").await?;
             let mut opts = RecorderOptions::new(path);
             opts.keys = vec![keys.all(), keys.alive_all()];
-            let rec = Recorder::start(bus.session(), &opts).await?;
-            Some((rec, bus))
+            // Returns once its subscriptions are declared; the token, declared after them,
+            // tells everyone else (see the readiness wait below).
+            let rec = Recorder::start(&bus, &opts).await?;
+            let token = bus
+                .declare_token(&keys.service_alive("recorder", "0"))
+                .await?;
+            Some((rec, token, bus))
         }
         None => None,
     };
@@ -396,7 +464,7 @@ pub async fn run_search(
             }),
         });
         let ctx = open(&connect(), "inference", "0", &shutdown).await?;
-        let dataset = Arc::new(setup.dataset.clone());
+        let dataset = setup.dataset.clone();
         running.push(Running {
             name: "inference".into(),
             counters: ctx.counters.clone(),
@@ -405,11 +473,15 @@ pub async fn run_search(
             }),
         });
         let ctx = open(&connect(), "policy", "0", &shutdown).await?;
-        let (s, p) = (setup.clone(), config.policy.clone());
+        let maps = policy::Maps {
+            world: setup.world.clone(),
+            planner: setup.planner.clone(),
+        };
+        let p = config.policy.clone();
         running.push(Running {
             name: "policy".into(),
             counters: ctx.counters.clone(),
-            handle: tokio::spawn(async move { Ok(policy::run(ctx, s, p).await?) }),
+            handle: tokio::spawn(async move { Ok(policy::run(ctx, maps, p).await?) }),
         });
         for r in &robots {
             // Each robot can be stopped on its own (fault injection), and stops with the rest.
@@ -429,15 +501,22 @@ pub async fn run_search(
                 floor_plan: config.scene.clone(),
                 placement: planned.placement,
             };
-            let s = setup.clone();
+            let sim = sim_robot::SimWorld {
+                world: setup.world.clone(),
+                detector: setup.detector.clone(),
+                model: setup.model,
+            };
             running.push(Running {
                 name: format!("sim-robot/{r}"),
                 counters: ctx.counters.clone(),
-                handle: tokio::spawn(async move { sim_robot::run(ctx, s, settings).await }),
+                handle: tokio::spawn(async move { Ok(sim_robot::run(ctx, sim, settings).await?) }),
             });
         }
     }
-    let monitor_ctx = open(&connect(), "fleet-monitor", "0", &shutdown).await?;
+    // The monitor stops after the rest, once it has their last messages (see the end).
+    let (monitor_trigger, monitor_shutdown) = Shutdown::new();
+    let monitor_ctx = open(&connect(), "fleet-monitor", "0", &monitor_shutdown).await?;
+    let monitor_bus = monitor_ctx.bus.clone();
     let monitor = tokio::spawn(fleet_monitor::run(
         monitor_ctx,
         fleet_monitor::MonitorSettings {
@@ -446,26 +525,42 @@ pub async fn run_search(
         },
     ));
 
-    // Wait until every service has declared its liveliness token (they do so after their
-    // subscriptions), then a little longer for the declarations to reach every peer.
-    let expected = 5 + config.robots;
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
-    loop {
-        let count = hub.alive_count(&keys.alive_all()).await?;
-        if count >= expected {
-            break;
-        }
-        if let Some(failed) = running.iter().find(|r| r.handle.is_finished()) {
-            bail!("{} stopped during start-up", failed.name);
-        }
-        if tokio::time::Instant::now() > deadline {
-            bail!("only {count} of {expected} services and robots came up within 20 s");
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+    // Ready when the hub has seen the token of every process started above, by name: each
+    // declares it after its subscriptions and queryables (and, opening after the ones before
+    // it, has theirs), so the declarations have reached the hub's session too.
+    let mut expected: Vec<String> = running
+        .iter()
+        .map(|r| match r.name.strip_prefix("sim-robot/") {
+            Some(robot) => keys.robot_alive(robot),
+            None => keys.service_alive(&r.name, "0"),
+        })
+        .collect();
+    expected.push(keys.service_alive("fleet-monitor", "0"));
+    if recorder.is_some() {
+        expected.push(keys.service_alive("recorder", "0"));
     }
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    tokio::select! {
+        up = hub.wait_alive(&expected, READY_TIMEOUT) => up?,
+        name = first_stopped(&running) => bail!("{name} stopped during start-up"),
+    }
+    // Who has stopped, as the monitor's and the recorder's sessions see it: a token goes after
+    // its service's last message on the same links (`ServiceContext::announce`), so once a
+    // session has seen every token go, it has every message they sent.
+    let services_alive: Vec<String> = expected
+        .iter()
+        .filter(|k| **k != keys.service_alive("fleet-monitor", "0"))
+        .filter(|k| **k != keys.service_alive("recorder", "0"))
+        .cloned()
+        .collect();
+    let monitor_sees = Departures::watch(&monitor_bus, &keys.alive_all()).await?;
+    drop(monitor_bus);
+    let recorder_sees = match &recorder {
+        Some((_, _, bus)) => Some(Departures::watch(bus, &keys.alive_all()).await?),
+        None => None,
+    };
     if config.inject_malformed {
         let key = keys.perception_raw(&robots[0]);
+        hub.wait_for_subscribers(&key, READY_TIMEOUT).await?;
         for (what, encoding, bytes) in MALFORMED_INPUTS {
             tracing::info!(key, what, "fault injection: malformed perception input");
             hub.put_raw(&key, bytes.to_vec(), zenoh::bytes::Encoding::from(encoding))
@@ -517,11 +612,10 @@ pub async fn run_search(
         latencies_ms,
         lost,
     } = run;
-    let graph = graph_fusion::query_snapshot(&hub, Duration::from_secs(2))
+    let graph = hub
+        .query_snapshot(Duration::from_secs(2))
         .await?
         .map(|e| e.body);
-    // Let the last messages (status, the end) reach the recorder and monitor.
-    tokio::time::sleep(Duration::from_millis(300)).await;
     let mut statuses = BTreeMap::new();
     for r in &running {
         statuses.insert(r.name.clone(), r.counters.status(&r.name, "0", 0.0));
@@ -535,14 +629,24 @@ pub async fn run_search(
             Err(_) => tracing::warn!("{} did not stop in time", r.name),
         }
     }
-    let monitor_summary = match tokio::time::timeout(Duration::from_secs(5), monitor).await {
+    // The monitor's summary counts everything the others sent, their last status included.
+    monitor_sees
+        .wait_gone(&services_alive, SHUTDOWN_TIMEOUT, "the fleet monitor")
+        .await;
+    monitor_trigger.trigger();
+    let monitor_summary = match tokio::time::timeout(SHUTDOWN_TIMEOUT, monitor).await {
         Ok(Ok(Ok(s))) => s,
         _ => serde_json::Value::Null,
     };
-    // The services' last status messages are on their way to the recorder.
-    tokio::time::sleep(Duration::from_millis(300)).await;
     let messages_recorded = match recorder {
-        Some((rec, bus)) => {
+        Some((rec, token, bus)) => {
+            let mut everyone = services_alive;
+            everyone.push(keys.service_alive("fleet-monitor", "0"));
+            if let Some(seen) = recorder_sees {
+                seen.wait_gone(&everyone, SHUTDOWN_TIMEOUT, "the recorder")
+                    .await;
+            }
+            std::mem::drop(token);
             let stats = rec.finish().await?;
             bus.close().await;
             stats.written

@@ -1,0 +1,312 @@
+//! The agents compared in the paper's Table I, one [`Agent`] implementation per method. An
+//! agent owns the task's belief and turns it into each robot's next action; the [`Task`]
+//! around it does the bookkeeping that every method shares (rounds, robots, step limit).
+//!
+//! [`Task`]: crate::task::Task
+
+use crate::belief::{argmax, Belief, Bias};
+use crate::error::AgentError;
+use crate::model::Solved;
+use sarp_pomdp::target_search::{SearchAction, TargetSearchModel};
+use serde::Serialize;
+
+/// The methods of Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Method {
+    /// Algorithm 1 as written: context bias on Detected, `b` stays Bayes-only.
+    Sarp,
+    /// SARP with the bias carried into later Bayes updates (the reading of the paper's
+    /// Table II).
+    SarpCarryBias,
+    /// CORPP: rule-based initial belief, then the uniform POMDP's behaviour.
+    Corpp,
+    /// The same POMDP and policy, uniform prior, no bias.
+    Uniform,
+    /// A fixed shortest tour over all waypoints, Bayes updates, report the argmax.
+    Predefined,
+}
+
+impl Method {
+    pub const ALL: [Method; 5] = [
+        Method::Sarp,
+        Method::SarpCarryBias,
+        Method::Corpp,
+        Method::Uniform,
+        Method::Predefined,
+    ];
+
+    /// Stable name used in CSV, JSON and configuration files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Sarp => "sarp",
+            Method::SarpCarryBias => "sarp_carry_bias",
+            Method::Corpp => "corpp",
+            Method::Uniform => "uniform",
+            Method::Predefined => "predefined",
+        }
+    }
+
+    /// Column title of the printed table.
+    pub fn title(self) -> &'static str {
+        match self {
+            Method::Sarp => "SARP",
+            Method::SarpCarryBias => "SARP+carry",
+            Method::Corpp => "CORPP",
+            Method::Uniform => "Uniform",
+            Method::Predefined => "Predefined",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.as_str() == s)
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|m| m.as_str()).collect();
+            format!("unknown method {s:?}; expected one of {}", names.join(", "))
+        })
+    }
+}
+
+/// What an agent needs besides the map: the method and its inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AgentSpec {
+    /// SARP (Algorithm 1); `carry_bias` as in [`Method::SarpCarryBias`].
+    Sarp {
+        carry_bias: bool,
+    },
+    Uniform,
+    /// CORPP with its rule-based prior over the waypoints.
+    Corpp {
+        prior: Vec<f64>,
+    },
+    /// The predefined tour, one route per robot of the task (waypoints after its start).
+    Predefined {
+        routes: Vec<Vec<usize>>,
+    },
+}
+
+impl AgentSpec {
+    pub fn method(&self) -> Method {
+        match self {
+            AgentSpec::Sarp { carry_bias: false } => Method::Sarp,
+            AgentSpec::Sarp { carry_bias: true } => Method::SarpCarryBias,
+            AgentSpec::Uniform => Method::Uniform,
+            AgentSpec::Corpp { .. } => Method::Corpp,
+            AgentSpec::Predefined { .. } => Method::Predefined,
+        }
+    }
+}
+
+/// One method's way of keeping the belief and choosing actions.
+pub trait Agent: Send {
+    fn method(&self) -> Method;
+
+    /// Whether a detection should bring the context likelihood `lambda`.
+    fn wants_context(&self) -> bool {
+        false
+    }
+
+    /// The outcome of robot `robot`'s `go_j`: it is at `at` and its detector says `detected`;
+    /// `lambda` is the context likelihood when the agent wants it and it could be had.
+    fn observe(
+        &mut self,
+        model: &TargetSearchModel,
+        robot: usize,
+        j: usize,
+        at: usize,
+        detected: bool,
+        lambda: Option<&[f64]>,
+    ) -> Result<(), AgentError>;
+
+    /// Robot `robot`'s next action from waypoint `at`.
+    fn decide(
+        &mut self,
+        solved: &Solved,
+        robot: usize,
+        at: usize,
+    ) -> Result<SearchAction, AgentError>;
+
+    /// The task's belief (`b` and the `b'` actions are chosen on).
+    fn belief(&self) -> &Belief;
+}
+
+/// The agent of a spec on a map of `n` waypoints.
+pub fn build_agent(spec: AgentSpec, n: usize) -> Result<Box<dyn Agent>, AgentError> {
+    Ok(match spec {
+        AgentSpec::Sarp { carry_bias } => Box::new(PomdpAgent {
+            method: if carry_bias {
+                Method::SarpCarryBias
+            } else {
+                Method::Sarp
+            },
+            belief: Belief::uniform(n, carry_bias),
+            context: true,
+        }),
+        AgentSpec::Uniform => Box::new(PomdpAgent {
+            method: Method::Uniform,
+            belief: Belief::uniform(n, false),
+            context: false,
+        }),
+        AgentSpec::Corpp { prior } => Box::new(CorppAgent {
+            belief: Belief::from_prior(prior, n)?,
+        }),
+        AgentSpec::Predefined { routes } => Box::new(PredefinedAgent {
+            pos: vec![0; routes.len()],
+            routes,
+            belief: Belief::uniform(n, false),
+        }),
+    })
+}
+
+/// `pi(b')` for a robot at `at` (Algorithm 1, line 8).
+fn policy_action(solved: &Solved, acting: &[f64], at: usize) -> Result<SearchAction, AgentError> {
+    let full = solved
+        .model
+        .full_belief(acting, at)
+        .map_err(|source| AgentError::Model {
+            map: "the task's map".into(),
+            source,
+        })?;
+    let a = solved.policy.action(&full)?;
+    solved
+        .model
+        .decode_action(a)
+        .ok_or(AgentError::UnknownAction { action: a })
+}
+
+/// SARP (with or without carried bias) and the uniform POMDP: Algorithm 1's two beliefs, the
+/// offline policy on `b'`. The uniform POMDP is SARP with `lambda = 1` everywhere.
+struct PomdpAgent {
+    method: Method,
+    belief: Belief,
+    context: bool,
+}
+
+impl Agent for PomdpAgent {
+    fn method(&self) -> Method {
+        self.method
+    }
+    fn wants_context(&self) -> bool {
+        self.context
+    }
+    fn observe(
+        &mut self,
+        model: &TargetSearchModel,
+        _robot: usize,
+        j: usize,
+        at: usize,
+        detected: bool,
+        lambda: Option<&[f64]>,
+    ) -> Result<(), AgentError> {
+        let ones;
+        let bias = if detected {
+            // On Detected `b' = eta * lambda .* b`; without context (or without an answer
+            // from inference) `lambda = 1`, which still renormalises.
+            match lambda.filter(|_| self.context) {
+                Some(l) => Bias::Lambda(l),
+                None => {
+                    ones = vec![1.0; model.num_waypoints()];
+                    Bias::Lambda(&ones)
+                }
+            }
+        } else {
+            Bias::None
+        };
+        self.belief.update(model, j, at, detected, bias)
+    }
+    fn decide(
+        &mut self,
+        solved: &Solved,
+        _robot: usize,
+        at: usize,
+    ) -> Result<SearchAction, AgentError> {
+        policy_action(solved, self.belief.acting(), at)
+    }
+    fn belief(&self) -> &Belief {
+        &self.belief
+    }
+}
+
+/// CORPP: the belief starts from the hand-written rules' prior, then Bayes only.
+struct CorppAgent {
+    belief: Belief,
+}
+
+impl Agent for CorppAgent {
+    fn method(&self) -> Method {
+        Method::Corpp
+    }
+    fn observe(
+        &mut self,
+        model: &TargetSearchModel,
+        _robot: usize,
+        j: usize,
+        at: usize,
+        detected: bool,
+        _lambda: Option<&[f64]>,
+    ) -> Result<(), AgentError> {
+        self.belief.update(model, j, at, detected, Bias::None)
+    }
+    fn decide(
+        &mut self,
+        solved: &Solved,
+        _robot: usize,
+        at: usize,
+    ) -> Result<SearchAction, AgentError> {
+        policy_action(solved, self.belief.acting(), at)
+    }
+    fn belief(&self) -> &Belief {
+        &self.belief
+    }
+}
+
+/// The predefined tour: each robot follows its route, then reports the belief's argmax.
+struct PredefinedAgent {
+    routes: Vec<Vec<usize>>,
+    pos: Vec<usize>,
+    belief: Belief,
+}
+
+impl Agent for PredefinedAgent {
+    fn method(&self) -> Method {
+        Method::Predefined
+    }
+    fn observe(
+        &mut self,
+        model: &TargetSearchModel,
+        _robot: usize,
+        j: usize,
+        at: usize,
+        detected: bool,
+        _lambda: Option<&[f64]>,
+    ) -> Result<(), AgentError> {
+        self.belief.update(model, j, at, detected, Bias::None)
+    }
+    fn decide(
+        &mut self,
+        _solved: &Solved,
+        robot: usize,
+        at: usize,
+    ) -> Result<SearchAction, AgentError> {
+        let robots = self.routes.len();
+        let (Some(route), Some(pos)) = (self.routes.get(robot), self.pos.get_mut(robot)) else {
+            return Err(AgentError::Robot { robot, robots });
+        };
+        // A move that failed (p_move) leaves the robot short of the next stop: try again.
+        while *pos < route.len() && route[*pos] == at {
+            *pos += 1;
+        }
+        Ok(match route.get(*pos) {
+            Some(&j) => SearchAction::Go(j),
+            None => SearchAction::Report(argmax(self.belief.acting())),
+        })
+    }
+    fn belief(&self) -> &Belief {
+        &self.belief
+    }
+}

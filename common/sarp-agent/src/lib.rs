@@ -1,0 +1,36 @@
+//! The SARP agent: everything that decides what a robot does, and nothing else.
+//!
+//! Invariant: no I/O, no async, no clock; deterministic. The evaluation (simulated world,
+//! in-process perception) and the policy service (world over Zenoh) drive the same [`Task`],
+//! so a search decides the same way in both.
+//!
+//! * [`model`]: the target-search POMDP of a map and a target class from measured detector
+//!   rates (the paper's "POMDP model"), solved offline into an alpha-vector policy.
+//! * [`cache`]: the [`Planner`], which owns the measured rates and an LRU cache of solved
+//!   policies per (map, target rates, start).
+//! * [`belief`]: Algorithm 1's two beliefs `b` (Bayes, paper eq. 2) and `b'` (what the policy
+//!   acts on).
+//! * [`agent`]: the [`Agent`] trait and one implementation per method (SARP, uniform POMDP,
+//!   CORPP's prior, the predefined tour).
+//! * [`task`]: one search task: robots, their positions, the shared belief and the round step
+//!   function with the step limit.
+//! * [`route`]: the predefined baseline's shortest tour.
+
+pub mod agent;
+pub mod belief;
+pub mod cache;
+pub mod error;
+pub mod model;
+pub mod route;
+pub mod task;
+
+pub use agent::{build_agent, Agent, AgentSpec, Method};
+pub use belief::Belief;
+pub use cache::{Planner, PolicyCache, SolveStats, DEFAULT_POLICY_CACHE_CAP};
+pub use error::AgentError;
+pub use model::{
+    solve_model, waypoint_graph, CostUnit, DetectorRates, ModelConfig, SolveBudget, Solved,
+    RATE_QUANTUM_FPR, RATE_QUANTUM_TPR,
+};
+pub use route::predefined_route;
+pub use task::{step_limit, Decision, EndReason, RobotObservation, StepOutcome, Task, TaskEnd};

@@ -1,0 +1,308 @@
+//! One search task: a target, a map, K robots and their positions, one shared belief, and the
+//! round step of Algorithm 1 for all of them.
+//!
+//! # Rounds
+//!
+//! A task proceeds in rounds so that it is deterministic whatever the order in which the
+//! robots' messages arrive. Round 0 is every robot's first image where it starts; round k > 0
+//! is the outcome of the actions of round k - 1. [`Task::step`] takes a round's observations
+//! and applies them in a fixed order: robots whose detector saw nothing first, then those that
+//! detected the target, each in task order. Bayes updates commute, and Algorithm 1 sets `b'`
+//! from the last update, so a detection's context bias is never overwritten by a later miss of
+//! the same round. Then it decides every active robot's next action in task order; the first
+//! robot whose action reports ends the task.
+//!
+//! # The step limit
+//!
+//! A task that has not reported after [`step_limit`] rounds ends unreported: it failed, with
+//! the cost spent so far.
+
+use crate::agent::{Agent, Method};
+use crate::belief::Belief;
+use crate::error::AgentError;
+use crate::model::Solved;
+use sarp_pomdp::target_search::SearchAction;
+use std::sync::Arc;
+
+/// The step limit of a map with `n` waypoints: `4 n + 10` rounds.
+pub fn step_limit(n: usize) -> usize {
+    4 * n + 10
+}
+
+/// What one robot reports after a round: the outcome of its last action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotObservation {
+    /// The robot's index in the task.
+    pub robot: usize,
+    /// The `go_j` it executed (`None` in round 0).
+    pub action: Option<usize>,
+    /// Where it is now.
+    pub waypoint: usize,
+    /// Whether its detector saw the target in that waypoint's region.
+    pub detected: bool,
+    /// The cost of the action (the model's reward, negated).
+    pub cost: f64,
+}
+
+/// Why a task ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EndReason {
+    Reported,
+    StepLimit,
+    NoRobotsLeft,
+}
+
+impl EndReason {
+    /// The reason as the `TaskOutcome` message spells it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EndReason::Reported => "reported",
+            EndReason::StepLimit => "step limit",
+            EndReason::NoRobotsLeft => "no robots left",
+        }
+    }
+}
+
+/// The end of a task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskEnd {
+    /// The waypoint reported as the target's, if any.
+    pub reported: Option<usize>,
+    /// The robot that reported.
+    pub reporter: Option<usize>,
+    pub reason: EndReason,
+    /// Rounds decided.
+    pub rounds: u32,
+    /// Total cost of every robot's actions.
+    pub cost: f64,
+}
+
+/// What a round's step decided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutcome {
+    /// The next action of each active robot (robot index, action); when a robot reports, only
+    /// its report.
+    pub commands: Vec<(usize, SearchAction)>,
+    /// Set when the task is over.
+    pub end: Option<TaskEnd>,
+    /// Whether context biased `b'` in this round.
+    pub biased: bool,
+}
+
+/// The decision of one step, for callers that only want to know whether to go on.
+pub type Decision = StepOutcome;
+
+/// One task's state.
+pub struct Task {
+    agent: Box<dyn Agent>,
+    solved: Arc<Solved>,
+    active: Vec<bool>,
+    at: Vec<usize>,
+    round: u32,
+    max_rounds: u32,
+    cost: f64,
+    ended: bool,
+}
+
+impl Task {
+    /// A task for robots starting at `starts` (one per robot, in task order), planned with
+    /// `solved`. `max_rounds: None` is [`step_limit`].
+    pub fn new(
+        agent: Box<dyn Agent>,
+        solved: Arc<Solved>,
+        starts: &[usize],
+        max_rounds: Option<u32>,
+    ) -> Result<Self, AgentError> {
+        let n = solved.model.num_waypoints();
+        if starts.is_empty() {
+            return Err(AgentError::Robots {
+                robots: 0,
+                starts: 0,
+            });
+        }
+        if let Some(&s) = starts.iter().find(|&&s| s >= n) {
+            return Err(AgentError::Waypoint {
+                waypoint: s,
+                waypoints: n,
+            });
+        }
+        Ok(Self {
+            agent,
+            solved,
+            active: vec![true; starts.len()],
+            at: starts.to_vec(),
+            round: 0,
+            max_rounds: max_rounds.unwrap_or(step_limit(n) as u32),
+            cost: 0.0,
+            ended: false,
+        })
+    }
+
+    pub fn method(&self) -> Method {
+        self.agent.method()
+    }
+
+    /// The round whose observations the next [`Task::step`] takes.
+    pub fn round(&self) -> u32 {
+        self.round
+    }
+
+    pub fn robots(&self) -> usize {
+        self.active.len()
+    }
+
+    pub fn is_active(&self, robot: usize) -> bool {
+        self.active.get(robot).copied().unwrap_or(false)
+    }
+
+    /// The active robots, in task order.
+    pub fn active_robots(&self) -> Vec<usize> {
+        (0..self.active.len()).filter(|&r| self.active[r]).collect()
+    }
+
+    /// Takes a robot out of the task (its liveliness went, or it stayed silent).
+    pub fn lose(&mut self, robot: usize) {
+        if let Some(a) = self.active.get_mut(robot) {
+            *a = false;
+        }
+    }
+
+    /// Where each robot was last seen.
+    pub fn positions(&self) -> &[usize] {
+        &self.at
+    }
+
+    /// The shared belief.
+    pub fn belief(&self) -> &Belief {
+        self.agent.belief()
+    }
+
+    /// The solved model the task plans with.
+    pub fn solved(&self) -> &Arc<Solved> {
+        &self.solved
+    }
+
+    /// Total cost so far.
+    pub fn cost(&self) -> f64 {
+        self.cost
+    }
+
+    pub fn is_over(&self) -> bool {
+        self.ended
+    }
+
+    /// Whether the agent uses context at all (the caller need not fuse images otherwise).
+    pub fn uses_context(&self) -> bool {
+        self.agent.wants_context()
+    }
+
+    /// Whether this round's observations call for the context likelihood `lambda` (a robot
+    /// detected the target and the agent uses context). The caller then computes `lambda` on
+    /// the global graph with this round's images fused, and passes it to [`Task::step`].
+    pub fn needs_lambda(&self, observations: &[RobotObservation]) -> bool {
+        self.round > 0
+            && self.agent.wants_context()
+            && observations
+                .iter()
+                .any(|o| o.detected && self.is_active(o.robot))
+    }
+
+    /// Applies a round's observations (one per active robot; others are ignored) and decides.
+    pub fn step(
+        &mut self,
+        observations: &[RobotObservation],
+        lambda: Option<&[f64]>,
+    ) -> Result<StepOutcome, AgentError> {
+        let robots = self.active.len();
+        if let Some(o) = observations.iter().find(|o| o.robot >= robots) {
+            return Err(AgentError::Robot {
+                robot: o.robot,
+                robots,
+            });
+        }
+        if self.ended {
+            return Ok(StepOutcome {
+                commands: Vec::new(),
+                end: Some(self.end(None, None, EndReason::NoRobotsLeft)),
+                biased: false,
+            });
+        }
+        if !self.active.iter().any(|&a| a) {
+            return Ok(self.finish(None, None, EndReason::NoRobotsLeft, Vec::new(), false));
+        }
+        let mut order: Vec<&RobotObservation> = observations
+            .iter()
+            .filter(|o| self.active[o.robot])
+            .collect();
+        order.sort_by_key(|o| o.robot);
+        order.dedup_by_key(|o| o.robot);
+        order.sort_by_key(|o| o.detected);
+        let mut biased = false;
+        if self.round > 0 {
+            let context = self.agent.wants_context();
+            for o in &order {
+                self.cost += o.cost;
+                let Some(j) = o.action else { continue };
+                let l = if o.detected { lambda } else { None };
+                biased |= o.detected && context && l.is_some();
+                self.agent
+                    .observe(&self.solved.model, o.robot, j, o.waypoint, o.detected, l)?;
+            }
+        }
+        for o in &order {
+            self.at[o.robot] = o.waypoint;
+        }
+        if self.round >= self.max_rounds {
+            return Ok(self.finish(None, None, EndReason::StepLimit, Vec::new(), biased));
+        }
+        self.round += 1;
+        let mut commands = Vec::new();
+        for r in 0..robots {
+            if !self.active[r] {
+                continue;
+            }
+            let action = self.agent.decide(&self.solved, r, self.at[r])?;
+            if let SearchAction::Report(j) = action {
+                return Ok(self.finish(
+                    Some(j),
+                    Some(r),
+                    EndReason::Reported,
+                    vec![(r, action)],
+                    biased,
+                ));
+            }
+            commands.push((r, action));
+        }
+        Ok(StepOutcome {
+            commands,
+            end: None,
+            biased,
+        })
+    }
+
+    fn end(&self, reported: Option<usize>, reporter: Option<usize>, reason: EndReason) -> TaskEnd {
+        TaskEnd {
+            reported,
+            reporter,
+            reason,
+            rounds: self.round,
+            cost: self.cost,
+        }
+    }
+
+    fn finish(
+        &mut self,
+        reported: Option<usize>,
+        reporter: Option<usize>,
+        reason: EndReason,
+        commands: Vec<(usize, SearchAction)>,
+        biased: bool,
+    ) -> StepOutcome {
+        self.ended = true;
+        StepOutcome {
+            commands,
+            end: Some(self.end(reported, reporter, reason)),
+            biased,
+        }
+    }
+}

@@ -1,0 +1,158 @@
+//! The simulated robot: where it is, its wheels (a `go` to a neighbour arrives with `p_move`)
+//! and its camera (the simulated scene-graph network), each seeded by its own stream.
+
+use crate::seed::{mix_seed, STREAM_IMAGE, STREAM_MOVE};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sarp_pomdp::target_search::TargetSearchParams;
+use sarp_wire::LocalSceneGraph;
+use sarp_world::{camera_pose, DetectorModel, Scene, SearchMap};
+
+/// How the robot moves and what its actions cost: the same numbers as the POMDP's, so the
+/// simulated world is the one the policy was planned for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    /// Probability that `go_j` to a neighbour arrives.
+    pub p_move: f64,
+    /// Cost of looking again where the robot stands (`go_i` at i).
+    pub stay_cost: f64,
+    /// Cost of a move of one unit distance.
+    pub move_cost: f64,
+    /// The unit distance, metres.
+    pub unit_distance: f64,
+}
+
+impl Motion {
+    /// The motion of a POMDP's parameters.
+    pub fn of(params: &TargetSearchParams) -> Self {
+        Self {
+            p_move: params.p_move,
+            stay_cost: params.stay_cost,
+            move_cost: params.move_cost,
+            unit_distance: params.unit_distance,
+        }
+    }
+}
+
+/// The outcome of one `go`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Move {
+    pub moved: bool,
+    /// The action's cost under the model.
+    pub cost: f64,
+    /// Metres travelled (0 when the robot stayed).
+    pub distance_m: f64,
+}
+
+/// One simulated robot in one task.
+pub struct SimRobot<'a, M: SearchMap> {
+    detector: &'a DetectorModel,
+    scene: &'a Scene,
+    map: &'a M,
+    id: String,
+    target: String,
+    at: usize,
+    visits: Vec<u64>,
+    moves: u64,
+    images: u64,
+    seed: u64,
+    motion: Motion,
+}
+
+impl<'a, M: SearchMap> SimRobot<'a, M> {
+    /// A robot `id` looking for objects of type `target`, standing at `start`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        detector: &'a DetectorModel,
+        scene: &'a Scene,
+        map: &'a M,
+        id: &str,
+        target: &str,
+        start: usize,
+        seed: u64,
+        motion: Motion,
+    ) -> Result<Self, crate::SimError> {
+        if start >= map.len() {
+            return Err(crate::SimError::Start {
+                start,
+                waypoints: map.len(),
+            });
+        }
+        Ok(Self {
+            detector,
+            scene,
+            map,
+            id: id.to_owned(),
+            target: target.to_owned(),
+            at: start,
+            visits: vec![0; map.len()],
+            moves: 0,
+            images: 0,
+            seed,
+            motion,
+        })
+    }
+
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The robot's waypoint.
+    pub fn at(&self) -> usize {
+        self.at
+    }
+
+    /// An image where the robot stands (the `k`-th there uses the stream `(seed, 3, w, k)`).
+    pub fn look(&mut self) -> LocalSceneGraph {
+        let w = self.at;
+        let k = self.visits[w];
+        self.visits[w] += 1;
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(self.seed, &[STREAM_IMAGE, w as u64, k]));
+        let g = self.detector.observe(
+            self.scene,
+            &camera_pose(&self.map.position(w), 0.0),
+            &self.id,
+            self.images,
+            &mut rng,
+        );
+        self.images += 1;
+        g
+    }
+
+    /// Executes `go_j`: a neighbour is reached with `p_move` (the `i`-th move uses the stream
+    /// `(seed, 4, i)`), anything else leaves the robot where it is.
+    pub fn go(&mut self, j: usize) -> Move {
+        let r = self.at;
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(self.seed, &[STREAM_MOVE, self.moves]));
+        self.moves += 1;
+        let u: f64 = rng.gen();
+        let n = self.map.len();
+        let adjacent = j < n && j != r && self.map.is_adjacent(r, j);
+        let moved = adjacent && u < self.motion.p_move;
+        if moved {
+            self.at = j;
+        }
+        let (cost, d) = if j == r {
+            (self.motion.stay_cost, 0.0)
+        } else if j < n {
+            let d = self.map.distance_m(r, j);
+            (
+                self.motion.move_cost * d / self.motion.unit_distance,
+                if adjacent { d } else { 0.0 },
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        Move {
+            moved,
+            cost,
+            distance_m: if moved { d } else { 0.0 },
+        }
+    }
+
+    /// Whether an image shows the target in the robot's current waypoint's region (the
+    /// POMDP's observation).
+    pub fn detected(&self, g: &LocalSceneGraph) -> bool {
+        self.map.detected_at(g, &self.target, self.at)
+    }
+}

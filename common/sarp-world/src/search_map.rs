@@ -1,0 +1,44 @@
+//! The search locations an agent and a simulated robot work on: a floor plan's waypoints, or
+//! any other set of locations with adjacency and travel distances (H-2's sub-map, a building).
+
+use crate::{target_detected_at, WaypointMap};
+use nalgebra::Point3;
+use sarp_wire::LocalSceneGraph;
+
+/// What agents and simulated robots need to know about the search locations.
+pub trait SearchMap {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn position(&self, i: usize) -> Point3<f64>;
+    fn neighbours(&self, i: usize) -> Vec<usize>;
+    fn is_adjacent(&self, i: usize, j: usize) -> bool {
+        self.neighbours(i).contains(&j)
+    }
+    /// Path length in metres.
+    fn distance_m(&self, i: usize, j: usize) -> f64;
+    /// The POMDP observation: a detection of `label` lying in location `i`'s region.
+    fn detected_at(&self, g: &LocalSceneGraph, label: &str, i: usize) -> bool;
+}
+
+impl SearchMap for WaypointMap {
+    fn len(&self) -> usize {
+        WaypointMap::len(self)
+    }
+    fn position(&self, i: usize) -> Point3<f64> {
+        self.positions[i]
+    }
+    fn neighbours(&self, i: usize) -> Vec<usize> {
+        WaypointMap::neighbours(self, i).to_vec()
+    }
+    fn is_adjacent(&self, i: usize, j: usize) -> bool {
+        WaypointMap::is_adjacent(self, i, j)
+    }
+    fn distance_m(&self, i: usize, j: usize) -> f64 {
+        WaypointMap::distance_m(self, i, j)
+    }
+    fn detected_at(&self, g: &LocalSceneGraph, label: &str, i: usize) -> bool {
+        target_detected_at(g, label, i, self)
+    }
+}

@@ -1,0 +1,117 @@
+//! One agent, two worlds: the same trials give the same results through the bus (`sarp
+//! search`: simulated robots, relay, fusion, inference and the policy service over Zenoh) and
+//! through the library (`sarp_eval::run_team_trial`: the same simulated robots and in-process
+//! fusion feeding the same `sarp_agent::Task`). Trajectories (every robot's every action and
+//! where it was taken), costs and reported locations must be equal.
+//!
+//! Every method the policy service supports, 1, 2 and 4 robots, four floor plans (one per room
+//! type). Seeds: `SARP_EQUIVALENCE_SEEDS` (a count, from 1; default 3 so that CI stays short;
+//! the check is 20).
+
+use sarp_agent::Method;
+use sarp_bus::ZenohArgs;
+use sarp_system::{run_search, SearchConfig};
+use sarp_tests::unique_fleet;
+use std::time::Duration;
+
+const PLANS: [&str; 4] = ["FloorPlan1", "FloorPlan201", "FloorPlan301", "FloorPlan401"];
+const METHODS: [Method; 4] = [
+    Method::Sarp,
+    Method::SarpCarryBias,
+    Method::Uniform,
+    Method::Predefined,
+];
+
+fn seeds() -> u64 {
+    std::env::var("SARP_EQUIVALENCE_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3)
+}
+
+/// (robot index, action, waypoint it was taken from), in round then task order.
+type Trajectory = Vec<(usize, String, u32)>;
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bus_search_and_library_run_agree() {
+    let eval = sarp_tests::eval_setup();
+    let system = sarp_tests::system_setup();
+    let mut compared = 0;
+    for plan in PLANS {
+        for robots in [1usize, 2, 4] {
+            for seed in 1..=seeds() {
+                let planned = sarp_system::plan_task(&system, plan, None, robots, seed).unwrap();
+                let draw = sarp_sim::TrialDraw::default();
+                let spec = sarp_sim::sample_trial(&eval.world, plan, draw, seed, 0).unwrap();
+                let starts: Vec<usize> = planned
+                    .spec
+                    .start_waypoints
+                    .iter()
+                    .map(|&s| s as usize)
+                    .collect();
+                for method in METHODS {
+                    let lib = sarp_eval::run_team_trial(&eval, &spec, method, &starts).unwrap();
+                    let mut cfg = SearchConfig {
+                        scene: plan.into(),
+                        robots,
+                        seed,
+                        zenoh: ZenohArgs {
+                            fleet: unique_fleet("equiv"),
+                            ..Default::default()
+                        },
+                        timeout: Duration::from_secs(60),
+                        ..Default::default()
+                    };
+                    cfg.policy.method = method.as_str().into();
+                    let bus = tokio::time::timeout(
+                        Duration::from_secs(70),
+                        run_search(&cfg, system.clone(), |_| {}),
+                    )
+                    .await
+                    .expect("the search ends in time")
+                    .expect("the search runs");
+                    let what = format!("{plan} {} robots {robots} seed {seed}", method.as_str());
+                    let mut rows: Vec<(u32, usize, String, u32)> = bus
+                        .rows
+                        .iter()
+                        .map(|r| {
+                            let i = planned.spec.robots.iter().position(|x| *x == r.robot);
+                            (
+                                r.step,
+                                i.expect("a robot of the task"),
+                                r.action.clone(),
+                                r.at,
+                            )
+                        })
+                        .collect();
+                    rows.sort_by_key(|r| (r.0, r.1));
+                    let bus_path: Trajectory =
+                        rows.into_iter().map(|(_, r, a, at)| (r, a, at)).collect();
+                    let lib_path: Trajectory = lib
+                        .steps
+                        .iter()
+                        .map(|s| {
+                            let verb = if s.report { "report" } else { "go" };
+                            (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
+                        })
+                        .collect();
+                    assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
+                    assert_eq!(
+                        bus.reported_location,
+                        lib.reported.map(|j| j as u32),
+                        "{what}"
+                    );
+                    assert!(
+                        (bus.total_cost - lib.cost).abs() < 1e-9,
+                        "{what}: cost {} on the bus, {} in the library",
+                        bus.total_cost,
+                        lib.cost
+                    );
+                    assert_eq!(bus.found, lib.success, "{what}");
+                    compared += 1;
+                }
+            }
+        }
+    }
+    eprintln!("{compared} searches equal through both worlds");
+}
