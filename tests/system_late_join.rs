@@ -64,7 +64,7 @@ async fn late_inference_answers_like_the_early_one() {
     let fleet = unique_fleet("late");
     let ep = loopback_endpoint(free_port().unwrap());
     let (trigger, shutdown) = Shutdown::new();
-    let data = Arc::new(dataset());
+    let data = Arc::new(sarp_context::ContextData::Views(dataset()));
     let client = open(&fleet, vec![ep.clone()], vec![], "client").await;
     let keys = client.keys().clone();
     let fusion_ctx = ServiceContext::new(

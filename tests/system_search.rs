@@ -94,8 +94,20 @@ async fn two_robots_find_the_target_and_everything_is_recorded() {
         .nth(report.placement)
         .unwrap();
     let scene = setup.world.scene_of(trial).unwrap();
+    // Each real object is counted once: no two instances seen by both robots are nearest to
+    // the same ground-truth object of their label. Instances of false positives (the detector
+    // hallucinates, and two robots can hallucinate the same label in one place) are not
+    // objects: those farther than the fusion tolerance from every object of their label.
     let mut claimed = std::collections::BTreeMap::new();
-    for i in &both {
+    let near_truth = |i: &&&sarp_wire::Instance| {
+        scene
+            .entities
+            .iter()
+            .any(|e| e.label == i.label && (e.position - i.position).norm() < 0.5)
+    };
+    let real: Vec<_> = both.iter().filter(near_truth).collect();
+    assert!(!real.is_empty(), "no real object was seen by both robots");
+    for i in real {
         let nearest = scene
             .entities
             .iter()

@@ -262,7 +262,7 @@ pub fn system_setup() -> std::sync::Arc<sarp_system::SystemSetup> {
             std::sync::Arc::new(sarp_system::SystemSetup {
                 world: s.world.clone(),
                 planner: s.planner.clone(),
-                dataset: s.dataset.clone(),
+                dataset: s.context_data.clone(),
                 detector: s.detector.clone(),
                 model: s.config.model(),
             })

@@ -18,6 +18,9 @@ pub enum Method {
     /// SARP with the bias carried into later Bayes updates (the reading of the paper's
     /// Table II).
     SarpCarryBias,
+    /// SARP starting from the context prior of a graph the fleet already holds (beyond the
+    /// paper, `docs/design.md` §5): `b0 = (1 - e) normalise(lambda0) + e uniform`.
+    SarpPrior,
     /// CORPP: rule-based initial belief, then the uniform POMDP's behaviour.
     Corpp,
     /// The same POMDP and policy, uniform prior, no bias.
@@ -27,9 +30,10 @@ pub enum Method {
 }
 
 impl Method {
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Sarp,
         Method::SarpCarryBias,
+        Method::SarpPrior,
         Method::Corpp,
         Method::Uniform,
         Method::Predefined,
@@ -40,6 +44,7 @@ impl Method {
         match self {
             Method::Sarp => "sarp",
             Method::SarpCarryBias => "sarp_carry_bias",
+            Method::SarpPrior => "sarp_prior",
             Method::Corpp => "corpp",
             Method::Uniform => "uniform",
             Method::Predefined => "predefined",
@@ -51,6 +56,7 @@ impl Method {
         match self {
             Method::Sarp => "SARP",
             Method::SarpCarryBias => "SARP+carry",
+            Method::SarpPrior => "SARP+prior",
             Method::Corpp => "CORPP",
             Method::Uniform => "Uniform",
             Method::Predefined => "Predefined",
@@ -79,6 +85,10 @@ pub enum AgentSpec {
     Sarp {
         carry_bias: bool,
     },
+    /// SARP from a context prior over the waypoints (see [`context_prior_belief`]).
+    SarpWithPrior {
+        prior: Vec<f64>,
+    },
     Uniform,
     /// CORPP with its rule-based prior over the waypoints.
     Corpp {
@@ -95,6 +105,7 @@ impl AgentSpec {
         match self {
             AgentSpec::Sarp { carry_bias: false } => Method::Sarp,
             AgentSpec::Sarp { carry_bias: true } => Method::SarpCarryBias,
+            AgentSpec::SarpWithPrior { .. } => Method::SarpPrior,
             AgentSpec::Uniform => Method::Uniform,
             AgentSpec::Corpp { .. } => Method::Corpp,
             AgentSpec::Predefined { .. } => Method::Predefined,
@@ -147,6 +158,11 @@ pub fn build_agent(spec: AgentSpec, n: usize) -> Result<Box<dyn Agent>, AgentErr
             belief: Belief::uniform(n, carry_bias),
             context: true,
         }),
+        AgentSpec::SarpWithPrior { prior } => Box::new(PomdpAgent {
+            method: Method::SarpPrior,
+            belief: Belief::from_prior(prior, n)?,
+            context: true,
+        }),
         AgentSpec::Uniform => Box::new(PomdpAgent {
             method: Method::Uniform,
             belief: Belief::uniform(n, false),
@@ -163,7 +179,33 @@ pub fn build_agent(spec: AgentSpec, n: usize) -> Result<Box<dyn Agent>, AgentErr
     })
 }
 
-/// `pi(b')` for a robot at `at` (Algorithm 1, line 8).
+/// The context prior as a starting belief: `(1 - mix) * normalise(lambda0) + mix * uniform`,
+/// so that no waypoint is ruled out (`docs/design.md` §5). `lambda0` is `Q`'s posterior from
+/// the labels a graph already holds at each waypoint (`sarp_context::context_prior`); an
+/// all-zero or non-finite `lambda0` gives the uniform belief.
+pub fn context_prior_belief(lambda0: &[f64], mix: f64) -> Vec<f64> {
+    let n = lambda0.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let u = 1.0 / n as f64;
+    let usable = |x: f64| x.is_finite() && x > 0.0;
+    let sum: f64 = lambda0.iter().copied().filter(|&x| usable(x)).sum();
+    let mix = mix.clamp(0.0, 1.0);
+    lambda0
+        .iter()
+        .map(|&x| {
+            let p = match (sum > 0.0, usable(x)) {
+                (true, true) => x / sum,
+                (true, false) => 0.0,
+                (false, _) => u,
+            };
+            (1.0 - mix) * p + mix * u
+        })
+        .collect()
+}
+
+/// `pi(b')` for a robot at `at` (Algorithm 1, line 11).
 fn policy_action(solved: &Solved, acting: &[f64], at: usize) -> Result<SearchAction, AgentError> {
     let full = solved
         .model
@@ -175,7 +217,7 @@ fn policy_action(solved: &Solved, acting: &[f64], at: usize) -> Result<SearchAct
     let a = solved.policy.action(&full)?;
     solved
         .model
-        .decode_action(a)
+        .decode_action_at(a, at)
         .ok_or(AgentError::UnknownAction { action: a })
 }
 

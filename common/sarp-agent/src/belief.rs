@@ -64,7 +64,7 @@ impl Belief {
         &self.acting
     }
 
-    /// Lines 9-15: Bayes-update `b` with `go_j` (the robot is now at `at`) and the detector's
+    /// Lines 13-18: Bayes-update `b` with `go_j` (the robot is now at `at`) and the detector's
     /// `detected`, then set `b'` by `bias`.
     pub fn update(
         &mut self,

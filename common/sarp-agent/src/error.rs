@@ -37,6 +37,8 @@ pub enum AgentError {
     Lambda { entries: usize, waypoints: usize },
     #[error("p_move {0} must be in (0, 1]")]
     PMove(f64),
+    #[error("look cost {0} must be a non-negative number")]
+    LookCost(f64),
     #[error("cost unit {0} m must be positive and finite")]
     CostUnit(f64),
 }

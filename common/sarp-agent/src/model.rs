@@ -24,7 +24,8 @@
 
 use crate::error::AgentError;
 use sarp_pomdp::target_search::{
-    ObjectDetector, TargetSearchModel, TargetSearchParams, WaypointGraph,
+    ObjectDetector, TargetSearchModel, TargetSearchParams, Termination, WaypointGraph,
+    PAPER_LOOK_COST,
 };
 use sarp_pomdp::{AlphaPolicy, SolveOptions, SolveReport};
 use sarp_world::{ClassRates, WaypointMap};
@@ -68,6 +69,12 @@ pub struct ModelConfig {
     /// `go_j` success probability of the model (and of the simulated robot).
     pub p_move: f64,
     pub solve: SolveBudget,
+    /// How a search ends: the paper's `terminate` at the robot's own waypoint (the default),
+    /// or `report_j` for any waypoint (the older variant).
+    pub termination: Termination,
+    /// The cost of looking again where the robot stands (`go_i` at i): the paper's 10 by
+    /// default, like every other `go`.
+    pub look_cost: f64,
 }
 
 impl Default for ModelConfig {
@@ -76,6 +83,20 @@ impl Default for ModelConfig {
             cost_unit: CostUnit::MeanNeighbourDistance,
             p_move: 0.95,
             solve: SolveBudget::default(),
+            termination: Termination::Here,
+            look_cost: PAPER_LOOK_COST,
+        }
+    }
+}
+
+impl ModelConfig {
+    /// The model before the paper's termination and look cost were adopted (`report_j`
+    /// anywhere, a look costs 1): the reference of older results.
+    pub fn legacy() -> Self {
+        Self {
+            termination: Termination::Anywhere,
+            look_cost: 1.0,
+            ..Self::default()
         }
     }
 }
@@ -85,6 +106,9 @@ impl ModelConfig {
     pub fn validate(&self) -> Result<(), AgentError> {
         if !(self.p_move > 0.0 && self.p_move <= 1.0) {
             return Err(AgentError::PMove(self.p_move));
+        }
+        if !(self.look_cost.is_finite() && self.look_cost >= 0.0) {
+            return Err(AgentError::LookCost(self.look_cost));
         }
         if let CostUnit::Metres(u) = self.cost_unit {
             if !(u.is_finite() && u > 0.0) {
@@ -133,6 +157,8 @@ impl ModelConfig {
         p.observe_robot = true;
         p.unit_distance = self.unit_distance(waypoints);
         p.start = start;
+        p.termination = self.termination;
+        p.stay_cost = self.look_cost;
         p
     }
 }
@@ -220,8 +246,11 @@ fn with_report_vectors(
 ) -> Result<AlphaPolicy, AgentError> {
     let pomdp = model.pomdp();
     let mut vectors = policy.vectors().to_vec();
-    for j in 0..model.num_waypoints() {
-        let a = model.report(j);
+    // Under the paper's termination every `report(j)` is the one `terminate` action.
+    let reports: std::collections::BTreeSet<usize> = (0..model.num_waypoints())
+        .map(|j| model.report(j))
+        .collect();
+    for a in reports {
         vectors.push(sarp_pomdp::policy::AlphaVector {
             action: a,
             values: pomdp.rewards(a).to_vec(),

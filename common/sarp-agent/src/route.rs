@@ -1,4 +1,4 @@
-//! The predefined baseline's route (paper Section VI): a fixed shortest tour over every
+//! The predefined baseline's route (paper Sec. V): a fixed shortest tour over every
 //! location from the robot's start, expanded into moves between adjacent locations.
 
 use sarp_world::SearchMap;

@@ -1,4 +1,4 @@
-//! Loopy sum-product belief propagation on a [`FactorGraph`] (paper eq. 5, `BeliefPropagation`).
+//! Loopy sum-product belief propagation on a [`FactorGraph`] (paper eq. 4, `BeliefPropagation`).
 //!
 //! Design choices:
 //!

@@ -32,7 +32,7 @@ use crate::dataset::CooccurrenceCounts;
 /// The pseudo-count added to every cell, see the module docs.
 pub const DEFAULT_PSEUDO_COUNT: f64 = 0.5;
 
-/// How Algorithm 2's counts become an edge's potential (algorithm.md Section 5). Every reading
+/// How Algorithm 2's counts become an edge's potential (`docs/design.md` §5). Every reading
 /// keeps the pseudo-count of [`CalcPhi::pseudo_count`] on every cell.
 ///
 /// * [`Potentials::Joint`] (the default, today's behaviour): all four cells divided by `m`, the
@@ -41,9 +41,9 @@ pub const DEFAULT_PSEUDO_COUNT: f64 = 0.5;
 ///   leaves `Q` with its prior odds, so every free label re-applies them: in a star network
 ///   `lambda` is an unnormalised naive-Bayes product. Kept as the ablation that reproduces
 ///   the original Table I.
-/// * [`Potentials::Conditional`] (the paper's intent as the spec reads it): the counts
-///   `#(v, v', epsilon)`, `#(v' without v)`, `#(v without v')` and `N - m` normalised row by
-///   row into `P(child | parent)`, the parent being the side nearer the target (see
+/// * [`Potentials::Conditional`] (the paper's intent, as `docs/design.md` §5 reads it): the
+///   counts `#(v, v', epsilon)`, `#(v' without v)`, `#(v without v')` and `N - m` normalised
+///   row by row into `P(child | parent)`, the parent being the side nearer the target (see
 ///   [`crate::network`]), with `Q`'s prior `#Q / N` placed once on the `Q - Q'` edge. A free
 ///   label is neutral, a clamped one multiplies `Q`'s odds by `P(v | Q) / P(v | not Q)`, and
 ///   `lambda` is a probability.

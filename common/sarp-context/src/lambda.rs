@@ -1,5 +1,5 @@
 //! The one place that turns a global scene graph into SARP's context likelihood `lambda`
-//! (Algorithm 1, lines 7 and 12): the Markov network grown from the graph's labels and
+//! (paper Algorithm 1, lines 7-10 and 15): the Markov network grown from the graph's labels and
 //! relations (CALC phi potentials on `D`), then belief propagation with each search location's
 //! labels clamped.
 //!
@@ -9,8 +9,8 @@
 //! is built from sorted, de-duplicated inputs.
 //!
 //! Which network and which potentials is [`ContextOptions`]; its default (star topology, joint
-//! potentials) is the behaviour the original Table I was produced with. The spec's reading
-//! (algorithm.md Section 5) is [`ContextOptions::paper`]. [`context_prior`] is the context
+//! potentials) is the behaviour the original Table I was produced with. Our reading of the paper
+//! (`docs/design.md` §5) is [`ContextOptions::paper`]. [`context_prior`] is the context
 //! prior `lambda0` of the same section.
 
 use crate::bp::BpOptions;
@@ -21,7 +21,8 @@ use crate::likelihood::likelihoods_with;
 use crate::network::{MarkovNetwork, Topology, Q_NODE};
 
 /// How [`context_lambda`] builds and solves the network. `Default` is today's behaviour
-/// (star + joint, default BP); [`ContextOptions::paper`] is the spec's (paper + conditional).
+/// (star + joint, default BP); [`ContextOptions::paper`] is `docs/design.md` §5's reading
+/// (paper + conditional).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ContextOptions {
     pub topology: Topology,
@@ -30,7 +31,7 @@ pub struct ContextOptions {
 }
 
 impl ContextOptions {
-    /// Algorithm 1's network with conditional potentials (algorithm.md Section 5).
+    /// Algorithm 1's network with conditional potentials (`docs/design.md` §5).
     pub fn paper() -> Self {
         Self {
             topology: Topology::Paper,
@@ -108,7 +109,7 @@ pub fn context_lambda(
     })
 }
 
-/// The context prior `lambda0(l)` (algorithm.md Section 5, beyond the paper): `Q`'s posterior
+/// The context prior `lambda0(l)` (`docs/design.md` §5, beyond the paper): `Q`'s posterior
 /// from the labels known at each location, through `Q - v` co-occurrence edges with
 /// conditional potentials (star topology, no relations, `Q`'s prior counted once, labels `D`
 /// never saw ignored). Values are probabilities in [0, 1]; a location with no known labels

@@ -28,10 +28,10 @@
 //! label `D` has never seen (whose pseudo-counts alone would claim a likelihood ratio of about
 //! `1 / P(Q)`), are inactive: they stay in [`MarkovNetwork::edges`] for inspection but are left
 //! out of the factor graph. That is what makes every free label exactly neutral (summing a
-//! leaf's conditional gives 1) and BP exact (a forest); the spec's "read from the target's or
-//! the subject's side" is this rule wherever the relations form a tree hanging from `Q` with
-//! subjects nearer `Q`. The orientation is recomputed from the stored counts after each local
-//! graph, without new dataset queries.
+//! leaf's conditional gives 1) and BP exact (a forest); the "read from the target's or the
+//! subject's side" of `docs/design.md` §5 is this rule wherever the relations form a tree
+//! hanging from `Q` with subjects nearer `Q`. The orientation is recomputed from the stored
+//! counts after each local graph, without new dataset queries.
 //!
 //! The network grows incrementally, as the paper's implementation does: adding a local scene
 //! graph computes potentials only for the nodes and edges that are new; existing edges keep the

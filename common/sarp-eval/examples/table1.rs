@@ -17,7 +17,10 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run() -> Result<(), String> {
-    let a = common::Args::parse(&[
+    let mut known = vec![
+        "legacy",
+        "methods",
+        "floor-plans",
         "scenes-per-type",
         "trials-per-scene",
         "placements",
@@ -27,13 +30,20 @@ fn run() -> Result<(), String> {
         "threads",
         "training-trials",
         "max-backups",
-    ])?;
+    ];
+    known.extend(SetupConfig::OPTIONS);
+    let a = common::Args::parse(&known)?;
     let threads: Option<usize> = match a.flags.get("threads") {
         None => None,
         Some(_) => Some(a.num("threads", 0)?),
     };
     let t0 = std::time::Instant::now();
-    let setup = Setup::load(SetupConfig {
+    let base = match a.flags.get("legacy").map(String::as_str) {
+        Some("true") => SetupConfig::legacy(),
+        None | Some("false") => SetupConfig::default(),
+        Some(v) => return Err(format!("--legacy {v}: expected true or false")),
+    };
+    let mut setup_config = SetupConfig {
         data_dir: a.path("data-dir"),
         placements: a.path("placements"),
         training_trials_per_scene: Some(a.num("training-trials", 20)?),
@@ -41,9 +51,14 @@ fn run() -> Result<(), String> {
             max_backups: a.num("max-backups", sarp_eval::SolveBudget::default().max_backups)?,
             ..sarp_eval::SolveBudget::default()
         },
-        ..SetupConfig::default()
-    })
-    .map_err(|e| e.to_string())?;
+        ..base
+    };
+    for name in SetupConfig::OPTIONS {
+        if let Some(v) = a.flags.get(name) {
+            setup_config.set(name, v).map_err(|e| e.to_string())?;
+        }
+    }
+    let setup = Setup::load(setup_config).map_err(|e| e.to_string())?;
     eprintln!(
         "setup: {:.1} s, {} images in D",
         t0.elapsed().as_secs_f64(),
@@ -54,7 +69,36 @@ fn run() -> Result<(), String> {
         trials_per_scene: a.num("trials-per-scene", 100)?,
         seed: a.num("seed", 2022)?,
         threads,
-        ..Table1Config::default()
+        // `train`: five training floor plans per room type (for choices that must not be made on
+        // the evaluation plans), else a comma-separated list.
+        floor_plans: match a.flags.get("floor-plans").map(String::as_str) {
+            None => None,
+            Some("train") => {
+                let train = sarp_world::split::floor_plans_of(
+                    setup.world.layouts(),
+                    sarp_world::Split::Train,
+                );
+                let mut out = Vec::new();
+                for rt in sarp_world::RoomType::ALL {
+                    out.extend(
+                        train
+                            .iter()
+                            .filter(|p| p.room_type == rt)
+                            .take(5)
+                            .map(|p| p.name.clone()),
+                    );
+                }
+                Some(out)
+            }
+            Some(list) => Some(list.split(',').map(str::to_owned).collect()),
+        },
+        methods: match a.flags.get("methods") {
+            None => Table1Config::default().methods,
+            Some(list) => list
+                .split(',')
+                .map(|m| m.parse::<sarp_eval::Method>())
+                .collect::<Result<Vec<_>, _>>()?,
+        },
     };
     let t1 = std::time::Instant::now();
     let result =

@@ -78,6 +78,20 @@ pub enum EvalError {
         #[source]
         source: rayon::ThreadPoolBuildError,
     },
+    #[error("{}: {source}", path.display())]
+    Vg {
+        path: PathBuf,
+        #[source]
+        source: sarp_context::vg::VgError,
+    },
+    #[error("--{name} {value}: {message}")]
+    Option {
+        name: String,
+        value: String,
+        message: String,
+    },
+    #[error("--prior-mix {0} must be in [0, 1]")]
+    PriorMix(f64),
     #[error("no method to run")]
     NoMethods,
 }

@@ -303,7 +303,7 @@ fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutco
         let r = robot.at();
         let a = solved.policy.action(&b)?;
         let action = model
-            .decode_action(a)
+            .decode_action_at(a, r)
             .ok_or(sarp_agent::AgentError::UnknownAction { action: a })?;
         let j = match action {
             SearchAction::Report(j) => {
@@ -451,6 +451,7 @@ pub fn run_h2(
                     starts: vec![start],
                     seed,
                     solved: joint,
+                    graph: None,
                 };
                 let uniform = run_joint(&ep, &map, extras)?;
                 ep.solved = single;

@@ -1,4 +1,4 @@
-//! The paper's evaluation (Section VI): SARP and its baselines searching held-out AI2-THOR
+//! The paper's evaluation (Sec. V): SARP and its baselines searching held-out AI2-THOR
 //! floor plans with simulated perception, Table I and the H-2 scalability experiment.
 //!
 //! * [`setup`]: what every trial shares (world, detector rates, dataset `D`, CORPP rules) and

@@ -42,7 +42,7 @@ pub fn table1_svg(t: &Table1Result, path: &Path) -> Result<(), EvalError> {
         let (title, ymax) = if k == 0 {
             ("mean action cost (bar) and std (line)", max_cost * 1.1)
         } else {
-            ("success rate", 1.05)
+            ("success rate (bar) and 95% Wilson interval (line)", 1.05)
         };
         let mut chart = ChartBuilder::on(panel)
             .caption(title, ("sans-serif", 18))
@@ -81,12 +81,14 @@ pub fn table1_svg(t: &Table1Result, path: &Path) -> Result<(), EvalError> {
                     [(x0, 0.0), (x0 + w * 0.9, v)],
                     colour.filled(),
                 ));
+                let xm = x0 + w * 0.45;
                 if k == 0 {
-                    let xm = x0 + w * 0.45;
                     whiskers.push(PathElement::new(
                         vec![(xm, (v - c.cost_std).max(0.0)), (xm, v + c.cost_std)],
                         BLACK,
                     ));
+                } else if let Some(ci) = c.success_ci {
+                    whiskers.push(PathElement::new(vec![(xm, ci.lo), (xm, ci.hi)], BLACK));
                 }
             }
             chart

@@ -6,8 +6,14 @@ use crate::corpp::{CorppRules, OBJECT_TYPES_FILE};
 use crate::error::EvalError;
 use sarp_agent::{DetectorRates, ModelConfig, Planner};
 use sarp_context::SceneGraphDataset;
+use sarp_context::{ContextData, DatasetSource};
 use sarp_pomdp::target_search::TargetSearchParams;
-use sarp_world::{ClassRates, DataDir, DatasetConfig, DetectorModel, WaypointMap, World};
+use sarp_pomdp::target_search::Termination;
+use sarp_world::placements::{PlacementOptions, UnknownTypes};
+use sarp_world::{
+    ClassRates, DataDir, DatasetConfig, DetectorModel, Layouts, ObjectTypes, Placements,
+    WaypointMap, World,
+};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -16,6 +22,9 @@ pub use sarp_agent::{
     solve_model, waypoint_graph, CostUnit, SolveBudget, SolveStats, Solved, RATE_QUANTUM_FPR,
     RATE_QUANTUM_TPR,
 };
+
+/// The default mixing weight of the context prior with a uniform belief.
+pub const DEFAULT_PRIOR_MIX: f64 = 0.1;
 
 /// The evaluation keeps every policy it solves (Table I needs about 500).
 const EVAL_POLICY_CACHE_CAP: usize = 1 << 16;
@@ -38,6 +47,80 @@ pub struct SetupConfig {
     pub p_move: f64,
     /// The Markov network and potentials behind `lambda`.
     pub context: sarp_context::ContextOptions,
+    /// Where CALC phi's counts come from.
+    pub dataset: DatasetSource,
+    /// How a search ends (the paper's `terminate` here, or `report_j` anywhere).
+    pub termination: Termination,
+    /// What looking again where the robot stands costs (the paper: 10).
+    pub look_cost: f64,
+    /// The context prior's mixing weight `e`: `b0 = (1 - e) normalise(lambda0) + e uniform`.
+    pub prior_mix: f64,
+    /// With `placements`: drop (and count) objects of types no table knows instead of failing.
+    pub skip_unknown_types: bool,
+}
+
+impl SetupConfig {
+    /// Sets one named option from its command-line spelling (`sarp eval` and the examples
+    /// share this list): `network` (paper|star), `potentials` (conditional|joint|literal),
+    /// `termination` (here|anywhere), `look-cost` C, `detector` (ideal|yolo), `fp-relations`
+    /// (true|false), `dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false).
+    pub fn set(&mut self, name: &str, value: &str) -> Result<(), EvalError> {
+        let bad = |message: String| EvalError::Option {
+            name: name.to_string(),
+            value: value.to_string(),
+            message,
+        };
+        let number = |v: &str| v.parse::<f64>().map_err(|e| bad(e.to_string()));
+        let flag = |v: &str| v.parse::<bool>().map_err(|e| bad(e.to_string()));
+        match name {
+            "network" => self.context.topology = value.parse().map_err(bad)?,
+            "potentials" => self.context.potentials = value.parse().map_err(bad)?,
+            "termination" => self.termination = value.parse().map_err(bad)?,
+            "look-cost" => self.look_cost = number(value)?,
+            "detector" => {
+                self.detector.regime = value.parse().map_err(bad)?;
+            }
+            "fp-relations" => self.detector.fp_relations = flag(value)?,
+            "dataset" => self.dataset = value.parse().map_err(bad)?,
+            "prior-mix" => self.prior_mix = number(value)?,
+            "skip-unknown-types" => self.skip_unknown_types = flag(value)?,
+            _ => {
+                return Err(bad(format!(
+                    "unknown option; known: {}",
+                    Self::OPTIONS.join(", ")
+                )))
+            }
+        }
+        Ok(())
+    }
+
+    /// The options [`SetupConfig::set`] knows.
+    pub const OPTIONS: [&'static str; 9] = [
+        "network",
+        "potentials",
+        "termination",
+        "look-cost",
+        "detector",
+        "fp-relations",
+        "dataset",
+        "prior-mix",
+        "skip-unknown-types",
+    ];
+
+    /// The set-up before the paper's network, termination, detector and dataset were adopted:
+    /// the star network with joint potentials on the training views, `report_j` anywhere, a
+    /// look costs 1, the ideal detector. Results before 2026-12-15 were made with it.
+    pub fn legacy() -> Self {
+        let model = ModelConfig::legacy();
+        Self {
+            detector: DetectorModel::default(),
+            context: sarp_context::ContextOptions::default(),
+            dataset: DatasetSource::Views,
+            termination: model.termination,
+            look_cost: model.look_cost,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for SetupConfig {
@@ -47,11 +130,16 @@ impl Default for SetupConfig {
             placements: None,
             training_trials_per_scene: Some(sarp_sim::training::TRAINING_TRIALS_PER_SCENE),
             training_seed: 1,
-            detector: DetectorModel::default(),
+            detector: sarp_sim::default_training().model,
             cost_unit: CostUnit::MeanNeighbourDistance,
             solve: SolveBudget::default(),
             p_move: 0.95,
-            context: sarp_context::ContextOptions::default(),
+            context: sarp_context::ContextOptions::paper(),
+            dataset: DatasetSource::Vg,
+            termination: ModelConfig::default().termination,
+            look_cost: ModelConfig::default().look_cost,
+            prior_mix: DEFAULT_PRIOR_MIX,
+            skip_unknown_types: false,
         }
     }
 }
@@ -68,6 +156,10 @@ pub struct Setup {
     pub config: SetupConfig,
     /// Model parameters and the policy cache, as the policy service has them.
     pub planner: Arc<Planner>,
+    /// The counts CALC phi reads (`dataset` for [`DatasetSource::Views`]).
+    pub context_data: Arc<ContextData>,
+    /// Objects dropped from the placements file (`skip_unknown_types`), per type.
+    pub skipped_types: BTreeMap<String, usize>,
 }
 
 impl SetupConfig {
@@ -77,6 +169,8 @@ impl SetupConfig {
             cost_unit: self.cost_unit,
             p_move: self.p_move,
             solve: self.solve,
+            termination: self.termination,
+            look_cost: self.look_cost,
         }
     }
 
@@ -94,12 +188,42 @@ impl Setup {
     /// Loads the data directory and measures everything on the training floor plans.
     pub fn load(config: SetupConfig) -> Result<Self, EvalError> {
         let dir = DataDir::resolve(config.data_dir.clone())?;
+        let mut skipped = BTreeMap::new();
         let world = match &config.placements {
-            Some(p) => World::load_with_placements(&dir, p)?,
+            // Placements from another source may name any type the AI2-THOR table knows.
+            Some(p) => {
+                let layouts = Layouts::load(&dir.layouts())?;
+                let options = PlacementOptions {
+                    object_types: Some(ObjectTypes::load_from_dir(&dir)?),
+                    unknown_types: if config.skip_unknown_types {
+                        UnknownTypes::Skip
+                    } else {
+                        UnknownTypes::Error
+                    },
+                };
+                let placements = Placements::load_with(p, &layouts, &options)?;
+                skipped = placements.skipped_types().clone();
+                World::from_parts(layouts, placements)
+            }
             None => World::load(&dir)?,
         };
         let rules = CorppRules::load(&dir.path().join(OBJECT_TYPES_FILE))?;
-        Self::from_parts(world, rules, config)
+        let vg =
+            match config.dataset {
+                DatasetSource::Views => None,
+                DatasetSource::Vg => Some(ContextData::vg_from_dir(dir.path()).map_err(
+                    |source| EvalError::Vg {
+                        path: dir.path().join(sarp_context::VG_FILE),
+                        source,
+                    },
+                )?),
+            };
+        let mut setup = Self::from_parts(world, rules, config)?;
+        setup.skipped_types = skipped;
+        if let Some(vg) = vg {
+            setup.context_data = Arc::new(vg);
+        }
+        Ok(setup)
     }
 
     /// Builds from an already loaded world (tests, tools that load once).
@@ -109,6 +233,9 @@ impl Setup {
         config: SetupConfig,
     ) -> Result<Self, EvalError> {
         config.model().validate()?;
+        if !(0.0..=1.0).contains(&config.prior_mix) {
+            return Err(EvalError::PriorMix(config.prior_mix));
+        }
         let training = config.training();
         let rates = sarp_sim::training_rates(&world, &training)?;
         let dataset = sarp_sim::training_dataset(&world, &training)?;
@@ -121,10 +248,12 @@ impl Setup {
             world: Arc::new(world),
             detector: config.detector.clone(),
             rates,
+            context_data: Arc::new(ContextData::Views(dataset.clone())),
             dataset: Arc::new(dataset),
             rules,
             config,
             planner: Arc::new(planner),
+            skipped_types: BTreeMap::new(),
         })
     }
 

@@ -2,13 +2,18 @@
 //! random target each, and per method the mean action cost (std) and success rate, plus an
 //! overall row.
 //!
+//! Beside the paper's table: the 95% interval of every mean cost (Student's t) and success
+//! rate (Wilson score), every method paired against the uniform POMDP on the same trials (cost
+//! difference, cost ratio, success difference, each with its 95% interval), and the failures
+//! broken down by cause ([`crate::stats`] says how each is computed).
+//!
 //! Trials run in parallel (rayon), but every trial's randomness derives from
 //! (seed, floor plan, trial index) and policies are solved with a deterministic budget, so the
 //! result does not depend on the number of threads or on scheduling.
 
 use crate::error::EvalError;
 use crate::setup::Setup;
-use crate::stats::{summarise, Summary};
+use crate::stats::{failures, paired, summarise, Failures, Interval, Paired, Summary};
 use crate::trial::{run_trial, Method, TrialOutcome, TrialSpec};
 use rayon::prelude::*;
 use sarp_sim::{sample_trial, TrialDraw};
@@ -180,9 +185,43 @@ fn run_in_pool(
     })
 }
 
+/// One row of the paired comparison: a method against the uniform POMDP on one room type (or
+/// "overall") over the same trials.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedRow {
+    pub method: Method,
+    pub room_type: String,
+    pub paired: Paired,
+}
+
+/// The baseline of [`Table1Result::paired`].
+pub const PAIRED_BASELINE: Method = Method::Uniform;
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.4}")).unwrap_or_default()
+}
+
+fn csv_ci(ci: Option<Interval>) -> String {
+    format!(
+        "{},{}",
+        fmt_opt(ci.map(|c| c.lo)),
+        fmt_opt(ci.map(|c| c.hi))
+    )
+}
+
+/// `[lo, hi]` with `prec` decimals (signed when `signed`), `-` when unknown.
+fn text_ci(ci: Option<Interval>, prec: usize, signed: bool) -> String {
+    match ci {
+        Some(c) if signed => format!("[{:+.p$}, {:+.p$}]", c.lo, c.hi, p = prec),
+        Some(c) => format!("[{:.p$}, {:.p$}]", c.lo, c.hi, p = prec),
+        None => "-".to_string(),
+    }
+}
+
 impl Table1Result {
     /// The table as the paper prints it: one row per room type, cost (std) and success per
-    /// method.
+    /// method; then the 95% intervals of every cell, the paired comparison against the uniform
+    /// POMDP (when it ran) and the failure breakdown.
     pub fn to_text(&self) -> String {
         let mut s = format!("{:<12}", "");
         for m in &self.methods {
@@ -215,7 +254,174 @@ impl Table1Result {
                 s.push('\n');
             }
         }
+        s.push_str(&self.ci_text());
+        s.push_str(&self.paired_text());
+        s.push_str(&self.failures_text());
         s
+    }
+
+    fn ci_text(&self) -> String {
+        let mut s = String::from(
+            "\n95% confidence intervals (mean cost: Student's t; success rate: Wilson score)\n",
+        );
+        s.push_str(&format!("{:<12}", ""));
+        for m in &self.methods {
+            s.push_str(&format!(" | {:^31}", m.title()));
+        }
+        s.push('\n');
+        s.push_str(&format!("{:<12}", "room type"));
+        for _ in &self.methods {
+            s.push_str(&format!(
+                " | {:>16} {:>14}",
+                "cost 95% CI", "success 95% CI"
+            ));
+        }
+        s.push('\n');
+        for row in row_names() {
+            let mut line = format!("{row:<12}");
+            let mut any = false;
+            for m in &self.methods {
+                match self.cells.get(m).and_then(|c| c.get(&row)) {
+                    Some(c) => {
+                        any = true;
+                        line.push_str(&format!(
+                            " | {:>16} {:>14}",
+                            text_ci(c.cost_ci, 1, false),
+                            text_ci(c.success_ci, 2, false)
+                        ));
+                    }
+                    None => line.push_str(&format!(" | {:>16} {:>14}", "-", "-")),
+                }
+            }
+            if any {
+                s.push_str(&line);
+                s.push('\n');
+            }
+        }
+        s
+    }
+
+    fn paired_text(&self) -> String {
+        let rows = self.paired();
+        if rows.is_empty() {
+            return String::new();
+        }
+        let mut s = String::from(
+            "\npaired against the uniform POMDP (same trials; 95% CIs: cost diff Student's t, \
+             cost ratio delta method, success diff normal approximation)\n",
+        );
+        s.push_str(&format!(
+            "{:<12} {:<12} {:>6} {:>24} {:>22} {:>26}\n",
+            "method",
+            "room type",
+            "trials",
+            "cost diff [95% CI]",
+            "cost ratio [95% CI]",
+            "success diff [95% CI]"
+        ));
+        for r in &rows {
+            let p = &r.paired;
+            let ratio = match p.cost_ratio {
+                Some(x) => format!("x{x:.2} {}", text_ci(p.cost_ratio_ci, 2, false)),
+                None => "-".to_string(),
+            };
+            s.push_str(&format!(
+                "{:<12} {:<12} {:>6} {:>24} {:>22} {:>26}\n",
+                r.method.title(),
+                r.room_type,
+                p.trials,
+                format!(
+                    "{:+.2} {}",
+                    p.cost_diff_mean,
+                    text_ci(p.cost_diff_ci, 2, true)
+                ),
+                ratio,
+                format!(
+                    "{:+.3} {}",
+                    p.success_diff,
+                    text_ci(p.success_diff_ci, 3, true)
+                ),
+            ));
+        }
+        s
+    }
+
+    fn failures_text(&self) -> String {
+        let mut s = String::from(
+            "\nfailures, overall (never detected: reported without the target, which no go step \
+             detected; wrong after detection: reported without the target after a detection; \
+             step limit: no report)\n",
+        );
+        s.push_str(&format!(
+            "{:<12} {:>6} {:>8} {:>14} {:>21} {:>10}\n",
+            "method", "trials", "failures", "never detected", "wrong after detection", "step limit"
+        ));
+        for (m, f) in self.failures() {
+            s.push_str(&format!(
+                "{:<12} {:>6} {:>8} {:>14} {:>21} {:>10}\n",
+                m.title(),
+                f.trials,
+                f.failures,
+                f.never_detected,
+                f.wrong_after_detection,
+                f.step_limit
+            ));
+        }
+        s
+    }
+
+    /// The outcomes of method `k` (index into `methods`) on the trials of `row` (a room type
+    /// or "overall").
+    fn outcomes_of<'a>(&'a self, k: usize, row: &'a str) -> impl Iterator<Item = &'a TrialOutcome> {
+        self.trials
+            .iter()
+            .filter(move |r| row == "overall" || r.room_type == row)
+            .filter_map(move |r| r.outcomes.get(k))
+    }
+
+    /// Every method other than the uniform POMDP against it, per row of [`row_names`] that has
+    /// trials, in `methods` order: the paired cost difference, the ratio of mean costs and the
+    /// difference of success rates with their 95% intervals ([`crate::stats::paired`]). Empty
+    /// when the uniform POMDP did not run.
+    pub fn paired(&self) -> Vec<PairedRow> {
+        let Some(base) = self.methods.iter().position(|&m| m == PAIRED_BASELINE) else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for (k, &m) in self.methods.iter().enumerate() {
+            if k == base {
+                continue;
+            }
+            for row in row_names() {
+                let pairs: Vec<(&TrialOutcome, &TrialOutcome)> = self
+                    .trials
+                    .iter()
+                    .filter(|r| row == "overall" || r.room_type == row)
+                    .filter_map(|r| Some((r.outcomes.get(k)?, r.outcomes.get(base)?)))
+                    .collect();
+                if !pairs.is_empty() {
+                    out.push(PairedRow {
+                        method: m,
+                        room_type: row,
+                        paired: paired(&pairs),
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// Every method's failures over all trials, by cause ([`crate::stats::failures`]), in
+    /// `methods` order.
+    pub fn failures(&self) -> Vec<(Method, Failures)> {
+        self.methods
+            .iter()
+            .enumerate()
+            .map(|(k, &m)| {
+                let outs: Vec<&TrialOutcome> = self.outcomes_of(k, "overall").collect();
+                (m, failures(&outs))
+            })
+            .collect()
     }
 
     /// `method,room_type,trials,cost_mean,cost_std,success_rate,distance_m_mean,step_limit_hits`.
@@ -243,8 +449,89 @@ impl Table1Result {
         s
     }
 
-    /// `{"methods": {method: {room_type: {cost_mean, cost_std, success_rate, trials, ...}}},
-    /// "seed", "floor_plans", "trials_per_scene", "solves", "solve_seconds"}`.
+    /// `table1_ci.csv`, the rows of [`Self::to_csv`] in the same order with the 95% intervals:
+    /// `method,room_type,trials,cost_mean,cost_ci_lo,cost_ci_hi,success_rate,success_ci_lo,
+    /// success_ci_hi` (cost: Student's t; success: Wilson score; an unknown bound is empty).
+    pub fn to_ci_csv(&self) -> String {
+        let mut s = String::from(
+            "method,room_type,trials,cost_mean,cost_ci_lo,cost_ci_hi,success_rate,success_ci_lo,success_ci_hi\n",
+        );
+        for (m, rows) in &self.cells {
+            for row in row_names() {
+                if let Some(c) = rows.get(&row) {
+                    s.push_str(&format!(
+                        "{},{},{},{:.4},{},{:.4},{}\n",
+                        m.as_str(),
+                        row,
+                        c.trials,
+                        c.cost_mean,
+                        csv_ci(c.cost_ci),
+                        c.success_rate,
+                        csv_ci(c.success_ci)
+                    ));
+                }
+            }
+        }
+        s
+    }
+
+    /// `table1_paired.csv`, the rows of [`Self::paired`]:
+    /// `method,baseline,room_type,trials,cost_diff_mean,cost_diff_ci_lo,cost_diff_ci_hi,
+    /// cost_ratio,cost_ratio_ci_lo,cost_ratio_ci_hi,success_diff,success_diff_ci_lo,
+    /// success_diff_ci_hi` (an unknown value is empty; only the header without the uniform
+    /// POMDP).
+    pub fn to_paired_csv(&self) -> String {
+        let mut s = String::from(
+            "method,baseline,room_type,trials,cost_diff_mean,cost_diff_ci_lo,cost_diff_ci_hi,\
+             cost_ratio,cost_ratio_ci_lo,cost_ratio_ci_hi,success_diff,success_diff_ci_lo,\
+             success_diff_ci_hi\n",
+        );
+        for r in self.paired() {
+            let p = &r.paired;
+            s.push_str(&format!(
+                "{},{},{},{},{:.4},{},{},{},{:.4},{}\n",
+                r.method.as_str(),
+                PAIRED_BASELINE.as_str(),
+                r.room_type,
+                p.trials,
+                p.cost_diff_mean,
+                csv_ci(p.cost_diff_ci),
+                fmt_opt(p.cost_ratio),
+                csv_ci(p.cost_ratio_ci),
+                p.success_diff,
+                csv_ci(p.success_diff_ci)
+            ));
+        }
+        s
+    }
+
+    /// `table1_failures.csv`, the rows of [`Self::failures`]:
+    /// `method,trials,failures,never_detected,wrong_after_detection,step_limit`.
+    pub fn to_failures_csv(&self) -> String {
+        let mut s = String::from(
+            "method,trials,failures,never_detected,wrong_after_detection,step_limit\n",
+        );
+        for (m, f) in self.failures() {
+            s.push_str(&format!(
+                "{},{},{},{},{},{}\n",
+                m.as_str(),
+                f.trials,
+                f.failures,
+                f.never_detected,
+                f.wrong_after_detection,
+                f.step_limit
+            ));
+        }
+        s
+    }
+
+    /// `{"methods": {method: {room_type: {cost_mean, cost_std, success_rate, trials, cost_ci,
+    /// success_ci, ...}}}, "paired_vs_uniform": {method: {room_type: {trials, cost_diff_mean,
+    /// cost_diff_ci, cost_ratio, cost_ratio_ci, success_diff, success_diff_ci}}}, "failures":
+    /// {method: {trials, failures, never_detected, wrong_after_detection, step_limit}}, "seed",
+    /// "floor_plans", "trials_per_scene", "solves", "solve_seconds"}`. An interval is
+    /// `{"lo", "hi"}`, an unknown one `null`; `paired_vs_uniform` is empty without the uniform
+    /// POMDP.
     pub fn to_json(&self) -> serde_json::Value {
         let methods: serde_json::Map<String, serde_json::Value> = self
             .cells
@@ -257,8 +544,32 @@ impl Table1Result {
                 (m.as_str().to_string(), serde_json::Value::Object(rows))
             })
             .collect();
+        let mut paired_json = serde_json::Map::new();
+        for r in self.paired() {
+            let entry = paired_json
+                .entry(r.method.as_str().to_string())
+                .or_insert_with(|| serde_json::Value::Object(serde_json::Map::new()));
+            if let serde_json::Value::Object(rows) = entry {
+                rows.insert(
+                    r.room_type,
+                    serde_json::to_value(r.paired).unwrap_or_default(),
+                );
+            }
+        }
+        let failures_json: serde_json::Map<String, serde_json::Value> = self
+            .failures()
+            .into_iter()
+            .map(|(m, f)| {
+                (
+                    m.as_str().to_string(),
+                    serde_json::to_value(f).unwrap_or_default(),
+                )
+            })
+            .collect();
         serde_json::json!({
             "methods": methods,
+            "paired_vs_uniform": paired_json,
+            "failures": failures_json,
             "seed": self.seed,
             "floor_plans": self.floor_plans,
             "trials_per_scene": self.trials_per_scene,
@@ -267,8 +578,8 @@ impl Table1Result {
         })
     }
 
-    /// Writes `table1.txt`, `table1.csv`, `table1.json`, `table1_trials.jsonl` and
-    /// `table1.svg` into `dir`.
+    /// Writes `table1.txt`, `table1.csv`, `table1_ci.csv`, `table1_paired.csv`,
+    /// `table1_failures.csv`, `table1.json`, `table1_trials.jsonl` and `table1.svg` into `dir`.
     pub fn write_all(&self, dir: &std::path::Path) -> Result<(), EvalError> {
         let io = |path: std::path::PathBuf| move |source| EvalError::Io { path, source };
         std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
@@ -278,6 +589,9 @@ impl Table1Result {
         };
         write("table1.txt", self.to_text())?;
         write("table1.csv", self.to_csv())?;
+        write("table1_ci.csv", self.to_ci_csv())?;
+        write("table1_paired.csv", self.to_paired_csv())?;
+        write("table1_failures.csv", self.to_failures_csv())?;
         write(
             "table1.json",
             serde_json::to_string_pretty(&self.to_json()).unwrap_or_default(),

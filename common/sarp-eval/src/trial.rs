@@ -26,7 +26,9 @@
 use crate::error::EvalError;
 use crate::map::SearchMap;
 use crate::setup::{Setup, Solved};
-use sarp_agent::{build_agent, predefined_route, AgentSpec, RobotObservation, Task};
+use sarp_agent::{
+    build_agent, context_prior_belief, predefined_route, AgentSpec, RobotObservation, Task,
+};
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_pomdp::target_search::SearchAction;
 use sarp_sim::{robot_seed, trial_world, Motion, SimRobot};
@@ -74,6 +76,21 @@ pub struct TrialOutcome {
     pub reported: Option<usize>,
     pub success: bool,
     pub hit_step_limit: bool,
+    /// Every context bias applied (SARP's methods only): how strongly `lambda` favoured the
+    /// detection site, and whether the detection there was a true one.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub biases: Vec<BiasRecord>,
+}
+
+/// One context bias: `lambda` at the waypoint where a robot detected the target, over the mean
+/// of `lambda` at the other waypoints. The paper's Table II shows 1.4-1.8x at the detection
+/// site; the detector's own evidence is its TPR / FPR.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BiasRecord {
+    pub site: usize,
+    pub ratio: f64,
+    /// The target is at the detection site (a true positive).
+    pub true_detection: bool,
 }
 
 /// The agent of `method` for a trial on `map` with robots starting at `starts`: CORPP's prior
@@ -90,6 +107,8 @@ pub fn agent_spec<M: SearchMap>(
     Ok(match method {
         Method::Sarp => AgentSpec::Sarp { carry_bias: false },
         Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
+        // The prior needs the warm graph: `run_team_trial` builds it.
+        Method::SarpPrior => AgentSpec::Sarp { carry_bias: false },
         Method::Uniform => AgentSpec::Uniform,
         Method::Corpp => {
             let plan = setup.world.floor_plan(floor_plan)?;
@@ -134,7 +153,7 @@ pub fn run_team_trial(
     let first = *starts.first().ok_or(EvalError::NoRobots)?;
     let q = setup.quantised_rates(&spec.target);
     let solved = setup.policy(&spec.floor_plan, q, first)?;
-    let agent = agent_spec(
+    let mut agent = agent_spec(
         setup,
         method,
         &spec.floor_plan,
@@ -143,6 +162,18 @@ pub fn run_team_trial(
         Some(tw.waypoints),
         starts,
     )?;
+    let mut warm = None;
+    if method == Method::SarpPrior {
+        let graph = survey(setup, spec, &solved)?;
+        let locations: Vec<Vec<String>> = (0..n)
+            .map(|l| graph.labels_near(&tw.waypoints.positions[l], VISIBILITY_M))
+            .collect();
+        let lambda0 = sarp_context::context_prior(&*setup.context_data, &spec.target, &locations);
+        agent = AgentSpec::SarpWithPrior {
+            prior: context_prior_belief(&lambda0, setup.config.prior_mix),
+        };
+        warm = Some(graph);
+    }
     let episode = Episode {
         setup,
         scene: &tw.scene,
@@ -151,6 +182,7 @@ pub fn run_team_trial(
         starts: starts.to_vec(),
         seed: spec.seed,
         solved,
+        graph: warm,
     };
     run_episode(&episode, tw.waypoints, agent, None)
 }
@@ -167,6 +199,50 @@ pub struct Episode<'a> {
     pub seed: u64,
     /// The k = 0 model and policy of this map, target class and first start.
     pub solved: Arc<Solved>,
+    /// The global graph the fleet holds when the task starts (`None`: an empty one).
+    pub graph: Option<GlobalGraph>,
+}
+
+/// Seed stream of the survey behind the context prior.
+const STREAM_SURVEY: u64 = 0x5355_5256;
+
+/// The graph an earlier visit left: one robot (its own seed) looks once at every waypoint of
+/// the floor plan along the predefined tour, in another placement of the same floor plan when
+/// it has one (objects move between tasks; furniture stays), so the prior knows the room but
+/// not where this trial put the target. Its cost is not charged to the task.
+pub fn survey(setup: &Setup, spec: &TrialSpec, solved: &Solved) -> Result<GlobalGraph, EvalError> {
+    let world = &setup.world;
+    let placements = world.trials(&spec.floor_plan).count();
+    let other = if placements > 1 {
+        (spec.placement + 1) % placements
+    } else {
+        spec.placement
+    };
+    let trial = world
+        .trials(&spec.floor_plan)
+        .nth(other)
+        .ok_or_else(|| EvalError::NoTrials(spec.floor_plan.clone()))?;
+    let scene = world.scene_of(trial)?;
+    let waypoints = world.waypoints(&spec.floor_plan)?;
+    let mut motion = Motion::of(&solved.params);
+    motion.p_move = 1.0;
+    let mut robot = SimRobot::new(
+        &setup.detector,
+        &scene,
+        waypoints,
+        "survey",
+        &spec.target,
+        0,
+        mix_seed(spec.seed, &[STREAM_SURVEY]),
+        motion,
+    )?;
+    let mut graph = GlobalGraph::new(FusionConfig::default())?;
+    graph.fuse(&robot.look())?;
+    for j in predefined_route(waypoints, 0) {
+        robot.go(j);
+        graph.fuse(&robot.look())?;
+    }
+    Ok(graph)
 }
 
 /// The global scene graph of an episode, fused in-process as graph fusion does on the bus.
@@ -185,7 +261,7 @@ impl Perception {
             .map(|l| self.graph.labels_near(&map.position(l), VISIBILITY_M))
             .collect();
         Ok(sarp_context::context_lambda(
-            &*setup.dataset,
+            &*setup.context_data,
             target,
             &self.graph.labels(),
             &self.graph.triplets(),
@@ -232,7 +308,10 @@ pub fn run_episode<M: SearchMap>(
     )?;
     let context = task.uses_context();
     let mut perception = Perception {
-        graph: GlobalGraph::new(FusionConfig::default())?,
+        graph: match &ep.graph {
+            Some(g) => g.clone(),
+            None => GlobalGraph::new(FusionConfig::default())?,
+        },
     };
     let mut observations = Vec::with_capacity(robots.len());
     for (i, r) in robots.iter_mut().enumerate() {
@@ -249,9 +328,27 @@ pub fn run_episode<M: SearchMap>(
         });
     }
     let mut steps = Vec::new();
+    let mut biases = Vec::new();
     let reported = loop {
         let lambda = if task.needs_lambda(&observations) {
-            Some(perception.lambda(ep.setup, ep.target, map)?)
+            let l = perception.lambda(ep.setup, ep.target, map)?;
+            for o in observations
+                .iter()
+                .filter(|o| o.detected && o.action.is_some())
+            {
+                let others: Vec<f64> = (0..n).filter(|&i| i != o.waypoint).map(|i| l[i]).collect();
+                let mean = others.iter().sum::<f64>() / others.len().max(1) as f64;
+                biases.push(BiasRecord {
+                    site: o.waypoint,
+                    ratio: if mean > 0.0 {
+                        l[o.waypoint] / mean
+                    } else {
+                        f64::INFINITY
+                    },
+                    true_detection: ep.truth.contains(&o.waypoint),
+                });
+            }
+            Some(l)
         } else {
             None
         };
@@ -304,7 +401,9 @@ pub fn run_episode<M: SearchMap>(
             });
         }
     };
-    Ok(finish(method, steps, reported, ep.truth))
+    let mut outcome = finish(method, steps, reported, ep.truth);
+    outcome.biases = biases;
+    Ok(outcome)
 }
 
 pub(crate) fn finish(
@@ -321,5 +420,6 @@ pub(crate) fn finish(
         hit_step_limit: reported.is_none(),
         steps,
         reported,
+        biases: Vec::new(),
     }
 }

@@ -88,7 +88,7 @@ fn cost_is_the_sum_of_go_costs_and_success_means_the_target_is_there() {
                     let expected = if st.report {
                         0.0
                     } else if st.from == st.waypoint {
-                        1.0
+                        s.config.look_cost
                     } else {
                         10.0 * wps.distance_m(st.from, st.waypoint) / unit
                     };
@@ -100,6 +100,11 @@ fn cost_is_the_sum_of_go_costs_and_success_means_the_target_is_there() {
                 assert_eq!(o.hit_step_limit, o.reported.is_none());
                 if let Some(last) = o.steps.last() {
                     assert_eq!(last.report, o.reported.is_some());
+                    // The paper's terminate reports where the robot stands (the predefined
+                    // tour reports its belief's argmax, wherever it is).
+                    if last.report && m != Method::Predefined {
+                        assert_eq!(last.waypoint, last.from, "{m:?} {last:?}");
+                    }
                 }
             }
         }

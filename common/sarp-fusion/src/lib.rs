@@ -1,5 +1,6 @@
-//! The global scene graph (algorithm.md Section 6): local scene graphs from any number of robots
-//! fused into one graph of object instances, with versioned deltas for followers.
+//! The global scene graph (paper Sec. IV and V-C; `docs/design.md` §6): local scene graphs
+//! from any number of robots fused into one graph of object instances, with versioned deltas
+//! for followers.
 //!
 //! * [`graph`] holds [`GlobalGraph`]: fusion by instance hashing, deltas, snapshots, queries.
 //! * [`error`] holds [`FusionError`].

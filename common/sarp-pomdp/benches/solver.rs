@@ -226,8 +226,8 @@ fn main() {
         run(file, &m, &checkpoints, Some(sarsop));
         println!();
     }
-    // Target search on synthetic grids (1.5 m spacing, TPR 0.85, FPR 0.05, spec defaults):
-    // the spec's model (3 observations) and the variant that observes the robot's waypoint,
+    // Target search on synthetic grids (1.5 m spacing, TPR 0.85, FPR 0.05, model defaults):
+    // the paper's model (3 observations) and the variant that observes the robot's waypoint,
     // both with the sweep-controller lower-bound seeds.
     let grids: &[(usize, usize)] = if only.is_some() {
         &[]

@@ -176,7 +176,7 @@ impl<'m> SarpBelief<'m> {
             .full_belief(&self.biased, self.robot)
             .expect("dimensions are kept consistent")
     }
-    /// `pi(b')` (Algorithm 1, line 8).
+    /// `pi(b')` (Algorithm 1, line 11).
     pub fn select_action(&self, policy: &AlphaPolicy) -> Result<usize, PolicyError> {
         policy.action(&self.full_acting())
     }
@@ -185,7 +185,7 @@ impl<'m> SarpBelief<'m> {
         policy.value(&self.full_acting())
     }
 
-    /// Lines 9-15: Bayes-update `b` with the outcome of `action` (the robot is now at
+    /// Lines 13-18: Bayes-update `b` with the outcome of `action` (the robot is now at
     /// `robot_after`), then set `b' = eta * lambda .* b` on Detected or `b' = b` on NotDetected.
     /// A `report` action ends the episode and leaves both beliefs as they are.
     pub fn update(

@@ -17,8 +17,8 @@
 //! 1e-5 are renormalised, beyond it rejected; parse errors name line and column; hostile sizes
 //! are capped.
 //!
-//! **Target search** ([`target_search`]). algorithm.md Section 2: `S^E x S^R + terminal`,
-//! `go_j`/`report_j`, Detected/NotDetected/NotApplicable, plus the H-2 variant with `k` extra
+//! **Target search** ([`target_search`]). Paper Sec. IV (`docs/design.md` §2):
+//! `S^E x S^R + terminal`, `go_j`/`report_j`, Detected/NotDetected/NotApplicable, plus the H-2 variant with `k` extra
 //! objects (`N^(k+1) x N + 1` states, joint observations). [`target_search::TargetSearchModel`]
 //! keeps the index layout so beliefs over `S^E` map to and from full beliefs.
 //!
@@ -36,7 +36,7 @@
 //! problems with many waypoints far from a useful policy. What is
 //! simplified relative to SARSOP: no learned value prediction, upper-bound points pruned
 //! only by replacement at the same belief, no MOMDP
-//! //! factoring. Deterministic with a backup budget ([`SolveOptions::max_backups`]).
+//! factoring. Deterministic with a backup budget ([`SolveOptions::max_backups`]).
 //!
 //! **Policies** ([`policy`]). `argmax_alpha alpha . b`, our versioned JSON format, and SARSOP's
 //! `.policy` XML (APPL's `AlphaPlanePoolSet::writeToFile` layout) in both directions.

@@ -1,6 +1,6 @@
-//! The SARP target-search POMDP (algorithm.md Section 2) and its H-2 variant with `k` extra
-//! non-target objects. With [`TargetSearchParams::observe_robot`] every observation also
-//! carries the robot's waypoint (`Detected_r2`); see that field for why.
+//! The SARP target-search POMDP (paper Sec. IV, "POMDP model"; `docs/design.md` §2) and its H-2
+//! variant with `k` extra non-target objects. With [`TargetSearchParams::observe_robot`] every
+//! observation also carries the robot's waypoint (`Detected_r2`); see that field for why.
 //!
 //! States are `S^E x S^R` plus one terminal state: state `e * N + r` is "target at waypoint `e`,
 //! robot at waypoint `r`" (named `t{e}_r{r}`), and the terminal state is last. In the H-2
@@ -10,7 +10,7 @@
 //! model), `report_j` (index `N + j`); with [`Termination::Here`] (the paper's), one
 //! `terminate` (index `N`) that reports the robot's own waypoint.
 //!
-//! Choices where the spec is silent (see also docs): `go_r` at the robot's own waypoint looks
+//! Choices the paper leaves open (`docs/design.md` §2): `go_r` at the robot's own waypoint looks
 //! again and costs `stay_cost` (default 1, a look takes time; the paper's "the reward for all
 //! actions go_i is -10" is [`PAPER_LOOK_COST`], a named setting for now); `go_j` to a non-neighbour leaves the
 //! robot in place but is still charged its path distance (so it is never preferred to a real
@@ -216,7 +216,7 @@ impl WaypointGraph {
 /// The paper's cost of looking again (`go_i` at i): "the reward for all actions go_i is -10".
 pub const PAPER_LOOK_COST: f64 = 10.0;
 
-/// How an episode ends (algorithm.md Section 2).
+/// How an episode ends (`docs/design.md` §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Termination {
@@ -257,8 +257,11 @@ impl std::str::FromStr for Termination {
     }
 }
 
-/// Parameters of the target-search model; defaults follow algorithm.md Section 2 except the
-/// detector rates, which must come from the perception's measurements.
+/// Parameters of the target-search model. Defaults are the paper's (Sec. IV and V: +100/-100,
+/// -10 per unit distance moved, discount 0.99, three observations) except the look cost and the
+/// termination, which keep the older model (the agents choose theirs in
+/// `sarp_agent::ModelConfig`), and `p_move`, which the paper does not give (`docs/design.md`
+/// §2). The detector rates must come from the perception's measurements.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TargetSearchParams {
     /// P(Detected | target at the robot's waypoint).
@@ -282,7 +285,7 @@ pub struct TargetSearchParams {
     pub discount: f64,
     /// Waypoint where the robot starts (the initial belief is uniform over the target).
     pub start: usize,
-    /// Add the robot's waypoint to every observation (`Detected_r2`, ...). algorithm.md calls
+    /// Add the robot's waypoint to every observation (`Detected_r2`, ...). The paper calls
     /// `S^R` fully observable but lists only Detected/NotDetected/NotApplicable; with the
     /// default (off) the model follows that list, so after a failed move (`1 - p_move`) the
     /// robot's position is uncertain to the policy. On, the model matches a localised robot.
@@ -294,7 +297,7 @@ pub struct TargetSearchParams {
 }
 
 impl TargetSearchParams {
-    /// The spec's defaults with the given detector rates.
+    /// The defaults (see [`TargetSearchParams`]) with the given detector rates.
     pub fn new(tpr: f64, fpr: f64) -> Self {
         TargetSearchParams {
             tpr,

@@ -12,13 +12,13 @@ use std::collections::BTreeMap;
 pub const TRAINING_TRIALS_PER_SCENE: usize = 20;
 
 /// The training images every process uses unless told otherwise: the first
-/// [`TRAINING_TRIALS_PER_SCENE`] trials of each training floor plan, seed 1, the default
-/// detector. The evaluation, the policy, inference and the simulated robots must agree on it.
+/// [`TRAINING_TRIALS_PER_SCENE`] trials of each training floor plan, seed 1, the detector with
+/// the per-class rates measured for YOLOv5 in AI2-THOR (`docs/design.md` §4). The evaluation, the policy, inference and the simulated robots must agree on it.
 pub fn default_training() -> DatasetConfig {
     DatasetConfig {
         trials_per_scene: Some(TRAINING_TRIALS_PER_SCENE),
         seed: 1,
-        model: sarp_world::DetectorModel::default(),
+        model: sarp_world::DetectorModel::with_regime(sarp_world::DetectorRegime::Yolo),
     }
 }
 

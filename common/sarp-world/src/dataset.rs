@@ -1,6 +1,6 @@
-//! The scene-graph dataset `D` from local views of the training floor plans (algorithm.md
-//! Section 5a): one image per (floor plan, trial, waypoint), the detector's local graph reduced
-//! to its label set and its (label, predicate, label) triplets.
+//! The scene-graph dataset `D` from local views of the training floor plans (`docs/design.md`
+//! §5, source (a)): one image per (floor plan, trial, waypoint), the detector's local graph
+//! reduced to its label set and its (label, predicate, label) triplets.
 //!
 //! Only [`Split::Train`](crate::split::Split) floor plans are used, so evaluation floor plans
 //! never inform the context model. The JSON-lines format, one image per line, is the one

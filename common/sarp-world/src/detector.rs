@@ -1,4 +1,4 @@
-//! Simulated perception (algorithm.md Section 4): a detector model standing in for the scene
+//! Simulated perception (`docs/design.md` §4): a detector model standing in for the scene
 //! graph network, producing [`LocalSceneGraph`]s like the real one would.
 //!
 //! The model, per image taken at a camera pose:
@@ -18,7 +18,7 @@
 //!   detected, score 0.9. False positives take part in none.
 //!
 //! The above is [`DetectorRegime::Ideal`], the default and today's model. [`DetectorRegime::Yolo`]
-//! replaces the rates (algorithm.md Section 4): each class's true-positive rate is the one
+//! replaces the rates (`docs/design.md` §4): each class's true-positive rate is the one
 //! COS-POMDP measured for YOLOv5 in AI2-THOR ([`YOLO_RATES`]), with no distance falloff (the
 //! measured rate is per image with the object in view, whatever its distance), and its
 //! false-positive rate per image is the measured one: for every label of the scene's pool with
@@ -176,20 +176,20 @@ impl std::str::FromStr for DetectorRegime {
 /// The group whose mean a class COS-POMDP did not measure takes in the Yolo regime.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum YoloGroup {
-    /// Furniture and appliances: Television and Faucet (the spec's choice; Faucet is
+    /// Furniture and appliances: Television and Faucet (`docs/design.md` §4; Faucet is
     /// [`SizeClass::Medium`] in the Ideal model's lists but is a fixture).
     Furniture,
     /// Hand-sized objects: the measured classes of [`SizeClass::Small`] (Knife, PepperShaker,
     /// CreditCard, RemoteControl, CellPhone).
     Small,
     /// Everything else: the remaining measured classes, all hand-held but larger than a hand
-    /// (Bowl, AlarmClock, Book, Candle, ScrubBrush). The spec leaves this group open; these
+    /// (Bowl, AlarmClock, Book, Candle, ScrubBrush). Our choice (`docs/design.md` §4); these
     /// are the measured classes [`size_class`] calls medium.
     Medium,
 }
 
 /// COS-POMDP's YOLOv5 rates in AI2-THOR (`experiments/thor/detector_params.csv`, as listed in
-/// algorithm.md Section 4): class, true-positive rate, false-positive rate per image, group.
+/// `docs/design.md` §4): class, true-positive rate, false-positive rate per image, group.
 pub const YOLO_RATES: &[(&str, f64, f64, YoloGroup)] = &[
     ("Bowl", 0.606, 0.115, YoloGroup::Medium),
     ("Knife", 0.381, 0.094, YoloGroup::Small),

@@ -1,6 +1,6 @@
 //! Measured per-class detection rates, in the sense the POMDP's observation model uses them
-//! (algorithm.md Section 2): after arriving at waypoint r, `P(Detected | target at r) = TPR` and
-//! `P(Detected | target elsewhere) = FPR`.
+//! (paper Sec. IV, "POMDP model"; `docs/design.md` §2): after arriving at waypoint r,
+//! `P(Detected | target at r) = TPR` and `P(Detected | target elsewhere) = FPR`.
 //!
 //! "Detected at r" is [`target_detected_at`]: the image taken at r has a detection of the label
 //! whose world position (pose times centroid) belongs to r ([`WaypointMap::assign`]). Views of

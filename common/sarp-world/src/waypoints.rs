@@ -1,4 +1,4 @@
-//! Search locations `L` (algorithm.md Section 1): waypoints on the reachable grid that together
+//! Search locations `L` (`docs/design.md` §1): waypoints on the reachable grid that together
 //! see every receptacle, their adjacency and travel distances.
 //!
 //! * Visibility: the robot's 360-degree camera sees everything within [`VISIBILITY_M`] (1.5 m)

@@ -1,7 +1,8 @@
 //! Graph fusion: every robot's local scene graphs fused into one global scene graph
 //! (`sarp_fusion::GlobalGraph`, instance hashing), its versioned deltas published on
 //! `sarp/<fleet>/graph/delta`, and the whole graph served as a snapshot by a queryable on
-//! `sarp/<fleet>/graph/snapshot` for late joiners and restarted services.
+//! `sarp/<fleet>/graph/snapshot` for late joiners and restarted services (they ask with
+//! `sarp_bus::Bus::query_snapshot`).
 //!
 //! Every fused local graph gives one delta, also when nothing changed (`version ==
 //! base_version`): followers ignore it, but it tells the policy that the robot's image has been
@@ -10,7 +11,7 @@
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
-use sarp_wire::{Envelope, GraphDelta, GraphSnapshot, LocalSceneGraph};
+use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph};
 
 /// Why the fusion service stopped.
 #[derive(Debug, thiserror::Error)]
@@ -111,13 +112,4 @@ pub async fn run(
     }
     presence.close().await;
     Ok(graph)
-}
-
-/// Asks the fusion service for the global graph. Moved to [`sarp_bus::Bus::query_snapshot`]:
-/// this only forwards to it, and goes once the last callers (inference) have switched.
-pub async fn query_snapshot(
-    bus: &sarp_bus::Bus,
-    timeout: std::time::Duration,
-) -> Result<Option<Envelope<GraphSnapshot>>, BusError> {
-    bus.query_snapshot(timeout).await
 }

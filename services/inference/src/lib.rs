@@ -14,7 +14,9 @@
 
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
-use sarp_context::{context_lambda, ContextOptions, InferenceError, SceneGraphDataset};
+use sarp_context::{
+    context_lambda, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
+};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
 use sarp_wire::{GraphDelta, LikelihoodReply, LikelihoodRequest};
 use std::sync::Arc;
@@ -28,6 +30,21 @@ pub struct InferenceSettings {
     pub request_timeout_ms: u64,
     /// How long one snapshot query may take (ms).
     pub snapshot_timeout_ms: u64,
+    /// The Markov network: `paper` (Algorithm 1: the local graphs' relations) or `star`.
+    pub network: String,
+    /// The potentials: `conditional`, `joint` or `literal` (`docs/design.md` §5).
+    pub potentials: String,
+}
+
+impl InferenceSettings {
+    /// The context options these settings name.
+    pub fn context(&self) -> Result<ContextOptions, String> {
+        Ok(ContextOptions {
+            topology: self.network.parse()?,
+            potentials: self.potentials.parse()?,
+            ..ContextOptions::paper()
+        })
+    }
 }
 
 impl Default for InferenceSettings {
@@ -35,6 +52,8 @@ impl Default for InferenceSettings {
         Self {
             request_timeout_ms: 3000,
             snapshot_timeout_ms: 2000,
+            network: "paper".into(),
+            potentials: "conditional".into(),
         }
     }
 }
@@ -43,7 +62,7 @@ impl Default for InferenceSettings {
 /// (`sarp_context::context_lambda`): the same graph gives the same vector to the last bit.
 pub fn answer(
     graph: &GlobalGraph,
-    dataset: &SceneGraphDataset,
+    dataset: &ContextData,
     req: &LikelihoodRequest,
     options: &ContextOptions,
 ) -> Result<LikelihoodReply, InferenceError> {
@@ -117,14 +136,19 @@ pub enum InferenceServiceError {
     Bus(#[from] BusError),
     #[error("the follower graph: {0}")]
     Graph(#[from] FusionError),
+    #[error("inference settings: {0}")]
+    Settings(String),
 }
 
 /// Runs inference until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
-    dataset: Arc<SceneGraphDataset>,
+    dataset: Arc<ContextData>,
     settings: InferenceSettings,
 ) -> Result<(), InferenceServiceError> {
+    let context = settings
+        .context()
+        .map_err(InferenceServiceError::Settings)?;
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let snapshot_timeout = Duration::from_millis(settings.snapshot_timeout_ms);
@@ -134,7 +158,7 @@ pub async fn run(
     let requests = bus
         .subscribe::<LikelihoodRequest>(&keys.likelihood_requests())
         .await?;
-    let _presence = ctx.announce().await?;
+    let presence = ctx.announce().await?;
     let mut follower = Follower::new()?;
     // A query sent before the session has a link goes nowhere and returns at once.
     bus.wait_for_link(snapshot_timeout).await;
@@ -147,7 +171,13 @@ pub async fn run(
     }
     let mut pending: Vec<(LikelihoodRequest, Instant)> = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_millis(50));
-    tracing::info!(images = dataset.image_count(), "inference up");
+    tracing::info!(
+        dataset = dataset.source().as_str(),
+        images = dataset.total_images(),
+        network = context.topology.as_str(),
+        potentials = context.potentials.as_str(),
+        "inference up"
+    );
     loop {
         tokio::select! {
             msg = deltas.recv() => {
@@ -222,7 +252,7 @@ pub async fn run(
                     "answering on an older graph after the timeout"
                 );
             }
-            match answer(&follower.graph, &dataset, &req, &ContextOptions::default()) {
+            match answer(&follower.graph, &dataset, &req, &context) {
                 Ok(reply) => match bus.put(&keys.likelihood_replies(), reply).await {
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
@@ -234,5 +264,7 @@ pub async fn run(
             }
         }
     }
+    // The last status goes out before the token goes.
+    presence.close().await;
     Ok(())
 }

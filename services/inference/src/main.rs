@@ -11,7 +11,12 @@ use std::sync::Arc;
 struct Args {
     #[command(flatten)]
     service: ServiceArgs,
-    /// Read `D` from this JSONL file instead of building it from the training floor plans.
+    /// Where CALC phi's counts come from: `vg` (Visual Genome co-occurrence counts, the
+    /// paper's dataset) or `views` (local views of the training floor plans).
+    #[arg(long, default_value = "vg")]
+    context_dataset: sarp_context::DatasetSource,
+    /// Read the views dataset `D` from this JSONL file instead of building it from the
+    /// training floor plans (implies `--context-dataset views`).
     #[arg(long, value_name = "FILE")]
     dataset: Option<PathBuf>,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
@@ -24,14 +29,30 @@ async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
     let settings: inference::InferenceSettings = args.service.settings()?;
-    let dataset = match &args.dataset {
-        Some(path) => sarp_context::SceneGraphDataset::load_jsonl(path)
-            .with_context(|| format!("loading the dataset {}", path.display()))?,
-        None => {
+    settings
+        .context()
+        .map_err(|e| anyhow::anyhow!("--service-config: {e}"))?;
+    let dataset = match (&args.dataset, args.context_dataset) {
+        (Some(path), _) => sarp_context::ContextData::Views(
+            sarp_context::SceneGraphDataset::load_jsonl(path)
+                .with_context(|| format!("loading the dataset {}", path.display()))?,
+        ),
+        (None, sarp_context::DatasetSource::Vg) => {
+            let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+            sarp_context::ContextData::vg_from_dir(dir.path()).with_context(|| {
+                format!(
+                    "loading {}",
+                    dir.path().join(sarp_context::VG_FILE).display()
+                )
+            })?
+        }
+        (None, sarp_context::DatasetSource::Views) => {
             let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
             let world = sarp_world::World::load(&dir).context("loading the floor plans")?;
-            sarp_sim::training_dataset(&world, &sarp_sim::default_training())
-                .context("building D from the training floor plans")?
+            sarp_context::ContextData::Views(
+                sarp_sim::training_dataset(&world, &sarp_sim::default_training())
+                    .context("building D from the training floor plans")?,
+            )
         }
     };
     let ctx = args.service.open("inference").await?;

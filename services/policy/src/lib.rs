@@ -63,7 +63,9 @@ impl PolicySettings {
     pub fn method(&self) -> Result<Method, PolicyError> {
         match Method::parse(&self.method) {
             Some(Method::Sarp) if self.carry_bias => Ok(Method::SarpCarryBias),
-            Some(Method::Corpp) | None => Err(PolicyError::Method(self.method.clone())),
+            Some(Method::Corpp | Method::SarpPrior) | None => {
+                Err(PolicyError::Method(self.method.clone()))
+            }
             Some(m) => Ok(m),
         }
     }
@@ -120,7 +122,7 @@ pub async fn run(
     let alive = bus
         .subscribe_liveliness(&keys.robot_alive("*"), true)
         .await?;
-    let _presence = ctx.announce().await?;
+    let presence = ctx.announce().await?;
     let (fused_tx, fused_rx) = watch::channel(Fused::default());
     let mut running: HashMap<String, (Vec<String>, mpsc::UnboundedSender<TaskInput>)> =
         HashMap::new();
@@ -219,11 +221,12 @@ pub async fn run(
                 let Ok(change) = change else { break };
                 if !change.alive {
                     if let Some(robot) = keys.robot_of(&change.key) {
-                        tracing::warn!(robot, "robot liveliness lost");
-                        for (robots, tx) in running.values() {
-                            if robots.iter().any(|r| r == robot) {
-                                let _ = tx.send(TaskInput::Lost(robot.to_owned()));
-                            }
+                        // Only a robot of a running task is news; one leaving after its task
+                        // ended (a normal shutdown) is not.
+                        let tasks = running.values().filter(|(rs, tx)| !tx.is_closed() && rs.iter().any(|r| r == robot));
+                        for (_, tx) in tasks {
+                            tracing::warn!(robot, "robot liveliness lost during a task");
+                            let _ = tx.send(TaskInput::Lost(robot.to_owned()));
                         }
                     }
                 }
@@ -232,6 +235,8 @@ pub async fn run(
         }
         running.retain(|_, (_, tx)| !tx.is_closed());
     }
+    // The last status goes out before the token goes.
+    presence.close().await;
     Ok(())
 }
 
@@ -291,7 +296,9 @@ async fn run_task(
                 .map(|&s| predefined_route(waypoints, s))
                 .collect(),
         },
-        Method::Corpp => return Err(PolicyError::Method(method.as_str().into())),
+        Method::Corpp | Method::SarpPrior => {
+            return Err(PolicyError::Method(method.as_str().into()))
+        }
     };
     let mut task = Task::new(
         build_agent(agent, waypoints.len())?,

@@ -57,9 +57,9 @@ pub struct SearchArgs {
 
 fn parse_method(s: &str) -> Result<sarp_agent::Method, String> {
     match s.parse::<sarp_agent::Method>()? {
-        sarp_agent::Method::Corpp => {
-            Err("corpp needs CORPP's rules table and runs only in `sarp eval`".into())
-        }
+        sarp_agent::Method::Corpp | sarp_agent::Method::SarpPrior => Err(format!(
+            "{s} runs only in `sarp eval` for now; the search runs sarp, sarp_carry_bias, uniform and predefined"
+        )),
         m => Ok(m),
     }
 }

@@ -113,7 +113,7 @@ pub async fn run(
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
     let commands = bus.subscribe::<Command>(&keys.command(&id)).await?;
     // The context comes from `ServiceContext::for_robot`: the token is `robot/<id>/alive`.
-    let _presence = ctx.announce().await?;
+    let presence = ctx.announce().await?;
     tracing::info!(robot = id, floor_plan = settings.floor_plan, "sim robot up");
     let mut current: Option<(TaskSpec, SimRobot<WaypointMap>)> = None;
     let mut last_step = 0u32;
@@ -171,5 +171,7 @@ pub async fn run(
             _ = ctx.shutdown.wait() => break,
         }
     }
+    // The last status goes out before the token goes.
+    presence.close().await;
     Ok(())
 }

@@ -1,16 +1,17 @@
 //! The whole system in one process, for `sarp search`, the tests and the benches.
 //!
 //! Every service runs as in its own binary, with its own Zenoh session: one session (the
-//! search client's) listens on a free loopback port, every other connects to it; no router,
-//! no multicast scouting. K simulated robots stand in one ALFRED placement of the floor plan;
-//! one task is assigned; the recorder (when asked) writes every message to MCAP.
+//! search client's, a peer) listens on a free loopback port, every other connects to it as its
+//! client; no router, no multicast scouting (see `peer_args`). K simulated robots stand in one
+//! ALFRED placement of the floor plan; one task is assigned; the recorder (when asked) writes
+//! every message to MCAP.
 
 use anyhow::{bail, Context};
 use recorder::{Recorder, RecorderOptions};
 use sarp_agent::{DetectorRates, ModelConfig, Planner, DEFAULT_POLICY_CACHE_CAP};
 use sarp_bus::service::{Counters, ServiceContext, Shutdown};
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
-use sarp_context::SceneGraphDataset;
+use sarp_context::ContextData;
 use sarp_wire::{
     Action, Command, GraphSnapshot, Observation, Status, TargetObservation, TaskEvent, TaskOutcome,
     TaskSpec,
@@ -120,7 +121,7 @@ pub struct SearchReport {
 pub struct SystemSetup {
     pub world: Arc<World>,
     pub planner: Arc<Planner>,
-    pub dataset: Arc<SceneGraphDataset>,
+    pub dataset: Arc<ContextData>,
     pub detector: DetectorModel,
     pub model: ModelConfig,
 }
@@ -133,8 +134,12 @@ pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
     let training = sarp_sim::default_training();
     let rates = sarp_sim::training_rates(&world, &training)
         .context("measuring the detector rates on the training floor plans")?;
-    let dataset = sarp_sim::training_dataset(&world, &training)
-        .context("building the dataset D from the training floor plans")?;
+    let dataset = ContextData::vg_from_dir(dir.path()).with_context(|| {
+        format!(
+            "loading {}",
+            dir.path().join(sarp_context::VG_FILE).display()
+        )
+    })?;
     let model = ModelConfig::default();
     let planner = Planner::new(DetectorRates::new(rates), model, DEFAULT_POLICY_CACHE_CAP)?;
     Ok(SystemSetup {
@@ -161,20 +166,25 @@ fn obs_str(o: TargetObservation) -> &'static str {
     }
 }
 
+/// The Zenoh arguments of one embedded session. The hub (the search client's session, with
+/// `listen`) is a peer; every other session (with `connect`) is a client of it, so the hub
+/// routes every message and declaration: no router, no multicast scouting, no gossip mesh.
+///
+/// Why clients: with peers all round, each new peer gossips its way to a direct link with
+/// every other, the others dial it back at the same moment, and the redundant link that Zenoh
+/// closes leaves `open` waiting for start conditions that never come: it returns after the
+/// scouting delay and warns "Scouting delay elapsed before start conditions are met" (eight
+/// times in a 2-robot search). A client connects to its one endpoint and does not wait. And
+/// through one hub, a liveliness token seen there proves that the declarations its session
+/// made before it are routed, which is what the readiness wait relies on.
 fn peer_args(base: &ZenohArgs, listen: Vec<String>, connect: Vec<String>) -> ZenohArgs {
     let mut a = base.clone();
-    a.mode.get_or_insert(sarp_bus::Mode::Peer);
-    a.no_multicast_scouting = true;
-    // `scouting/delay` stays Zenoh's: `open` of a connecting peer returns once it is linked to
-    // the peers it knows of and has their declarations (see `ZenohArgs::loopback_peer`). Every
-    // peer listens on loopback only (an ephemeral port unless given one): Zenoh's default,
-    // `tcp/[::]:0`, gossips every interface's address, and a peer that tries one that does not
-    // answer waits out the scouting delay in `open` and warns that it elapsed.
-    let listen = if listen.is_empty() && base.listen.is_empty() {
-        vec![sarp_bus::loopback_endpoint(0)]
+    a.mode.get_or_insert(if connect.is_empty() {
+        sarp_bus::Mode::Peer
     } else {
-        listen
-    };
+        sarp_bus::Mode::Client
+    });
+    a.no_multicast_scouting = true;
     a.listen = listen
         .into_iter()
         .chain(base.listen.iter().cloned())
@@ -563,8 +573,12 @@ pub async fn run_search(
         hub.wait_for_subscribers(&key, READY_TIMEOUT).await?;
         for (what, encoding, bytes) in MALFORMED_INPUTS {
             tracing::info!(key, what, "fault injection: malformed perception input");
-            hub.put_raw(&key, bytes.to_vec(), zenoh::bytes::Encoding::from(encoding))
-                .await?;
+            hub.put_raw(
+                &key,
+                bytes.to_vec(),
+                sarp_bus::bus::ZEncoding::from(encoding),
+            )
+            .await?;
         }
     }
 

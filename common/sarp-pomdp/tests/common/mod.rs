@@ -1,4 +1,4 @@
-//! Locating the shared data directory (RULES.md): `SARP_DATA_DIR` or `<repo>/../shared/data`.
+//! Locating the shared data directory (README, "Data"): `SARP_DATA_DIR` or `<repo>/../shared/data`.
 #![allow(dead_code)]
 
 use std::path::PathBuf;
