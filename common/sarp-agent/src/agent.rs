@@ -134,12 +134,15 @@ pub trait Agent: Send {
         lambda: Option<&[f64]>,
     ) -> Result<(), AgentError>;
 
-    /// Robot `robot`'s next action from waypoint `at`.
+    /// Robot `robot`'s next action from waypoint `at`, chosen on `acting`: the task's `b'`, or
+    /// with team coordination `b'` after the robots before it have (hypothetically) looked
+    /// where they are going and missed (see `crate::task`).
     fn decide(
         &mut self,
         solved: &Solved,
         robot: usize,
         at: usize,
+        acting: &[f64],
     ) -> Result<SearchAction, AgentError>;
 
     /// The task's belief (`b` and the `b'` actions are chosen on).
@@ -266,8 +269,9 @@ impl Agent for PomdpAgent {
         solved: &Solved,
         _robot: usize,
         at: usize,
+        acting: &[f64],
     ) -> Result<SearchAction, AgentError> {
-        policy_action(solved, self.belief.acting(), at)
+        policy_action(solved, acting, at)
     }
     fn belief(&self) -> &Belief {
         &self.belief
@@ -299,8 +303,9 @@ impl Agent for CorppAgent {
         solved: &Solved,
         _robot: usize,
         at: usize,
+        acting: &[f64],
     ) -> Result<SearchAction, AgentError> {
-        policy_action(solved, self.belief.acting(), at)
+        policy_action(solved, acting, at)
     }
     fn belief(&self) -> &Belief {
         &self.belief
@@ -334,6 +339,7 @@ impl Agent for PredefinedAgent {
         _solved: &Solved,
         robot: usize,
         at: usize,
+        _acting: &[f64],
     ) -> Result<SearchAction, AgentError> {
         let robots = self.routes.len();
         let (Some(route), Some(pos)) = (self.routes.get(robot), self.pos.get_mut(robot)) else {

@@ -33,4 +33,7 @@ pub use model::{
     RATE_QUANTUM_FPR, RATE_QUANTUM_TPR,
 };
 pub use route::predefined_route;
-pub use task::{step_limit, Decision, EndReason, RobotObservation, StepOutcome, Task, TaskEnd};
+pub use task::{
+    after_a_miss, step_limit, Coordination, Decision, EndReason, RobotObservation, StepOutcome,
+    Task, TaskEnd,
+};

@@ -12,6 +12,15 @@
 //! the same round. Then it decides every active robot's next action in task order; the first
 //! robot whose action reports ends the task.
 //!
+//! # Team coordination
+//!
+//! Robots on one task share one belief. With [`Coordination::Sequential`] (the default) they
+//! choose in turn, each on the belief as it will be after the robots before it have looked
+//! where they are going and missed: the mass at each earlier robot's destination is scaled by
+//! `1 - TPR` and the belief renormalised before the next robot chooses (`docs/design.md` §8).
+//! Robots so spread out instead of piling on one waypoint. [`Coordination::None`] (every robot
+//! on the same `b'`) is the baseline.
+//!
 //! # The step limit
 //!
 //! A task that has not reported after [`step_limit`] rounds ends unreported: it failed, with
@@ -27,6 +36,54 @@ use std::sync::Arc;
 /// The step limit of a map with `n` waypoints: `4 n + 10` rounds.
 pub fn step_limit(n: usize) -> usize {
     4 * n + 10
+}
+
+/// How the robots of one task share the decision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Coordination {
+    /// Every robot decides on the same `b'`.
+    None,
+    /// Robots decide in turn, each on `b'` after the earlier robots' looks (and misses).
+    #[default]
+    Sequential,
+}
+
+impl Coordination {
+    pub const ALL: [Coordination; 2] = [Coordination::None, Coordination::Sequential];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Coordination::None => "none",
+            Coordination::Sequential => "sequential",
+        }
+    }
+}
+
+impl std::str::FromStr for Coordination {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| format!("unknown coordination {s:?}; expected none or sequential"))
+    }
+}
+
+/// `b` after a look at waypoint `j` that missed: mass there scaled by `1 - tpr`, renormalised.
+pub fn after_a_miss(b: &[f64], j: usize, tpr: f64) -> Vec<f64> {
+    let mut out = b.to_vec();
+    if let Some(x) = out.get_mut(j) {
+        *x *= (1.0 - tpr).clamp(0.0, 1.0);
+    }
+    let sum: f64 = out.iter().sum();
+    if sum > 0.0 {
+        for x in &mut out {
+            *x /= sum;
+        }
+        out
+    } else {
+        b.to_vec()
+    }
 }
 
 /// What one robot reports after a round: the outcome of its last action.
@@ -102,6 +159,7 @@ pub struct Task {
     max_rounds: u32,
     cost: f64,
     ended: bool,
+    coordination: Coordination,
 }
 
 impl Task {
@@ -135,7 +193,18 @@ impl Task {
             max_rounds: max_rounds.unwrap_or(step_limit(n) as u32),
             cost: 0.0,
             ended: false,
+            coordination: Coordination::default(),
         })
+    }
+
+    /// Sets how the robots share the decision (default [`Coordination::Sequential`]).
+    pub fn with_coordination(mut self, coordination: Coordination) -> Self {
+        self.coordination = coordination;
+        self
+    }
+
+    pub fn coordination(&self) -> Coordination {
+        self.coordination
     }
 
     pub fn method(&self) -> Method {
@@ -257,11 +326,19 @@ impl Task {
         }
         self.round += 1;
         let mut commands = Vec::new();
+        let tpr = self.solved.params.tpr;
+        let mut planned: Option<Vec<f64>> = None;
         for r in 0..robots {
             if !self.active[r] {
                 continue;
             }
-            let action = self.agent.decide(&self.solved, r, self.at[r])?;
+            let acting = planned
+                .clone()
+                .unwrap_or_else(|| self.agent.belief().acting().to_vec());
+            let action = self.agent.decide(&self.solved, r, self.at[r], &acting)?;
+            if let (Coordination::Sequential, SearchAction::Go(j)) = (self.coordination, action) {
+                planned = Some(after_a_miss(&acting, j, tpr));
+            }
             if let SearchAction::Report(j) = action {
                 return Ok(self.finish(
                     Some(j),

@@ -254,3 +254,107 @@ impl sarp_world::SearchMap for Corridor {
         false
     }
 }
+
+/// A ring of six waypoints, each adjacent to its two neighbours, solved with a small budget.
+fn ring() -> Arc<Solved> {
+    let n = 6;
+    let names = (0..n).map(|i| format!("l{i}")).collect();
+    let neighbours = (0..n).map(|i| vec![(i + n - 1) % n, (i + 1) % n]).collect();
+    let distances = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| {
+                    let d = (i as i64 - j as i64).unsigned_abs() as usize;
+                    d.min(n - d) as f64
+                })
+                .collect()
+        })
+        .collect();
+    let graph = WaypointGraph::new(names, neighbours, distances).unwrap();
+    let mut params = TargetSearchParams::new(0.8, 0.1);
+    params.observe_robot = true;
+    params.p_move = 1.0;
+    let budget = SolveBudget {
+        max_backups: 400,
+        precision: 0.5,
+    };
+    Arc::new(solve_model(&graph, params, &[], "ring", &budget).unwrap())
+}
+
+#[test]
+fn coordinated_robots_pile_on_one_waypoint_far_less_often() {
+    // Two robots at the same waypoint of a ring, on 300 random beliefs (a fixed LCG). Without
+    // coordination they decide on the same belief, so they always choose alike. With
+    // sequential coordination the second decides on the belief after the first's look missed.
+    // The issue asks that they never choose alike while another waypoint holds a tenth of the
+    // mass; that does not hold for a POMDP policy on a map where the only way to the mass runs
+    // through one neighbour (both robots head there), so this test pins the rate instead and
+    // prints the cases.
+    let solved = ring();
+    let mut x: u64 = 12345;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((x >> 33) as f64) / f64::from(1u32 << 31)
+    };
+    let (mut eligible, mut same_with, mut same_without) = (0, 0, 0);
+    for _ in 0..300 {
+        let raw: Vec<f64> = (0..6).map(|_| next().powi(3) + 1e-3).collect();
+        let sum: f64 = raw.iter().sum();
+        let prior: Vec<f64> = raw.iter().map(|v| v / sum).collect();
+        let at = (next() * 6.0) as usize % 6;
+        let mut picks = Vec::new();
+        for c in [
+            sarp_agent::Coordination::Sequential,
+            sarp_agent::Coordination::None,
+        ] {
+            let agent = build_agent(
+                AgentSpec::Corpp {
+                    prior: prior.clone(),
+                },
+                6,
+            )
+            .unwrap();
+            let mut t = Task::new(agent, solved.clone(), &[at, at], None)
+                .unwrap()
+                .with_coordination(c);
+            picks.push(
+                t.step(&[obs(0, None, at, false), obs(1, None, at, false)], None)
+                    .unwrap(),
+            );
+        }
+        let (seq, none) = (&picks[0], &picks[1]);
+        if seq.end.is_some() || none.end.is_some() {
+            continue;
+        }
+        let SearchAction::Go(j) = seq.commands[0].1 else {
+            continue;
+        };
+        let after = sarp_agent::after_a_miss(&prior, j, 0.8);
+        if !(0..6).any(|k| k != j && after[k] >= 0.1) {
+            continue;
+        }
+        eligible += 1;
+        if none.commands[0].1 == none.commands[1].1 {
+            same_without += 1;
+        }
+        if seq.commands[0].1 == seq.commands[1].1 {
+            same_with += 1;
+        }
+    }
+    eprintln!(
+        "{eligible} beliefs: same choice {same_with} with coordination, {same_without} without"
+    );
+    assert!(eligible > 100, "only {eligible} beliefs checked");
+    assert_eq!(
+        same_without, eligible,
+        "without coordination the robots must agree"
+    );
+    // Measured: 153 of 282 (54%) with coordination, all 282 without (a ring has only left,
+    // right and stay, and most beliefs have their mass on one side).
+    assert!(
+        same_with * 4 < eligible * 3,
+        "with coordination the robots agreed on {same_with} of {eligible} beliefs"
+    );
+}

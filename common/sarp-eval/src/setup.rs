@@ -57,13 +57,16 @@ pub struct SetupConfig {
     pub prior_mix: f64,
     /// With `placements`: drop (and count) objects of types no table knows instead of failing.
     pub skip_unknown_types: bool,
+    /// How the robots of a team trial share the decision.
+    pub coordination: sarp_agent::Coordination,
 }
 
 impl SetupConfig {
     /// Sets one named option from its command-line spelling (`sarp eval` and the examples
     /// share this list): `network` (paper|star), `potentials` (conditional|joint|literal),
     /// `termination` (here|anywhere), `look-cost` C, `detector` (ideal|yolo), `fp-relations`
-    /// (true|false), `dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false).
+    /// (true|false), `dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false),
+    /// `coordination` (sequential|none).
     pub fn set(&mut self, name: &str, value: &str) -> Result<(), EvalError> {
         let bad = |message: String| EvalError::Option {
             name: name.to_string(),
@@ -84,6 +87,7 @@ impl SetupConfig {
             "dataset" => self.dataset = value.parse().map_err(bad)?,
             "prior-mix" => self.prior_mix = number(value)?,
             "skip-unknown-types" => self.skip_unknown_types = flag(value)?,
+            "coordination" => self.coordination = value.parse().map_err(bad)?,
             _ => {
                 return Err(bad(format!(
                     "unknown option; known: {}",
@@ -95,7 +99,7 @@ impl SetupConfig {
     }
 
     /// The options [`SetupConfig::set`] knows.
-    pub const OPTIONS: [&'static str; 9] = [
+    pub const OPTIONS: [&'static str; 10] = [
         "network",
         "potentials",
         "termination",
@@ -105,6 +109,7 @@ impl SetupConfig {
         "dataset",
         "prior-mix",
         "skip-unknown-types",
+        "coordination",
     ];
 
     /// The set-up before the paper's network, termination, detector and dataset were adopted:
@@ -140,6 +145,7 @@ impl Default for SetupConfig {
             look_cost: ModelConfig::default().look_cost,
             prior_mix: DEFAULT_PRIOR_MIX,
             skip_unknown_types: false,
+            coordination: sarp_agent::Coordination::default(),
         }
     }
 }

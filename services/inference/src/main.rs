@@ -32,6 +32,8 @@ async fn main() -> anyhow::Result<()> {
     settings
         .context()
         .map_err(|e| anyhow::anyhow!("--service-config: {e}"))?;
+    // A mistake in the arguments is reported before anything is loaded.
+    args.service.zenoh.to_config()?;
     let dataset = match (&args.dataset, args.context_dataset) {
         (Some(path), _) => sarp_context::ContextData::Views(
             sarp_context::SceneGraphDataset::load_jsonl(path)

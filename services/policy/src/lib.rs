@@ -35,6 +35,9 @@ pub struct PolicySettings {
     pub method: String,
     /// Carry the context bias into later Bayes updates (same as `method: sarp_carry_bias`).
     pub carry_bias: bool,
+    /// How the robots of a task share the decision: `sequential` (each on the belief after the
+    /// earlier robots' looks) or `none` (all on the same belief).
+    pub coordination: String,
     /// Rounds before the task is given up; `None`: the agent's step limit (4 N + 10).
     pub max_rounds: Option<u32>,
     /// How long to wait for a robot's observation before it counts as lost (ms).
@@ -50,6 +53,7 @@ impl Default for PolicySettings {
         Self {
             method: "sarp".into(),
             carry_bias: false,
+            coordination: "sequential".into(),
             max_rounds: None,
             observation_timeout_ms: 20_000,
             fusion_timeout_ms: 3_000,
@@ -59,6 +63,13 @@ impl Default for PolicySettings {
 }
 
 impl PolicySettings {
+    /// The coordination these settings name.
+    pub fn coordination(&self) -> Result<sarp_agent::Coordination, PolicyError> {
+        self.coordination
+            .parse()
+            .map_err(|_| PolicyError::Coordination(self.coordination.clone()))
+    }
+
     /// The method these settings select.
     pub fn method(&self) -> Result<Method, PolicyError> {
         match Method::parse(&self.method) {
@@ -89,6 +100,8 @@ pub enum PolicyError {
     World(#[from] sarp_world::WorldError),
     #[error("unknown or unsupported method {0:?}: the policy service runs sarp, sarp_carry_bias, uniform and predefined")]
     Method(String),
+    #[error("unknown coordination {0:?}: expected sequential or none")]
+    Coordination(String),
     #[error("task {task}: the solver thread failed: {source}")]
     Solver {
         task: String,
@@ -109,6 +122,7 @@ pub async fn run(
     settings: PolicySettings,
 ) -> Result<(), PolicyError> {
     let method = settings.method()?;
+    settings.coordination()?;
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
@@ -305,7 +319,8 @@ async fn run_task(
         solved,
         &starts,
         settings.max_rounds,
-    )?;
+    )?
+    .with_coordination(settings.coordination()?);
     tracing::info!(task = spec.task_id, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
     let mut buffered = Vec::new();
     loop {

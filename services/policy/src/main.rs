@@ -25,6 +25,9 @@ async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let settings: policy::PolicySettings = args.service.settings()?;
     settings.method()?;
+    settings.coordination()?;
+    // A mistake in the arguments is reported before anything is loaded.
+    args.service.zenoh.to_config()?;
     // The policy needs the maps and the detector rates measured on the training floor plans.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let world = sarp_world::World::load(&dir).context("loading the floor plans")?;

@@ -37,7 +37,8 @@ pub struct Table1Args {
     pub placements: Option<PathBuf>,
     #[arg(long, default_value_t = 2022)]
     pub seed: u64,
-    /// Directory for table1.{txt,csv,json,svg} and table1_trials.jsonl.
+    /// Directory for table1.{txt,csv,json,svg}, table1_{ci,paired,failures}.csv and
+    /// table1_trials.jsonl.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print the JSON summary instead of the table.
@@ -49,6 +50,91 @@ pub struct Table1Args {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// The methods to run, comma-separated (default: all).
+    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    pub methods: Vec<sarp_eval::Method>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+fn parse_method(s: &str) -> Result<sarp_eval::Method, String> {
+    s.parse()
+}
+
+/// The model and context options shared by `sarp eval table1` and `sarp eval h2` (defaults:
+/// the paper's network with conditional potentials on Visual Genome counts, the paper's
+/// `terminate` and look cost, the YOLO detector; `docs/design.md`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ModelArgs {
+    /// The set-up of results before 2026-12-15: star network, joint potentials, training
+    /// views, `report_j` anywhere, look cost 1, ideal detector (other flags still apply).
+    #[arg(long)]
+    pub legacy: bool,
+    /// The Markov network: paper (Algorithm 1's relations) or star (every label tied to Q).
+    #[arg(long, value_name = "paper|star")]
+    pub network: Option<String>,
+    /// How Algorithm 2's counts become potentials.
+    #[arg(long, value_name = "conditional|joint|literal")]
+    pub potentials: Option<String>,
+    /// How a search ends: the paper's terminate (here) or a report of any waypoint.
+    #[arg(long, value_name = "here|anywhere")]
+    pub termination: Option<String>,
+    /// The cost of looking again where the robot stands (the paper: 10).
+    #[arg(long, value_name = "C")]
+    pub look_cost: Option<String>,
+    /// The simulated detector's rates: yolo (YOLOv5 in AI2-THOR, per class) or ideal.
+    #[arg(long, value_name = "yolo|ideal")]
+    pub detector: Option<String>,
+    /// Relate each false positive to the nearest true detection (a robustness check).
+    #[arg(long)]
+    pub fp_relations: bool,
+    /// Where CALC phi's counts come from: vg (Visual Genome, the paper's) or views.
+    #[arg(long, value_name = "vg|views")]
+    pub dataset: Option<String>,
+    /// The context prior's mixing weight with a uniform belief.
+    #[arg(long, value_name = "E")]
+    pub prior_mix: Option<String>,
+    /// With --placements: skip (and count) objects of types no table knows.
+    #[arg(long)]
+    pub skip_unknown_types: bool,
+    /// How the robots of a team share the decision.
+    #[arg(long, value_name = "sequential|none")]
+    pub coordination: Option<String>,
+}
+
+impl ModelArgs {
+    fn apply(&self, base: SetupConfig) -> Result<SetupConfig> {
+        let mut c = if self.legacy {
+            SetupConfig {
+                data_dir: base.data_dir.clone(),
+                placements: base.placements.clone(),
+                ..SetupConfig::legacy()
+            }
+        } else {
+            base
+        };
+        let named = [
+            ("network", self.network.as_deref()),
+            ("potentials", self.potentials.as_deref()),
+            ("termination", self.termination.as_deref()),
+            ("look-cost", self.look_cost.as_deref()),
+            ("detector", self.detector.as_deref()),
+            ("dataset", self.dataset.as_deref()),
+            ("prior-mix", self.prior_mix.as_deref()),
+            ("coordination", self.coordination.as_deref()),
+            ("fp-relations", self.fp_relations.then_some("true")),
+            (
+                "skip-unknown-types",
+                self.skip_unknown_types.then_some("true"),
+            ),
+        ];
+        for (name, value) in named {
+            if let Some(v) = value {
+                c.set(name, v)?;
+            }
+        }
+        Ok(c)
+    }
 }
 
 /// Arguments of `sarp eval h2`.
@@ -71,6 +157,8 @@ pub struct H2Args {
     /// Data directory (else SARP_DATA_DIR, else ../shared/data).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArgs,
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -89,23 +177,41 @@ fn bar() -> ProgressBar {
     pb
 }
 
-fn load(data_dir: &Option<PathBuf>, placements: Option<PathBuf>) -> Result<Setup> {
+fn load(
+    data_dir: &Option<PathBuf>,
+    placements: Option<PathBuf>,
+    model: &ModelArgs,
+) -> Result<Setup> {
     eprintln!("loading the world and measuring the detector on the training floor plans...");
-    Setup::load(SetupConfig {
+    let config = model.apply(SetupConfig {
         data_dir: data_dir.clone(),
         placements,
         ..SetupConfig::default()
-    })
-    .context("loading the evaluation setup")
+    })?;
+    let setup = Setup::load(config).context("loading the evaluation setup")?;
+    let skipped: usize = setup.skipped_types.values().sum();
+    if skipped > 0 {
+        eprintln!(
+            "skipped {skipped} placed objects of types no table knows: {:?}",
+            setup.skipped_types
+        );
+    }
+    Ok(setup)
 }
 
 fn table1(a: &Table1Args) -> Result<()> {
-    let setup = load(&a.data_dir, a.placements.clone())?;
+    let setup = load(&a.data_dir, a.placements.clone(), &a.model)?;
+    let t0 = std::time::Instant::now();
     let config = Table1Config {
         scenes_per_type: a.scenes_per_type,
         trials_per_scene: a.trials_per_scene,
         seed: a.seed,
         threads: a.threads,
+        methods: if a.methods.is_empty() {
+            Table1Config::default().methods
+        } else {
+            a.methods.clone()
+        },
         ..Table1Config::default()
     };
     let pb = bar();
@@ -120,10 +226,11 @@ fn table1(a: &Table1Args) -> Result<()> {
     } else {
         print!("{}", result.to_text());
         println!(
-            "{} floor plans x {} trials, seed {}; {} offline solves ({:.1} s)",
+            "{} floor plans x {} trials, seed {}: {:.1} s; {} offline solves ({:.1} s summed over threads)",
             result.floor_plans.len(),
             result.trials_per_scene,
             result.seed,
+            t0.elapsed().as_secs_f64(),
             result.solves,
             result.solve_seconds
         );
@@ -138,7 +245,7 @@ fn table1(a: &Table1Args) -> Result<()> {
 }
 
 fn h2(a: &H2Args) -> Result<()> {
-    let setup = load(&a.data_dir, None)?;
+    let setup = load(&a.data_dir, None, &a.model)?;
     let config = H2Config {
         max_extra_objects: a.max_extra_objects,
         trials: a.trials,

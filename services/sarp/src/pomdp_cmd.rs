@@ -54,9 +54,13 @@ pub struct ExportArgs {
     /// The distance that costs --move-cost.
     #[arg(long, default_value_t = 1.0)]
     pub unit_distance: f64,
-    /// Cost of looking again at the current waypoint.
-    #[arg(long, default_value_t = 1.0)]
+    /// Cost of looking again at the current waypoint (the paper's 10, as every `go`).
+    #[arg(long, default_value_t = sarp_pomdp::target_search::PAPER_LOOK_COST)]
     pub stay_cost: f64,
+    /// How a search ends: the paper's single `terminate` at the robot's waypoint (here) or a
+    /// `report_j` action per waypoint (anywhere).
+    #[arg(long, default_value = "here")]
+    pub termination: sarp_pomdp::target_search::Termination,
     /// Reward of a correct report.
     #[arg(long, default_value_t = 100.0)]
     pub correct_report: f64,
@@ -142,7 +146,7 @@ fn from_graph(a: &ExportArgs, path: &std::path::Path) -> Result<TargetSearchMode
         discount: a.discount,
         start: a.start,
         observe_robot: a.observe_robot,
-        termination: Default::default(),
+        termination: a.termination,
     };
     let objects = a
         .objects

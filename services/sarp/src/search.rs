@@ -29,6 +29,10 @@ pub struct SearchArgs {
     /// context-free POMDP) or predefined (a fixed tour).
     #[arg(long, default_value = "sarp", value_parser = parse_method)]
     method: sarp_agent::Method,
+    /// How the robots share the decision: sequential (each on the belief after the earlier
+    /// robots' looks, so they spread out) or none (all on the same belief).
+    #[arg(long, default_value = "sequential")]
+    coordination: sarp_agent::Coordination,
     /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written); the same
     /// as `--method sarp_carry_bias`.
     #[arg(long)]
@@ -85,6 +89,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
     };
     config.policy.method = args.method.as_str().to_owned();
     config.policy.carry_bias = args.carry_bias;
+    config.policy.coordination = args.coordination.as_str().to_owned();
     if let Some(d) = &args.drop_robot {
         let (robot, step) = d
             .split_once(':')

@@ -37,6 +37,8 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
+    // A mistake in the arguments is reported before anything is loaded.
+    args.zenoh.to_config()?;
     // A simulated robot needs the world only: no detector rates, no dataset.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let world = sarp_world::World::load(&dir).context("loading the world")?;
