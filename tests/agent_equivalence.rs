@@ -5,8 +5,7 @@
 //! where it was taken), costs and reported locations must be equal.
 //!
 //! Every method the policy service supports, 1, 2 and 4 robots, four floor plans (one per room
-//! type). Seeds: `SARP_EQUIVALENCE_SEEDS` (a count, from 1; default 3 so that CI stays short;
-//! the check is 20).
+//! type), seeds 1-20 (`SARP_EQUIVALENCE_SEEDS` to change): 960 searches, about 35 s.
 
 use sarp_agent::Method;
 use sarp_bus::ZenohArgs;
@@ -26,7 +25,7 @@ fn seeds() -> u64 {
     std::env::var("SARP_EQUIVALENCE_SEEDS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(3)
+        .unwrap_or(20)
 }
 
 /// (robot index, action, waypoint it was taken from), in round then task order.

@@ -223,8 +223,10 @@ async fn replay_keeps_the_recorded_timing() {
         "r",
     )
     .await;
+    // The search is recorded in about 0.1 s (start-up waits for readiness, not sleeps):
+    // replay it at a quarter of its speed, so it must take about 0.4 s.
     let options = recorder::replay::ReplayOptions {
-        pace: recorder::replay::Pace::Speed(8.0),
+        pace: recorder::replay::Pace::Speed(0.25),
         ..Default::default()
     };
     let report = timeout(
@@ -234,10 +236,10 @@ async fn replay_keeps_the_recorded_timing() {
     .await
     .unwrap()
     .unwrap();
-    assert!(report.recorded_s > 0.5, "{report:?}");
-    // At 8x, the replay takes an eighth of the recorded span (never less).
+    assert!(report.recorded_s > 0.02, "{report:?}");
+    // At 0.25x, the replay takes four times the recorded span (never less).
     assert!(
-        report.wall_s >= report.recorded_s / 8.0 * 0.95,
+        report.wall_s >= report.recorded_s / 0.25 * 0.95,
         "{report:?}"
     );
     assert!(report.tokens_declared > 0 && report.tokens_declared == report.tokens_undeclared);

@@ -452,6 +452,7 @@ pub fn run_h2(
                     seed,
                     solved: joint,
                     graph: None,
+                    coordination: sarp_agent::Coordination::None,
                 };
                 let uniform = run_joint(&ep, &map, extras)?;
                 ep.solved = single;

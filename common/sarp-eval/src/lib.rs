@@ -31,4 +31,4 @@ pub use export::target_search_model_for;
 pub use h2::{run_h2, H2Config, H2Result};
 pub use setup::{CostUnit, Setup, SetupConfig, SolveBudget};
 pub use table1::{run_table1, Table1Config, Table1Result};
-pub use trial::{run_team_trial, run_trial, Method, TrialOutcome, TrialSpec};
+pub use trial::{run_team_trial, run_team_trial_with, run_trial, Method, TrialOutcome, TrialSpec};

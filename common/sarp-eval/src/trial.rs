@@ -82,6 +82,18 @@ pub struct TrialOutcome {
     pub biases: Vec<BiasRecord>,
 }
 
+impl TrialOutcome {
+    /// Rounds of decisions until the task ended (time to find, for a team): the most actions
+    /// any one robot took.
+    pub fn rounds(&self) -> usize {
+        let mut per_robot = std::collections::BTreeMap::new();
+        for s in &self.steps {
+            *per_robot.entry(s.robot).or_insert(0usize) += 1;
+        }
+        per_robot.values().copied().max().unwrap_or(0)
+    }
+}
+
 /// One context bias: `lambda` at the waypoint where a robot detected the target, over the mean
 /// of `lambda` at the other waypoints. The paper's Table II shows 1.4-1.8x at the detection
 /// site; the detector's own evidence is its TPR / FPR.
@@ -141,6 +153,18 @@ pub fn run_team_trial(
     method: Method,
     starts: &[usize],
 ) -> Result<TrialOutcome, EvalError> {
+    run_team_trial_with(setup, spec, method, starts, setup.config.coordination)
+}
+
+/// [`run_team_trial`] with the team's coordination given (the team experiment compares both
+/// on the same trials).
+pub fn run_team_trial_with(
+    setup: &Setup,
+    spec: &TrialSpec,
+    method: Method,
+    starts: &[usize],
+    coordination: sarp_agent::Coordination,
+) -> Result<TrialOutcome, EvalError> {
     let tw = trial_world(&setup.world, spec)?;
     let n = tw.waypoints.len();
     if let Some(&s) = starts.iter().find(|&&s| s >= n) {
@@ -183,6 +207,7 @@ pub fn run_team_trial(
         seed: spec.seed,
         solved,
         graph: warm,
+        coordination,
     };
     run_episode(&episode, tw.waypoints, agent, None)
 }
@@ -201,6 +226,8 @@ pub struct Episode<'a> {
     pub solved: Arc<Solved>,
     /// The global graph the fleet holds when the task starts (`None`: an empty one).
     pub graph: Option<GlobalGraph>,
+    /// How the robots share the decision.
+    pub coordination: sarp_agent::Coordination,
 }
 
 /// Seed stream of the survey behind the context prior.
@@ -305,7 +332,8 @@ pub fn run_episode<M: SearchMap>(
         ep.solved.clone(),
         &ep.starts,
         max_rounds,
-    )?;
+    )?
+    .with_coordination(ep.coordination);
     let context = task.uses_context();
     let mut perception = Perception {
         graph: match &ep.graph {

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+#[allow(dead_code)] // each example uses part of the shared helpers
 pub struct Args {
     pub flags: std::collections::BTreeMap<String, String>,
     pub json: bool,
@@ -48,6 +49,7 @@ impl Args {
 }
 
 /// Progress on stderr every 5%.
+#[allow(dead_code)]
 pub fn progress(label: &'static str) -> impl Fn(usize, usize) + Sync {
     let start = std::time::Instant::now();
     move |done, total| {
