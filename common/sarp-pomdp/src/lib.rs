@@ -42,9 +42,7 @@
 //! `.policy` XML (APPL's `AlphaPlanePoolSet::writeToFile` layout) in both directions.
 //!
 //! **Beliefs** ([`belief`]). The exact Bayes update of the paper's eq. 2 (an error names an
-//! impossible observation), and [`belief::SarpBelief`]: Algorithm 1's `b` (Bayes only) and `b'`
-//! (what the policy acts on; `b' = eta lambda .* b` on Detected, `b' = b` on NotDetected), with
-//! the `carry_bias` option (off by default) that makes `b'` the base of later updates.
+//! impossible observation). Algorithm 1's `b` and `b'` are the agent's (`sarp_agent::belief`).
 //!
 //! **Simulation** ([`simulate`]). A seeded simulator for a policy's discounted return.
 

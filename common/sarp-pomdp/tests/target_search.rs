@@ -1,7 +1,7 @@
 //! The SARP target-search model, its H-2 variant, and Algorithm 1's beliefs.
 #![allow(clippy::needless_range_loop)] // the checks index several parallel vectors
 
-use sarp_pomdp::belief::{self, Evidence, SarpBelief};
+use sarp_pomdp::belief;
 use sarp_pomdp::solver::SolveOptions;
 use sarp_pomdp::target_search::{
     ObjectDetector, SearchAction, TargetSearchModel, TargetSearchParams, Termination,
@@ -183,76 +183,6 @@ fn two_location_policy_reports_when_the_belief_justifies_it() {
     assert!(matches!(act(&[0.5, 0.5], 0), SearchAction::Go(_)));
     assert_eq!(act(&[0.995, 0.005], 0), SearchAction::Report(0));
     assert_eq!(act(&[0.005, 0.995], 0), SearchAction::Report(1));
-    // An episode with the target at 0 and a perfect run of detections: the robot looks until
-    // the belief crosses the policy's threshold, then reports location 0 at once.
-    let mut sb = SarpBelief::new(&m, 0, false).unwrap();
-    let mut steps = 0;
-    loop {
-        let a = sb.select_action(&policy).unwrap();
-        match m.decode_action(a).unwrap() {
-            SearchAction::Report(j) => {
-                assert_eq!(j, 0);
-                assert!(sb.acting()[0] > 0.9, "{:?}", sb.acting());
-                break;
-            }
-            SearchAction::Go(j) => {
-                let seen = j == 0;
-                let ev = if seen {
-                    Evidence::Detected(&[1.0, 1.0])
-                } else {
-                    Evidence::NotDetected
-                };
-                sb.update(a, j, ev).unwrap();
-                // Before reporting, one more look at the belief must not already justify a report.
-                steps += 1;
-                assert!(steps < 10, "never reported: {:?}", sb.acting());
-            }
-        }
-    }
-}
-
-#[test]
-fn algorithm_1_bias_bookkeeping() {
-    let g = line_graph(3);
-    let m = TargetSearchModel::build(&g, &TargetSearchParams::new(0.8, 0.2)).unwrap();
-    let lambda = [0.6, 0.3, 0.1];
-    for carry in [false, true] {
-        let mut sb = SarpBelief::new(&m, 0, carry).unwrap();
-        // Go to 1 and detect: b = Bayes, b' = eta * lambda .* b.
-        sb.update(m.go(1), 1, Evidence::Detected(&lambda)).unwrap();
-        let b = sb.base().to_vec();
-        let expect_b = [0.2 / 1.2, 0.8 / 1.2, 0.2 / 1.2];
-        let eta: f64 = (0..3).map(|i| lambda[i] * expect_b[i]).sum();
-        let expect_biased: Vec<f64> = (0..3).map(|i| lambda[i] * expect_b[i] / eta).collect();
-        for i in 0..3 {
-            assert!((sb.acting()[i] - expect_biased[i]).abs() < 1e-12);
-            let want = if carry { expect_biased[i] } else { expect_b[i] };
-            assert!((b[i] - want).abs() < 1e-12, "carry {carry}");
-        }
-        // NotDetected: b' = b (the bias is dropped unless it was carried into b).
-        sb.update(m.go(2), 2, Evidence::NotDetected).unwrap();
-        assert_eq!(sb.acting(), sb.base());
-        let prev: Vec<f64> = if carry {
-            expect_biased.clone()
-        } else {
-            expect_b.to_vec()
-        };
-        let un: Vec<f64> = (0..3)
-            .map(|i| prev[i] * if i == 2 { 0.2 } else { 0.8 })
-            .collect();
-        let z: f64 = un.iter().sum();
-        for i in 0..3 {
-            assert!((sb.base()[i] - un[i] / z).abs() < 1e-12);
-        }
-    }
-    let mut sb = SarpBelief::new(&m, 0, false).unwrap();
-    assert!(sb
-        .update(m.go(1), 1, Evidence::Detected(&[0.0, 0.0, 0.0]))
-        .is_err());
-    assert!(sb
-        .update(m.go(1), 1, Evidence::Detected(&[0.5, 0.5]))
-        .is_err());
-    assert!(sb.update(m.go(1), 7, Evidence::NotDetected).is_err());
 }
 
 #[test]
