@@ -147,7 +147,21 @@ async fn late_inference_answers_like_the_early_one() {
         )
         .await
         .expect("the late service comes up");
+    let req_prior = |version| LikelihoodRequest {
+        kind: sarp_wire::LikelihoodKind::Prior,
+        task_id: "t2".into(),
+        request_id: 0,
+        target: "Apple".into(),
+        min_graph_version: version,
+        waypoints: vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(3.0, 0.0, 0.0),
+            Point3::new(6.0, 0.0, 0.0),
+        ],
+        radius_m: 1.5,
+    };
     let req = LikelihoodRequest {
+        kind: sarp_wire::LikelihoodKind::Bias,
         task_id: "t1".into(),
         request_id: 7,
         target: "Apple".into(),
@@ -180,6 +194,34 @@ async fn late_inference_answers_like_the_early_one() {
     assert_eq!(e.lambda.len(), 3);
     // The context must tell locations apart (Apple co-occurs with CounterTop, not with Sink).
     assert!(e.lambda[0] > e.lambda[2], "{:?}", e.lambda);
+    // The context prior of the same graph (what a new task in this building starts from):
+    // `sarp_context::context_prior` over the labels at each waypoint, from both services.
+    let mut prior_req = req_prior(version);
+    prior_req.request_id = 8;
+    client
+        .put(&keys.likelihood_requests(), prior_req.clone())
+        .await
+        .unwrap();
+    let mut priors: BTreeMap<String, LikelihoodReply> = BTreeMap::new();
+    while priors.len() < 2 {
+        let r = tokio::time::timeout(Duration::from_secs(10), replies.recv())
+            .await
+            .expect("reply")
+            .unwrap()
+            .unwrap();
+        if r.envelope.body.request_id == 8 {
+            priors.insert(r.envelope.sender.clone(), r.envelope.body);
+        }
+    }
+    let (pe, pl) = (&priors["inference.early"], &priors["inference.late"]);
+    assert_eq!(pe.lambda, pl.lambda);
+    assert!(
+        pe.lambda.iter().all(|p| (0.0..=1.0).contains(p)),
+        "{:?}",
+        pe.lambda
+    );
+    assert!(pe.lambda[0] > pe.lambda[2], "prior {:?}", pe.lambda);
+    assert_ne!(pe.lambda, e.lambda, "the prior is not the bias");
     trigger.trigger();
     for h in [early, late] {
         tokio::time::timeout(Duration::from_secs(5), h)

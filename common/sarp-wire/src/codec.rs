@@ -225,15 +225,15 @@ mod tests {
             e.kind,
             DecodeErrorKind::SchemaVersion {
                 found: 99,
-                expected: 1
+                expected: crate::SCHEMA_VERSION
             }
         );
     }
 
     #[test]
     fn decode_caps_huge_length_prefixes() {
-        // schema 1, sender length 2^40 as a varint: must fail fast, not allocate.
-        let bytes = [1u8, 0xFD, 0, 0, 0, 0, 0, 1, 0];
+        // this schema, sender length 2^40 as a varint: must fail fast, not allocate.
+        let bytes = [crate::SCHEMA_VERSION as u8, 0xFD, 0, 0, 0, 0, 0, 1, 0];
         let e = decode::<Envelope<Ping>>("k", &bytes).unwrap_err();
         assert!(matches!(e.kind, DecodeErrorKind::Bincode(_)), "{e}");
     }

@@ -4,8 +4,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Bumped whenever any wire type changes layout. Receivers reject other versions instead of
-/// misreading bytes (bincode is not self-describing).
-pub const SCHEMA_VERSION: u16 = 1;
+/// misreading bytes (bincode is not self-describing). Version 2 (2026-12-15): a
+/// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`).
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// Header plus body. `seq` counts per sender from 0, so a receiver can tell a lost message from a
 /// late one; `stamp_ns` is the sender's wall clock at publish time (Unix epoch, nanoseconds).

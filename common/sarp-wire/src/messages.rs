@@ -95,6 +95,8 @@ pub struct GraphSnapshot {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LikelihoodRequest {
     pub task_id: String,
+    /// The context bias on a detection, or the context prior at a task's start.
+    pub kind: LikelihoodKind,
     /// Unique per requester; the reply echoes it.
     pub request_id: u64,
     /// Target object type, e.g. `Banana`.
@@ -105,6 +107,18 @@ pub struct LikelihoodRequest {
     pub waypoints: Vec<Point3<f64>>,
     /// An instance is evidence at a waypoint when within this distance (metres).
     pub radius_m: f64,
+}
+
+/// What a [`LikelihoodRequest`] asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum LikelihoodKind {
+    /// `lambda(l) = pr(Q = 1 | evidence at l)` on the Markov network of the graph's labels and
+    /// relations (Algorithm 1's bias on Detected).
+    #[default]
+    Bias,
+    /// `lambda0(l)`: `Q`'s posterior from the labels the graph already holds at each waypoint
+    /// (the context prior a task in a known building starts from; `docs/design.md` §5).
+    Prior,
 }
 
 /// The answer to a [`LikelihoodRequest`].

@@ -15,10 +15,10 @@
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_context::{
-    context_lambda, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
+    context_lambda, context_prior, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
 };
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
-use sarp_wire::{GraphDelta, LikelihoodReply, LikelihoodRequest};
+use sarp_wire::{GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -58,8 +58,9 @@ impl Default for InferenceSettings {
     }
 }
 
-/// `lambda` for a request on a graph, by the one function the evaluation calls too
-/// (`sarp_context::context_lambda`): the same graph gives the same vector to the last bit.
+/// `lambda` (or the context prior `lambda0`) for a request on a graph, by the one function the
+/// evaluation calls too (`sarp_context::context_lambda`, `sarp_context::context_prior`): the
+/// same graph gives the same vector to the last bit.
 pub fn answer(
     graph: &GlobalGraph,
     dataset: &ContextData,
@@ -71,21 +72,28 @@ pub fn answer(
         .iter()
         .map(|p| graph.labels_near(p, req.radius_m))
         .collect();
-    let lambda = context_lambda(
-        dataset,
-        &req.target,
-        &graph.labels(),
-        &graph.triplets(),
-        &locations,
-        options,
-    )?;
+    let (values, converged, iterations) = match req.kind {
+        LikelihoodKind::Bias => {
+            let lambda = context_lambda(
+                dataset,
+                &req.target,
+                &graph.labels(),
+                &graph.triplets(),
+                &locations,
+                options,
+            )?;
+            (lambda.values, lambda.converged, lambda.iterations)
+        }
+        // The context prior is a closed-form naive-Bayes posterior: no BP iterations.
+        LikelihoodKind::Prior => (context_prior(dataset, &req.target, &locations), true, 0),
+    };
     Ok(LikelihoodReply {
         task_id: req.task_id.clone(),
         request_id: req.request_id,
         graph_version: graph.version(),
-        lambda: lambda.values,
-        converged: lambda.converged,
-        iterations: lambda.iterations as u32,
+        lambda: values,
+        converged,
+        iterations: iterations as u32,
     })
 }
 

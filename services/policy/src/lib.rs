@@ -13,8 +13,10 @@
 
 mod round;
 
-use round::{collect_round, fetch_lambda, Fused, TaskInput};
-use sarp_agent::{build_agent, predefined_route, AgentSpec, Method, Planner, Task};
+use round::{collect_round, fetch_lambda, fetch_prior, Fused, TaskInput};
+use sarp_agent::{
+    build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Planner, Task,
+};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_pomdp::target_search::SearchAction;
@@ -30,9 +32,12 @@ use tokio::sync::{mpsc, watch};
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PolicySettings {
-    /// The agent: `sarp` (Algorithm 1), `sarp_carry_bias`, `uniform` or `predefined`. CORPP
-    /// needs its rules table and runs only in the evaluation.
+    /// The agent: `sarp` (Algorithm 1), `sarp_carry_bias`, `sarp_prior` (SARP starting from
+    /// the context prior of the graph the fleet already holds, when it holds one), `uniform`
+    /// or `predefined`. CORPP needs its rules table and runs only in the evaluation.
     pub method: String,
+    /// `sarp_prior`'s mixing weight `e`: `b0 = (1 - e) normalise(lambda0) + e uniform`.
+    pub prior_mix: f64,
     /// Carry the context bias into later Bayes updates (same as `method: sarp_carry_bias`).
     pub carry_bias: bool,
     /// How the robots of a task share the decision: `sequential` (each on the belief after the
@@ -52,6 +57,7 @@ impl Default for PolicySettings {
     fn default() -> Self {
         Self {
             method: "sarp".into(),
+            prior_mix: 0.1,
             carry_bias: false,
             coordination: "sequential".into(),
             max_rounds: None,
@@ -74,9 +80,7 @@ impl PolicySettings {
     pub fn method(&self) -> Result<Method, PolicyError> {
         match Method::parse(&self.method) {
             Some(Method::Sarp) if self.carry_bias => Ok(Method::SarpCarryBias),
-            Some(Method::Corpp | Method::SarpPrior) | None => {
-                Err(PolicyError::Method(self.method.clone()))
-            }
+            Some(Method::Corpp) | None => Err(PolicyError::Method(self.method.clone())),
             Some(m) => Ok(m),
         }
     }
@@ -98,7 +102,7 @@ pub enum PolicyError {
     Agent(#[from] sarp_agent::AgentError),
     #[error(transparent)]
     World(#[from] sarp_world::WorldError),
-    #[error("unknown or unsupported method {0:?}: the policy service runs sarp, sarp_carry_bias, uniform and predefined")]
+    #[error("unknown or unsupported method {0:?}: the policy service runs sarp, sarp_carry_bias, sarp_prior, uniform and predefined")]
     Method(String),
     #[error("unknown coordination {0:?}: expected sequential or none")]
     Coordination(String),
@@ -300,6 +304,8 @@ async fn run_task(
         })??
     };
     ctx.counters.add_extra("policies_used", 1.0);
+    let mut buffered = Vec::new();
+    let mut lost = Vec::new();
     let agent = match method {
         Method::Sarp => AgentSpec::Sarp { carry_bias: false },
         Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
@@ -310,9 +316,40 @@ async fn run_task(
                 .map(|&s| predefined_route(waypoints, s))
                 .collect(),
         },
-        Method::Corpp | Method::SarpPrior => {
-            return Err(PolicyError::Method(method.as_str().into()))
+        Method::SarpPrior => {
+            // The prior needs a graph the fleet already holds; on an empty one the task starts
+            // from the uniform belief, as SARP does.
+            let version = fused.borrow().version;
+            let prior = if version > 0 {
+                match fetch_prior(
+                    ctx,
+                    settings,
+                    &spec,
+                    &mut inbox,
+                    &mut buffered,
+                    &mut lost,
+                    &waypoints.positions,
+                    version,
+                )
+                .await?
+                {
+                    Some(p) => p,
+                    None => return Ok(None),
+                }
+            } else {
+                None
+            };
+            match prior {
+                Some(lambda0) => {
+                    ctx.counters.add_extra("context_priors", 1.0);
+                    AgentSpec::SarpWithPrior {
+                        prior: context_prior_belief(&lambda0, settings.prior_mix),
+                    }
+                }
+                None => AgentSpec::Sarp { carry_bias: false },
+            }
         }
+        Method::Corpp => return Err(PolicyError::Method(method.as_str().into())),
     };
     let mut task = Task::new(
         build_agent(agent, waypoints.len())?,
@@ -321,8 +358,17 @@ async fn run_task(
         settings.max_rounds,
     )?
     .with_coordination(settings.coordination()?);
+    for r in lost {
+        if let Some(i) = spec.robots.iter().position(|x| *x == r) {
+            task.lose(i);
+            let event = TaskEvent::RobotLost {
+                task_id: spec.task_id.clone(),
+                robot_id: r,
+            };
+            ctx.bus.put(&ctx.bus.keys().tasks(), event).await?;
+        }
+    }
     tracing::info!(task = spec.task_id, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
-    let mut buffered = Vec::new();
     loop {
         let Some(round) = collect_round(
             ctx,

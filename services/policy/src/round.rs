@@ -7,8 +7,8 @@ use sarp_agent::{RobotObservation, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_wire::{
-    Action, GraphDelta, LikelihoodReply, LikelihoodRequest, Observation, TargetObservation,
-    TaskEvent, TaskSpec,
+    Action, GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Observation,
+    TargetObservation, TaskEvent, TaskSpec,
 };
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -217,6 +217,7 @@ pub(crate) async fn fetch_lambda(
     let request_id = u64::from(step);
     let req = LikelihoodRequest {
         task_id: spec.task_id.clone(),
+        kind: LikelihoodKind::Bias,
         request_id,
         target: spec.target.clone(),
         min_graph_version: fused.borrow().version,
@@ -260,6 +261,71 @@ pub(crate) async fn fetch_lambda(
                     task = spec.task_id,
                     step,
                     "no likelihood from inference in time: no bias this round"
+                );
+                ctx.counters.add_extra("likelihood_timeouts", 1.0);
+                return Ok(Some(None));
+            }
+        }
+    }
+}
+
+/// Asks inference for the context prior `lambda0` on the graph as it is now (version
+/// `version`), before the task's first decision. `Ok(None)`: shutdown; `Ok(Some(None))`: no
+/// usable answer in time (the task starts from the uniform belief). Observations that arrive
+/// meanwhile wait in `buffered`, robots lost meanwhile in `lost`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) async fn fetch_prior(
+    ctx: &ServiceContext,
+    settings: &PolicySettings,
+    spec: &TaskSpec,
+    inbox: &mut mpsc::UnboundedReceiver<TaskInput>,
+    buffered: &mut Vec<Observation>,
+    lost: &mut Vec<String>,
+    waypoints: &[Point3<f64>],
+    version: u64,
+) -> Result<Option<Option<Vec<f64>>>, BusError> {
+    // Rounds ask with their round number (from 1); the prior is request 0.
+    let request_id = 0;
+    let req = LikelihoodRequest {
+        task_id: spec.task_id.clone(),
+        kind: LikelihoodKind::Prior,
+        request_id,
+        target: spec.target.clone(),
+        min_graph_version: version,
+        waypoints: waypoints.to_vec(),
+        radius_m: sarp_world::VISIBILITY_M,
+    };
+    ctx.bus
+        .put(&ctx.bus.keys().likelihood_requests(), req)
+        .await?;
+    ctx.counters.published();
+    let deadline =
+        tokio::time::Instant::now() + Duration::from_millis(settings.likelihood_timeout_ms);
+    loop {
+        let input = tokio::select! {
+            i = inbox.recv() => i,
+            _ = tokio::time::sleep_until(deadline) => None,
+            _ = ctx.shutdown.wait() => return Ok(None),
+        };
+        match input {
+            Some(TaskInput::Reply(r)) if r.request_id == request_id => {
+                if r.lambda.len() == waypoints.len() {
+                    return Ok(Some(Some(r.lambda)));
+                }
+                ctx.counters.rejected();
+                tracing::warn!(
+                    task = spec.task_id,
+                    "context prior of the wrong length; uniform start"
+                );
+                return Ok(Some(None));
+            }
+            Some(TaskInput::Reply(_)) => {}
+            Some(TaskInput::Observation(o)) => buffered.push(o),
+            Some(TaskInput::Lost(r)) => lost.push(r),
+            None => {
+                tracing::warn!(
+                    task = spec.task_id,
+                    "no context prior from inference in time: uniform start"
                 );
                 ctx.counters.add_extra("likelihood_timeouts", 1.0);
                 return Ok(Some(None));

@@ -25,8 +25,9 @@ pub struct SearchArgs {
     /// Record every message to this MCAP file.
     #[arg(long, value_name = "FILE", default_missing_value = "recordings/search.mcap", num_args = 0..=1)]
     record: Option<PathBuf>,
-    /// The agent the policy service runs: sarp (Algorithm 1), sarp_carry_bias, uniform (the
-    /// context-free POMDP) or predefined (a fixed tour).
+    /// The agent the policy service runs: sarp (Algorithm 1), sarp_carry_bias, sarp_prior (from
+    /// the context prior of the graph the fleet holds, if any), uniform (the context-free
+    /// POMDP) or predefined (a fixed tour).
     #[arg(long, default_value = "sarp", value_parser = parse_method)]
     method: sarp_agent::Method,
     /// How the robots share the decision: sequential (each on the belief after the earlier
@@ -61,8 +62,8 @@ pub struct SearchArgs {
 
 fn parse_method(s: &str) -> Result<sarp_agent::Method, String> {
     match s.parse::<sarp_agent::Method>()? {
-        sarp_agent::Method::Corpp | sarp_agent::Method::SarpPrior => Err(format!(
-            "{s} runs only in `sarp eval` for now; the search runs sarp, sarp_carry_bias, uniform and predefined"
+        sarp_agent::Method::Corpp => Err(format!(
+            "{s} needs CORPP's rules table and runs only in `sarp eval`; the search runs sarp, sarp_carry_bias, sarp_prior, uniform and predefined"
         )),
         m => Ok(m),
     }

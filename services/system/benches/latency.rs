@@ -56,6 +56,7 @@ async fn latency(setup: Arc<sarp_system::SystemSetup>) -> anyhow::Result<()> {
         Default::default(),
     )?;
     let req = sarp_wire::LikelihoodRequest {
+        kind: sarp_wire::LikelihoodKind::Bias,
         task_id: "bench".into(),
         request_id: 0,
         target: r.target.clone(),
