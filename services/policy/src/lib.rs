@@ -164,9 +164,11 @@ pub async fn run(
                         }
                         running.insert(spec.task_id.clone(), (spec.robots.clone(), tx));
                         let (ctx, maps, settings, fused) = (ctx.clone(), maps.clone(), settings.clone(), fused_rx.clone());
+                        // The graph the fleet held when the task was assigned (before its own images).
+                        let known = fused.borrow().version;
                         tokio::spawn(async move {
                             let task = spec.task_id.clone();
-                            let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused).await {
+                            let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused, known).await {
                                 Ok(Some(o)) => o,
                                 Ok(None) => return,
                                 Err(e) => {
@@ -266,6 +268,7 @@ fn to_wire(a: SearchAction) -> Action {
 }
 
 /// Drives one task to its end; `None` when the service shuts down first.
+#[allow(clippy::too_many_arguments)]
 async fn run_task(
     ctx: &ServiceContext,
     maps: &Maps,
@@ -274,6 +277,7 @@ async fn run_task(
     spec: TaskSpec,
     mut inbox: mpsc::UnboundedReceiver<TaskInput>,
     mut fused: watch::Receiver<Fused>,
+    known_version: u64,
 ) -> Result<Option<TaskOutcome>, PolicyError> {
     let waypoints = maps.world.waypoints(&spec.scene)?;
     let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
@@ -317,9 +321,10 @@ async fn run_task(
                 .collect(),
         },
         Method::SarpPrior => {
-            // The prior needs a graph the fleet already holds; on an empty one the task starts
-            // from the uniform belief, as SARP does.
-            let version = fused.borrow().version;
+            // The prior needs a graph the fleet already held when the task was assigned; on an
+            // empty one the task starts from the uniform belief, as SARP does. Inference answers
+            // on the graph it has when asked, which may hold the task's first images too.
+            let version = known_version;
             let prior = if version > 0 {
                 match fetch_prior(
                     ctx,
