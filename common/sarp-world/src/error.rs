@@ -4,6 +4,9 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
+    /// A building that cannot be made, read or used; the message names the room, door or file.
+    #[error("building: {0}")]
+    Building(String),
     #[error("data directory not found; tried: {}", tried.iter().map(|(p, why)| format!("{} ({why})", p.display())).collect::<Vec<_>>().join(", "))]
     DataDirNotFound { tried: Vec<(PathBuf, String)> },
     #[error("{}: {source}", path.display())]

@@ -10,6 +10,7 @@
 //! * [`split`]: the fixed held-out floor plans; [`dataset`]: `D` from training local views.
 //! * [`world`]: all of it loaded together, waypoints cached per floor plan.
 
+pub mod building;
 pub mod data_dir;
 pub mod dataset;
 pub mod detector;
@@ -26,6 +27,7 @@ pub mod support;
 pub mod waypoints;
 pub mod world;
 
+pub use building::{Building, BuildingMap};
 pub use data_dir::DataDir;
 pub use dataset::{build_dataset, write_dataset, DatasetConfig, Image};
 pub use detector::{

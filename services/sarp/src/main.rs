@@ -6,6 +6,7 @@
 use clap::{Parser, Subcommand};
 
 mod bp;
+mod building_cmd;
 mod eval;
 mod launch;
 mod mcap_cmd;
@@ -30,6 +31,8 @@ struct Cli {
 enum Command {
     /// Marginals of a UAI Markov network by belief propagation (or exact inference).
     Bp(bp::BpArgs),
+    /// Buildings: several iTHOR rooms joined by doors (make one, show one).
+    Building(building_cmd::BuildingArgs),
     /// The paper's experiments: Table I and the H-2 scalability study.
     Eval(eval::EvalArgs),
     /// Start a deployment's processes (router, services, robots) and watch them until Ctrl-C.
@@ -62,6 +65,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Bp(a) => bp::run(a),
+        Command::Building(a) => building_cmd::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Launch(a) => launch::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),

@@ -138,3 +138,62 @@ fn replay_and_router_arguments_are_checked() {
     assert_eq!(code, 1);
     assert!(err.contains("/nonexistent/router.json5"), "{err}");
 }
+
+#[test]
+fn buildings_are_made_shown_and_bad_files_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("house.json");
+    let svg = dir.path().join("house.svg");
+    let data = std::env::var("SARP_DATA_DIR")
+        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let f = file.to_str().unwrap();
+    let r = sarp_testkit::cli::run(
+        env!("CARGO_BIN_EXE_sarp"),
+        &[
+            "building",
+            "make",
+            "--rooms",
+            "4",
+            "--seed",
+            "2",
+            "--out",
+            f,
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
+        .args([
+            "building",
+            "show",
+            f,
+            "--svg",
+            svg.to_str().unwrap(),
+            "--data-dir",
+            &data,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for t in ["kitchen", "living_room", "bedroom", "bathroom", "doors"] {
+        assert!(stdout.contains(t), "{t} missing in:\n{stdout}");
+    }
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    std::fs::write(
+        &file,
+        "{\"format\": 7, \"seed\": 1, \"rooms\": [], \"doors\": []}",
+    )
+    .unwrap();
+    let (code, err) = sarp(&["building", "show", f, "--data-dir", &data]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("house.json") && err.contains("format 7"),
+        "{err}"
+    );
+}
