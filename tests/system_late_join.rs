@@ -147,19 +147,6 @@ async fn late_inference_answers_like_the_early_one() {
         )
         .await
         .expect("the late service comes up");
-    let req_prior = |version| LikelihoodRequest {
-        kind: sarp_wire::LikelihoodKind::Prior,
-        task_id: "t2".into(),
-        request_id: 0,
-        target: "Apple".into(),
-        min_graph_version: version,
-        waypoints: vec![
-            Point3::new(0.0, 0.0, 0.0),
-            Point3::new(3.0, 0.0, 0.0),
-            Point3::new(6.0, 0.0, 0.0),
-        ],
-        radius_m: 1.5,
-    };
     let req = LikelihoodRequest {
         kind: sarp_wire::LikelihoodKind::Bias,
         task_id: "t1".into(),
@@ -173,7 +160,10 @@ async fn late_inference_answers_like_the_early_one() {
         ],
         radius_m: 1.5,
     };
-    client.put(&keys.likelihood_requests(), req).await.unwrap();
+    client
+        .put(&keys.likelihood_requests(), req.clone())
+        .await
+        .unwrap();
     let mut answers: BTreeMap<String, LikelihoodReply> = BTreeMap::new();
     while answers.len() < 2 {
         let r = tokio::time::timeout(Duration::from_secs(10), replies.recv())
@@ -196,8 +186,12 @@ async fn late_inference_answers_like_the_early_one() {
     assert!(e.lambda[0] > e.lambda[2], "{:?}", e.lambda);
     // The context prior of the same graph (what a new task in this building starts from):
     // `sarp_context::context_prior` over the labels at each waypoint, from both services.
-    let mut prior_req = req_prior(version);
-    prior_req.request_id = 8;
+    let prior_req = LikelihoodRequest {
+        kind: sarp_wire::LikelihoodKind::Prior,
+        task_id: "t2".into(),
+        request_id: 8,
+        ..req.clone()
+    };
     client
         .put(&keys.likelihood_requests(), prior_req.clone())
         .await

@@ -60,9 +60,9 @@ fn run() -> Result<(), String> {
     }
     let setup = Setup::load(setup_config).map_err(|e| e.to_string())?;
     eprintln!(
-        "setup: {:.1} s, {} images in D",
+        "setup: {:.1} s, {} images behind the counts",
         t0.elapsed().as_secs_f64(),
-        setup.dataset.image_count()
+        sarp_context::CooccurrenceCounts::total_images(&*setup.context_data)
     );
     let config = Table1Config {
         scenes_per_type: a.num("scenes-per-type", 5)?,

@@ -5,14 +5,12 @@
 use crate::corpp::{CorppRules, OBJECT_TYPES_FILE};
 use crate::error::EvalError;
 use sarp_agent::{DetectorRates, ModelConfig, Planner};
-use sarp_context::SceneGraphDataset;
 use sarp_context::{ContextData, DatasetSource};
 use sarp_pomdp::target_search::TargetSearchParams;
 use sarp_pomdp::target_search::Termination;
 use sarp_world::placements::{PlacementOptions, UnknownTypes};
 use sarp_world::{
-    ClassRates, DataDir, DatasetConfig, DetectorModel, Layouts, ObjectTypes, Placements,
-    WaypointMap, World,
+    DataDir, DatasetConfig, DetectorModel, Layouts, ObjectTypes, Placements, WaypointMap, World,
 };
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -155,14 +153,12 @@ impl Default for SetupConfig {
 pub struct Setup {
     pub world: Arc<World>,
     pub detector: DetectorModel,
-    /// Per-label detector rates measured on the training floor plans.
-    pub rates: BTreeMap<String, ClassRates>,
-    pub dataset: Arc<SceneGraphDataset>,
     pub rules: CorppRules,
     pub config: SetupConfig,
-    /// Model parameters and the policy cache, as the policy service has them.
+    /// Model parameters, the detector rates measured on the training floor plans and the
+    /// policy cache, as the policy service has them.
     pub planner: Arc<Planner>,
-    /// The counts CALC phi reads (`dataset` for [`DatasetSource::Views`]).
+    /// The counts CALC phi reads: Visual Genome's, or `D` from the training views.
     pub context_data: Arc<ContextData>,
     /// Objects dropped from the placements file (`skip_unknown_types`), per type.
     pub skipped_types: BTreeMap<String, usize>,
@@ -214,7 +210,7 @@ impl Setup {
             None => World::load(&dir)?,
         };
         let rules = CorppRules::load(&dir.path().join(OBJECT_TYPES_FILE))?;
-        let vg =
+        let counts =
             match config.dataset {
                 DatasetSource::Views => None,
                 DatasetSource::Vg => Some(ContextData::vg_from_dir(dir.path()).map_err(
@@ -224,19 +220,18 @@ impl Setup {
                     },
                 )?),
             };
-        let mut setup = Self::from_parts(world, rules, config)?;
+        let mut setup = Self::from_parts(world, rules, config, counts)?;
         setup.skipped_types = skipped;
-        if let Some(vg) = vg {
-            setup.context_data = Arc::new(vg);
-        }
         Ok(setup)
     }
 
-    /// Builds from an already loaded world (tests, tools that load once).
+    /// Builds from an already loaded world (tests, tools that load once). `counts`: the counts
+    /// CALC phi reads; `None` builds `D` from the training floor plans' views.
     pub fn from_parts(
         world: World,
         rules: CorppRules,
         config: SetupConfig,
+        counts: Option<ContextData>,
     ) -> Result<Self, EvalError> {
         config.model().validate()?;
         if !(0.0..=1.0).contains(&config.prior_mix) {
@@ -244,18 +239,19 @@ impl Setup {
         }
         let training = config.training();
         let rates = sarp_sim::training_rates(&world, &training)?;
-        let dataset = sarp_sim::training_dataset(&world, &training)?;
+        let context_data = match counts {
+            Some(c) => c,
+            None => ContextData::Views(sarp_sim::training_dataset(&world, &training)?),
+        };
         let planner = Planner::new(
-            DetectorRates::new(rates.clone()),
+            DetectorRates::new(rates),
             config.model(),
             EVAL_POLICY_CACHE_CAP,
         )?;
         Ok(Self {
             world: Arc::new(world),
             detector: config.detector.clone(),
-            rates,
-            context_data: Arc::new(ContextData::Views(dataset.clone())),
-            dataset: Arc::new(dataset),
+            context_data: Arc::new(context_data),
             rules,
             config,
             planner: Arc::new(planner),

@@ -214,81 +214,52 @@ pub(crate) async fn fetch_lambda(
             "fusion did not report the round's images in time"
         );
     }
-    let request_id = u64::from(step);
-    let req = LikelihoodRequest {
-        task_id: spec.task_id.clone(),
-        kind: LikelihoodKind::Bias,
-        request_id,
-        target: spec.target.clone(),
-        min_graph_version: fused.borrow().version,
-        waypoints: waypoints.to_vec(),
-        radius_m: sarp_world::VISIBILITY_M,
-    };
-    ctx.bus
-        .put(&ctx.bus.keys().likelihood_requests(), req)
-        .await?;
-    ctx.counters.published();
-    let deadline =
-        tokio::time::Instant::now() + Duration::from_millis(settings.likelihood_timeout_ms);
-    loop {
-        let input = tokio::select! {
-            i = inbox.recv() => i,
-            _ = tokio::time::sleep_until(deadline) => None,
-            _ = ctx.shutdown.wait() => return Ok(None),
-        };
-        match input {
-            Some(TaskInput::Reply(r)) if r.request_id == request_id => {
-                if r.lambda.len() == waypoints.len() {
-                    return Ok(Some(Some(r.lambda)));
-                }
-                ctx.counters.rejected();
-                tracing::warn!(
-                    task = spec.task_id,
-                    step,
-                    "lambda of the wrong length; no bias this round"
-                );
-                return Ok(Some(None));
-            }
-            Some(TaskInput::Reply(_)) => {}
-            Some(TaskInput::Observation(o)) => buffered.push(o),
-            Some(TaskInput::Lost(r)) => {
-                if let Some(i) = spec.robots.iter().position(|x| *x == r) {
-                    lose(ctx, spec, task, i).await?;
-                }
-            }
-            None => {
-                tracing::warn!(
-                    task = spec.task_id,
-                    step,
-                    "no likelihood from inference in time: no bias this round"
-                );
-                ctx.counters.add_extra("likelihood_timeouts", 1.0);
-                return Ok(Some(None));
-            }
+    let version = fused.borrow().version;
+    let mut lost = Vec::new();
+    let answer = ask_inference(
+        ctx,
+        settings,
+        spec,
+        (LikelihoodKind::Bias, u64::from(step)),
+        version,
+        inbox,
+        buffered,
+        &mut lost,
+        waypoints,
+    )
+    .await?;
+    for r in lost {
+        if let Some(i) = spec.robots.iter().position(|x| *x == r) {
+            lose(ctx, spec, task, i).await?;
         }
     }
+    Ok(answer)
 }
 
-/// Asks inference for the context prior `lambda0` on the graph as it is now (version
-/// `version`), before the task's first decision. `Ok(None)`: shutdown; `Ok(Some(None))`: no
-/// usable answer in time (the task starts from the uniform belief). Observations that arrive
-/// meanwhile wait in `buffered`, robots lost meanwhile in `lost`.
+/// Asks inference for `lambda` (`kind` Bias, request id = the round) or the context prior
+/// `lambda0` (`kind` Prior, request 0: before the task's first decision) on a graph at least at
+/// `version`, and waits for the answer. `Ok(None)`: shutdown; `Ok(Some(None))`: no usable answer
+/// in time (no bias this round; a uniform start). Observations that arrive meanwhile wait in
+/// `buffered`, robots lost meanwhile in `lost`.
 #[allow(clippy::too_many_arguments)]
-pub(crate) async fn fetch_prior(
+pub(crate) async fn ask_inference(
     ctx: &ServiceContext,
     settings: &PolicySettings,
     spec: &TaskSpec,
+    (kind, request_id): (LikelihoodKind, u64),
+    version: u64,
     inbox: &mut mpsc::UnboundedReceiver<TaskInput>,
     buffered: &mut Vec<Observation>,
     lost: &mut Vec<String>,
     waypoints: &[Point3<f64>],
-    version: u64,
 ) -> Result<Option<Option<Vec<f64>>>, BusError> {
-    // Rounds ask with their round number (from 1); the prior is request 0.
-    let request_id = 0;
+    let (what, without) = match kind {
+        LikelihoodKind::Bias => ("lambda", "no bias this round"),
+        LikelihoodKind::Prior => ("context prior", "uniform start"),
+    };
     let req = LikelihoodRequest {
         task_id: spec.task_id.clone(),
-        kind: LikelihoodKind::Prior,
+        kind,
         request_id,
         target: spec.target.clone(),
         min_graph_version: version,
@@ -315,7 +286,8 @@ pub(crate) async fn fetch_prior(
                 ctx.counters.rejected();
                 tracing::warn!(
                     task = spec.task_id,
-                    "context prior of the wrong length; uniform start"
+                    request_id,
+                    "{what} of the wrong length; {without}"
                 );
                 return Ok(Some(None));
             }
@@ -325,7 +297,8 @@ pub(crate) async fn fetch_prior(
             None => {
                 tracing::warn!(
                     task = spec.task_id,
-                    "no context prior from inference in time: uniform start"
+                    request_id,
+                    "no {what} from inference in time: {without}"
                 );
                 ctx.counters.add_extra("likelihood_timeouts", 1.0);
                 return Ok(Some(None));

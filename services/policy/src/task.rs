@@ -1,12 +1,12 @@
 //! One task on the bus: its policy, its agent, and the loop that feeds it rounds and publishes
 //! its commands. Every decision is `sarp_agent::Task`'s.
 
-use crate::round::{collect_round, fetch_lambda, fetch_prior, Fused, TaskInput};
+use crate::round::{ask_inference, collect_round, fetch_lambda, Fused, TaskInput};
 use crate::{Maps, PolicyError, PolicySettings};
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
-use sarp_wire::{Action, Command, TaskEvent, TaskOutcome, TaskSpec};
+use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
 use tokio::sync::{mpsc, watch};
 
 fn to_wire(a: SearchAction) -> Action {
@@ -75,15 +75,16 @@ pub(crate) async fn run_task(
             // on the graph it has when asked, which may hold the task's first images too.
             let version = known_version;
             let prior = if version > 0 {
-                match fetch_prior(
+                match ask_inference(
                     ctx,
                     settings,
                     &spec,
+                    (LikelihoodKind::Prior, 0),
+                    version,
                     &mut inbox,
                     &mut buffered,
                     &mut lost,
                     &waypoints.positions,
-                    version,
                 )
                 .await?
                 {
