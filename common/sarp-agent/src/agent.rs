@@ -6,8 +6,8 @@
 
 use crate::belief::{argmax, Belief, Bias};
 use crate::error::AgentError;
-use crate::model::Solved;
-use sarp_pomdp::target_search::{SearchAction, TargetSearchModel};
+use crate::plan::Plan;
+use sarp_pomdp::target_search::SearchAction;
 use serde::Serialize;
 
 /// The methods of Table I.
@@ -27,9 +27,14 @@ pub enum Method {
     Uniform,
     /// A fixed shortest tour over all waypoints, Bayes updates, report the argmax.
     Predefined,
+    /// Buildings: a room-type prior (how often the target's type is placed in each room type
+    /// on the training plans, spread over the room's waypoints), then the uniform POMDP's
+    /// behaviour. The baseline a scene graph must beat across rooms.
+    RoomType,
 }
 
 impl Method {
+    /// The methods of Table I (one room).
     pub const ALL: [Method; 6] = [
         Method::Sarp,
         Method::SarpCarryBias,
@@ -37,6 +42,17 @@ impl Method {
         Method::Corpp,
         Method::Uniform,
         Method::Predefined,
+    ];
+
+    /// Every method, the building-only ones included.
+    pub const EVERY: [Method; 7] = [
+        Method::Sarp,
+        Method::SarpCarryBias,
+        Method::SarpPrior,
+        Method::Corpp,
+        Method::Uniform,
+        Method::Predefined,
+        Method::RoomType,
     ];
 
     /// Stable name used in CSV, JSON and configuration files.
@@ -48,6 +64,7 @@ impl Method {
             Method::Corpp => "corpp",
             Method::Uniform => "uniform",
             Method::Predefined => "predefined",
+            Method::RoomType => "room_type",
         }
     }
 
@@ -60,11 +77,12 @@ impl Method {
             Method::Corpp => "CORPP",
             Method::Uniform => "Uniform",
             Method::Predefined => "Predefined",
+            Method::RoomType => "Room type",
         }
     }
 
     pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|m| m.as_str() == s)
+        Self::EVERY.into_iter().find(|m| m.as_str() == s)
     }
 }
 
@@ -72,7 +90,7 @@ impl std::str::FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         Self::parse(s).ok_or_else(|| {
-            let names: Vec<&str> = Self::ALL.iter().map(|m| m.as_str()).collect();
+            let names: Vec<&str> = Self::EVERY.iter().map(|m| m.as_str()).collect();
             format!("unknown method {s:?}; expected one of {}", names.join(", "))
         })
     }
@@ -94,6 +112,10 @@ pub enum AgentSpec {
     Corpp {
         prior: Vec<f64>,
     },
+    /// The room-type prior over a building's locations ([`Method::RoomType`]).
+    RoomType {
+        prior: Vec<f64>,
+    },
     /// The predefined tour, one route per robot of the task (waypoints after its start).
     Predefined {
         routes: Vec<Vec<usize>>,
@@ -108,6 +130,7 @@ impl AgentSpec {
             AgentSpec::SarpWithPrior { .. } => Method::SarpPrior,
             AgentSpec::Uniform => Method::Uniform,
             AgentSpec::Corpp { .. } => Method::Corpp,
+            AgentSpec::RoomType { .. } => Method::RoomType,
             AgentSpec::Predefined { .. } => Method::Predefined,
         }
     }
@@ -126,7 +149,7 @@ pub trait Agent: Send {
     /// `lambda` is the context likelihood when the agent wants it and it could be had.
     fn observe(
         &mut self,
-        model: &TargetSearchModel,
+        plan: &dyn Plan,
         robot: usize,
         j: usize,
         at: usize,
@@ -139,7 +162,7 @@ pub trait Agent: Send {
     /// where they are going and missed (see `crate::task`).
     fn decide(
         &mut self,
-        solved: &Solved,
+        plan: &dyn Plan,
         robot: usize,
         at: usize,
         acting: &[f64],
@@ -147,6 +170,11 @@ pub trait Agent: Send {
 
     /// The task's belief (`b` and the `b'` actions are chosen on).
     fn belief(&self) -> &Belief;
+
+    /// Whether team coordination may redirect this agent's robots (not a fixed tour's).
+    fn coordinates(&self) -> bool {
+        true
+    }
 }
 
 /// The agent of a spec on a map of `n` waypoints.
@@ -171,7 +199,12 @@ pub fn build_agent(spec: AgentSpec, n: usize) -> Result<Box<dyn Agent>, AgentErr
             belief: Belief::uniform(n, false),
             context: false,
         }),
-        AgentSpec::Corpp { prior } => Box::new(CorppAgent {
+        AgentSpec::Corpp { prior } => Box::new(PriorAgent {
+            method: Method::Corpp,
+            belief: Belief::from_prior(prior, n)?,
+        }),
+        AgentSpec::RoomType { prior } => Box::new(PriorAgent {
+            method: Method::RoomType,
             belief: Belief::from_prior(prior, n)?,
         }),
         AgentSpec::Predefined { routes } => Box::new(PredefinedAgent {
@@ -208,22 +241,6 @@ pub fn context_prior_belief(lambda0: &[f64], mix: f64) -> Vec<f64> {
         .collect()
 }
 
-/// `pi(b')` for a robot at `at` (Algorithm 1, line 11).
-fn policy_action(solved: &Solved, acting: &[f64], at: usize) -> Result<SearchAction, AgentError> {
-    let full = solved
-        .model
-        .full_belief(acting, at)
-        .map_err(|source| AgentError::Model {
-            map: "the task's map".into(),
-            source,
-        })?;
-    let a = solved.policy.action(&full)?;
-    solved
-        .model
-        .decode_action_at(a, at)
-        .ok_or(AgentError::UnknownAction { action: a })
-}
-
 /// SARP (with or without carried bias) and the uniform POMDP: Algorithm 1's two beliefs, the
 /// offline policy on `b'`. The uniform POMDP is SARP with `lambda = 1` everywhere.
 struct PomdpAgent {
@@ -241,7 +258,7 @@ impl Agent for PomdpAgent {
     }
     fn observe(
         &mut self,
-        model: &TargetSearchModel,
+        plan: &dyn Plan,
         _robot: usize,
         j: usize,
         at: usize,
@@ -255,57 +272,59 @@ impl Agent for PomdpAgent {
             match lambda.filter(|_| self.context) {
                 Some(l) => Bias::Lambda(l),
                 None => {
-                    ones = vec![1.0; model.num_waypoints()];
+                    ones = vec![1.0; plan.len()];
                     Bias::Lambda(&ones)
                 }
             }
         } else {
             Bias::None
         };
-        self.belief.update(model, j, at, detected, bias)
+        self.belief.update_with(plan, j, at, detected, bias)
     }
     fn decide(
         &mut self,
-        solved: &Solved,
+        plan: &dyn Plan,
         _robot: usize,
         at: usize,
         acting: &[f64],
     ) -> Result<SearchAction, AgentError> {
-        policy_action(solved, acting, at)
+        plan.act(acting, at)
     }
     fn belief(&self) -> &Belief {
         &self.belief
     }
 }
 
-/// CORPP: the belief starts from the hand-written rules' prior, then Bayes only.
-struct CorppAgent {
+/// CORPP and the room-type prior: the belief starts from a prior (CORPP's hand-written rules,
+/// or the room types' placement frequencies), then Bayes only.
+struct PriorAgent {
+    method: Method,
     belief: Belief,
 }
 
-impl Agent for CorppAgent {
+impl Agent for PriorAgent {
     fn method(&self) -> Method {
-        Method::Corpp
+        self.method
     }
     fn observe(
         &mut self,
-        model: &TargetSearchModel,
+        plan: &dyn Plan,
         _robot: usize,
         j: usize,
         at: usize,
         detected: bool,
         _lambda: Option<&[f64]>,
     ) -> Result<(), AgentError> {
-        self.belief.update(model, j, at, detected, Bias::None)
+        self.belief.update_with(plan, j, at, detected, Bias::None)
     }
     fn decide(
         &mut self,
-        solved: &Solved,
+        plan: &dyn Plan,
         _robot: usize,
         at: usize,
         acting: &[f64],
     ) -> Result<SearchAction, AgentError> {
-        policy_action(solved, acting, at)
+        plan.act(acting, at)
     }
     fn belief(&self) -> &Belief {
         &self.belief
@@ -325,18 +344,18 @@ impl Agent for PredefinedAgent {
     }
     fn observe(
         &mut self,
-        model: &TargetSearchModel,
+        plan: &dyn Plan,
         _robot: usize,
         j: usize,
         at: usize,
         detected: bool,
         _lambda: Option<&[f64]>,
     ) -> Result<(), AgentError> {
-        self.belief.update(model, j, at, detected, Bias::None)
+        self.belief.update_with(plan, j, at, detected, Bias::None)
     }
     fn decide(
         &mut self,
-        _solved: &Solved,
+        _plan: &dyn Plan,
         robot: usize,
         at: usize,
         _acting: &[f64],
@@ -353,6 +372,9 @@ impl Agent for PredefinedAgent {
             Some(&j) => SearchAction::Go(j),
             None => SearchAction::Report(argmax(self.belief.acting())),
         })
+    }
+    fn coordinates(&self) -> bool {
+        false
     }
     fn belief(&self) -> &Belief {
         &self.belief

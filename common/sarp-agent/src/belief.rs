@@ -7,6 +7,7 @@
 //! also serves the Bayes-only baselines. The arithmetic is the same, operation for operation.
 
 use crate::error::AgentError;
+use crate::plan::Plan;
 use sarp_pomdp::belief::BeliefError;
 use sarp_pomdp::target_search::TargetSearchModel;
 
@@ -90,24 +91,56 @@ impl Belief {
                 waypoints: n,
             })?;
         let om = pomdp.observation(action);
-        let mut next = self.b.clone();
-        let mut norm = 0.0;
-        for (e, v) in next.iter_mut().enumerate() {
+        let mut likelihood = Vec::with_capacity(n);
+        for e in 0..n {
             let s = model.state_index(e, &[], at).ok_or(AgentError::Prior {
                 entries: self.b.len(),
                 waypoints: n,
             })?;
-            *v *= om.get(s, z);
-            norm += *v;
+            likelihood.push(om.get(s, z));
         }
-        if norm <= 0.0 {
-            return Err(BeliefError::ZeroProbability {
+        self.apply(&likelihood, bias).map_err(|e| match e {
+            AgentError::ZeroProbability => BeliefError::ZeroProbability {
                 action,
                 action_name: pomdp.action_names()[action].clone(),
                 observation: z,
                 observation_name: pomdp.observation_names()[z].clone(),
             }
-            .into());
+            .into(),
+            e => e,
+        })
+    }
+
+    /// [`Belief::update`] through a [`Plan`] (a flat POMDP or a building's hierarchical plan).
+    pub fn update_with(
+        &mut self,
+        plan: &dyn Plan,
+        j: usize,
+        at: usize,
+        detected: bool,
+        bias: Bias,
+    ) -> Result<(), AgentError> {
+        let likelihood = plan.likelihood(j, at, detected)?;
+        self.apply(&likelihood, bias)
+    }
+
+    /// `b <- eta * likelihood .* b`, then `b'` by `bias`.
+    fn apply(&mut self, likelihood: &[f64], bias: Bias) -> Result<(), AgentError> {
+        let n = self.b.len();
+        if likelihood.len() != n {
+            return Err(AgentError::Prior {
+                entries: likelihood.len(),
+                waypoints: n,
+            });
+        }
+        let mut next = self.b.clone();
+        let mut norm = 0.0;
+        for (v, l) in next.iter_mut().zip(likelihood) {
+            *v *= l;
+            norm += *v;
+        }
+        if norm <= 0.0 {
+            return Err(AgentError::ZeroProbability);
         }
         for v in &mut next {
             *v /= norm;

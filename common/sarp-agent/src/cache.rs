@@ -9,7 +9,7 @@
 use crate::error::AgentError;
 use crate::model::{solve_model, waypoint_graph, DetectorRates, ModelConfig, Solved};
 use sarp_pomdp::target_search::TargetSearchParams;
-use sarp_world::WaypointMap;
+use sarp_world::SearchMap;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -129,9 +129,9 @@ impl Planner {
     }
 
     /// The model parameters of a class on a map, robot starting at `start`.
-    pub fn params(
+    pub fn params<M: SearchMap + ?Sized>(
         &self,
-        waypoints: &WaypointMap,
+        waypoints: &M,
         q: (u32, u32),
         start: usize,
     ) -> TargetSearchParams {
@@ -139,11 +139,11 @@ impl Planner {
     }
 
     /// The solved POMDP for (map, quantised rates, start), from the cache or solved now.
-    /// `map` names the map (a floor plan) and must identify `waypoints` uniquely.
-    pub fn policy(
+    /// `map` names the map (a floor plan, a building) and must identify `waypoints` uniquely.
+    pub fn policy<M: SearchMap + ?Sized>(
         &self,
         map: &str,
-        waypoints: &WaypointMap,
+        waypoints: &M,
         q: (u32, u32),
         start: usize,
     ) -> Result<Arc<Solved>, AgentError> {
@@ -153,15 +153,25 @@ impl Planner {
                 waypoints: waypoints.len(),
             });
         }
-        let (slot, evicted) = self.cache.slot((map.to_string(), q.0, q.1, start));
+        self.cached((map.to_string(), q.0, q.1, start), || {
+            let graph = waypoint_graph(waypoints, map)?;
+            let params = self.params(waypoints, q, start);
+            solve_model(&graph, params, &[], map, &self.config.solve)
+        })
+    }
+
+    fn cached(
+        &self,
+        key: PolicyKey,
+        solve: impl FnOnce() -> Result<Solved, AgentError>,
+    ) -> Result<Arc<Solved>, AgentError> {
+        let (slot, evicted) = self.cache.slot(key);
         let mut guard = slot.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(s) = guard.as_ref() {
             return Ok(s.clone());
         }
-        let graph = waypoint_graph(waypoints, map)?;
-        let params = self.params(waypoints, q, start);
         let t0 = Instant::now();
-        let solved = Arc::new(solve_model(&graph, params, &[], map, &self.config.solve)?);
+        let solved = Arc::new(solve()?);
         {
             let mut st = self.stats.lock().unwrap_or_else(|e| e.into_inner());
             st.solves += 1;

@@ -35,6 +35,8 @@ pub enum AgentError {
     Prior { entries: usize, waypoints: usize },
     #[error("lambda has {entries} entries for {waypoints} waypoints")]
     Lambda { entries: usize, waypoints: usize },
+    #[error("the observation has probability 0 under the belief")]
+    ZeroProbability,
     #[error("p_move {0} must be in (0, 1]")]
     PMove(f64),
     #[error("look cost {0} must be a non-negative number")]

@@ -14,13 +14,17 @@
 //!   CORPP's prior, the predefined tour).
 //! * [`task`]: one search task: robots, their positions, the shared belief and the round step
 //!   function with the step limit.
+//! * [`plan`]: what a task plans with ([`Plan`]): one solved POMDP, or
+//! * [`hierarchy`]: a building's hierarchical plan (a room-level choice, then the room's POMDP).
 //! * [`route`]: the predefined baseline's shortest tour.
 
 pub mod agent;
 pub mod belief;
 pub mod cache;
 pub mod error;
+pub mod hierarchy;
 pub mod model;
+pub mod plan;
 pub mod route;
 pub mod task;
 
@@ -28,12 +32,14 @@ pub use agent::{build_agent, context_prior_belief, Agent, AgentSpec, Method};
 pub use belief::Belief;
 pub use cache::{Planner, PolicyCache, SolveStats, DEFAULT_POLICY_CACHE_CAP};
 pub use error::AgentError;
+pub use hierarchy::HierarchicalPlan;
 pub use model::{
     solve_model, waypoint_graph, CostUnit, DetectorRates, ModelConfig, SolveBudget, Solved,
     RATE_QUANTUM_FPR, RATE_QUANTUM_TPR,
 };
+pub use plan::Plan;
 pub use route::predefined_route;
 pub use task::{
-    after_a_miss, step_limit, Coordination, Decision, EndReason, RobotObservation, StepOutcome,
-    Task, TaskEnd,
+    after_a_miss, spread, step_limit, Coordination, Decision, EndReason, RobotObservation,
+    StepOutcome, Task, TaskEnd,
 };

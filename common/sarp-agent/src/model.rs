@@ -28,7 +28,7 @@ use sarp_pomdp::target_search::{
     PAPER_LOOK_COST,
 };
 use sarp_pomdp::{AlphaPolicy, SolveOptions, SolveReport};
-use sarp_world::{ClassRates, WaypointMap};
+use sarp_world::{ClassRates, SearchMap};
 use std::collections::BTreeMap;
 
 /// TPRs are rounded to multiples of this.
@@ -119,14 +119,14 @@ impl ModelConfig {
     }
 
     /// The unit distance of `go` costs on a map, in metres.
-    pub fn unit_distance(&self, waypoints: &WaypointMap) -> f64 {
+    pub fn unit_distance<M: SearchMap + ?Sized>(&self, waypoints: &M) -> f64 {
         match self.cost_unit {
             CostUnit::Metres(u) => u,
             CostUnit::MeanNeighbourDistance => {
                 let mut sum = 0.0;
                 let mut count = 0usize;
                 for i in 0..waypoints.len() {
-                    for &j in waypoints.neighbours(i) {
+                    for j in waypoints.neighbours(i) {
                         sum += waypoints.distance_m(i, j);
                         count += 1;
                     }
@@ -142,9 +142,9 @@ impl ModelConfig {
 
     /// The model parameters of a class with quantised rates `q` on a map, robot starting at
     /// `start`.
-    pub fn params(
+    pub fn params<M: SearchMap + ?Sized>(
         &self,
-        waypoints: &WaypointMap,
+        waypoints: &M,
         q: (u32, u32),
         start: usize,
     ) -> TargetSearchParams {
@@ -218,12 +218,15 @@ pub struct Solved {
     pub params: TargetSearchParams,
 }
 
-/// The POMDP crate's waypoint graph of a map's waypoints.
-pub fn waypoint_graph(w: &WaypointMap, map: &str) -> Result<WaypointGraph, AgentError> {
+/// The POMDP crate's waypoint graph of a map's locations.
+pub fn waypoint_graph<M: SearchMap + ?Sized>(
+    w: &M,
+    map: &str,
+) -> Result<WaypointGraph, AgentError> {
     let n = w.len();
     WaypointGraph::new(
         (0..n).map(|i| format!("l{i}")).collect(),
-        (0..n).map(|i| w.neighbours(i).to_vec()).collect(),
+        (0..n).map(|i| w.neighbours(i)).collect(),
         (0..n)
             .map(|i| (0..n).map(|j| w.distance_m(i, j)).collect())
             .collect(),

@@ -18,8 +18,11 @@
 //! choose in turn, each on the belief as it will be after the robots before it have looked
 //! where they are going and missed: the mass at each earlier robot's destination is scaled by
 //! `1 - TPR` and the belief renormalised before the next robot chooses (`docs/design.md` §8).
-//! Robots so spread out instead of piling on one waypoint. [`Coordination::None`] (every robot
-//! on the same `b'`) is the baseline.
+//! Robots so spread out instead of piling on one waypoint. When a robot's policy still picks a
+//! waypoint an earlier robot of the round goes to, and another waypoint holds at least
+//! [`SPREAD_MASS`] of the belief, the robot heads there instead ([`spread`]): two robots never
+//! look at the same place while the belief points elsewhere too. [`Coordination::None`]
+//! (every robot on the same `b'`) is the baseline.
 //!
 //! # The step limit
 //!
@@ -29,7 +32,7 @@
 use crate::agent::{Agent, Method};
 use crate::belief::Belief;
 use crate::error::AgentError;
-use crate::model::Solved;
+use crate::plan::Plan;
 use sarp_pomdp::target_search::SearchAction;
 use std::sync::Arc;
 
@@ -84,6 +87,31 @@ pub fn after_a_miss(b: &[f64], j: usize, tpr: f64) -> Vec<f64> {
     } else {
         b.to_vec()
     }
+}
+
+/// The share of the belief a waypoint must hold for a robot to be sent there rather than
+/// where an earlier robot of the round is going (see [`spread`]).
+pub const SPREAD_MASS: f64 = 0.1;
+
+/// Where a robot goes instead of a waypoint an earlier robot of the round already goes to:
+/// towards the unclaimed waypoint with the most mass per cost among those holding at least
+/// [`SPREAD_MASS`] of `acting`, by a first move no earlier robot takes. `None` (keep the
+/// policy's choice) when no such waypoint or move exists.
+pub fn spread(plan: &dyn Plan, acting: &[f64], at: usize, claimed: &[usize]) -> Option<usize> {
+    let p = plan.params();
+    let total: f64 = acting.iter().sum();
+    if total <= 0.0 {
+        return None;
+    }
+    let cost = |w: usize| p.move_cost * plan.distance_m(at, w) / p.unit_distance + p.stay_cost;
+    let goal = (0..acting.len())
+        .filter(|w| !claimed.contains(w) && acting[*w] >= SPREAD_MASS * total)
+        .max_by(|&a, &b| {
+            (acting[a] / cost(a))
+                .total_cmp(&(acting[b] / cost(b)))
+                .then(b.cmp(&a))
+        })?;
+    plan.toward(at, goal, claimed)
 }
 
 /// What one robot reports after a round: the outcome of its last action.
@@ -152,7 +180,7 @@ pub type Decision = StepOutcome;
 /// One task's state.
 pub struct Task {
     agent: Box<dyn Agent>,
-    solved: Arc<Solved>,
+    plan: Arc<dyn Plan>,
     active: Vec<bool>,
     at: Vec<usize>,
     round: u32,
@@ -164,14 +192,15 @@ pub struct Task {
 
 impl Task {
     /// A task for robots starting at `starts` (one per robot, in task order), planned with
-    /// `solved`. `max_rounds: None` is [`step_limit`].
+    /// `plan` (a solved POMDP, or a building's hierarchical plan). `max_rounds: None` is
+    /// [`step_limit`].
     pub fn new(
         agent: Box<dyn Agent>,
-        solved: Arc<Solved>,
+        plan: Arc<dyn Plan>,
         starts: &[usize],
         max_rounds: Option<u32>,
     ) -> Result<Self, AgentError> {
-        let n = solved.model.num_waypoints();
+        let n = plan.len();
         if starts.is_empty() {
             return Err(AgentError::Robots {
                 robots: 0,
@@ -186,7 +215,7 @@ impl Task {
         }
         Ok(Self {
             agent,
-            solved,
+            plan,
             active: vec![true; starts.len()],
             at: starts.to_vec(),
             round: 0,
@@ -246,9 +275,9 @@ impl Task {
         self.agent.belief()
     }
 
-    /// The solved model the task plans with.
-    pub fn solved(&self) -> &Arc<Solved> {
-        &self.solved
+    /// What the task plans with.
+    pub fn plan(&self) -> &Arc<dyn Plan> {
+        &self.plan
     }
 
     /// Total cost so far.
@@ -315,7 +344,7 @@ impl Task {
                 let l = if o.detected { lambda } else { None };
                 biased |= o.detected && context && l.is_some();
                 self.agent
-                    .observe(&self.solved.model, o.robot, j, o.waypoint, o.detected, l)?;
+                    .observe(&*self.plan, o.robot, j, o.waypoint, o.detected, l)?;
             }
         }
         for o in &order {
@@ -326,8 +355,9 @@ impl Task {
         }
         self.round += 1;
         let mut commands = Vec::new();
-        let tpr = self.solved.params.tpr;
+        let tpr = self.plan.params().tpr;
         let mut planned: Option<Vec<f64>> = None;
+        let mut claimed: Vec<usize> = Vec::new();
         for r in 0..robots {
             if !self.active[r] {
                 continue;
@@ -335,9 +365,17 @@ impl Task {
             let acting = planned
                 .clone()
                 .unwrap_or_else(|| self.agent.belief().acting().to_vec());
-            let action = self.agent.decide(&self.solved, r, self.at[r], &acting)?;
+            let mut action = self.agent.decide(&*self.plan, r, self.at[r], &acting)?;
             if let (Coordination::Sequential, SearchAction::Go(j)) = (self.coordination, action) {
-                planned = Some(after_a_miss(&acting, j, tpr));
+                if claimed.contains(&j) && self.agent.coordinates() {
+                    if let Some(k) = spread(&*self.plan, &acting, self.at[r], &claimed) {
+                        action = SearchAction::Go(k);
+                    }
+                }
+                if let SearchAction::Go(j) = action {
+                    claimed.push(j);
+                    planned = Some(after_a_miss(&acting, j, tpr));
+                }
             }
             if let SearchAction::Report(j) = action {
                 return Ok(self.finish(

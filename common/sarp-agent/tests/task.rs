@@ -282,14 +282,13 @@ fn ring() -> Arc<Solved> {
 }
 
 #[test]
-fn coordinated_robots_pile_on_one_waypoint_far_less_often() {
-    // Two robots at the same waypoint of a ring, on 300 random beliefs (a fixed LCG). Without
-    // coordination they decide on the same belief, so they always choose alike. With
-    // sequential coordination the second decides on the belief after the first's look missed.
-    // The issue asks that they never choose alike while another waypoint holds a tenth of the
-    // mass; that does not hold for a POMDP policy on a map where the only way to the mass runs
-    // through one neighbour (both robots head there), so this test pins the rate instead and
-    // prints the cases.
+fn coordinated_robots_never_pick_the_same_waypoint_while_another_holds_a_tenth() {
+    // Two robots on one belief (at the same waypoint of a ring, and at different ones), on
+    // 300 random beliefs each (a fixed LCG). Without coordination they decide on the same
+    // belief, so at one waypoint they always choose alike. With sequential coordination they
+    // never choose the same waypoint while another waypoint holds a tenth of the mass: the
+    // second decides on the belief after the first's look missed, and is sent elsewhere
+    // (`sarp_agent::spread`) if its policy still picks the first's waypoint.
     let solved = ring();
     let mut x: u64 = 12345;
     let mut next = || {
@@ -298,12 +297,18 @@ fn coordinated_robots_pile_on_one_waypoint_far_less_often() {
             .wrapping_add(1442695040888963407);
         ((x >> 33) as f64) / f64::from(1u32 << 31)
     };
-    let (mut eligible, mut same_with, mut same_without) = (0, 0, 0);
-    for _ in 0..300 {
+    let (mut eligible, mut same_with, mut same_without, mut apart) = (0, 0, 0, 0);
+    for round in 0..600 {
         let raw: Vec<f64> = (0..6).map(|_| next().powi(3) + 1e-3).collect();
         let sum: f64 = raw.iter().sum();
         let prior: Vec<f64> = raw.iter().map(|v| v / sum).collect();
         let at = (next() * 6.0) as usize % 6;
+        // Half the cases: the robots stand at the same waypoint; else at different ones.
+        let other = if round % 2 == 0 {
+            at
+        } else {
+            (at + 1 + (next() * 5.0) as usize % 5) % 6
+        };
         let mut picks = Vec::new();
         for c in [
             sarp_agent::Coordination::Sequential,
@@ -316,11 +321,11 @@ fn coordinated_robots_pile_on_one_waypoint_far_less_often() {
                 6,
             )
             .unwrap();
-            let mut t = Task::new(agent, solved.clone(), &[at, at], None)
+            let mut t = Task::new(agent, solved.clone(), &[at, other], None)
                 .unwrap()
                 .with_coordination(c);
             picks.push(
-                t.step(&[obs(0, None, at, false), obs(1, None, at, false)], None)
+                t.step(&[obs(0, None, at, false), obs(1, None, other, false)], None)
                     .unwrap(),
             );
         }
@@ -331,30 +336,32 @@ fn coordinated_robots_pile_on_one_waypoint_far_less_often() {
         let SearchAction::Go(j) = seq.commands[0].1 else {
             continue;
         };
-        let after = sarp_agent::after_a_miss(&prior, j, 0.8);
-        if !(0..6).any(|k| k != j && after[k] >= 0.1) {
+        if !(0..6).any(|k| k != j && prior[k] >= 0.1) {
             continue;
         }
         eligible += 1;
-        if none.commands[0].1 == none.commands[1].1 {
+        if other != at {
+            apart += 1;
+        }
+        if other == at && none.commands[0].1 == none.commands[1].1 {
             same_without += 1;
         }
         if seq.commands[0].1 == seq.commands[1].1 {
             same_with += 1;
+            eprintln!("same pick {j} from {at} and {other} on {prior:?}");
         }
     }
     eprintln!(
-        "{eligible} beliefs: same choice {same_with} with coordination, {same_without} without"
+        "{eligible} beliefs ({apart} with the robots apart): same choice {same_with} with coordination, {same_without} without (robots together)"
     );
-    assert!(eligible > 100, "only {eligible} beliefs checked");
-    assert_eq!(
-        same_without, eligible,
-        "without coordination the robots must agree"
-    );
-    // Measured: 153 of 282 (54%) with coordination, all 282 without (a ring has only left,
-    // right and stay, and most beliefs have their mass on one side).
     assert!(
-        same_with * 4 < eligible * 3,
-        "with coordination the robots agreed on {same_with} of {eligible} beliefs"
+        eligible > 200 && apart > 100,
+        "only {eligible} beliefs checked"
     );
+    assert_eq!(
+        same_without,
+        eligible - apart,
+        "without coordination robots at one waypoint must agree"
+    );
+    assert_eq!(same_with, 0, "coordinated robots picked the same waypoint");
 }

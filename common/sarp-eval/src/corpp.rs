@@ -117,15 +117,29 @@ impl CorppRules {
 
     /// CORPP's initial belief over the waypoints for a target type (see the module doc).
     pub fn prior(&self, object: &str, plan: &FloorPlan, waypoints: &WaypointMap) -> Vec<f64> {
-        let n = waypoints.len();
+        let receptacles: Vec<(&str, Option<usize>)> = plan
+            .receptacles
+            .iter()
+            .map(|r| (r.object_type.as_str(), waypoints.assign(&r.position)))
+            .collect();
+        self.prior_at(object, &receptacles, waypoints.len())
+    }
+
+    /// The same prior over `n` locations from the receptacles' (type, location) pairs, so a
+    /// building applies the rules to all its rooms' receptacles at once.
+    pub fn prior_at(
+        &self,
+        object: &str,
+        receptacles: &[(&str, Option<usize>)],
+        n: usize,
+    ) -> Vec<f64> {
         let mut b = vec![0.0; n];
         let mut anywhere = 1.0;
         for rule in self.rules_for(object) {
-            let spots: Vec<usize> = plan
-                .receptacles
+            let spots: Vec<usize> = receptacles
                 .iter()
-                .filter(|r| r.object_type == rule.receptacle)
-                .filter_map(|r| waypoints.assign(&r.position))
+                .filter(|r| r.0 == rule.receptacle)
+                .filter_map(|r| r.1.filter(|&w| w < n))
                 .collect();
             if spots.is_empty() {
                 continue;

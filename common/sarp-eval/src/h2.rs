@@ -268,9 +268,14 @@ fn sub_graph(map: &SubMap) -> Result<WaypointGraph, EvalError> {
 
 /// The uniform POMDP with k extra objects: full belief over `S^E x X^k x S^R`, joint
 /// observations, the robot's known position conditioned on after every update.
-fn run_joint(ep: &Episode, map: &SubMap, extras: &[String]) -> Result<TrialOutcome, EvalError> {
-    let (setup, scene, truth, target, seed, solved) =
-        (ep.setup, ep.scene, ep.truth, ep.target, ep.seed, &ep.solved);
+fn run_joint(
+    ep: &Episode,
+    solved: &Solved,
+    map: &SubMap,
+    extras: &[String],
+) -> Result<TrialOutcome, EvalError> {
+    let (setup, scene, truth, target, seed) =
+        (ep.setup, ep.scenes[0], ep.truth, ep.target, ep.seed);
     let start = ep.starts[0];
     let n = map.len();
     let model = &solved.model;
@@ -443,19 +448,18 @@ pub fn run_h2(
                         &budget,
                     )?)
                 })?;
-                let mut ep = Episode {
+                let ep = Episode {
                     setup,
-                    scene: &world,
+                    scenes: vec![&world],
                     truth: &truth,
                     target: &target,
                     starts: vec![start],
                     seed,
-                    solved: joint,
+                    plan: single,
                     graph: None,
                     coordination: sarp_agent::Coordination::None,
                 };
-                let uniform = run_joint(&ep, &map, extras)?;
-                ep.solved = single;
+                let uniform = run_joint(&ep, &joint, &map, extras)?;
                 let sarp = run_episode(&ep, &map, AgentSpec::Sarp { carry_bias: false }, None)?;
                 progress(
                     done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,

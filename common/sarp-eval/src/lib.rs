@@ -15,6 +15,7 @@
 //! Everything is deterministic given the seeds: trials run in parallel but each derives its
 //! randomness from (seed, floor plan, trial index), and solves use a backup budget.
 
+pub mod building;
 pub mod corpp;
 pub mod error;
 pub mod export;

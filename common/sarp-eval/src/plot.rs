@@ -1,5 +1,6 @@
 //! SVG figures (plotters): Table I as grouped bars, H-2 as lines against k.
 
+use crate::building::{TeamResult, TeamRow};
 use crate::error::EvalError;
 use crate::h2::H2Result;
 use crate::table1::{row_names, Table1Result};
@@ -174,6 +175,80 @@ pub fn h2_svg(h: &H2Result, path: &Path) -> Result<(), EvalError> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], colour));
             chart
                 .draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+/// Two panels: rounds to the report and total cost against the number of robots, with and
+/// without coordination (95% intervals as whiskers).
+pub fn team_svg(t: &TeamResult, path: &Path) -> Result<(), EvalError> {
+    let err = plot_err(path);
+    let root = SVGBackend::new(path, (1000, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let panels = root.split_evenly((1, 2));
+    let kmax = t.rows.iter().map(|r| r.robots).max().unwrap_or(1) as f64;
+    type Getter = fn(&TeamRow) -> (f64, Option<crate::stats::Interval>);
+    let specs: [(&str, Getter); 2] = [
+        ("rounds to the report", |r| (r.rounds_mean, r.rounds_ci)),
+        ("total cost of the team", |r| (r.cost_mean, r.cost_ci)),
+    ];
+    for (panel, (title, get)) in panels.iter().zip(specs) {
+        let ymax = t
+            .rows
+            .iter()
+            .map(|r| {
+                let (m, ci) = get(r);
+                ci.map_or(m, |c| c.hi.max(m))
+            })
+            .fold(1e-3, f64::max)
+            * 1.15;
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.5f64..kmax + 0.5, 0.0f64..ymax)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("robots K")
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (which, colour, name) in [
+            ("sequential", COLOURS[0], "coordinated (sequential)"),
+            ("none", COLOURS[3], "no coordination"),
+        ] {
+            // K = 1 has one row (coordination does not apply); both lines start there.
+            let rows: Vec<&TeamRow> = t
+                .rows
+                .iter()
+                .filter(|r| r.coordination == which || r.robots == 1)
+                .collect();
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.robots as f64, get(r).0)).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], colour));
+            chart
+                .draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())))
+                .map_err(|e| err(e.to_string()))?;
+            chart
+                .draw_series(rows.iter().filter_map(|r| {
+                    get(r).1.map(|c| {
+                        let x = r.robots as f64;
+                        PathElement::new(vec![(x, c.lo), (x, c.hi)], colour)
+                    })
+                }))
                 .map_err(|e| err(e.to_string()))?;
         }
         chart

@@ -27,7 +27,7 @@ use crate::error::EvalError;
 use crate::map::SearchMap;
 use crate::setup::{Setup, Solved};
 use sarp_agent::{
-    build_agent, context_prior_belief, predefined_route, AgentSpec, RobotObservation, Task,
+    build_agent, context_prior_belief, predefined_route, AgentSpec, Plan, RobotObservation, Task,
 };
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_pomdp::target_search::SearchAction;
@@ -132,6 +132,10 @@ pub fn agent_spec<M: SearchMap>(
         Method::Predefined => AgentSpec::Predefined {
             routes: starts.iter().map(|&s| predefined_route(map, s)).collect(),
         },
+        // One room: the room type's frequency spread over its waypoints is uniform.
+        Method::RoomType => AgentSpec::RoomType {
+            prior: vec![1.0 / map.len().max(1) as f64; map.len()],
+        },
     })
 }
 
@@ -200,30 +204,32 @@ pub fn run_team_trial_with(
     }
     let episode = Episode {
         setup,
-        scene: &tw.scene,
+        scenes: vec![&tw.scene],
         truth: &tw.truth,
         target: &spec.target,
         starts: starts.to_vec(),
         seed: spec.seed,
-        solved,
+        plan: solved,
         graph: warm,
         coordination,
     };
     run_episode(&episode, tw.waypoints, agent, None)
 }
 
-/// One search episode on any map (Table I trials, team trials and H-2's sub-map).
+/// One search episode on any map (Table I trials, team trials, H-2's sub-map, buildings).
 pub struct Episode<'a> {
     pub setup: &'a Setup,
-    pub scene: &'a Scene,
+    /// The scene of each room of the map (one for a floor plan; see `SearchMap::frame`).
+    pub scenes: Vec<&'a Scene>,
     /// Locations holding an object of the target type.
     pub truth: &'a [usize],
     pub target: &'a str,
     /// One start per robot, in task order.
     pub starts: Vec<usize>,
     pub seed: u64,
-    /// The k = 0 model and policy of this map, target class and first start.
-    pub solved: Arc<Solved>,
+    /// What the task plans with: the k = 0 model and policy of this map, target class and
+    /// first start, or a building's hierarchical plan.
+    pub plan: Arc<dyn Plan>,
     /// The global graph the fleet holds when the task starts (`None`: an empty one).
     pub graph: Option<GlobalGraph>,
     /// How the robots share the decision.
@@ -309,15 +315,15 @@ pub fn run_episode<M: SearchMap>(
 ) -> Result<TrialOutcome, EvalError> {
     let n = map.len();
     let method = agent.method();
-    let motion = Motion::of(&ep.solved.params);
+    let motion = Motion::of(ep.plan.params());
     let mut robots = ep
         .starts
         .iter()
         .enumerate()
         .map(|(i, &s)| {
-            SimRobot::new(
+            SimRobot::in_rooms(
                 &ep.setup.detector,
-                ep.scene,
+                ep.scenes.clone(),
                 map,
                 &format!("r{}", i + 1),
                 ep.target,
@@ -329,7 +335,7 @@ pub fn run_episode<M: SearchMap>(
         .collect::<Result<Vec<_>, _>>()?;
     let mut task = Task::new(
         build_agent(agent, n)?,
-        ep.solved.clone(),
+        ep.plan.clone(),
         &ep.starts,
         max_rounds,
     )?

@@ -727,6 +727,11 @@ impl TargetSearchModel {
         self.pomdp
     }
     /// Number of waypoints N.
+    /// The waypoints, their adjacency and path distances the model was built on.
+    pub fn graph(&self) -> &WaypointGraph {
+        &self.graph
+    }
+
     pub fn num_waypoints(&self) -> usize {
         self.n
     }

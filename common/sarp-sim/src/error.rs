@@ -21,6 +21,12 @@ pub enum SimError {
     Start { start: usize, waypoints: usize },
     #[error("scene-graph dataset: {0}")]
     Dataset(#[from] sarp_context::DatasetError),
+    #[error("a simulated robot needs at least one room's scene")]
+    NoScenes,
+    #[error("the map has a location in room {room}, but only {scenes} rooms' scenes were given")]
+    NoScene { room: usize, scenes: usize },
+    #[error("building: {0}")]
+    Building(String),
     #[error("a task needs at least one robot")]
     NoRobots,
 }

@@ -6,10 +6,12 @@
 //!
 //! * [`robot`]: the simulated robot: motion with `p_move`, the detector, its seed streams.
 //! * [`trial`]: drawing a trial (placement, target, start) from a seed, and its ground truth.
+//! * [`building`]: the same for a building (a placement per room, a target, a start).
 //! * [`task`]: the task that `--seed S` draws for K robots ([`plan_task`]).
 //! * [`training`]: the detector rates and the dataset `D` from the training floor plans.
 //! * [`fixtures`]: malformed perception inputs for fault injection.
 
+pub mod building;
 pub mod error;
 pub mod fixtures;
 pub mod robot;
@@ -18,6 +20,7 @@ pub mod task;
 pub mod training;
 pub mod trial;
 
+pub use building::{building_world, sample_building_trial, BuildingTrialSpec, BuildingWorld};
 pub use error::SimError;
 pub use fixtures::MALFORMED_INPUTS;
 pub use robot::{Motion, Move, SimRobot};

@@ -2,6 +2,7 @@
 //! and its camera (the simulated scene-graph network), each seeded by its own stream.
 
 use crate::seed::{mix_seed, STREAM_IMAGE, STREAM_MOVE};
+use nalgebra::{Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarp_pomdp::target_search::TargetSearchParams;
@@ -47,7 +48,7 @@ pub struct Move {
 /// One simulated robot in one task.
 pub struct SimRobot<'a, M: SearchMap> {
     detector: &'a DetectorModel,
-    scene: &'a Scene,
+    scenes: Vec<&'a Scene>,
     map: &'a M,
     id: String,
     target: String,
@@ -72,6 +73,35 @@ impl<'a, M: SearchMap> SimRobot<'a, M> {
         seed: u64,
         motion: Motion,
     ) -> Result<Self, crate::SimError> {
+        Self::in_rooms(detector, vec![scene], map, id, target, start, seed, motion)
+    }
+
+    /// A robot on a map of several rooms (a building): at location `i` its camera sees the
+    /// scene of `i`'s room ([`SearchMap::frame`]), and its images carry poses in the map's
+    /// frame.
+    #[allow(clippy::too_many_arguments)]
+    pub fn in_rooms(
+        detector: &'a DetectorModel,
+        scenes: Vec<&'a Scene>,
+        map: &'a M,
+        id: &str,
+        target: &str,
+        start: usize,
+        seed: u64,
+        motion: Motion,
+    ) -> Result<Self, crate::SimError> {
+        if scenes.is_empty() {
+            return Err(crate::SimError::NoScenes);
+        }
+        if let Some(room) = (0..map.len())
+            .map(|i| map.frame(i).0)
+            .find(|&r| r >= scenes.len())
+        {
+            return Err(crate::SimError::NoScene {
+                room,
+                scenes: scenes.len(),
+            });
+        }
         if start >= map.len() {
             return Err(crate::SimError::Start {
                 start,
@@ -80,7 +110,7 @@ impl<'a, M: SearchMap> SimRobot<'a, M> {
         }
         Ok(Self {
             detector,
-            scene,
+            scenes,
             map,
             id: id.to_owned(),
             target: target.to_owned(),
@@ -108,13 +138,30 @@ impl<'a, M: SearchMap> SimRobot<'a, M> {
         let k = self.visits[w];
         self.visits[w] += 1;
         let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(self.seed, &[STREAM_IMAGE, w as u64, k]));
-        let g = self.detector.observe(
-            self.scene,
-            &camera_pose(&self.map.position(w), 0.0),
-            &self.id,
-            self.images,
-            &mut rng,
-        );
+        let (room, offset) = self.map.frame(w);
+        let scene = self.scenes[room.min(self.scenes.len() - 1)];
+        let at = self.map.position(w);
+        let g = if offset == Vector3::zeros() {
+            self.detector.observe(
+                scene,
+                &camera_pose(&at, 0.0),
+                &self.id,
+                self.images,
+                &mut rng,
+            )
+        } else {
+            // The room's scene is in the floor plan's frame: look there, then move the pose
+            // into the building's (detections are in the camera's frame and stay as they are).
+            let mut g = self.detector.observe(
+                scene,
+                &camera_pose(&(at - offset), 0.0),
+                &self.id,
+                self.images,
+                &mut rng,
+            );
+            g.pose = Translation3::from(offset) * g.pose;
+            g
+        };
         self.images += 1;
         g
     }

@@ -12,7 +12,7 @@
 use crate::error::WorldError;
 use crate::layout::RoomType;
 use crate::search_map::SearchMap;
-use crate::split::eval_floor_plans;
+use crate::split::{eval_floor_plans, floor_plans_of, Split};
 use crate::waypoints::WaypointMap;
 use crate::world::World;
 use nalgebra::{Point3, Vector3};
@@ -67,15 +67,32 @@ impl Building {
     /// `ceil(sqrt(rooms))` columns; adjacent rooms on the grid are joined by a door between
     /// their nearest waypoints.
     pub fn make(world: &World, rooms: usize, seed: u64) -> Result<Self, WorldError> {
+        Self::make_from(world, rooms, seed, Split::Eval)
+    }
+
+    /// [`Building::make`] from the floor plans of `split`: the training plans' buildings are
+    /// where a building method's choices may be tuned, the held-out ones where it is measured.
+    pub fn make_from(
+        world: &World,
+        rooms: usize,
+        seed: u64,
+        split: Split,
+    ) -> Result<Self, WorldError> {
         if rooms == 0 {
             return Err(bad("a building needs at least one room".into()));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4255_494C_4449_4E47);
-        let eval = eval_floor_plans();
+        let names: Vec<String> = match split {
+            Split::Eval => eval_floor_plans(),
+            Split::Train => floor_plans_of(world.layouts(), Split::Train)
+                .into_iter()
+                .map(|p| p.name.clone())
+                .collect(),
+        };
         let mut pools: Vec<Vec<String>> = RoomType::ALL
             .iter()
             .map(|rt| {
-                let mut v: Vec<String> = eval
+                let mut v: Vec<String> = names
                     .iter()
                     .filter(|p| world.floor_plan(p).is_ok_and(|f| f.room_type == *rt))
                     .cloned()
@@ -268,6 +285,7 @@ pub struct BuildingMap {
     positions: Vec<Point3<f64>>,
     adjacent: Vec<Vec<usize>>,
     distance: Vec<Vec<f64>>,
+    offsets: Vec<Vector3<f64>>,
 }
 
 impl BuildingMap {
@@ -330,6 +348,11 @@ impl BuildingMap {
             positions,
             adjacent,
             distance,
+            offsets: b
+                .rooms
+                .iter()
+                .map(|r| Vector3::new(r.offset_xz[0], 0.0, r.offset_xz[1]))
+                .collect(),
         }
     }
 
@@ -345,6 +368,26 @@ impl BuildingMap {
             }
         }
         best.map(|(_, i)| i)
+    }
+
+    /// [`BuildingMap::assign`] among the locations of one room.
+    pub fn assign_in_room(&self, p: &Point3<f64>, room: usize) -> Option<usize> {
+        let mut best: Option<(f64, usize)> = None;
+        for (i, w) in self.positions.iter().enumerate() {
+            if self.locations[i].0 != room {
+                continue;
+            }
+            let d = crate::waypoints::floor_distance(w, p);
+            if d <= crate::waypoints::VISIBILITY_M && best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, i));
+            }
+        }
+        best.map(|(_, i)| i)
+    }
+
+    /// The location of waypoint `w` of room `room`.
+    pub fn location(&self, room: usize, w: usize) -> Option<usize> {
+        self.locations.iter().position(|&l| l == (room, w))
     }
 
     /// Whether every location can reach every other.
@@ -372,10 +415,20 @@ impl SearchMap for BuildingMap {
             .copied()
             .unwrap_or(f64::INFINITY)
     }
+    /// Within location `i`'s own room, as the room's truth is assigned (walls stop a view).
     fn detected_at(&self, g: &sarp_wire::LocalSceneGraph, label: &str, i: usize) -> bool {
-        g.detections
-            .iter()
-            .any(|d| d.label == label && self.assign(&(g.pose * d.centroid_camera)) == Some(i))
+        let Some(&(room, _)) = self.locations.get(i) else {
+            return false;
+        };
+        g.detections.iter().any(|d| {
+            d.label == label && self.assign_in_room(&(g.pose * d.centroid_camera), room) == Some(i)
+        })
+    }
+    fn frame(&self, i: usize) -> (usize, Vector3<f64>) {
+        match self.locations.get(i) {
+            Some(&(room, _)) => (room, self.offsets[room]),
+            None => (0, Vector3::zeros()),
+        }
     }
 }
 

@@ -2,7 +2,7 @@
 //! any other set of locations with adjacency and travel distances (H-2's sub-map, a building).
 
 use crate::{target_detected_at, WaypointMap};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use sarp_wire::LocalSceneGraph;
 
 /// What agents and simulated robots need to know about the search locations.
@@ -20,6 +20,13 @@ pub trait SearchMap {
     fn distance_m(&self, i: usize, j: usize) -> f64;
     /// The POMDP observation: a detection of `label` lying in location `i`'s region.
     fn detected_at(&self, g: &LocalSceneGraph, label: &str, i: usize) -> bool;
+    /// The room location `i` lies in and that room's offset in the map's frame (a building
+    /// places its rooms' floor plans side by side): a simulated camera at `i` sees that room's
+    /// scene. One room at offset 0 by default.
+    fn frame(&self, i: usize) -> (usize, Vector3<f64>) {
+        let _ = i;
+        (0, Vector3::zeros())
+    }
 }
 
 impl SearchMap for WaypointMap {

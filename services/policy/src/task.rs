@@ -104,7 +104,9 @@ pub(crate) async fn run_task(
                 None => AgentSpec::Sarp { carry_bias: false },
             }
         }
-        Method::Corpp => return Err(PolicyError::Method(method.as_str().into())),
+        Method::Corpp | Method::RoomType => {
+            return Err(PolicyError::Method(method.as_str().into()))
+        }
     };
     let mut task = Task::new(
         build_agent(agent, waypoints.len())?,

@@ -1,6 +1,7 @@
 //! `sarp eval table1` and `sarp eval h2`: the paper's Table I and H-2 experiments on the
-//! held-out AI2-THOR floor plans. All logic is in `sarp_eval`; this module parses arguments,
-//! shows progress and prints.
+//! held-out AI2-THOR floor plans; `sarp eval building` and `sarp eval team`: the methods and
+//! teams of robots in houses of several rooms. All logic is in `sarp_eval`; this module parses
+//! arguments, shows progress and prints.
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -21,6 +22,82 @@ pub enum EvalCommand {
     Table1(Table1Args),
     /// H-2: cost, success and solve time against the number of extra objects.
     H2(H2Args),
+    /// Buildings: the methods on the same trials in houses of several rooms (one robot).
+    Building(BuildingArgs),
+    /// Teams: K robots on one task in houses, with and without coordination.
+    Team(TeamArgs),
+}
+
+/// Which houses: how many rooms, how many houses, trials per house.
+#[derive(Debug, Clone, clap::Args)]
+pub struct HouseArgs {
+    /// Rooms per house (one of each type in turn: kitchen, living room, bedroom, bathroom).
+    #[arg(long, default_value_t = 4)]
+    pub rooms: usize,
+    /// Houses (building seeds SEED, SEED+1, ...), made of held-out floor plans.
+    #[arg(long, default_value_t = 20)]
+    pub houses: usize,
+    /// Trials per house.
+    #[arg(long, default_value_t = 10)]
+    pub trials: usize,
+    #[arg(long, default_value_t = 2022)]
+    pub seed: u64,
+    /// Make the houses of the training floor plans instead (where choices may be tuned).
+    #[arg(long)]
+    pub training_houses: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Data directory (else SARP_DATA_DIR, else ../shared/data).
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+}
+
+impl HouseArgs {
+    fn split(&self) -> sarp_world::Split {
+        if self.training_houses {
+            sarp_world::Split::Train
+        } else {
+            sarp_world::Split::Eval
+        }
+    }
+}
+
+/// Arguments of `sarp eval building`.
+#[derive(Debug, clap::Args)]
+pub struct BuildingArgs {
+    #[command(flatten)]
+    pub houses: HouseArgs,
+    /// The methods to run, comma-separated (default: uniform, sarp, sarp_prior, corpp,
+    /// room_type, predefined).
+    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    pub methods: Vec<sarp_eval::Method>,
+    /// Also run the uniform POMDP with one flat policy over the whole house (small houses).
+    #[arg(long)]
+    pub flat: bool,
+    /// Directory for building.{txt,json}.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// Arguments of `sarp eval team`.
+#[derive(Debug, clap::Args)]
+pub struct TeamArgs {
+    #[command(flatten)]
+    pub houses: HouseArgs,
+    /// Robot counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub robots: Vec<usize>,
+    /// The method every team runs.
+    #[arg(long, default_value = "sarp", value_parser = parse_method)]
+    pub method: sarp_eval::Method,
+    /// Directory for team.{txt,csv,json,svg}.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArgs,
 }
 
 /// Arguments of `sarp eval table1`.
@@ -165,6 +242,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     match &args.command {
         EvalCommand::Table1(a) => table1(a),
         EvalCommand::H2(a) => h2(a),
+        EvalCommand::Building(a) => building(a),
+        EvalCommand::Team(a) => team(a),
     }
 }
 
@@ -268,6 +347,89 @@ fn h2(a: &H2Args) -> Result<()> {
         result
             .write_all(out)
             .with_context(|| format!("writing results to {}", out.display()))?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+fn write_file(dir: &std::path::Path, name: &str, text: &str) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let p = dir.join(name);
+    std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+}
+
+fn building(a: &BuildingArgs) -> Result<()> {
+    use sarp_eval::building::{building_text, run_building, BuildingConfig};
+    let setup = load(&a.houses.data_dir, None, &a.model)?;
+    let mut config = BuildingConfig {
+        rooms: a.houses.rooms,
+        houses: a.houses.houses,
+        trials: a.houses.trials,
+        seed: a.houses.seed,
+        flat: a.flat,
+        split: a.houses.split(),
+        ..BuildingConfig::default()
+    };
+    if !a.methods.is_empty() {
+        config.methods = a.methods.clone();
+    }
+    eprintln!(
+        "{} houses of {} rooms x {} trials...",
+        config.houses, config.rooms, config.trials
+    );
+    let result = run_building(&setup, &config).context("running the building experiment")?;
+    let text = building_text(&result);
+    let json = serde_json::to_string_pretty(&result)?;
+    if a.houses.json {
+        println!("{json}");
+    } else {
+        print!("{text}");
+    }
+    if let Some(out) = &a.out {
+        write_file(out, "building.txt", &text)?;
+        write_file(out, "building.json", &(json + "\n"))?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+fn team(a: &TeamArgs) -> Result<()> {
+    use sarp_eval::building::{run_team, team_csv, team_text, TeamConfig};
+    if a.robots.is_empty() || a.robots.contains(&0) {
+        anyhow::bail!("--robots: give one or more robot counts of at least 1 (e.g. 1,2,4,8)");
+    }
+    let setup = load(&a.houses.data_dir, None, &a.model)?;
+    let mut robots = a.robots.clone();
+    if !robots.contains(&1) {
+        // Every ratio is against one robot on the same trials.
+        robots.insert(0, 1);
+    }
+    let config = TeamConfig {
+        rooms: a.houses.rooms,
+        houses: a.houses.houses,
+        trials: a.houses.trials,
+        seed: a.houses.seed,
+        robots,
+        method: a.method,
+        split: a.houses.split(),
+    };
+    eprintln!(
+        "{} houses of {} rooms x {} trials, robots {:?}...",
+        config.houses, config.rooms, config.trials, config.robots
+    );
+    let result = run_team(&setup, &config).context("running the team experiment")?;
+    let text = team_text(&result);
+    let json = serde_json::to_string_pretty(&result)?;
+    if a.houses.json {
+        println!("{json}");
+    } else {
+        print!("{text}");
+    }
+    if let Some(out) = &a.out {
+        write_file(out, "team.txt", &text)?;
+        write_file(out, "team.csv", &team_csv(&result))?;
+        write_file(out, "team.json", &(json + "\n"))?;
+        sarp_eval::plot::team_svg(&result, &out.join("team.svg"))?;
         eprintln!("wrote {}", out.display());
     }
     Ok(())

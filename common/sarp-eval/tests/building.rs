@@ -1,0 +1,212 @@
+//! Searches in houses of several rooms on the real data: the building trial's world, the
+//! hierarchical plan, the priors across rooms, teams.
+
+use sarp_agent::Coordination;
+use sarp_eval::building::{
+    house_trials, run_building_trial, team_starts, House, Planning, RoomTypeTable,
+};
+use sarp_eval::{Method, Setup, SetupConfig};
+use sarp_sim::{building_world, SimRobot};
+use sarp_world::{SearchMap, Split};
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+fn data_dir() -> PathBuf {
+    match std::env::var_os("SARP_DATA_DIR").filter(|v| !v.is_empty()) {
+        Some(d) => PathBuf::from(d),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+    }
+}
+
+fn setup() -> &'static Setup {
+    static S: OnceLock<Setup> = OnceLock::new();
+    S.get_or_init(|| {
+        Setup::load(SetupConfig {
+            data_dir: Some(data_dir()),
+            training_trials_per_scene: Some(2),
+            ..SetupConfig::default()
+        })
+        .expect("the real data loads")
+    })
+}
+
+fn house() -> &'static House {
+    static H: OnceLock<House> = OnceLock::new();
+    H.get_or_init(|| House::make(&setup().world, 4, 7, Split::Eval).expect("a house"))
+}
+
+#[test]
+fn a_robot_in_a_house_sees_its_own_room_in_the_building_frame() {
+    let (s, h) = (setup(), house());
+    let spec = &house_trials(s, h, 1, 3).unwrap()[0];
+    let bw = building_world(
+        &s.world,
+        &h.building,
+        &h.map,
+        &spec.placements,
+        &spec.target,
+    )
+    .unwrap();
+    assert!(!bw.truth.is_empty(), "the target is somewhere");
+    assert!(bw.truth.iter().any(|&l| h.room_of(l) == spec.target_room));
+    let motion = sarp_sim::Motion {
+        p_move: 1.0,
+        stay_cost: 10.0,
+        move_cost: 10.0,
+        unit_distance: 1.0,
+    };
+    // At every location the image's pose is the location's building position, and the
+    // detections are of the objects of that location's room.
+    let mut seen_target = false;
+    for l in 0..h.len() {
+        let scenes = bw.scenes.iter().collect();
+        let mut r = SimRobot::in_rooms(
+            &s.detector,
+            scenes,
+            &*h.map,
+            "r1",
+            &spec.target,
+            l,
+            1,
+            motion,
+        )
+        .unwrap();
+        let g = r.look();
+        let p = h.map.position(l);
+        let t = g.pose.translation.vector;
+        assert!(
+            (t.x - p.x).abs() < 1e-9 && (t.z - p.z).abs() < 1e-9,
+            "pose at {l}"
+        );
+        let room = &bw.scenes[h.room_of(l)];
+        let (_, offset) = h.map.frame(l);
+        for d in &g.detections {
+            let at = g.pose * d.centroid_camera;
+            // A true detection lies near an object of its label in this room, moved into the
+            // building frame (false positives have none).
+            let true_one = room
+                .entities
+                .iter()
+                .any(|e| e.label == d.label && ((e.position + offset) - at).norm() < 1.0);
+            seen_target |= true_one && d.label == spec.target;
+        }
+    }
+    assert!(seen_target, "some location sees the target");
+}
+
+#[test]
+fn house_trials_repeat_and_every_method_runs_on_them() {
+    let (s, h) = (setup(), house());
+    let a = house_trials(s, h, 3, 11).unwrap();
+    let b = house_trials(s, h, 3, 11).unwrap();
+    assert_eq!(a, b, "a seeded draw repeats");
+    let table = RoomTypeTable::from_training(&s.world);
+    for m in Method::EVERY {
+        let o = run_building_trial(
+            s,
+            h,
+            &table,
+            &a[0],
+            m,
+            &[a[0].start],
+            Coordination::Sequential,
+            Planning::Hierarchical,
+        )
+        .unwrap();
+        let again = run_building_trial(
+            s,
+            h,
+            &table,
+            &a[0],
+            m,
+            &[a[0].start],
+            Coordination::Sequential,
+            Planning::Hierarchical,
+        )
+        .unwrap();
+        assert_eq!(o.outcome, again.outcome, "{m:?} is deterministic");
+        let cost: f64 = o.outcome.steps.iter().map(|s| s.cost).sum();
+        assert!((cost - o.outcome.cost).abs() < 1e-9);
+        for st in &o.outcome.steps {
+            assert!(st.to < h.len());
+        }
+    }
+}
+
+#[test]
+fn the_hierarchical_plan_finds_targets_across_rooms() {
+    let (s, h) = (setup(), house());
+    let table = RoomTypeTable::from_training(&s.world);
+    let trials = house_trials(s, h, 12, 5).unwrap();
+    let mut found = 0;
+    let mut other_room = 0;
+    for spec in &trials {
+        let o = run_building_trial(
+            s,
+            h,
+            &table,
+            spec,
+            Method::Uniform,
+            &[spec.start],
+            Coordination::Sequential,
+            Planning::Hierarchical,
+        )
+        .unwrap();
+        found += usize::from(o.outcome.success);
+        let start_room = h.room_of(spec.start);
+        if o.outcome.success && o.outcome.reported.map(|l| h.room_of(l)) != Some(start_room) {
+            other_room += 1;
+        }
+    }
+    assert!(found >= 8, "found {found} of 12");
+    assert!(
+        other_room >= 1,
+        "no target was found outside the start room"
+    );
+}
+
+#[test]
+fn a_room_type_prior_favours_the_rooms_that_hold_the_type() {
+    let (s, h) = (setup(), house());
+    let table = RoomTypeTable::from_training(&s.world);
+    for (object, room_type) in [("ToiletPaper", "bathroom"), ("Apple", "kitchen")] {
+        let p = table.prior(&s.world, h, object, 0.1);
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let mut mass = vec![0.0; h.rooms.len()];
+        for (l, x) in p.iter().enumerate() {
+            mass[h.room_of(l)] += x;
+        }
+        let room = h
+            .building
+            .rooms
+            .iter()
+            .position(|r| r.room_type == room_type)
+            .unwrap();
+        let top = sarp_agent::belief::argmax(&mass);
+        assert_eq!(top, room, "{object}'s room is the {room_type}: {mass:?}");
+    }
+    // A type never placed gets the uniform belief.
+    let u = table.prior(&s.world, h, "NoSuchType", 0.1);
+    assert!(u.iter().all(|x| (x - 1.0 / h.len() as f64).abs() < 1e-12));
+}
+
+#[test]
+fn two_robots_in_a_house_spread_over_its_rooms() {
+    let (s, h) = (setup(), house());
+    let starts = team_starts(0, 2, h.len());
+    assert_ne!(h.room_of(starts[0]), h.room_of(starts[1]));
+    let table = RoomTypeTable::from_training(&s.world);
+    let spec = &house_trials(s, h, 1, 9).unwrap()[0];
+    let o = run_building_trial(
+        s,
+        h,
+        &table,
+        spec,
+        Method::Sarp,
+        &starts,
+        Coordination::Sequential,
+        Planning::Hierarchical,
+    )
+    .unwrap();
+    assert!(o.outcome.steps.iter().any(|st| st.robot == 1));
+}
