@@ -128,9 +128,9 @@ impl Belief {
     fn apply(&mut self, likelihood: &[f64], bias: Bias) -> Result<(), AgentError> {
         let n = self.b.len();
         if likelihood.len() != n {
-            return Err(AgentError::Prior {
+            return Err(AgentError::BeliefLength {
                 entries: likelihood.len(),
-                waypoints: n,
+                locations: n,
             });
         }
         let mut next = self.b.clone();

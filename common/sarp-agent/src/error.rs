@@ -35,6 +35,10 @@ pub enum AgentError {
     Prior { entries: usize, waypoints: usize },
     #[error("lambda has {entries} entries for {waypoints} waypoints")]
     Lambda { entries: usize, waypoints: usize },
+    #[error("the belief has {entries} entries for {locations} locations")]
+    BeliefLength { entries: usize, locations: usize },
+    #[error("building: {0}")]
+    Building(String),
     #[error("the observation has probability 0 under the belief")]
     ZeroProbability,
     #[error("p_move {0} must be in (0, 1]")]

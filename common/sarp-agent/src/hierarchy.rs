@@ -77,17 +77,23 @@ impl HierarchicalPlan {
             first += len;
         }
         if first != n || map.locations.len() != n {
-            return Err(AgentError::Prior {
-                entries: first,
-                waypoints: n,
-            });
+            return Err(AgentError::Building(format!(
+                "the rooms have {first} waypoints, the building map {n} locations"
+            )));
         }
-        let room_of: Vec<usize> = map.locations.iter().map(|&(r, _)| r).collect();
-        if room_of.iter().any(|&r| r >= parts.len()) {
-            return Err(AgentError::Prior {
-                entries: parts.len(),
-                waypoints: n,
-            });
+        // Locations are room by room, in the rooms' order (as `BuildingMap` lays them out).
+        let mut room_of = Vec::with_capacity(n);
+        for (r, part) in parts.iter().enumerate() {
+            for w in 0..part.waypoints.len() {
+                if map.locations[part.first + w] != (r, w) {
+                    return Err(AgentError::Building(format!(
+                        "location {} is {:?}, not waypoint {w} of room {r}",
+                        part.first + w,
+                        map.locations[part.first + w]
+                    )));
+                }
+                room_of.push(r);
+            }
         }
         let params = planner.params(&*map, q, 0);
         Ok(Self {
@@ -242,9 +248,9 @@ impl Plan for HierarchicalPlan {
             });
         }
         if acting.len() != n {
-            return Err(AgentError::Prior {
+            return Err(AgentError::BeliefLength {
                 entries: acting.len(),
-                waypoints: n,
+                locations: n,
             });
         }
         let r = self.choose_room(acting, at);

@@ -210,3 +210,49 @@ fn two_robots_in_a_house_spread_over_its_rooms() {
     .unwrap();
     assert!(o.outcome.steps.iter().any(|st| st.robot == 1));
 }
+
+#[test]
+fn the_plan_heads_for_the_room_with_the_mass_and_reports_only_what_the_building_supports() {
+    use sarp_agent::Plan;
+    use sarp_pomdp::target_search::SearchAction;
+    let (s, h) = (setup(), house());
+    let plan = sarp_eval::building::house_plan(
+        s,
+        h,
+        "Apple",
+        sarp_eval::building::Planning::Hierarchical,
+        0,
+    )
+    .unwrap();
+    let n = h.len();
+    // Most of the mass on the last location (the last room); the robot in room 0.
+    let goal = n - 1;
+    let mut b = vec![0.1 / (n - 1) as f64; n];
+    b[goal] = 0.9;
+    let at = 0;
+    match plan.act(&b, at).unwrap() {
+        SearchAction::Go(j) => {
+            assert!(
+                h.map.distance_m(j, goal) < h.map.distance_m(at, goal),
+                "{j} is no closer to {goal}"
+            );
+            assert!(h.map.is_adjacent(at, j));
+        }
+        a => panic!("expected a move, got {a:?}"),
+    }
+    // Mass at the robot's own location: a report where it holds 0.9, never below half.
+    let mut b = vec![0.1 / (n - 1) as f64; n];
+    b[at] = 0.9;
+    assert_eq!(plan.act(&b, at).unwrap(), SearchAction::Report(at));
+    for p in [0.2, 0.3, 0.45] {
+        let mut b = vec![(1.0 - p) / (n - 1) as f64; n];
+        b[at] = p;
+        assert!(
+            !matches!(plan.act(&b, at).unwrap(), SearchAction::Report(_)),
+            "reported with {p} of the mass"
+        );
+    }
+    // Malformed beliefs are errors, not panics.
+    assert!(plan.act(&b[..n - 1], at).is_err());
+    assert!(plan.act(&b, n).is_err());
+}

@@ -197,3 +197,79 @@ fn buildings_are_made_shown_and_bad_files_named() {
         "{err}"
     );
 }
+
+#[test]
+fn the_building_and_team_experiments_write_their_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = std::env::var("SARP_DATA_DIR")
+        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let out = dir.path().join("team");
+    let r = sarp_testkit::cli::run(
+        env!("CARGO_BIN_EXE_sarp"),
+        &[
+            "eval",
+            "team",
+            "--houses",
+            "1",
+            "--trials",
+            "2",
+            "--robots",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // One robot is always run (every ratio is against it), then K = 2 with and without
+    // coordination.
+    let csv = std::fs::read_to_string(out.join("team.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(rows[0].starts_with("1,sequential,2,"), "{csv}");
+    assert!(rows[1].starts_with("2,sequential,2,") && rows[2].starts_with("2,none,2,"));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("team.json")).unwrap()).unwrap();
+    assert_eq!(json["rows"].as_array().map(Vec::len), Some(3));
+    assert!(std::fs::read_to_string(out.join("team.svg"))
+        .unwrap()
+        .contains("<svg"));
+    assert!(std::fs::read_to_string(out.join("team.txt"))
+        .unwrap()
+        .contains("coordination"));
+
+    let r = Command::new(env!("CARGO_BIN_EXE_sarp"))
+        .args([
+            "eval",
+            "building",
+            "--houses",
+            "1",
+            "--trials",
+            "2",
+            "--methods",
+            "room_type,predefined",
+            "--json",
+            "--data-dir",
+            &data,
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let methods: Vec<&str> = json["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row["method"].as_str().unwrap())
+        .collect();
+    // The uniform POMDP is the reference every row is paired with.
+    assert_eq!(methods, ["Uniform", "RoomType", "Predefined"]);
+
+    let (code, err) = sarp(&["eval", "team", "--robots", "0", "--data-dir", &data]);
+    assert_eq!(code, 1);
+    assert!(err.contains("--robots"), "{err}");
+    let (code, err) = sarp(&["eval", "building", "--methods", "nope"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("nope"), "{err}");
+}
