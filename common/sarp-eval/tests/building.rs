@@ -213,7 +213,6 @@ fn two_robots_in_a_house_spread_over_its_rooms() {
 
 #[test]
 fn the_plan_heads_for_the_room_with_the_mass_and_reports_only_what_the_building_supports() {
-    use sarp_agent::Plan;
     use sarp_pomdp::target_search::SearchAction;
     let (s, h) = (setup(), house());
     let plan = sarp_eval::building::house_plan(
