@@ -735,7 +735,7 @@ pub struct TeamResult {
 /// The starts of `k` robots: spread evenly over the house's locations (which are in room
 /// order, so over its rooms) from the trial's start, as `sarp search --robots K` spreads them.
 pub fn team_starts(start: usize, k: usize, n: usize) -> Vec<usize> {
-    (0..k).map(|r| (start + r * n / k.max(1)) % n).collect()
+    sarp_sim::team_starts(start, k, n)
 }
 
 /// Runs `sarp eval team`.

@@ -1,18 +1,39 @@
 //! The task that `--seed S` draws for K robots: `sarp search`, `sarp task` and
-//! `sim-robot --seed S` all use it, so a deployment's search is the embedded one.
+//! `sim-robot --seed S` all use it, so a deployment's search is the embedded one. On a
+//! building ([`plan_building_task`]) the task's scene is the building's bus name
+//! (`building:<rooms>:<seed>`, [`sarp_world::BuildingName`]) and its waypoints are the
+//! building's locations ([`sarp_world::BuildingMap::locations`]).
 
+use crate::building::{building_world, sample_building_trial};
 use crate::error::SimError;
 use crate::trial::{sample_trial, TrialDraw};
 use sarp_wire::TaskSpec;
-use sarp_world::World;
+use sarp_world::{Building, BuildingMap, SearchMap, World};
 
 /// A task ready to assign: the spec, the ALFRED placement its robots must stand in, and where
 /// the target truly is (for the report, never for the policy).
 #[derive(Debug, Clone)]
 pub struct PlannedTask {
     pub spec: TaskSpec,
+    /// The placement (on a building: the first room's).
     pub placement: usize,
+    /// The placement of every room (one entry on a floor plan).
+    pub placements: Vec<usize>,
     pub truth: Vec<u32>,
+}
+
+/// The starts of `k` robots on `n` locations: spread evenly from `start`, robot `i` at
+/// `(start + i * n / k) % n` (on a building, whose locations are in room order, so over its
+/// rooms). `sarp search --robots K` and the evaluation's teams both use it.
+pub fn team_starts(start: usize, k: usize, n: usize) -> Vec<usize> {
+    if n == 0 {
+        return Vec::new();
+    }
+    (0..k).map(|i| (start + i * n / k.max(1)) % n).collect()
+}
+
+fn robot_names(robots: usize) -> Vec<String> {
+    (1..=robots).map(|i| format!("r{i}")).collect()
 }
 
 /// Placement, target and first start drawn as the evaluation draws trial 0 of `seed`; robots
@@ -42,9 +63,10 @@ pub fn plan_task(
         .into_iter()
         .map(|w| w as u32)
         .collect();
-    let names: Vec<String> = (1..=robots).map(|i| format!("r{i}")).collect();
-    let starts: Vec<u32> = (0..robots)
-        .map(|i| ((spec.start + i * n / robots) % n) as u32)
+    let names = robot_names(robots);
+    let starts: Vec<u32> = team_starts(spec.start, robots, n)
+        .into_iter()
+        .map(|s| s as u32)
         .collect();
     Ok(PlannedTask {
         spec: TaskSpec {
@@ -56,6 +78,51 @@ pub fn plan_task(
             seed: spec.seed,
         },
         placement: spec.placement,
+        placements: vec![spec.placement],
+        truth,
+    })
+}
+
+/// [`plan_task`] on a building made by [`Building::make`] (`map` is its map): placements,
+/// target and first start drawn as the evaluation draws trial 0 of `seed`
+/// (`sample_building_trial(.., seed, 0)`), robots `r1..rK` spread by [`team_starts`]. The
+/// task's scene is the building's bus name; its waypoints are building locations.
+pub fn plan_building_task(
+    world: &World,
+    building: &Building,
+    map: &BuildingMap,
+    target: Option<&str>,
+    robots: usize,
+    seed: u64,
+) -> Result<PlannedTask, SimError> {
+    if robots == 0 {
+        return Err(SimError::NoRobots);
+    }
+    let name = sarp_world::BuildingName {
+        rooms: building.rooms.len(),
+        seed: building.seed,
+    };
+    let spec = sample_building_trial(world, building, map, TrialDraw { target }, seed, 0)?;
+    let truth = building_world(world, building, map, &spec.placements, &spec.target)?
+        .truth
+        .into_iter()
+        .map(|l| l as u32)
+        .collect();
+    let starts = team_starts(spec.start, robots, map.len())
+        .into_iter()
+        .map(|s| s as u32)
+        .collect();
+    Ok(PlannedTask {
+        spec: TaskSpec {
+            task_id: format!("search-{seed}"),
+            scene: name.to_string(),
+            target: spec.target.clone(),
+            robots: robot_names(robots),
+            start_waypoints: starts,
+            seed: spec.seed,
+        },
+        placement: spec.placements.first().copied().unwrap_or(0),
+        placements: spec.placements,
         truth,
     })
 }

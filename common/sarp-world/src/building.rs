@@ -272,6 +272,137 @@ impl Building {
     }
 }
 
+/// The prefix of a building's name on the bus.
+pub const BUS_NAME_PREFIX: &str = "building:";
+
+/// A building as the bus names it: a task's `scene` string `building:<rooms>:<seed>`, which
+/// every service that has the world turns back into the building with
+/// [`Building::make`]`(world, rooms, seed)`. Only made buildings have a name: a hand-edited
+/// file is not what `make` gives and cannot be sent on the bus ([`Building::bus_name`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct BuildingName {
+    pub rooms: usize,
+    pub seed: u64,
+}
+
+impl BuildingName {
+    /// Whether a task's scene names a building (rather than a floor plan); a scene that does
+    /// may still be malformed ([`BuildingName::parse`] says why).
+    pub fn is_building(scene: &str) -> bool {
+        scene.starts_with(BUS_NAME_PREFIX)
+    }
+
+    /// Parses `building:<rooms>:<seed>` (rooms at least 1, both decimal).
+    pub fn parse(scene: &str) -> Result<Self, WorldError> {
+        let err = |why: &str| {
+            bad(format!(
+                "scene {scene:?} is not a building name ({why}); expected building:<rooms>:<seed>, e.g. building:4:7"
+            ))
+        };
+        let rest = scene
+            .strip_prefix(BUS_NAME_PREFIX)
+            .ok_or_else(|| err("it does not start with \"building:\""))?;
+        let (rooms, seed) = rest
+            .split_once(':')
+            .ok_or_else(|| err("no seed after the room count"))?;
+        let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+        if !digits(rooms) {
+            return Err(err("the room count is not a number"));
+        }
+        if !digits(seed) {
+            return Err(err("the seed is not a number"));
+        }
+        let rooms: usize = rooms
+            .parse()
+            .map_err(|_| err("the room count is too large"))?;
+        let seed: u64 = seed.parse().map_err(|_| err("the seed is too large"))?;
+        if rooms == 0 {
+            return Err(err("a building needs at least one room"));
+        }
+        Ok(Self { rooms, seed })
+    }
+
+    /// The building this name stands for.
+    pub fn make(&self, world: &World) -> Result<Building, WorldError> {
+        Building::make(world, self.rooms, self.seed)
+    }
+}
+
+impl std::fmt::Display for BuildingName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{BUS_NAME_PREFIX}{}:{}", self.rooms, self.seed)
+    }
+}
+
+impl std::str::FromStr for BuildingName {
+    type Err = WorldError;
+    fn from_str(s: &str) -> Result<Self, WorldError> {
+        Self::parse(s)
+    }
+}
+
+impl Building {
+    /// The building's name on the bus, once checked that [`Building::make`] with its room
+    /// count and seed gives exactly this building (every service rebuilds it from the name).
+    pub fn bus_name(&self, world: &World) -> Result<BuildingName, WorldError> {
+        let name = BuildingName {
+            rooms: self.rooms.len(),
+            seed: self.seed,
+        };
+        let made = name.make(world)?;
+        if made != *self {
+            return Err(bad(format!(
+                "this building is not the one `sarp building make --rooms {} --seed {}` makes (edited by hand?); a hand-edited building cannot be sent on the bus yet: the services rebuild a building from its room count and seed",
+                name.rooms, name.seed
+            )));
+        }
+        Ok(name)
+    }
+}
+
+#[cfg(test)]
+mod name_tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        let n = BuildingName { rooms: 4, seed: 7 };
+        assert_eq!(n.to_string(), "building:4:7");
+        assert_eq!(BuildingName::parse("building:4:7").unwrap(), n);
+        assert_eq!("building:16:0".parse::<BuildingName>().unwrap().rooms, 16);
+        let big = format!("building:1:{}", u64::MAX);
+        assert_eq!(BuildingName::parse(&big).unwrap().seed, u64::MAX);
+        assert!(BuildingName::is_building("building:4:7"));
+        assert!(!BuildingName::is_building("FloorPlan1"));
+    }
+
+    #[test]
+    fn malformed_names_say_why() {
+        for (name, why) in [
+            ("FloorPlan1", "does not start"),
+            ("building:", "no seed"),
+            ("building:4", "no seed"),
+            ("building::7", "room count is not a number"),
+            ("building:four:7", "room count is not a number"),
+            ("building:-4:7", "room count is not a number"),
+            ("building:4:", "seed is not a number"),
+            ("building:4:7:1", "seed is not a number"),
+            ("building:4: 7", "seed is not a number"),
+            ("building:4:+7", "seed is not a number"),
+            ("building:0:7", "at least one room"),
+            ("building:4:99999999999999999999999", "seed is too large"),
+            (
+                "building:99999999999999999999999:1",
+                "room count is too large",
+            ),
+        ] {
+            let e = BuildingName::parse(name).unwrap_err().to_string();
+            assert!(e.contains(why), "{name}: {e}");
+            assert!(e.contains("building:<rooms>:<seed>"), "{name}: {e}");
+        }
+    }
+}
+
 fn place(p: &Point3<f64>, room: &Room) -> Point3<f64> {
     p + Vector3::new(room.offset_xz[0], 0.0, room.offset_xz[1])
 }

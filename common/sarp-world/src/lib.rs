@@ -27,7 +27,7 @@ pub mod support;
 pub mod waypoints;
 pub mod world;
 
-pub use building::{Building, BuildingMap};
+pub use building::{Building, BuildingMap, BuildingName};
 pub use data_dir::DataDir;
 pub use dataset::{build_dataset, write_dataset, DatasetConfig, Image};
 pub use detector::{

@@ -3,11 +3,67 @@
 
 use crate::round::{ask_inference, collect_round, fetch_lambda, Fused, TaskInput};
 use crate::{Maps, PolicyError, PolicySettings};
+use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
+use sarp_agent::{HierarchicalPlan, Plan, Planner};
 use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
+use sarp_world::{BuildingName, SearchMap, World};
+use std::sync::Arc;
 use tokio::sync::{mpsc, watch};
+
+/// What a task plans on: the plan, the positions of its locations (where inference looks for
+/// `lambda`), and the predefined tour from each start.
+struct TaskMap {
+    plan: Arc<dyn Plan>,
+    positions: Vec<Point3<f64>>,
+    routes: Box<dyn Fn(usize) -> Vec<usize> + Send>,
+}
+
+impl TaskMap {
+    /// A floor plan's solved POMDP (for the first robot's start), or, on a building's bus name
+    /// (`building:<rooms>:<seed>`), the building rebuilt by `Building::make` and its
+    /// hierarchical plan with every room's policy solved now. Blocking: solves.
+    fn plan(
+        world: &World,
+        planner: &Arc<Planner>,
+        scene: &str,
+        q: (u32, u32),
+        start: usize,
+    ) -> Result<Self, PolicyError> {
+        if BuildingName::is_building(scene) {
+            let building = BuildingName::parse(scene)?.make(world)?;
+            let map = Arc::new(building.map(world)?);
+            let rooms = building
+                .rooms
+                .iter()
+                .map(|r| {
+                    Ok((
+                        r.floor_plan.clone(),
+                        world.waypoints(&r.floor_plan)?.clone(),
+                    ))
+                })
+                .collect::<Result<Vec<_>, PolicyError>>()?;
+            let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
+            plan.solve_all()?;
+            let positions = (0..map.len()).map(|l| map.position(l)).collect();
+            Ok(Self {
+                plan: Arc::new(plan),
+                positions,
+                routes: Box::new(move |s| predefined_route(&*map, s)),
+            })
+        } else {
+            let waypoints = world.waypoints(scene)?.clone();
+            let solved = planner.policy(scene, &waypoints, q, start)?;
+            Ok(Self {
+                plan: solved,
+                positions: waypoints.positions.clone(),
+                routes: Box::new(move |s| predefined_route(&waypoints, s)),
+            })
+        }
+    }
+}
 
 fn to_wire(a: SearchAction) -> Action {
     match a {
@@ -28,7 +84,6 @@ pub(crate) async fn run_task(
     mut fused: watch::Receiver<Fused>,
     known_version: u64,
 ) -> Result<Option<TaskOutcome>, PolicyError> {
-    let waypoints = maps.world.waypoints(&spec.scene)?;
     let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
     if spec.robots.is_empty() || starts.len() != spec.robots.len() {
         return Err(sarp_agent::AgentError::Robots {
@@ -38,24 +93,26 @@ pub(crate) async fn run_task(
         .into());
     }
     let q = maps.planner.quantised_rates(&spec.target);
-    let solved = {
+    let map = {
         let (world, planner, scene, start) = (
             maps.world.clone(),
             maps.planner.clone(),
             spec.scene.clone(),
             starts[0],
         );
-        tokio::task::spawn_blocking(move || {
-            planner
-                .policy(&scene, world.waypoints(&scene)?, q, start)
-                .map_err(PolicyError::from)
-        })
-        .await
-        .map_err(|source| PolicyError::Solver {
-            task: spec.task_id.clone(),
-            source,
-        })??
+        tokio::task::spawn_blocking(move || TaskMap::plan(&world, &planner, &scene, q, start))
+            .await
+            .map_err(|source| PolicyError::Solver {
+                task: spec.task_id.clone(),
+                source,
+            })??
     };
+    let TaskMap {
+        plan: solved,
+        positions,
+        routes,
+    } = map;
+    let n = positions.len();
     ctx.counters.add_extra("policies_used", 1.0);
     let mut buffered = Vec::new();
     let mut lost = Vec::new();
@@ -64,10 +121,7 @@ pub(crate) async fn run_task(
         Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
         Method::Uniform => AgentSpec::Uniform,
         Method::Predefined => AgentSpec::Predefined {
-            routes: starts
-                .iter()
-                .map(|&s| predefined_route(waypoints, s))
-                .collect(),
+            routes: starts.iter().map(|&s| routes(s)).collect(),
         },
         Method::SarpPrior => {
             // The prior needs a graph the fleet already held when the task was assigned; on an
@@ -84,7 +138,7 @@ pub(crate) async fn run_task(
                     &mut inbox,
                     &mut buffered,
                     &mut lost,
-                    &waypoints.positions,
+                    &positions,
                 )
                 .await?
                 {
@@ -108,13 +162,8 @@ pub(crate) async fn run_task(
             return Err(PolicyError::Method(method.as_str().into()))
         }
     };
-    let mut task = Task::new(
-        build_agent(agent, waypoints.len())?,
-        solved,
-        &starts,
-        settings.max_rounds,
-    )?
-    .with_coordination(settings.coordination()?);
+    let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
+        .with_coordination(settings.coordination()?);
     for r in lost {
         if let Some(i) = spec.robots.iter().position(|x| *x == r) {
             task.lose(i);
@@ -134,7 +183,7 @@ pub(crate) async fn run_task(
             &mut task,
             &mut inbox,
             &mut buffered,
-            waypoints.len(),
+            n,
         )
         .await?
         else {
@@ -150,7 +199,7 @@ pub(crate) async fn run_task(
                 &mut inbox,
                 &mut fused,
                 &mut buffered,
-                &waypoints.positions,
+                &positions,
             )
             .await?
             {

@@ -11,9 +11,14 @@ use std::time::Duration;
 
 #[derive(Debug, Args)]
 pub struct SearchArgs {
-    /// The AI2-THOR floor plan.
+    /// The AI2-THOR floor plan. A building's bus name `building:<rooms>:<seed>` works too.
     #[arg(long, default_value = "FloorPlan1")]
     scene: String,
+    /// Search a building (a file made by `sarp building make`) instead of one floor plan. The
+    /// bus names it by its room count and seed, so it must be exactly what `make` gives for
+    /// those: a hand-edited building is refused.
+    #[arg(long, value_name = "FILE", conflicts_with = "scene")]
+    building: Option<PathBuf>,
     /// The object type to find; default: one drawn from the placement's objects.
     #[arg(long)]
     target: Option<String>,
@@ -76,8 +81,12 @@ fn belief_str(b: &[f64]) -> String {
 
 pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
     let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
+    let scene = match &args.building {
+        Some(file) => sarp_system::building_scene(&setup.world, file)?,
+        None => args.scene.clone(),
+    };
     let mut config = sarp_system::SearchConfig {
-        scene: args.scene.clone(),
+        scene,
         target: args.target.clone(),
         robots: args.robots,
         seed: args.seed,
@@ -135,14 +144,21 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
             })
         );
     } else {
+        let where_ = if sarp_world::BuildingName::is_building(&report.scene) {
+            "location"
+        } else {
+            "waypoint"
+        };
         println!(
-            "{} {} in {}: reported waypoint {}, target at waypoint(s) {}, cost {:.1}, {} rounds, {} robot(s){}{}",
+            "{} {} in {}: reported {} {}, target at {}(s) {}, cost {:.1}, {} rounds, {} robot(s){}{}",
             if report.found { "FOUND" } else { "NOT FOUND" },
             report.target,
             report.scene,
+            where_,
             report
                 .reported_location
                 .map_or_else(|| "none".to_owned(), |l| l.to_string()),
+            where_,
             report
                 .true_location
                 .iter()

@@ -13,9 +13,14 @@ use std::time::Duration;
 
 #[derive(Debug, Args)]
 pub struct TaskArgs {
-    /// The AI2-THOR floor plan the robots stand in.
+    /// The AI2-THOR floor plan the robots stand in. A building's bus name `building:<rooms>:<seed>` works too.
     #[arg(long, default_value = "FloorPlan1")]
     scene: String,
+    /// Search a building (a file made by `sarp building make`) instead of one floor plan. The
+    /// bus names it by its room count and seed, so it must be exactly what `make` gives for
+    /// those: a hand-edited building is refused.
+    #[arg(long, value_name = "FILE", conflicts_with = "scene")]
+    building: Option<PathBuf>,
     /// The object type to find; default: the one `--seed` draws.
     #[arg(long)]
     target: Option<String>,
@@ -43,9 +48,13 @@ pub struct TaskArgs {
 
 pub fn run(args: &TaskArgs) -> anyhow::Result<()> {
     let setup = sarp_system::load_setup(args.data_dir.clone())?;
+    let scene = match &args.building {
+        Some(file) => sarp_system::building_scene(&setup.world, file)?,
+        None => args.scene.clone(),
+    };
     let planned = sarp_system::plan_task(
         &setup,
-        &args.scene,
+        &scene,
         args.target.as_deref(),
         args.robots,
         args.seed,

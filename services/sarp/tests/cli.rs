@@ -197,3 +197,79 @@ fn buildings_are_made_shown_and_bad_files_named() {
         "{err}"
     );
 }
+
+/// `sarp search --building` on a made house runs the search over the bus and reports it; a
+/// hand-edited house (a door moved) is refused with a message that says why; `--building`
+/// and `--scene` conflict.
+#[test]
+fn search_runs_on_a_made_building_and_refuses_an_edited_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("house.json");
+    let f = file.to_str().unwrap();
+    let data = std::env::var("SARP_DATA_DIR")
+        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let r = sarp_testkit::cli::run(
+        env!("CARGO_BIN_EXE_sarp"),
+        &[
+            "building",
+            "make",
+            "--rooms",
+            "4",
+            "--seed",
+            "7",
+            "--out",
+            f,
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
+        .args([
+            "search",
+            "--building",
+            f,
+            "--robots",
+            "2",
+            "--seed",
+            "3",
+            "--method",
+            "sarp",
+            "--no-multicast-scouting",
+            "--fleet",
+            &format!("cli-building-{}", std::process::id()),
+            "--data-dir",
+            &data,
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("in building:4:7: reported location"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("FOUND"), "{stdout}");
+
+    // A hand edit: the first door one metre longer.
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let d = json["doors"][0]["distance_m"].as_f64().unwrap();
+    json["doors"][0]["distance_m"] = serde_json::json!(d + 1.0);
+    std::fs::write(&file, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    let (code, err) = sarp(&["search", "--building", f, "--data-dir", &data]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("house.json")
+            && err.contains("hand-edited building cannot be sent on the bus"),
+        "{err}"
+    );
+
+    let (code, err) = sarp(&["search", "--building", f, "--scene", "FloorPlan1"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("cannot be used with"), "{err}");
+}

@@ -7,6 +7,12 @@
 //! The simulator owns its world: which floor plan and which ALFRED placement it stands in are
 //! its settings, not part of the task (the policy must not know where the objects are). Its
 //! seed streams are `sarp_sim`'s, so a search on the bus sees the images of the library run.
+//!
+//! On a building (`floor_plan` a bus name `building:<rooms>:<seed>`, see
+//! `sarp_world::BuildingName`) it rebuilds the building with `Building::make`, stands every
+//! room in its placement (`placements`, one per room), and is a `SimRobot::in_rooms`: it sees
+//! the scene of the room it stands in, its poses are in the building frame, and the waypoints
+//! of its commands and observations are building locations.
 
 use sarp_agent::ModelConfig;
 use sarp_bus::bus::bincode_encoding;
@@ -16,7 +22,7 @@ use sarp_sim::{robot_seed, Motion, SimRobot};
 use sarp_wire::codec::encode;
 use sarp_wire::perception::RawPerception;
 use sarp_wire::{Action, Command, Observation, TargetObservation, TaskEvent, TaskSpec, WireType};
-use sarp_world::{DetectorModel, Scene, WaypointMap, World};
+use sarp_world::{BuildingName, DetectorModel, Scene, SearchMap, World};
 use std::sync::Arc;
 
 /// Where the simulated robot is.
@@ -24,9 +30,13 @@ use std::sync::Arc;
 #[serde(deny_unknown_fields)]
 pub struct SimRobotSettings {
     pub robot_id: String,
+    /// A floor plan, or a building's bus name (`building:<rooms>:<seed>`).
     pub floor_plan: String,
     /// Index of the ALFRED placement among the floor plan's trials.
     pub placement: usize,
+    /// On a building: the placement of every room, in building order.
+    #[serde(default)]
+    pub placements: Vec<usize>,
 }
 
 /// What simulated robots share: the world, the detector model, and the model parameters their
@@ -49,9 +59,9 @@ pub enum SimRobotError {
     Sim(#[from] sarp_sim::SimError),
 }
 
-async fn publish_step(
+async fn publish_step<M: SearchMap>(
     ctx: &ServiceContext,
-    robot: &mut SimRobot<'_, WaypointMap>,
+    robot: &mut SimRobot<'_, M>,
     task: &str,
     step: u32,
     action: Option<Action>,
@@ -95,27 +105,49 @@ pub async fn run(
     sim: SimWorld,
     settings: SimRobotSettings,
 ) -> Result<(), SimRobotError> {
+    let world = sim.world.clone();
+    if BuildingName::is_building(&settings.floor_plan) {
+        let building = BuildingName::parse(&settings.floor_plan)?.make(&world)?;
+        let map = building.map(&world)?;
+        // The rooms' scenes (the truth `building_world` also gives is not the robot's).
+        let scenes =
+            sarp_sim::building_world(&world, &building, &map, &settings.placements, "")?.scenes;
+        run_on(ctx, &sim, &settings, scenes, &map).await
+    } else {
+        let trial = world
+            .trials(&settings.floor_plan)
+            .nth(settings.placement)
+            .ok_or_else(|| sarp_sim::SimError::NoPlacement {
+                floor_plan: settings.floor_plan.clone(),
+                placement: settings.placement,
+            })?;
+        let scene: Scene = world.scene_of(trial)?;
+        let waypoints = world.waypoints(&settings.floor_plan)?;
+        run_on(ctx, &sim, &settings, vec![scene], waypoints).await
+    }
+}
+
+/// The robot on `map` (a floor plan's waypoints or a building's locations), seeing `scenes`
+/// (one per room of the map).
+async fn run_on<M: SearchMap>(
+    ctx: ServiceContext,
+    sim: &SimWorld,
+    settings: &SimRobotSettings,
+    scenes: Vec<Scene>,
+    map: &M,
+) -> Result<(), SimRobotError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let id = settings.robot_id.clone();
-    let world = &sim.world;
-    let trial = world
-        .trials(&settings.floor_plan)
-        .nth(settings.placement)
-        .ok_or_else(|| sarp_sim::SimError::NoPlacement {
-            floor_plan: settings.floor_plan.clone(),
-            placement: settings.placement,
-        })?;
-    let scene: Scene = world.scene_of(trial)?;
-    let waypoints = world.waypoints(&settings.floor_plan)?;
+    let scenes: Vec<&Scene> = scenes.iter().collect();
     // Motion and costs depend on the map only (not on the target's rates).
-    let motion = Motion::of(&sim.model.params(waypoints, (1, 1), 0));
+    let motion = Motion::of(&sim.model.params(map, (1, 1), 0));
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
     let commands = bus.subscribe::<Command>(&keys.command(&id)).await?;
     // The context comes from `ServiceContext::for_robot`: the token is `robot/<id>/alive`.
     let presence = ctx.announce().await?;
     tracing::info!(robot = id, floor_plan = settings.floor_plan, "sim robot up");
-    let mut current: Option<(TaskSpec, SimRobot<WaypointMap>)> = None;
+    let mut current: Option<(TaskSpec, SimRobot<M>)> = None;
     let mut last_step = 0u32;
     loop {
         tokio::select! {
@@ -131,7 +163,7 @@ pub async fn run(
                             continue;
                         }
                         let start = spec.start_waypoints.get(index).copied().unwrap_or(0) as usize;
-                        let mut robot = match SimRobot::new(&sim.detector, &scene, waypoints, &id, &spec.target, start, robot_seed(spec.seed, index), motion) {
+                        let mut robot = match SimRobot::in_rooms(&sim.detector, scenes.clone(), map, &id, &spec.target, start, robot_seed(spec.seed, index), motion) {
                             Ok(r) => r,
                             Err(e) => {
                                 ctx.counters.rejected();

@@ -15,10 +15,16 @@ struct Args {
     /// fleet, e.g. for soak tests), each with its own Zenoh session, sharing one world.
     #[arg(long, default_value = "r1")]
     robot: Vec<String>,
-    /// The floor plan it stands in.
+    /// The floor plan it stands in, or a building's bus name `building:<rooms>:<seed>` (the
+    /// building `sarp building make --rooms R --seed S` makes).
     #[arg(long, default_value = "FloorPlan1")]
     scene: String,
-    /// Index of the ALFRED placement among the floor plan's trials (default 0).
+    /// The building file it stands in (made by `sarp building make`; it must be what `make`
+    /// gives for its room count and seed: the services rebuild it from those).
+    #[arg(long, conflicts_with = "scene", value_name = "FILE")]
+    building: Option<PathBuf>,
+    /// Index of the ALFRED placement among the floor plan's trials (default 0; on a building,
+    /// every room's placement 0).
     #[arg(long, conflicts_with = "seed")]
     placement: Option<usize>,
     /// Stand in the placement that `sarp search --seed SEED` (and `sarp task --seed SEED`)
@@ -42,15 +48,35 @@ async fn main() -> anyhow::Result<()> {
     // A simulated robot needs the world only: no detector rates, no dataset.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let world = sarp_world::World::load(&dir).context("loading the world")?;
-    let placement = match (args.placement, args.seed) {
-        (Some(p), _) => p,
-        (None, Some(seed)) => {
-            let draw = sarp_sim::TrialDraw {
-                target: args.target.as_deref(),
-            };
-            sarp_sim::sample_trial(&world, &args.scene, draw, seed, 0)?.placement
+    let scene = match &args.building {
+        Some(file) => {
+            let b = sarp_world::Building::load(file)?;
+            b.bus_name(&world)
+                .with_context(|| format!("{}", file.display()))?
+                .to_string()
         }
-        (None, None) => 0,
+        None => args.scene.clone(),
+    };
+    let draw = sarp_sim::TrialDraw {
+        target: args.target.as_deref(),
+    };
+    let (placement, placements) = if sarp_world::BuildingName::is_building(&scene) {
+        let building = sarp_world::BuildingName::parse(&scene)?.make(&world)?;
+        let placements = match (args.placement, args.seed) {
+            (_, Some(seed)) => {
+                let map = building.map(&world)?;
+                sarp_sim::sample_building_trial(&world, &building, &map, draw, seed, 0)?.placements
+            }
+            (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
+        };
+        (placements[0], placements)
+    } else {
+        let placement = match (args.placement, args.seed) {
+            (Some(p), _) => p,
+            (None, Some(seed)) => sarp_sim::sample_trial(&world, &scene, draw, seed, 0)?.placement,
+            (None, None) => 0,
+        };
+        (placement, vec![placement])
     };
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),
@@ -65,8 +91,9 @@ async fn main() -> anyhow::Result<()> {
             sarp_bus::service::ServiceContext::for_robot(bus, "sim-robot", id, shutdown.clone());
         let settings = sim_robot::SimRobotSettings {
             robot_id: id.clone(),
-            floor_plan: args.scene.clone(),
+            floor_plan: scene.clone(),
             placement,
+            placements: placements.clone(),
         };
         let sim = sim.clone();
         let id = id.clone();

@@ -260,7 +260,9 @@ async fn first_stopped(running: &[Running]) -> String {
 pub use sarp_sim::{PlannedTask, MALFORMED_INPUTS};
 
 /// The task `sarp search --seed S` runs, whether the robots are embedded or separate processes
-/// (`sim-robot --seed S` stands in the same placement): `sarp_sim::plan_task`.
+/// (`sim-robot --seed S` stands in the same placement): `sarp_sim::plan_task`, or on a
+/// building's bus name (`building:<rooms>:<seed>`) `sarp_sim::plan_building_task` on the
+/// building `Building::make` rebuilds from it.
 pub fn plan_task(
     setup: &SystemSetup,
     scene: &str,
@@ -268,6 +270,18 @@ pub fn plan_task(
     robots: usize,
     seed: u64,
 ) -> anyhow::Result<PlannedTask> {
+    if sarp_world::BuildingName::is_building(scene) {
+        let building = sarp_world::BuildingName::parse(scene)?.make(&setup.world)?;
+        let map = building.map(&setup.world)?;
+        return Ok(sarp_sim::plan_building_task(
+            &setup.world,
+            &building,
+            &map,
+            target,
+            robots,
+            seed,
+        )?);
+    }
     Ok(sarp_sim::plan_task(
         &setup.world,
         scene,
@@ -275,6 +289,17 @@ pub fn plan_task(
         robots,
         seed,
     )?)
+}
+
+/// The bus name of the building in `file` (`building:<rooms>:<seed>`), once checked that the
+/// services can rebuild it: `Building::make` with the file's room count and seed gives the
+/// file's building exactly (a hand-edited building cannot be sent on the bus yet).
+pub fn building_scene(world: &World, file: &std::path::Path) -> anyhow::Result<String> {
+    let building = sarp_world::Building::load(file)?;
+    let name = building
+        .bus_name(world)
+        .with_context(|| format!("{}", file.display()))?;
+    Ok(name.to_string())
 }
 
 /// What one task did, as seen on the bus.
@@ -510,6 +535,7 @@ pub async fn run_search(
                 robot_id: r.clone(),
                 floor_plan: config.scene.clone(),
                 placement: planned.placement,
+                placements: planned.placements.clone(),
             };
             let sim = sim_robot::SimWorld {
                 world: setup.world.clone(),
