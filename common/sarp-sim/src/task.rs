@@ -126,3 +126,17 @@ pub fn plan_building_task(
         truth,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::team_starts;
+
+    #[test]
+    fn team_starts_spread_from_the_first() {
+        assert_eq!(team_starts(3, 1, 10), vec![3]);
+        assert_eq!(team_starts(3, 2, 10), vec![3, 8]);
+        assert_eq!(team_starts(9, 4, 10), vec![9, 1, 4, 6]);
+        assert_eq!(team_starts(0, 3, 2), vec![0, 0, 1]);
+        assert!(team_starts(0, 2, 0).is_empty());
+    }
+}
