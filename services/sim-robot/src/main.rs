@@ -60,8 +60,9 @@ async fn main() -> anyhow::Result<()> {
     let draw = sarp_sim::TrialDraw {
         target: args.target.as_deref(),
     };
-    let (placement, placements) = if sarp_world::BuildingName::is_building(&scene) {
-        let building = sarp_world::BuildingName::parse(&scene)?.make(&world)?;
+    let (scene, placement, placements) = if sarp_world::BuildingName::is_building(&scene) {
+        let name = sarp_world::BuildingName::parse(&scene)?;
+        let building = name.make(&world)?;
         let placements = match (args.placement, args.seed) {
             (_, Some(seed)) => {
                 let map = building.map(&world)?;
@@ -69,14 +70,15 @@ async fn main() -> anyhow::Result<()> {
             }
             (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
         };
-        (placements[0], placements)
+        // As tasks name it (`building:4:07` is `building:4:7`).
+        (name.to_string(), placements[0], placements)
     } else {
         let placement = match (args.placement, args.seed) {
             (Some(p), _) => p,
             (None, Some(seed)) => sarp_sim::sample_trial(&world, &scene, draw, seed, 0)?.placement,
             (None, None) => 0,
         };
-        (placement, vec![placement])
+        (scene, placement, vec![placement])
     };
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),

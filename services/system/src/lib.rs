@@ -533,7 +533,8 @@ pub async fn run_search(
             let ctx = ServiceContext::for_robot(bus, "sim-robot", r, robot_shutdown.clone());
             let settings = sim_robot::SimRobotSettings {
                 robot_id: r.clone(),
-                floor_plan: config.scene.clone(),
+                // The task's own scene: a building's name as `plan_task` writes it.
+                floor_plan: planned.spec.scene.clone(),
                 placement: planned.placement,
                 placements: planned.placements.clone(),
             };
