@@ -706,7 +706,7 @@ pub async fn run_search(
         robots: config.robots,
         messages_recorded,
         target: planned.spec.target.clone(),
-        scene: config.scene.clone(),
+        scene: planned.spec.scene.clone(),
         placement: planned.placement,
         reason: outcome.reason,
         rows,
