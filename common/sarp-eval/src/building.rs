@@ -21,7 +21,7 @@
 use crate::error::EvalError;
 use crate::setup::Setup;
 use crate::stats::{failures, paired, summarise, Failures, Interval, Paired, Summary};
-use crate::trial::{run_episode, Episode, Method, TrialOutcome};
+use crate::trial::{run_episode, Episode, Method, TrialOutcome, STREAM_SURVEY};
 use rayon::prelude::*;
 use sarp_agent::{context_prior_belief, predefined_route, AgentSpec, Coordination, Plan};
 use sarp_agent::{HierarchicalPlan, Solved};
@@ -55,16 +55,7 @@ impl House {
     /// A building loaded from its file (or made elsewhere).
     pub fn new(world: &World, building: Building) -> Result<Self, EvalError> {
         let map = building.map(world)?;
-        let rooms = building
-            .rooms
-            .iter()
-            .map(|r| {
-                Ok((
-                    r.floor_plan.clone(),
-                    world.waypoints(&r.floor_plan)?.clone(),
-                ))
-            })
-            .collect::<Result<Vec<_>, EvalError>>()?;
+        let rooms = building.room_waypoints(world)?;
         Ok(Self {
             building,
             map: Arc::new(map),
@@ -218,9 +209,6 @@ impl RoomTypeTable {
         context_prior_belief(&w, mix)
     }
 }
-
-/// Seed stream of the survey behind a house's context prior.
-const STREAM_SURVEY: u64 = 0x5355_5256;
 
 /// The graph an earlier task left in the house: one robot looked once at every location along
 /// the predefined tour, with every room in another placement than the trial's. Not charged.
@@ -493,15 +481,39 @@ pub fn house_trials(
         .collect()
 }
 
+/// The houses of an experiment (building seeds `seed`, `seed + 1`, ...), their mean number
+/// of locations, and every (house, trial) the methods run on.
+type HouseTrials = (Vec<House>, f64, Vec<(usize, BuildingTrialSpec)>);
+
+fn houses_and_trials(
+    setup: &Setup,
+    rooms: usize,
+    houses: usize,
+    trials: usize,
+    seed: u64,
+    split: Split,
+) -> Result<HouseTrials, EvalError> {
+    let houses: Vec<House> = (0..houses as u64)
+        .map(|h| House::make(&setup.world, rooms, seed + h, split))
+        .collect::<Result<_, _>>()?;
+    let locations_mean =
+        houses.iter().map(House::len).sum::<usize>() as f64 / houses.len().max(1) as f64;
+    let mut work = Vec::new();
+    for (h, house) in houses.iter().enumerate() {
+        for spec in house_trials(setup, house, trials, seed)? {
+            work.push((h, spec));
+        }
+    }
+    Ok((houses, locations_mean, work))
+}
+
 /// Runs `sarp eval building`.
 pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResult, EvalError> {
     let t0 = Instant::now();
     let table = RoomTypeTable::from_training(&setup.world);
-    let houses: Vec<House> = (0..cfg.houses as u64)
-        .map(|h| House::make(&setup.world, cfg.rooms, cfg.seed + h, cfg.split))
-        .collect::<Result<_, _>>()?;
-    let locations_mean =
-        houses.iter().map(House::len).sum::<usize>() as f64 / houses.len().max(1) as f64;
+    let (houses, locations_mean, work) = houses_and_trials(
+        setup, cfg.rooms, cfg.houses, cfg.trials, cfg.seed, cfg.split,
+    )?;
     let mut variants: Vec<(Method, Planning)> = cfg
         .methods
         .iter()
@@ -514,18 +526,6 @@ pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResul
         variants.push((Method::Uniform, Planning::Flat));
     }
     // Offline: every house's room policies for every trial's target class, timed apart.
-    let work: Vec<(usize, BuildingTrialSpec)> = houses
-        .iter()
-        .enumerate()
-        .map(|(h, house)| {
-            Ok(house_trials(setup, house, cfg.trials, cfg.seed)?
-                .into_iter()
-                .map(move |s| (h, s)))
-        })
-        .collect::<Result<Vec<_>, EvalError>>()?
-        .into_iter()
-        .flatten()
-        .collect();
     let before = setup.solve_stats().seconds;
     work.par_iter()
         .try_for_each(|(h, spec)| -> Result<(), EvalError> {
@@ -742,23 +742,9 @@ pub fn team_starts(start: usize, k: usize, n: usize) -> Vec<usize> {
 pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError> {
     let t0 = Instant::now();
     let table = RoomTypeTable::from_training(&setup.world);
-    let houses: Vec<House> = (0..cfg.houses as u64)
-        .map(|h| House::make(&setup.world, cfg.rooms, cfg.seed + h, cfg.split))
-        .collect::<Result<_, _>>()?;
-    let locations_mean =
-        houses.iter().map(House::len).sum::<usize>() as f64 / houses.len().max(1) as f64;
-    let work: Vec<(usize, BuildingTrialSpec)> = houses
-        .iter()
-        .enumerate()
-        .map(|(h, house)| {
-            Ok(house_trials(setup, house, cfg.trials, cfg.seed)?
-                .into_iter()
-                .map(move |s| (h, s)))
-        })
-        .collect::<Result<Vec<_>, EvalError>>()?
-        .into_iter()
-        .flatten()
-        .collect();
+    let (houses, locations_mean, work) = houses_and_trials(
+        setup, cfg.rooms, cfg.houses, cfg.trials, cfg.seed, cfg.split,
+    )?;
     let mut variants = Vec::new();
     for &k in &cfg.robots {
         variants.push((k, Coordination::Sequential));
@@ -786,15 +772,15 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
             .collect()
     };
     let single = run(1, Coordination::Sequential)?;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let one_rounds = mean(&single.iter().map(|o| o.rounds() as f64).collect::<Vec<_>>());
+    let one_cost = mean(&single.iter().map(|o| o.cost).collect::<Vec<_>>());
     let mut rows = Vec::new();
     for (k, c) in variants {
         let outs = if k == 1 { single.clone() } else { run(k, c)? };
         let rounds: Vec<f64> = outs.iter().map(|o| o.rounds() as f64).collect();
         let cost: Vec<f64> = outs.iter().map(|o| o.cost).collect();
         let found = outs.iter().filter(|o| o.success).count();
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let one_rounds = mean(&single.iter().map(|o| o.rounds() as f64).collect::<Vec<_>>());
-        let one_cost = mean(&single.iter().map(|o| o.cost).collect::<Vec<_>>());
         rows.push(TeamRow {
             robots: k,
             coordination: c.as_str(),

@@ -236,8 +236,8 @@ pub struct Episode<'a> {
     pub coordination: sarp_agent::Coordination,
 }
 
-/// Seed stream of the survey behind the context prior.
-const STREAM_SURVEY: u64 = 0x5355_5256;
+/// Seed stream of the survey behind the context prior (a room's or a house's).
+pub(crate) const STREAM_SURVEY: u64 = 0x5355_5256;
 
 /// The graph an earlier visit left: one robot (its own seed) looks once at every waypoint of
 /// the floor plan along the predefined tour, in another placement of the same floor plan when

@@ -252,6 +252,20 @@ impl Building {
         std::fs::write(path, text + "\n").map_err(|e| bad(format!("{}: {e}", path.display())))
     }
 
+    /// Every room's (floor plan, waypoints), in building order: what a hierarchical plan
+    /// needs besides the map.
+    pub fn room_waypoints(&self, world: &World) -> Result<Vec<(String, WaypointMap)>, WorldError> {
+        self.rooms
+            .iter()
+            .map(|r| {
+                Ok((
+                    r.floor_plan.clone(),
+                    world.waypoints(&r.floor_plan)?.clone(),
+                ))
+            })
+            .collect()
+    }
+
     /// The building's search locations, with every room's waypoints from the world.
     pub fn map(&self, world: &World) -> Result<BuildingMap, WorldError> {
         self.validate()?;

@@ -35,16 +35,7 @@ impl TaskMap {
         if BuildingName::is_building(scene) {
             let building = BuildingName::parse(scene)?.make(world)?;
             let map = Arc::new(building.map(world)?);
-            let rooms = building
-                .rooms
-                .iter()
-                .map(|r| {
-                    Ok((
-                        r.floor_plan.clone(),
-                        world.waypoints(&r.floor_plan)?.clone(),
-                    ))
-                })
-                .collect::<Result<Vec<_>, PolicyError>>()?;
+            let rooms = building.room_waypoints(world)?;
             let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
             plan.solve_all()?;
             let positions = (0..map.len()).map(|l| map.position(l)).collect();
