@@ -9,7 +9,7 @@
 use sarp_bus::{Bus, ZenohArgs};
 use sarp_tests::bin;
 use sarp_wire::envelope::peek_header;
-use sarp_wire::{SeqTracker, Status, TaskSpec};
+use sarp_wire::{SeqTracker, Status};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -23,38 +23,6 @@ fn rss_kib(pid: u32) -> Option<u64> {
         .lines()
         .find_map(|l| l.strip_prefix("VmRSS:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-}
-
-/// The round's tasks: one placement (where the robots stand), five targets of it.
-fn tasks(setup: &sarp_system::SystemSetup, round: usize) -> Vec<TaskSpec> {
-    let planned = sarp_system::plan_task(setup, "FloorPlan1", None, ROBOTS_PER_TASK, 1).unwrap();
-    let trial = setup
-        .world
-        .trials("FloorPlan1")
-        .nth(planned.placement)
-        .unwrap();
-    let scene = setup.world.scene_of(trial).unwrap();
-    let mut labels: Vec<String> = scene
-        .targets()
-        .map(|e| scene.entities[e].label.clone())
-        .collect();
-    labels.sort();
-    labels.dedup();
-    let n = setup.world.waypoints("FloorPlan1").unwrap().len();
-    (0..TASKS)
-        .map(|t| TaskSpec {
-            task_id: format!("soak-{round}-{t}"),
-            scene: "FloorPlan1".into(),
-            target: labels[(t + round) % labels.len()].clone(),
-            robots: (0..ROBOTS_PER_TASK)
-                .map(|i| format!("r{}", t * ROBOTS_PER_TASK + i + 1))
-                .collect(),
-            start_waypoints: (0..ROBOTS_PER_TASK)
-                .map(|i| ((t + round + i * n / ROBOTS_PER_TASK) % n) as u32)
-                .collect(),
-            seed: (round * 100 + t) as u64,
-        })
-        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -146,7 +114,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     let mut reasons: BTreeMap<String, u32> = BTreeMap::new();
     for round in 0..rounds {
         let mut set = tokio::task::JoinSet::new();
-        for spec in tasks(&setup, round) {
+        for spec in sarp_system::soak_tasks(&setup, round, TASKS, ROBOTS_PER_TASK).unwrap() {
             let hub = hub.clone();
             set.spawn(async move {
                 sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)

@@ -103,10 +103,19 @@ pub struct Bus {
     session: Session,
     keys: Keys,
     sender: String,
-    /// Per key, the next sequence number. An async lock held across the put: concurrent puts
-    /// on one key (several tasks in one service) must leave in sequence order, or receivers
-    /// would count reorderings as gaps and duplicates.
-    seqs: Mutex<HashMap<String, Arc<tokio::sync::Mutex<u64>>>>,
+    /// Per key, the next sequence number and a publisher declared on first use. An async lock
+    /// held across the put: concurrent puts on one key (several tasks in one service) must
+    /// leave in sequence order, or receivers would count reorderings as gaps and duplicates.
+    seqs: Mutex<HashMap<String, Arc<tokio::sync::Mutex<KeySlot>>>>,
+}
+
+/// What [`Bus::put`] keeps per key. A declared publisher, not `Session::put`: Zenoh then
+/// resolves the key expression and its routes once, not on every message (measured by
+/// `sarp bench relay`, whose every output goes through here).
+#[derive(Default)]
+struct KeySlot {
+    next: u64,
+    publisher: Option<Publisher<'static>>,
 }
 
 /// How long a liveliness query waits for replies.
@@ -146,8 +155,11 @@ impl Bus {
         &self.sender
     }
 
-    fn seq_slot(&self, key: &str) -> Arc<tokio::sync::Mutex<u64>> {
+    fn seq_slot(&self, key: &str) -> Arc<tokio::sync::Mutex<KeySlot>> {
         let mut seqs = self.seqs.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(slot) = seqs.get(key) {
+            return slot.clone();
+        }
         seqs.entry(key.to_owned()).or_default().clone()
     }
 
@@ -158,14 +170,25 @@ impl Bus {
         Envelope<B>: WireType,
     {
         let slot = self.seq_slot(key);
-        let mut next = slot.lock().await;
-        let envelope = Envelope::new(self.sender.clone(), *next, now_ns(), body);
+        let mut slot = slot.lock().await;
+        if slot.publisher.is_none() {
+            let publisher = self
+                .session
+                .declare_publisher(key.to_owned())
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(zerr(format!("declaring a publisher on {key}")))?;
+            slot.publisher = Some(publisher);
+        }
+        let envelope = Envelope::new(self.sender.clone(), slot.next, now_ns(), body);
         // Counted even if the put fails: receivers then see the gap, which is the truth.
-        *next += 1;
-        self.session
-            .put(key, encode(&envelope))
+        slot.next += 1;
+        let bytes = encode(&envelope);
+        slot.publisher
+            .as_ref()
+            .expect("declared above")
+            .put(bytes)
             .encoding(bincode_encoding(<Envelope<B>>::TYPE_NAME))
-            .congestion_control(CongestionControl::Block)
             .await
             .map_err(zerr(format!("put on {key}")))?;
         Ok(envelope)

@@ -32,37 +32,49 @@ impl Incoming {
     }
 }
 
-/// How an incoming message is classified for its channel.
-fn classify(msg: &Incoming) -> (String, Option<String>) {
-    let (mime, schema) = match msg.zenoh_encoding.split_once(';') {
+/// How an incoming message is classified for its channel: (MCAP message encoding, sarp type).
+fn classify<'a>(key: &str, zenoh_encoding: &'a str) -> (&'a str, Option<String>) {
+    let (mime, schema) = match zenoh_encoding.split_once(';') {
         Some((m, s)) if !s.is_empty() => (m, Some(s.to_owned())),
         Some((m, _)) => (m, None),
-        None => (msg.zenoh_encoding.as_str(), None),
+        None => (zenoh_encoding, None),
     };
-    let sarp_type = schema.or_else(|| sarp_wire::keys::type_of_key(&msg.key).map(str::to_owned));
+    let sarp_type = schema.or_else(|| sarp_wire::keys::type_of_key(key).map(str::to_owned));
     let encoding = match mime {
         "application/octet-stream" if sarp_type.is_some() => "bincode",
         "application/json" | "text/json" => "json",
         other => other,
     };
-    (encoding.to_owned(), sarp_type)
+    (encoding, sarp_type)
 }
 
-fn publish_time(msg: &Incoming, encoding: &str) -> u64 {
+fn publish_time(payload: &[u8], encoding: &str, log_time_ns: u64) -> u64 {
     match encoding {
-        "bincode" => sarp_wire::envelope::peek_header(&msg.payload).map(|h| h.stamp_ns),
-        "json" => serde_json::from_slice::<serde_json::Value>(&msg.payload)
+        "bincode" => sarp_wire::envelope::peek_header(payload).map(|h| h.stamp_ns),
+        "json" => serde_json::from_slice::<serde_json::Value>(payload)
             .ok()
             .and_then(|v| v.get("stamp_ns").and_then(|s| s.as_u64())),
         _ => None,
     }
-    .unwrap_or(msg.log_time_ns)
+    .unwrap_or(log_time_ns)
 }
 
-/// Writes messages to an MCAP file, one channel per (key, encoding, type).
+/// One channel of a recording: its id, the last sequence number, its MCAP message encoding.
+struct Channel {
+    id: u16,
+    sequence: u32,
+    bincode: bool,
+    json: bool,
+}
+
+/// Writes messages to an MCAP file, one channel per (key, Zenoh encoding).
+///
+/// The channel of a message is found by two lookups on borrowed strings (key, then encoding),
+/// so a message on a known channel costs no allocation: the writer is on the recorder's hot
+/// path (`sarp bench recorder` measures it against a bare `mcap::Writer`).
 pub struct RecordingWriter<W: Write + Seek> {
     writer: Writer<W>,
-    channels: HashMap<(String, String, Option<String>), (u16, u32)>,
+    channels: HashMap<String, Vec<(String, Channel)>>,
     written: u64,
 }
 
@@ -90,36 +102,74 @@ impl<W: Write + Seek> RecordingWriter<W> {
 
     /// Appends one message.
     pub fn write(&mut self, msg: &Incoming) -> Result<(), McapError> {
-        let (encoding, sarp_type) = classify(msg);
-        let id = (msg.key.clone(), encoding.clone(), sarp_type.clone());
-        let (channel_id, sequence) = match self.channels.get_mut(&id) {
-            Some((channel, seq)) => {
-                *seq += 1;
-                (*channel, *seq)
-            }
-            None => {
-                let mut metadata = BTreeMap::new();
-                if let Some(t) = &sarp_type {
-                    metadata.insert("sarp_type".to_owned(), t.clone());
-                }
-                if encoding == "bincode" {
-                    metadata.insert("bincode_config".to_owned(), "standard".to_owned());
-                }
-                metadata.insert("zenoh_encoding".to_owned(), msg.zenoh_encoding.clone());
-                let channel = self.writer.add_channel(0, &msg.key, &encoding, &metadata)?;
-                self.channels.insert(id, (channel, 0));
-                (channel, 0)
-            }
+        self.write_parts(&msg.key, &msg.zenoh_encoding, &msg.payload, msg.log_time_ns)
+    }
+
+    /// Appends one message given by its parts (what [`Incoming`] holds), borrowed.
+    pub fn write_parts(
+        &mut self,
+        key: &str,
+        zenoh_encoding: &str,
+        payload: &[u8],
+        log_time_ns: u64,
+    ) -> Result<(), McapError> {
+        let known = self
+            .channels
+            .get_mut(key)
+            .and_then(|v| v.iter_mut().find(|(e, _)| e == zenoh_encoding))
+            .map(|(_, c)| {
+                c.sequence += 1;
+                (c.id, c.sequence, c.bincode, c.json)
+            });
+        let (channel_id, sequence, bincode, json) = match known {
+            Some(c) => c,
+            None => self.add_channel(key, zenoh_encoding)?,
+        };
+        let encoding = if bincode {
+            "bincode"
+        } else if json {
+            "json"
+        } else {
+            ""
         };
         let header = MessageHeader {
             channel_id,
             sequence,
-            log_time: msg.log_time_ns,
-            publish_time: publish_time(msg, &encoding),
+            log_time: log_time_ns,
+            publish_time: publish_time(payload, encoding, log_time_ns),
         };
-        self.writer.write_to_known_channel(&header, &msg.payload)?;
+        self.writer.write_to_known_channel(&header, payload)?;
         self.written += 1;
         Ok(())
+    }
+
+    fn add_channel(
+        &mut self,
+        key: &str,
+        zenoh_encoding: &str,
+    ) -> Result<(u16, u32, bool, bool), McapError> {
+        let (encoding, sarp_type) = classify(key, zenoh_encoding);
+        let mut metadata = BTreeMap::new();
+        if let Some(t) = &sarp_type {
+            metadata.insert("sarp_type".to_owned(), t.clone());
+        }
+        if encoding == "bincode" {
+            metadata.insert("bincode_config".to_owned(), "standard".to_owned());
+        }
+        metadata.insert("zenoh_encoding".to_owned(), zenoh_encoding.to_owned());
+        let id = self.writer.add_channel(0, key, encoding, &metadata)?;
+        let channel = Channel {
+            id,
+            sequence: 0,
+            bincode: encoding == "bincode",
+            json: encoding == "json",
+        };
+        let out = (id, 0, channel.bincode, channel.json);
+        self.channels
+            .entry(key.to_owned())
+            .or_default()
+            .push((zenoh_encoding.to_owned(), channel));
+        Ok(out)
     }
 
     pub fn written(&self) -> u64 {

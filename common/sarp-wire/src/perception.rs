@@ -87,10 +87,15 @@ fn bad(field: impl Into<String>, problem: impl Into<String>) -> PerceptionError 
     }
 }
 
-fn finite<const N: usize>(field: &str, v: &[f64; N]) -> Result<(), PerceptionError> {
+/// The field's name is made only for an error: validation runs on every image a robot sends
+/// (the relay's hot path), and naming each field up front cost more than the checks.
+fn finite<const N: usize>(
+    field: impl FnOnce() -> String,
+    v: &[f64; N],
+) -> Result<(), PerceptionError> {
     match v.iter().position(|x| !x.is_finite()) {
         Some(i) => Err(bad(
-            format!("{field}[{i}]"),
+            format!("{}[{i}]", field()),
             format!("{} is not a finite number", v[i]),
         )),
         None => Ok(()),
@@ -129,8 +134,11 @@ impl RawPerception {
                 ),
             ));
         }
-        finite("pose.position", &self.pose.position)?;
-        finite("pose.orientation_xyzw", &self.pose.orientation_xyzw)?;
+        finite(|| "pose.position".into(), &self.pose.position)?;
+        finite(
+            || "pose.orientation_xyzw".into(),
+            &self.pose.orientation_xyzw,
+        )?;
         let [qx, qy, qz, qw] = self.pose.orientation_xyzw;
         let q = Quaternion::new(qw, qx, qy, qz);
         let norm = q.norm();
@@ -157,12 +165,12 @@ impl RawPerception {
             if !(o.score.is_finite() && (0.0..=1.0).contains(&o.score)) {
                 return Err(bad(f("score"), format!("{} is outside [0, 1]", o.score)));
             }
-            finite(&f("bbox_xyxy"), &o.bbox_xyxy)?;
+            finite(|| f("bbox_xyxy"), &o.bbox_xyxy)?;
             let [x0, y0, x1, y1] = o.bbox_xyxy;
             if x1 < x0 || y1 < y0 {
                 return Err(bad(f("bbox_xyxy"), "max corner is below min corner"));
             }
-            finite(&f("centroid_camera"), &o.centroid_camera)?;
+            finite(|| f("centroid_camera"), &o.centroid_camera)?;
             let [cx, cy, cz] = o.centroid_camera;
             detections.push(Detection {
                 label: o.label.clone(),

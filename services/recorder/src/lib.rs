@@ -8,6 +8,7 @@
 
 pub mod replay;
 
+use sarp_bus::bus::ZEncoding;
 use sarp_bus::{Bus, BusError, CallbackSubscriber};
 use sarp_mcap::{Incoming, RecordingWriter};
 use std::fs::File;
@@ -135,10 +136,50 @@ impl RecorderOptions {
     }
 }
 
+/// A message on its way from Zenoh's callback to the writer thread.
+enum Queued {
+    Sample(Box<QueuedSample>),
+    Liveliness(Incoming),
+}
+
+struct QueuedSample {
+    key: String,
+    encoding: ZEncoding,
+    payload: Vec<u8>,
+    log_time_ns: u64,
+}
+
+impl Queued {
+    fn key(&self) -> &str {
+        match self {
+            Queued::Sample(s) => &s.key,
+            Queued::Liveliness(m) => &m.key,
+        }
+    }
+}
+
+/// The writer thread's names of the Zenoh encodings it has seen: a fleet uses a few dozen, so
+/// each is turned into its string once, not once per message.
+#[derive(Default)]
+struct EncodingNames(Vec<(ZEncoding, String)>);
+
+impl EncodingNames {
+    fn name(&mut self, e: &ZEncoding) -> &str {
+        let i = match self.0.iter().position(|(k, _)| k == e) {
+            Some(i) => i,
+            None => {
+                self.0.push((e.clone(), e.to_string()));
+                self.0.len() - 1
+            }
+        };
+        &self.0[i].1
+    }
+}
+
 /// A running recording. Dropping it without [`Recorder::finish`] still finishes the file on the
 /// writer thread, but the caller learns nothing of errors.
 pub struct Recorder {
-    tx: Option<mpsc::Sender<Incoming>>,
+    tx: Option<mpsc::Sender<Queued>>,
     received: Arc<AtomicU64>,
     written: Arc<AtomicU64>,
     subscribers: Vec<CallbackSubscriber>,
@@ -171,7 +212,7 @@ impl Recorder {
     pub async fn start(bus: &Bus, options: &RecorderOptions) -> Result<Self, RecorderError> {
         let mut writer = create(&options.out, options.chunk_size)?;
         let flush_interval = options.flush_interval;
-        let (tx, rx) = mpsc::channel::<Incoming>();
+        let (tx, rx) = mpsc::channel::<Queued>();
         let out = options.out.clone();
         let written = Arc::new(AtomicU64::new(0));
         let written_by_thread = written.clone();
@@ -186,18 +227,30 @@ impl Recorder {
                 } else {
                     flush_interval
                 };
+                let mut encodings = EncodingNames::default();
                 loop {
                     match rx.recv_timeout(wait) {
-                        Ok(msg) => match writer.write(&msg) {
-                            Ok(()) => {
-                                written_by_thread.fetch_add(1, Ordering::Relaxed);
-                                dirty_since.get_or_insert_with(std::time::Instant::now);
+                        Ok(msg) => {
+                            let result = match &msg {
+                                Queued::Sample(s) => writer.write_parts(
+                                    &s.key,
+                                    encodings.name(&s.encoding),
+                                    &s.payload,
+                                    s.log_time_ns,
+                                ),
+                                Queued::Liveliness(m) => writer.write(m),
+                            };
+                            match result {
+                                Ok(()) => {
+                                    written_by_thread.fetch_add(1, Ordering::Relaxed);
+                                    dirty_since.get_or_insert_with(std::time::Instant::now);
+                                }
+                                Err(e) => {
+                                    errors += 1;
+                                    tracing::error!(key = %msg.key(), error = %e, "cannot write message");
+                                }
                             }
-                            Err(e) => {
-                                errors += 1;
-                                tracing::error!(key = %msg.key, error = %e, "cannot write message");
-                            }
-                        },
+                        }
                         Err(mpsc::RecvTimeoutError::Timeout) => {}
                         Err(mpsc::RecvTimeoutError::Disconnected) => break,
                     }
@@ -225,12 +278,14 @@ impl Recorder {
             let data = bus
                 .subscribe_raw_with(key, move |sample| {
                     n_data.fetch_add(1, Ordering::Relaxed);
-                    let msg = Incoming {
+                    // On Zenoh's thread: only the stamp and a hand-over; the encoding is
+                    // named and the channel found on the writer thread.
+                    let msg = Queued::Sample(Box::new(QueuedSample {
                         key: sample.key,
-                        zenoh_encoding: sample.encoding.to_string(),
+                        encoding: sample.encoding,
                         payload: sample.payload,
                         log_time_ns: sarp_bus::now_ns(),
-                    };
+                    }));
                     // The receiver lives until every sender is gone: cannot fail before finish.
                     let _ = tx_data.send(msg);
                 })
@@ -243,11 +298,11 @@ impl Recorder {
             let live = bus
                 .subscribe_liveliness_with(key, true, move |change| {
                     n_live.fetch_add(1, Ordering::Relaxed);
-                    let _ = tx_live.send(Incoming::liveliness(
+                    let _ = tx_live.send(Queued::Liveliness(Incoming::liveliness(
                         &change.key,
                         change.alive,
                         sarp_bus::now_ns(),
-                    ));
+                    )));
                 })
                 .await
                 .map_err(|source| RecorderError::Subscribe {

@@ -19,10 +19,18 @@ use std::time::{Duration, Instant};
 
 /// A progress line on stdout. A closed stdout (a supervisor or pipe gone) must not take the
 /// launcher down before it has stopped its processes, so write errors are ignored.
+/// Launcher lines go to stdout (scripts and tests read them), except when another command
+/// brings a deployment up for itself ([`up`]) and keeps its stdout for its own output.
+static SAY_ON_STDERR: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 macro_rules! say {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
+        if SAY_ON_STDERR.load(std::sync::atomic::Ordering::Relaxed) {
+            let _ = writeln!(std::io::stderr(), $($arg)*);
+        } else {
+            let _ = writeln!(std::io::stdout(), $($arg)*);
+        }
     }};
 }
 
@@ -363,6 +371,80 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     crate::runtime()?.block_on(launch(args, monitor, procs))
+}
+
+/// A deployment brought up by this process for a command of its own (`sarp bench soak`): its
+/// processes, and the launcher's session on the deployment's bus.
+pub(crate) struct Deployed {
+    running: Vec<Running>,
+    pub hub: sarp_bus::Bus,
+}
+
+/// Brings up every process of `description` (with `set` overrides, logs in `log_dir`) as
+/// `sarp launch` does, and returns once all are up; on failure stops what it started.
+pub(crate) async fn up(
+    description: &Path,
+    set: &[String],
+    log_dir: &Path,
+) -> anyhow::Result<Deployed> {
+    SAY_ON_STDERR.store(true, std::sync::atomic::Ordering::Relaxed);
+    let text = std::fs::read_to_string(description)
+        .with_context(|| format!("reading {}", description.display()))?;
+    let deployment = Deployment::parse(&text, &description.display().to_string())?;
+    let (monitor, procs) = deployment.resolve(&[], set)?;
+    let monitor = MonitorArgs::try_parse_from(std::iter::once("monitor".to_owned()).chain(monitor))
+        .map_err(|e| anyhow!("monitor arguments of {}: {e}", description.display()))?
+        .zenoh;
+    std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+    let args = LaunchArgs {
+        description: description.to_owned(),
+        host: Vec::new(),
+        set: set.to_vec(),
+        log_dir: Some(log_dir.to_owned()),
+        ready_timeout_s: 90,
+        grace_s: 10,
+        stop_on_exit: false,
+        dry_run: false,
+    };
+    let (_never, shutdown) = sarp_bus::service::Shutdown::new();
+    let mut running = Vec::new();
+    match bring_up(&args, &monitor, &procs, &mut running, &shutdown).await {
+        Ok(hub) => Ok(Deployed { running, hub }),
+        Err(e) => {
+            tokio::task::block_in_place(|| stop_all(&mut running, Duration::from_secs(10)));
+            Err(e.context(format!(
+                "bringing up {} (logs in {})",
+                description.display(),
+                log_dir.display()
+            )))
+        }
+    }
+}
+
+impl Deployed {
+    /// (process name, pid) of every process started.
+    pub(crate) fn pids(&self) -> Vec<(String, u32)> {
+        self.running
+            .iter()
+            .map(|r| (r.spec.name.clone(), r.child.id()))
+            .collect()
+    }
+
+    /// The names of processes that have exited since they were started.
+    pub(crate) fn exited(&mut self) -> Vec<String> {
+        reap(&mut self.running);
+        self.running
+            .iter()
+            .filter(|r| r.exited.is_some())
+            .map(|r| r.spec.name.clone())
+            .collect()
+    }
+
+    /// Stops every process (SIGTERM, then SIGKILL after 10 s); whether all exited cleanly.
+    pub(crate) async fn down(mut self) -> bool {
+        self.hub.close().await;
+        tokio::task::block_in_place(|| stop_all(&mut self.running, Duration::from_secs(10)))
+    }
 }
 
 async fn launch(

@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod bp;
 mod building_cmd;
 mod eval;
@@ -29,6 +30,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Measure the hot paths (relay, fusion, recorder, decision, inference, soak), each next
+    /// to its ceiling measured in the same run.
+    Bench(bench::BenchArgs),
     /// Marginals of a UAI Markov network by belief propagation (or exact inference).
     Bp(bp::BpArgs),
     /// Buildings: several iTHOR rooms joined by doors (make one, show one).
@@ -64,6 +68,7 @@ fn main() -> std::process::ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Bench(a) => bench::run(a),
         Command::Bp(a) => bp::run(a),
         Command::Building(a) => building_cmd::run(a),
         Command::Eval(a) => eval::run(a),

@@ -349,3 +349,62 @@ fn search_runs_on_a_made_building_and_refuses_an_edited_one() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("cannot be used with"), "{err}");
 }
+
+#[test]
+fn bench_reports_every_figure_with_its_ceiling_and_refuses_unknown_benches() {
+    let data = std::env::var("SARP_DATA_DIR")
+        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    // One bench on the bus (the recorder, with its loss check) and one library bench.
+    let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
+        .current_dir(repo_root())
+        .args([
+            "bench",
+            "--quick",
+            "--json",
+            "--only",
+            "recorder",
+            "--only",
+            "inference",
+            "--data-dir",
+            &data,
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let figures = report["figures"].as_array().unwrap();
+    let of = |bench: &str| -> Vec<&serde_json::Value> {
+        figures.iter().filter(|f| f["bench"] == bench).collect()
+    };
+    let (recorder, inference) = (of("recorder"), of("inference"));
+    assert_eq!((recorder.len(), inference.len()), (3, 3), "{report}");
+    for f in figures {
+        assert!(f["value"].as_f64().unwrap() > 0.0, "{f}");
+        assert!(f["ceiling"].as_f64().unwrap() > 0.0, "{f}");
+        assert!(f["ratio"].as_f64().unwrap() > 0.0, "{f}");
+        assert!(f["samples"].as_u64().unwrap() > 0, "{f}");
+    }
+    // Nothing lost on the way to the file: the check is a target the run reports as met.
+    let lossless = recorder
+        .iter()
+        .flat_map(|f| f["targets"].as_array().unwrap())
+        .find(|t| t["text"] == "received = written = sent")
+        .expect("the recorder's loss check");
+    assert_eq!(lossless["met"], true, "{report}");
+    for size in ["100 instances", "1000 instances", "10000 instances"] {
+        assert!(
+            inference
+                .iter()
+                .any(|f| f["case"].as_str().unwrap().contains(&format!(", {size}"))),
+            "{size}: {report}"
+        );
+    }
+
+    let (code, err) = sarp(&["bench", "--only", "nosuch"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("nosuch") && err.contains("relay") && err.contains("soak"),
+        "{err}"
+    );
+}

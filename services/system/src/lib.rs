@@ -81,6 +81,9 @@ pub struct StepRow {
     /// `b'` over the waypoints.
     pub belief: Vec<f64>,
     pub action: String,
+    /// Observation to this command (ms, by envelope stamps: one clock in one process), when
+    /// the observation it was decided on is known.
+    pub latency_ms: Option<f64>,
 }
 
 /// The result of a search.
@@ -177,6 +180,12 @@ fn obs_str(o: TargetObservation) -> &'static str {
 /// times in a 2-robot search). A client connects to its one endpoint and does not wait. And
 /// through one hub, a liveliness token seen there proves that the declarations its session
 /// made before it are routed, which is what the readiness wait relies on.
+/// `--mode client` with `--connect`: the embedded sessions are all clients of the router(s)
+/// named (the topology of a deployment, in one process), instead of clients of a hub.
+pub fn via_router(zenoh: &ZenohArgs) -> bool {
+    zenoh.mode == Some(sarp_bus::Mode::Client) && !zenoh.connect.is_empty()
+}
+
 fn peer_args(base: &ZenohArgs, listen: Vec<String>, connect: Vec<String>) -> ZenohArgs {
     let mut a = base.clone();
     a.mode.get_or_insert(if connect.is_empty() {
@@ -302,6 +311,47 @@ pub fn building_scene(world: &World, file: &std::path::Path) -> anyhow::Result<S
     Ok(name.to_string())
 }
 
+/// The tasks of one round of the soak (`tests/soak.rs`, `sarp bench soak`): `tasks` tasks of
+/// `robots_per_task` robots each (`r1`, `r2`, ... in task order) in one placement of FloorPlan1,
+/// each for another object of it, from start waypoints spread round the room, all varying
+/// with `round`.
+pub fn soak_tasks(
+    setup: &SystemSetup,
+    round: usize,
+    tasks: usize,
+    robots_per_task: usize,
+) -> anyhow::Result<Vec<TaskSpec>> {
+    let planned = plan_task(setup, "FloorPlan1", None, robots_per_task, 1)?;
+    let trial = setup
+        .world
+        .trials("FloorPlan1")
+        .nth(planned.placement)
+        .context("FloorPlan1 has no such placement")?;
+    let scene = setup.world.scene_of(trial)?;
+    let mut labels: Vec<String> = scene
+        .targets()
+        .map(|e| scene.entities[e].label.clone())
+        .collect();
+    labels.sort();
+    labels.dedup();
+    anyhow::ensure!(!labels.is_empty(), "the placement has no targets");
+    let n = setup.world.waypoints("FloorPlan1")?.len();
+    Ok((0..tasks)
+        .map(|t| TaskSpec {
+            task_id: format!("soak-{round}-{t}"),
+            scene: "FloorPlan1".into(),
+            target: labels[(t + round) % labels.len()].clone(),
+            robots: (0..robots_per_task)
+                .map(|i| format!("r{}", t * robots_per_task + i + 1))
+                .collect(),
+            start_waypoints: (0..robots_per_task)
+                .map(|i| ((t + round + i * n / robots_per_task) % n) as u32)
+                .collect(),
+            seed: (round * 100 + t) as u64,
+        })
+        .collect())
+}
+
 /// What one task did, as seen on the bus.
 #[derive(Debug, Clone)]
 pub struct TaskRun {
@@ -348,9 +398,8 @@ pub async fn drive_task(
                     stamp: u64,
                     before: Option<(u64, u32, TargetObservation)>,
                     latencies_ms: &mut Vec<f64>| {
-        if let Some((t, _, _)) = before {
-            latencies_ms.push(stamp.saturating_sub(t) as f64 / 1e6);
-        }
+        let latency_ms = before.map(|(t, _, _)| stamp.saturating_sub(t) as f64 / 1e6);
+        latencies_ms.extend(latency_ms);
         let (at, z) = before.map_or((0, TargetObservation::NotApplicable), |(_, at, z)| (at, z));
         let row = StepRow {
             step: c.step,
@@ -364,6 +413,7 @@ pub async fn drive_task(
             biased: c.biased,
             belief: c.belief.clone(),
             action: action_str(&c.action),
+            latency_ms,
         };
         on_row(&row);
         rows.push(row);
@@ -446,14 +496,21 @@ pub async fn run_search(
         config.seed,
     )?;
     let robots = planned.spec.robots.clone();
-    let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
-    let hub = Bus::open(
-        &peer_args(&config.zenoh, vec![endpoint.clone()], vec![]),
-        "sarp-search",
-    )
-    .await?;
+    let (hub_args, client_args) = if via_router(&config.zenoh) {
+        // Every session a client of the given router(s), as in a deployment.
+        let mut a = config.zenoh.clone();
+        a.no_multicast_scouting = true;
+        (a.clone(), a)
+    } else {
+        let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
+        (
+            peer_args(&config.zenoh, vec![endpoint.clone()], vec![]),
+            peer_args(&config.zenoh, vec![], vec![endpoint]),
+        )
+    };
+    let hub = Bus::open(&hub_args, "sarp-search").await?;
     let keys = hub.keys().clone();
-    let connect = || peer_args(&config.zenoh, vec![], vec![endpoint.clone()]);
+    let connect = || client_args.clone();
     let (trigger, shutdown) = Shutdown::new();
     let recorder = match &config.record {
         Some(path) => {

@@ -1,0 +1,283 @@
+//! `decision`: observation to command (a robot's observation of step k to its command of
+//! step k + 1, by envelope stamps), through the embedded services and through a router,
+//! against the direct library call making the same decisions and the raw Zenoh round trip.
+
+use super::net::{Net, WAIT};
+use super::{quantile, BenchName, Ctx, Figure};
+use anyhow::Context;
+use sarp_agent::{build_agent, AgentSpec, RobotObservation, Task};
+use sarp_bus::{free_port, loopback_endpoint, Mode, ZenohArgs};
+use sarp_system::{run_search, SearchConfig, SearchReport, SystemSetup};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The latencies of a task's decisions: its commands of step 2 on, each decided on the
+/// robot's observation of the step before. The first command is the task's start (decided on
+/// the robot's position; the policy solves the POMDP there unless its cache holds it), which
+/// [`start_latencies`] reports on its own.
+pub fn decision_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item = f64> + '_ {
+    rows.iter()
+        .filter(|r| r.step >= 2)
+        .filter_map(|r| r.latency_ms)
+}
+
+/// The latencies of a task's first commands (one per robot).
+pub fn start_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item = f64> + '_ {
+    rows.iter()
+        .filter(|r| r.step < 2)
+        .filter_map(|r| r.latency_ms)
+}
+
+/// `runs` searches (1 robot, FloorPlan1, seeds 1, 2, 3, ...) after a warm-up; the decision
+/// latencies of them, and the latencies of their first commands.
+async fn searches(
+    setup: &Arc<SystemSetup>,
+    zenoh: ZenohArgs,
+    runs: u64,
+) -> anyhow::Result<(Vec<f64>, Vec<f64>, SearchReport)> {
+    let mut cfg = SearchConfig {
+        robots: 1,
+        seed: 1,
+        zenoh,
+        ..Default::default()
+    };
+    let fleet = cfg.zenoh.fleet.clone();
+    cfg.zenoh.fleet = format!("{fleet}-warm");
+    let mut last = run_search(&cfg, setup.clone(), |_| {}).await?;
+    let (mut ms, mut starts) = (Vec::new(), Vec::new());
+    for i in 0..runs {
+        cfg.zenoh.fleet = format!("{fleet}-{i}");
+        cfg.seed = 1 + i % 3;
+        last = run_search(&cfg, setup.clone(), |_| {}).await?;
+        ms.extend(decision_latencies(&last.rows));
+        starts.extend(start_latencies(&last.rows));
+        if std::env::var_os("SARP_BENCH_ROWS").is_some() {
+            for r in &last.rows {
+                eprintln!(
+                    "  step {} {} at {} {} biased {} -> {} ({:?} ms)",
+                    r.step, r.robot, r.at, r.observation, r.biased, r.action, r.latency_ms
+                );
+            }
+        }
+    }
+    anyhow::ensure!(!ms.is_empty(), "the searches made no decisions");
+    Ok((ms, starts, last))
+}
+
+/// The same kind of decisions by direct calls: the Bayes update (plus `lambda` on a detection)
+/// and `pi(b')`, replaying the rows of a search.
+fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Result<Vec<f64>> {
+    let planned = sarp_system::plan_task(setup, &r.scene, Some(&r.target), 1, 1)?;
+    let start = planned.spec.start_waypoints[0] as usize;
+    let waypoints = setup.world.waypoints(&r.scene)?;
+    let q = setup.planner.quantised_rates(&r.target);
+    let solved = setup.planner.policy(&r.scene, waypoints, q, start)?;
+    let graph = sarp_fusion::GlobalGraph::from_snapshot(
+        r.graph.as_ref().context("the search left no graph")?,
+        Default::default(),
+    )?;
+    let req = sarp_wire::LikelihoodRequest {
+        kind: sarp_wire::LikelihoodKind::Bias,
+        task_id: "bench".into(),
+        request_id: 0,
+        target: r.target.clone(),
+        min_graph_version: 0,
+        waypoints: waypoints.positions.clone(),
+        radius_m: sarp_world::VISIBILITY_M,
+    };
+    let context = sarp_context::ContextOptions::default();
+    let mut ms = Vec::new();
+    for _ in 0..repeats {
+        let agent = build_agent(AgentSpec::Sarp { carry_bias: false }, waypoints.len())?;
+        let mut task = Task::new(agent, solved.clone(), &[start], None)?;
+        for (k, row) in r.rows.iter().enumerate() {
+            let t0 = Instant::now();
+            let action = (k > 0).then(|| {
+                r.rows[k - 1]
+                    .action
+                    .trim_start_matches("go_")
+                    .parse()
+                    .unwrap_or(row.at as usize)
+            });
+            let obs = [RobotObservation {
+                robot: 0,
+                action,
+                waypoint: row.at as usize,
+                detected: row.observation == "Detected",
+                cost: 0.0,
+            }];
+            let lambda = if task.needs_lambda(&obs) {
+                Some(inference::answer(&graph, &setup.dataset, &req, &context)?.lambda)
+            } else {
+                None
+            };
+            std::hint::black_box(task.step(&obs, lambda.as_deref())?);
+            ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(ms)
+}
+
+/// Raw Zenoh round trips between two clients of a hub (echoed by the second), in ms.
+async fn raw_round_trips(n: u64) -> anyhow::Result<Vec<f64>> {
+    let net = Net::new("rtt").await?;
+    let (a, b) = (net.client("ping").await?, net.client("echo").await?);
+    let ping = format!("{}/bench/ping", net.hub.keys().root());
+    let pong = format!("{}/bench/pong", net.hub.keys().root());
+    let sub = b
+        .session()
+        .declare_subscriber(ping.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let back = b
+        .session()
+        .declare_publisher(pong.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let echo = tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            if back.put(s.payload().clone()).await.is_err() {
+                break;
+            }
+        }
+    });
+    let pongs = a
+        .session()
+        .declare_subscriber(pong)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    a.wait_for_subscribers(&ping, WAIT).await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let publisher = a
+        .session()
+        .declare_publisher(ping)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let body = vec![0u8; 256];
+    let mut ms = Vec::new();
+    for _ in 0..n {
+        let t = Instant::now();
+        publisher
+            .put(body.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        tokio::time::timeout(WAIT, pongs.recv_async())
+            .await
+            .context("no pong")?
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    echo.abort();
+    drop(pongs);
+    a.close().await;
+    b.close().await;
+    net.close().await;
+    Ok(ms)
+}
+
+fn latency_figures(
+    ctx: &mut Ctx,
+    case: &str,
+    ms: &mut [f64],
+    reference: &mut [f64],
+    reference_what: &str,
+    p99_max_ms: Option<f64>,
+) {
+    let n = ms.len() as u64;
+    for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        let mut f = Figure::new(
+            BenchName::Decision,
+            format!("{case} {what}"),
+            quantile(ms, p),
+            "ms",
+        )
+        .ceiling(quantile(reference, p), reference_what)
+        .samples(n);
+        if let (Some(max), "p99") = (p99_max_ms, what) {
+            let met = f.value <= max;
+            f = f.target(format!("p99 <= {max} ms"), met);
+        }
+        ctx.push(f);
+    }
+}
+
+pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
+    let setup = ctx.setup()?;
+    let runs: u64 = ctx.pick(2, 10);
+    let fleet = super::net::fleet("decision");
+
+    let (mut embedded, mut embedded_starts, report) = searches(
+        &setup,
+        ZenohArgs {
+            fleet: format!("{fleet}-embedded"),
+            ..Default::default()
+        },
+        runs,
+    )
+    .await?;
+
+    // A router in this process, every session its client (a deployment's topology).
+    let endpoint = loopback_endpoint(free_port()?);
+    let router_args = ZenohArgs {
+        mode: Some(Mode::Router),
+        listen: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        fleet: fleet.clone(),
+        ..Default::default()
+    };
+    let router = zenoh::open(router_args.to_config()?)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
+    let (mut routed, _, _) = searches(
+        &setup,
+        ZenohArgs {
+            mode: Some(Mode::Client),
+            connect: vec![endpoint],
+            no_multicast_scouting: true,
+            fleet: format!("{fleet}-routed"),
+            ..Default::default()
+        },
+        runs,
+    )
+    .await?;
+    let _ = tokio::time::timeout(Duration::from_secs(5), router.close()).await;
+
+    let mut direct_ms = direct(&setup, &report, ctx.pick(5, 50))?;
+    let mut rtt = raw_round_trips(ctx.pick(500, 5_000)).await?;
+
+    latency_figures(
+        ctx,
+        "embedded",
+        &mut embedded,
+        &mut direct_ms,
+        "direct library call",
+        Some(2.0),
+    );
+    latency_figures(
+        ctx,
+        "embedded",
+        &mut embedded,
+        &mut rtt,
+        "raw Zenoh round trip",
+        None,
+    );
+    let n = embedded_starts.len() as u64;
+    ctx.push(
+        Figure::new(
+            BenchName::Decision,
+            "embedded, task start (first command) max",
+            quantile(&mut embedded_starts, 1.0),
+            "ms",
+        )
+        .samples(n),
+    );
+    latency_figures(
+        ctx,
+        "through a router",
+        &mut routed,
+        &mut direct_ms,
+        "direct library call",
+        Some(5.0),
+    );
+    Ok(())
+}

@@ -1,0 +1,224 @@
+//! `fusion`: the fusion update's per-image cost at graphs of 100, 10,000 and 100,000
+//! instances (library, one thread), and local graphs fused and deltas published per second by
+//! the graph-fusion service fed by 1, 10 and 100 robots, against the rate at which the relay
+//! delivers local graphs (its figure in this run, or raw Zenoh of the same payloads).
+
+use super::net::{Counter, Net, WAIT};
+use super::{BenchName, Ctx, Figure};
+use anyhow::Context;
+use nalgebra::{Isometry3, Point3};
+use rand::{Rng, SeedableRng};
+use sarp_bus::bus::bincode_encoding;
+use sarp_bus::service::{ServiceContext, Shutdown};
+use sarp_fusion::{FusionConfig, GlobalGraph};
+use sarp_wire::{Detection, Envelope, LocalSceneGraph, Relation, WireType};
+use std::time::{Duration, Instant};
+
+const LABELS: [&str; 12] = [
+    "Apple", "Bowl", "Cup", "Mug", "Plate", "Knife", "Fork", "Spoon", "Bread", "Tomato", "Lettuce",
+    "Pot",
+];
+
+/// Objects 1 m apart on a square grid (twice the match radius: every one its own instance).
+fn grid_position(i: usize, side: usize) -> Point3<f64> {
+    Point3::new((i % side) as f64, 0.9, (i / side) as f64)
+}
+
+fn image(robot: &str, seq: u64, objects: &[(usize, Point3<f64>)]) -> LocalSceneGraph {
+    let detections: Vec<Detection> = objects
+        .iter()
+        .map(|(i, p)| Detection {
+            label: LABELS[i % LABELS.len()].into(),
+            score: 0.9,
+            bbox_xyxy: [0.0; 4],
+            centroid_camera: *p,
+        })
+        .collect();
+    let relations = (1..detections.len() as u32)
+        .step_by(2)
+        .map(|k| Relation {
+            subject: k,
+            predicate: "on".into(),
+            object: k - 1,
+            score: 0.9,
+        })
+        .collect();
+    LocalSceneGraph {
+        robot_id: robot.into(),
+        seq,
+        stamp_ns: seq,
+        pose: Isometry3::identity(),
+        detections,
+        relations,
+    }
+}
+
+/// Per-image cost (us) of fusing images of `per_image` re-sightings of random objects of a
+/// graph of `size` instances.
+fn per_image_cost(size: usize, images: usize, per_image: usize) -> anyhow::Result<(f64, usize)> {
+    let side = (size as f64).sqrt().ceil() as usize;
+    let mut g = GlobalGraph::new(FusionConfig::default())?;
+    let all: Vec<(usize, Point3<f64>)> = (0..size).map(|i| (i, grid_position(i, side))).collect();
+    for (k, chunk) in all.chunks(50).enumerate() {
+        g.fuse(&image("grow", k as u64, chunk))?;
+    }
+    anyhow::ensure!(g.len() == size, "grew {} instances, not {size}", g.len());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(size as u64);
+    let batch: Vec<LocalSceneGraph> = (0..images)
+        .map(|k| {
+            // Distinct objects: one image shows an object once.
+            let picked = rand::seq::index::sample(&mut rng, size, per_image.min(size));
+            let objects: Vec<(usize, Point3<f64>)> = picked
+                .into_iter()
+                .map(|i| {
+                    let jitter = nalgebra::Vector3::new(
+                        rng.gen_range(-0.1..0.1),
+                        0.0,
+                        rng.gen_range(-0.1..0.1),
+                    );
+                    (i, grid_position(i, side) + jitter)
+                })
+                .collect();
+            image(&format!("r{}", k % 10), k as u64, &objects)
+        })
+        .collect();
+    let t = Instant::now();
+    for im in &batch {
+        std::hint::black_box(g.fuse(im)?);
+    }
+    let us = t.elapsed().as_secs_f64() * 1e6 / images as f64;
+    anyhow::ensure!(
+        g.len() == size,
+        "re-sightings made new instances ({} of {size})",
+        g.len()
+    );
+    Ok((us, g.len()))
+}
+
+pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
+    // The library: the update must not grow with the graph.
+    let images = ctx.pick(500, 20_000);
+    let sizes = [100usize, 10_000, 100_000];
+    let mut costs = Vec::new();
+    for size in sizes {
+        let (us, _) = per_image_cost(size, images, 20)?;
+        costs.push(us);
+    }
+    for (size, us) in sizes.iter().zip(&costs) {
+        let mut f = Figure::new(
+            BenchName::Fusion,
+            format!("fuse one image of 20, graph of {size}"),
+            *us,
+            "us",
+        )
+        .ceiling(costs[0], "the same at 100 instances")
+        .samples(images as u64);
+        if *size == 100_000 {
+            let met = *us <= 2.0 * costs[0];
+            f = f.target("<= 2x the cost at 100", met);
+        }
+        ctx.push(f);
+    }
+
+    // The service on the bus.
+    let setup = ctx.setup()?;
+    let sample = super::relay::sample_image(&setup)?;
+    let n: u64 = ctx.pick(2_000, 20_000);
+    let net = Net::new("fusion").await?;
+    let keys = net.hub.keys().clone();
+    let (trigger, shutdown) = Shutdown::new();
+    let fusion_ctx = ServiceContext::new(
+        net.client("graph-fusion.0").await?,
+        "graph-fusion",
+        "0",
+        shutdown,
+    );
+    let counters = fusion_ctx.counters.clone();
+    let service = tokio::spawn(graph_fusion::run(fusion_ctx, Default::default()));
+    let robots_bus = net.client("robots").await?;
+    let sink = net.client("sink").await?;
+    let deltas = Counter::on(&sink, &keys.graph_delta()).await?;
+    let raw_key = format!("{}/bench/raw", keys.root());
+    let raw = Counter::on(&sink, &raw_key).await?;
+    robots_bus
+        .wait_for_subscribers(&keys.local_graph("r1"), WAIT)
+        .await?;
+    robots_bus.wait_for_subscribers(&raw_key, WAIT).await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let encoding = bincode_encoding(<Envelope<LocalSceneGraph>>::TYPE_NAME);
+    let relay_rate = ctx
+        .figures
+        .iter()
+        .find(|f| f.bench == "relay" && f.case.starts_with("bincode"))
+        .map(|f| f.value);
+    let mut published = 0;
+    // Per robot, its next sequence number (robot r1 sends in every case).
+    let mut seqs: std::collections::HashMap<String, u64> = Default::default();
+    for robots in [1u64, 10, 100] {
+        let stream: Vec<(String, Vec<u8>)> = (0..n)
+            .map(|i| {
+                let robot = format!("r{}", i % robots + 1);
+                let seq = seqs.entry(robot.clone()).or_insert(0);
+                let mut g = sample.clone();
+                g.robot_id = robot.clone();
+                g.seq = *seq;
+                let env = Envelope::new(format!("sim-robot.{robot}"), *seq, i, g);
+                *seq += 1;
+                (keys.local_graph(&robot), sarp_wire::codec::encode(&env))
+            })
+            .collect();
+        let t = Instant::now();
+        for (key, bytes) in &stream {
+            robots_bus
+                .put_raw(key, bytes.clone(), encoding.clone())
+                .await?;
+        }
+        published += n;
+        deltas.wait_for(published, "graph deltas").await?;
+        let rate = n as f64 / t.elapsed().as_secs_f64();
+        let (ceiling, what) = match relay_rate {
+            Some(r) => (r, "the relay's output rate, this run".to_string()),
+            None => {
+                let base = raw.count();
+                let t = Instant::now();
+                for (_, bytes) in &stream {
+                    robots_bus
+                        .put_raw(&raw_key, bytes.clone(), encoding.clone())
+                        .await?;
+                }
+                raw.wait_for(base + n, "raw Zenoh").await?;
+                (
+                    n as f64 / t.elapsed().as_secs_f64(),
+                    "raw Zenoh pub/sub, same local graphs".to_string(),
+                )
+            }
+        };
+        ctx.push(
+            Figure::new(
+                BenchName::Fusion,
+                format!("service, {robots} robot(s), {} B graphs", stream[0].1.len()),
+                rate,
+                "deltas/s",
+            )
+            .ceiling(ceiling, what)
+            .samples(n),
+        );
+    }
+    let status = counters.status("graph-fusion", "0", 0.0);
+    anyhow::ensure!(
+        status.rejected == 0 && status.gaps == 0,
+        "graph fusion rejected {} and saw {} gaps",
+        status.rejected,
+        status.gaps
+    );
+    trigger.trigger();
+    tokio::time::timeout(WAIT, service)
+        .await
+        .context("graph fusion did not stop")??
+        .context("graph fusion")?;
+    for b in [robots_bus, sink] {
+        b.close().await;
+    }
+    net.close().await;
+    Ok(())
+}

@@ -1,0 +1,106 @@
+//! The loopback network every bench runs on, and a counting sink.
+//!
+//! One session (the hub, a peer) listens on a free loopback port and every other session is
+//! its client, as in `sarp search`: a message between two clients takes the same two links
+//! whether it is a bench's reference or the path under test.
+
+use anyhow::Context;
+use sarp_bus::{free_port, loopback_endpoint, Bus, CallbackSubscriber, Mode, ZenohArgs};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How long any one wait of a bench may take before it is an error.
+pub const WAIT: Duration = Duration::from_secs(60);
+
+pub struct Net {
+    pub hub: Bus,
+    endpoint: String,
+    fleet: String,
+}
+
+/// A fleet name no other run on this machine uses.
+pub fn fleet(name: &str) -> String {
+    format!("bench-{name}-{}", std::process::id())
+}
+
+impl Net {
+    pub async fn new(name: &str) -> anyhow::Result<Self> {
+        let fleet = fleet(name);
+        let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
+        let hub = Bus::open(
+            &ZenohArgs::loopback_peer(&fleet, vec![endpoint.clone()], vec![]),
+            "bench-hub",
+        )
+        .await?;
+        Ok(Self {
+            hub,
+            endpoint,
+            fleet,
+        })
+    }
+
+    /// Arguments of a client of the hub.
+    pub fn client_args(&self) -> ZenohArgs {
+        ZenohArgs {
+            mode: Some(Mode::Client),
+            connect: vec![self.endpoint.clone()],
+            no_multicast_scouting: true,
+            fleet: self.fleet.clone(),
+            ..Default::default()
+        }
+    }
+
+    pub async fn client(&self, sender: &str) -> anyhow::Result<Bus> {
+        let bus = Bus::open(&self.client_args(), sender).await?;
+        anyhow::ensure!(
+            bus.wait_for_link(WAIT).await,
+            "{sender}: no link to the hub"
+        );
+        Ok(bus)
+    }
+
+    pub async fn close(self) {
+        self.hub.close().await;
+    }
+}
+
+/// Counts the samples on a key expression from Zenoh's callback (no queue, no decoding): the
+/// fastest a subscriber can take delivery, and so the reference receiver of every bench.
+pub struct Counter {
+    count: Arc<AtomicU64>,
+    _sub: CallbackSubscriber,
+}
+
+impl Counter {
+    pub async fn on(bus: &Bus, key: &str) -> anyhow::Result<Self> {
+        let count = Arc::new(AtomicU64::new(0));
+        let c = count.clone();
+        let sub = bus
+            .subscribe_raw_with(key, move |_| {
+                c.fetch_add(1, Ordering::Release);
+            })
+            .await?;
+        Ok(Self { count, _sub: sub })
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count.load(Ordering::Acquire)
+    }
+
+    /// Waits until `n` samples are in (polling at tokio's timer resolution, 1 ms: a bench's
+    /// clock stops within that of the last arrival, so runs are sized to last far longer).
+    pub async fn wait_for(&self, n: u64, what: &str) -> anyhow::Result<()> {
+        let deadline = tokio::time::Instant::now() + WAIT;
+        while self.count() < n {
+            if tokio::time::Instant::now() > deadline {
+                anyhow::bail!(
+                    "{what}: {} of {n} messages arrived within {WAIT:?}",
+                    self.count()
+                );
+            }
+            tokio::time::sleep(Duration::from_micros(100)).await;
+        }
+        Ok(())
+    }
+}

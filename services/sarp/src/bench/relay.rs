@@ -1,0 +1,172 @@
+//! `relay`: raw perception in (JSON and bincode) to local scene graphs out, against raw Zenoh
+//! pub/sub of the same payloads between the same two sessions.
+
+use super::net::{Counter, Net, WAIT};
+use super::{BenchName, Ctx, Figure};
+use anyhow::Context;
+use sarp_bus::bus::{bincode_encoding, ZEncoding};
+use sarp_bus::service::{ServiceContext, Shutdown};
+use sarp_wire::perception::RawPerception;
+use sarp_wire::{LocalSceneGraph, WireType};
+use std::time::{Duration, Instant};
+
+/// A real image: the simulated detector at the first waypoint of FloorPlan1's first placement.
+pub fn sample_image(setup: &sarp_system::SystemSetup) -> anyhow::Result<LocalSceneGraph> {
+    let trial = setup
+        .world
+        .trials("FloorPlan1")
+        .next()
+        .context("FloorPlan1 has no trial")?;
+    let scene = setup.world.scene_of(trial)?;
+    let wps = setup.world.waypoints("FloorPlan1")?;
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    Ok(setup.detector.observe(
+        &scene,
+        &sarp_world::camera_pose(&wps.positions[0], 0.0),
+        "r1",
+        0,
+        &mut rng,
+    ))
+}
+
+/// Puts `n` copies of `payload` on `key` as fast as blocking congestion control lets them go.
+async fn blast(
+    bus: &sarp_bus::Bus,
+    key: &str,
+    payload: &[u8],
+    encoding: &ZEncoding,
+    n: u64,
+) -> anyhow::Result<()> {
+    for _ in 0..n {
+        bus.put_raw(key, payload.to_vec(), encoding.clone()).await?;
+    }
+    Ok(())
+}
+
+pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
+    let setup = ctx.setup()?;
+    let n: u64 = ctx.pick(2_000, 20_000);
+    let image = sample_image(&setup)?;
+    let raw = RawPerception::from_local(&image);
+    let cases = [
+        (
+            "bincode",
+            sarp_wire::codec::encode(&raw),
+            bincode_encoding(RawPerception::TYPE_NAME),
+        ),
+        (
+            "json",
+            serde_json::to_vec(&raw)?,
+            ZEncoding::APPLICATION_JSON,
+        ),
+    ];
+
+    let net = Net::new("relay").await?;
+    let keys = net.hub.keys().clone();
+    let (trigger, shutdown) = Shutdown::new();
+    let relay_ctx = ServiceContext::new(
+        net.client("perception-relay.0").await?,
+        "perception-relay",
+        "0",
+        shutdown,
+    );
+    let relay_counters = relay_ctx.counters.clone();
+    let relay = tokio::spawn(perception_relay::run(
+        relay_ctx,
+        setup.world.layouts().labels(),
+    ));
+    let robot = net.client("robot").await?;
+    let sink = net.client("sink").await?;
+    let locals = Counter::on(&sink, &keys.local_graph_any()).await?;
+    let raw_key = format!("{}/bench/raw", keys.root());
+    let raw_sink = Counter::on(&sink, &raw_key).await?;
+    robot
+        .wait_for_subscribers(&keys.perception_raw("r1"), WAIT)
+        .await?;
+    robot.wait_for_subscribers(&raw_key, WAIT).await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+
+    let mut delivered = 0;
+    for (name, payload, encoding) in &cases {
+        // Warm-up: first messages pay for route and buffer set-up.
+        let warm = n / 10;
+        blast(&robot, &keys.perception_raw("r1"), payload, encoding, warm).await?;
+        delivered += warm;
+        locals.wait_for(delivered, "relay warm-up").await?;
+        let base = raw_sink.count();
+        blast(&robot, &raw_key, payload, encoding, warm).await?;
+        raw_sink.wait_for(base + warm, "raw Zenoh warm-up").await?;
+
+        let t = Instant::now();
+        blast(&robot, &keys.perception_raw("r1"), payload, encoding, n).await?;
+        delivered += n;
+        locals.wait_for(delivered, "relay").await?;
+        let relay_rate = n as f64 / t.elapsed().as_secs_f64();
+
+        let base = raw_sink.count();
+        let t = Instant::now();
+        blast(&robot, &raw_key, payload, encoding, n).await?;
+        raw_sink.wait_for(base + n, "raw Zenoh").await?;
+        let raw_rate = n as f64 / t.elapsed().as_secs_f64();
+
+        // The relay's own code alone, on this thread: what of the path is not Zenoh's.
+        let labels = setup.world.layouts().labels();
+        let mime = if *name == "json" {
+            "application/json"
+        } else {
+            "application/octet-stream"
+        };
+        let t = Instant::now();
+        for _ in 0..n {
+            let g = perception_relay::convert("k", "r1", mime, payload, &labels)
+                .map_err(|e| anyhow::anyhow!("the bench's image was refused: {e}"))?;
+            std::hint::black_box(sarp_wire::codec::encode(&sarp_wire::Envelope::new(
+                "perception-relay.0",
+                0,
+                0,
+                g,
+            )));
+        }
+        let alone = n as f64 / t.elapsed().as_secs_f64();
+        ctx.push(
+            Figure::new(
+                BenchName::Relay,
+                format!("{name}: decode, validate, encode alone"),
+                alone,
+                "graphs/s",
+            )
+            .samples(n),
+        );
+
+        let f = Figure::new(
+            BenchName::Relay,
+            format!(
+                "{name} in, {} B, {} detections",
+                payload.len(),
+                image.detections.len()
+            ),
+            relay_rate,
+            "graphs/s",
+        )
+        .ceiling(raw_rate, "raw Zenoh pub/sub, same payload")
+        .samples(n)
+        .ratio_at_least(0.5);
+        let fast = f.value >= 20_000.0;
+        ctx.push(f.target(">= 20000 graphs/s", fast));
+    }
+    let status = relay_counters.status("perception-relay", "0", 0.0);
+    anyhow::ensure!(
+        status.rejected == 0,
+        "the relay rejected {} of the bench's images",
+        status.rejected
+    );
+    trigger.trigger();
+    tokio::time::timeout(WAIT, relay)
+        .await
+        .context("the relay did not stop")???;
+    for b in [robot, sink] {
+        b.close().await;
+    }
+    net.close().await;
+    Ok(())
+}

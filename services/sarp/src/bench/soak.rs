@@ -1,0 +1,159 @@
+//! `soak`: the 20-robot soak (`deployments/soak.deploy.json5`: a router, every service its own
+//! process, 20 simulated robots), 5 concurrent tasks of 4 robots per round; the
+//! observation-to-command latency of every decision, against the raw Zenoh round trip through
+//! the same router.
+//!
+//! The processes are the binaries beside this one (`cargo build --release` builds them all).
+
+use super::net::WAIT;
+use super::{quantile, BenchName, Ctx, Figure};
+use anyhow::Context;
+use std::time::{Duration, Instant};
+
+const TASKS: usize = 5;
+const ROBOTS_PER_TASK: usize = 4;
+
+/// Raw round trips through the router: two client sessions, one echoing.
+async fn routed_round_trips(router: &str, n: u64) -> anyhow::Result<Vec<f64>> {
+    let args = sarp_bus::ZenohArgs {
+        mode: Some(sarp_bus::Mode::Client),
+        connect: vec![router.to_owned()],
+        no_multicast_scouting: true,
+        fleet: "soak".into(),
+        ..Default::default()
+    };
+    let a = sarp_bus::Bus::open(&args, "bench-ping").await?;
+    let b = sarp_bus::Bus::open(&args, "bench-echo").await?;
+    let ping = "sarp/soak/bench/ping".to_string();
+    let pong = "sarp/soak/bench/pong".to_string();
+    let z = |e: zenoh::Error| anyhow::anyhow!("{e}");
+    let sub = b
+        .session()
+        .declare_subscriber(ping.clone())
+        .await
+        .map_err(z)?;
+    let back = b
+        .session()
+        .declare_publisher(pong.clone())
+        .await
+        .map_err(z)?;
+    let echo = tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            if back.put(s.payload().clone()).await.is_err() {
+                break;
+            }
+        }
+    });
+    let pongs = a.session().declare_subscriber(pong).await.map_err(z)?;
+    a.wait_for_subscribers(&ping, WAIT).await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let publisher = a.session().declare_publisher(ping).await.map_err(z)?;
+    let mut ms = Vec::new();
+    for _ in 0..n {
+        let t = Instant::now();
+        publisher.put(vec![0u8; 256]).await.map_err(z)?;
+        tokio::time::timeout(WAIT, pongs.recv_async())
+            .await
+            .context("no pong")?
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    echo.abort();
+    drop(pongs);
+    a.close().await;
+    b.close().await;
+    Ok(ms)
+}
+
+pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
+    let setup = ctx.setup()?;
+    let rounds = ctx.pick(2, 10);
+    let description = ctx.soak_deployment.clone();
+    anyhow::ensure!(
+        description.is_file(),
+        "{}: no such deployment (run `sarp bench` from the repository root, or give --soak-deployment)",
+        description.display()
+    );
+    let router = sarp_bus::loopback_endpoint(sarp_bus::free_port()?);
+    let logs = std::env::temp_dir().join(format!("sarp-bench-soak-{}", std::process::id()));
+    let mut deployed =
+        crate::launch::up(&description, &[format!("router={router}")], &logs).await?;
+    tracing::info!(processes = ?deployed.pids(), "soak deployment up");
+    let result = async {
+        let hub = std::sync::Arc::new(
+            sarp_bus::Bus::open(
+                &sarp_bus::ZenohArgs {
+                    mode: Some(sarp_bus::Mode::Client),
+                    connect: vec![router.clone()],
+                    no_multicast_scouting: true,
+                    fleet: "soak".into(),
+                    ..Default::default()
+                },
+                "bench-soak",
+            )
+            .await?,
+        );
+        let mut ms = Vec::new();
+        let mut tasks = 0;
+        let t0 = Instant::now();
+        for round in 0..rounds {
+            let mut set = tokio::task::JoinSet::new();
+            for spec in sarp_system::soak_tasks(&setup, round, TASKS, ROBOTS_PER_TASK)? {
+                let hub = hub.clone();
+                set.spawn(async move {
+                    sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)
+                        .await
+                        .with_context(|| spec.task_id.clone())
+                });
+            }
+            while let Some(done) = set.join_next().await {
+                let run = done.context("a task driver panicked")??;
+                anyhow::ensure!(
+                    run.lost.is_empty(),
+                    "{}: robots lost {:?}",
+                    run.outcome.task_id,
+                    run.lost
+                );
+                ms.extend(super::decision::decision_latencies(&run.rows));
+                tasks += 1;
+            }
+            let exited = deployed.exited();
+            anyhow::ensure!(exited.is_empty(), "processes exited: {exited:?}");
+        }
+        let seconds = t0.elapsed().as_secs_f64();
+        let rtt = routed_round_trips(&router, ctx.pick(500, 5_000)).await?;
+        if let Ok(hub) = std::sync::Arc::try_unwrap(hub) {
+            hub.close().await;
+        }
+        anyhow::Ok((ms, rtt, tasks, seconds))
+    }
+    .await;
+    let clean = deployed.down().await;
+    let (mut ms, mut rtt, tasks, seconds) = result?;
+    if !clean {
+        tracing::warn!(
+            "some soak processes did not stop cleanly (logs in {})",
+            logs.display()
+        );
+    }
+    anyhow::ensure!(!ms.is_empty(), "the soak made no decisions");
+    let n = ms.len() as u64;
+    let case = format!("{rounds} rounds x {TASKS} tasks x {ROBOTS_PER_TASK} robots ({tasks} tasks in {seconds:.0} s)");
+    for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        let mut f = Figure::new(
+            BenchName::Soak,
+            format!("{case} {what}"),
+            quantile(&mut ms, p),
+            "ms",
+        )
+        .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
+        .samples(n);
+        if what == "p99" {
+            let met = f.value <= 10.0;
+            f = f.target("p99 <= 10 ms", met);
+        }
+        ctx.push(f);
+    }
+    let _ = std::fs::remove_dir_all(&logs);
+    Ok(())
+}
