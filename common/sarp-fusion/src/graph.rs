@@ -74,6 +74,21 @@ pub enum Applied {
     AlreadyHad,
 }
 
+/// What a follower must do with a leader's delta ([`GlobalGraph::follow`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Followed {
+    /// Applied: the follower is at the delta's version.
+    Applied,
+    /// Nothing to do (a duplicate, a delta the follower's snapshot already held, an empty
+    /// delta, the leader announcing the version the follower is at).
+    AlreadyHad,
+    /// The follower must fetch the leader's snapshot: it missed deltas (a gap), or the leader
+    /// announced another version after a restart. With `leader_behind` the leader is at an
+    /// older version than the follower (it restarted without some of its state) and the
+    /// snapshot replaces the follower's graph even though it is older.
+    Resync { leader_behind: bool },
+}
+
 type Cell = [i64; 3];
 type RelKey = (u64, String, u64);
 
@@ -375,6 +390,28 @@ impl GlobalGraph {
         self.write_delta(d);
         self.version = d.version;
         Ok(Applied::Applied)
+    }
+
+    /// A follower's step: [`Self::apply_delta`], plus what to do about a gap or a leader's
+    /// [announcement](GraphDelta::announcement) of its version after a restart.
+    pub fn follow(&mut self, d: &GraphDelta) -> Result<Followed, FusionError> {
+        if d.is_announcement() {
+            return Ok(if d.version == self.version {
+                Followed::AlreadyHad
+            } else {
+                Followed::Resync {
+                    leader_behind: d.version < self.version,
+                }
+            });
+        }
+        match self.apply_delta(d) {
+            Ok(Applied::Applied) => Ok(Followed::Applied),
+            Ok(Applied::AlreadyHad) => Ok(Followed::AlreadyHad),
+            Err(FusionError::Gap { .. }) => Ok(Followed::Resync {
+                leader_behind: false,
+            }),
+            Err(e) => Err(e),
+        }
     }
 
     /// The whole graph at its current version.

@@ -9,4 +9,6 @@ pub mod error;
 pub mod graph;
 
 pub use error::FusionError;
-pub use graph::{Applied, FusionConfig, GlobalGraph, DEFAULT_CELL_SIZE_M, DEFAULT_MATCH_RADIUS_M};
+pub use graph::{
+    Applied, Followed, FusionConfig, GlobalGraph, DEFAULT_CELL_SIZE_M, DEFAULT_MATCH_RADIUS_M,
+};

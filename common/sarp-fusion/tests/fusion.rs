@@ -389,3 +389,45 @@ proptest! {
         prop_assert_eq!(total as usize, n_det);
     }
 }
+
+#[test]
+fn a_follower_resyncs_on_a_gap_and_on_a_restarted_leader_at_another_version() {
+    let mut leader = graph();
+    let mut follower = graph();
+    let deltas: Vec<GraphDelta> = stream().iter().map(|l| leader.fuse(l).unwrap()).collect();
+    for d in &deltas[..5] {
+        assert_eq!(follower.follow(d).unwrap(), Followed::Applied);
+    }
+    assert_eq!(follower.follow(&deltas[3]).unwrap(), Followed::AlreadyHad);
+    // Missed delta 5: a gap.
+    assert_eq!(
+        follower.follow(&deltas[6]).unwrap(),
+        Followed::Resync {
+            leader_behind: false
+        }
+    );
+    let v = follower.version();
+    // The leader restarted: at this version, ahead (the follower missed some), behind (the
+    // leader lost some state).
+    assert_eq!(
+        follower.follow(&GraphDelta::announcement(v)).unwrap(),
+        Followed::AlreadyHad
+    );
+    assert_eq!(
+        follower.follow(&GraphDelta::announcement(v + 2)).unwrap(),
+        Followed::Resync {
+            leader_behind: false
+        }
+    );
+    assert_eq!(
+        follower.follow(&GraphDelta::announcement(v - 2)).unwrap(),
+        Followed::Resync {
+            leader_behind: true
+        }
+    );
+    assert_eq!(follower.version(), v, "an announcement changes nothing");
+    // An empty delta of a robot is not an announcement.
+    let mut empty = GraphDelta::announcement(v - 2);
+    empty.source_robot = "r1".into();
+    assert_eq!(follower.follow(&empty).unwrap(), Followed::AlreadyHad);
+}

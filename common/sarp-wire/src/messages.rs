@@ -83,6 +83,32 @@ pub struct GraphDelta {
     pub relations: Vec<InstanceRelation>,
 }
 
+impl GraphDelta {
+    /// What graph fusion publishes once at start when it has a state directory: "I hold the
+    /// graph at `version`". It changes nothing (`base_version == version`, no robot, nothing
+    /// in it); a follower at another version re-syncs by snapshot, also to an older version
+    /// (the leader is the truth: it lost a state it never persisted, or its state was reset).
+    pub fn announcement(version: u64) -> Self {
+        Self {
+            base_version: version,
+            version,
+            source_robot: String::new(),
+            source_seq: 0,
+            instances: Vec::new(),
+            relations: Vec::new(),
+        }
+    }
+
+    /// Whether this is an [`announcement`](Self::announcement) (no layout of its own: a delta
+    /// that names no robot and changes nothing).
+    pub fn is_announcement(&self) -> bool {
+        self.source_robot.is_empty()
+            && self.base_version == self.version
+            && self.instances.is_empty()
+            && self.relations.is_empty()
+    }
+}
+
 /// The whole global scene graph at one version, for late joiners and restarted services.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GraphSnapshot {

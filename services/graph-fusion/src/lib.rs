@@ -7,11 +7,25 @@
 //! Every fused local graph gives one delta, also when nothing changed (`version ==
 //! base_version`): followers ignore it, but it tells the policy that the robot's image has been
 //! fused, so it can ask inference about a graph that contains it.
+//!
+//! With a state directory (`--state-dir DIR`, or `state_dir` in the settings) the graph is
+//! durable (`sarp_store`): each delta is appended to the directory's log before it is
+//! published, and every `snapshot_every` deltas the log is compacted into a snapshot. At start
+//! the service restores the graph (a torn or corrupt log tail is cut and reported as a
+//! warning and in the status, `log_tail_cut`), logs the restored version and publishes a
+//! [`GraphDelta::announcement`] of it, so that followers at another version re-sync by
+//! snapshot without a restart of their own. A delta that cannot be stored stops the service
+//! (nothing unstored is ever published); `sarp launch` restarts it.
 
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
+use sarp_store::{GraphStore, StoreError, StoreOptions};
 use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph};
+use std::path::PathBuf;
+
+/// How long a restored fusion waits for a delta subscriber before it announces its version.
+const ANNOUNCE_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Why the fusion service stopped.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +33,9 @@ pub enum FusionServiceError {
     /// The settings do not make a fusion configuration.
     #[error("fusion settings")]
     Settings(#[source] FusionError),
+    /// The state directory cannot be opened or written.
+    #[error("graph state")]
+    Store(#[source] StoreError),
     #[error(transparent)]
     Bus(#[from] BusError),
 }
@@ -30,15 +47,25 @@ pub struct FusionSettings {
     pub cell_size_m: f64,
     pub match_radius_m: f64,
     pub min_score: f32,
+    /// Where the graph is kept across restarts (`--state-dir` overrides it); `None`: memory only.
+    pub state_dir: Option<PathBuf>,
+    /// Deltas between two snapshots of the state directory.
+    pub snapshot_every: u64,
+    /// Sync each stored delta to the disk (survives a power cut; `kill -9` needs no sync).
+    pub fsync: bool,
 }
 
 impl Default for FusionSettings {
     fn default() -> Self {
         let c = FusionConfig::default();
+        let s = StoreOptions::default();
         Self {
             cell_size_m: c.cell_size_m,
             match_radius_m: c.match_radius_m,
             min_score: c.min_score,
+            state_dir: None,
+            snapshot_every: s.snapshot_every,
+            fsync: s.fsync,
         }
     }
 }
@@ -51,6 +78,50 @@ impl FusionSettings {
             min_score: self.min_score,
         }
     }
+
+    pub fn store_options(&self) -> StoreOptions {
+        StoreOptions {
+            snapshot_every: self.snapshot_every,
+            fsync: self.fsync,
+        }
+    }
+}
+
+/// The graph to start from: restored from the state directory, or empty.
+fn start(
+    ctx: &ServiceContext,
+    settings: &FusionSettings,
+) -> Result<(GlobalGraph, Option<GraphStore>), FusionServiceError> {
+    let Some(dir) = &settings.state_dir else {
+        let graph = GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
+        return Ok((graph, None));
+    };
+    // Check the settings first, so a bad one is named as such rather than as a store error.
+    GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
+    let started = std::time::Instant::now();
+    let (store, graph, rec) = GraphStore::open(dir, settings.config(), settings.store_options())
+        .map_err(FusionServiceError::Store)?;
+    if let Some(cut) = &rec.cut {
+        tracing::warn!(dir = %dir.display(), "graph state: {cut}");
+        ctx.counters
+            .set_extra("log_tail_cut_bytes", cut.dropped_bytes as f64);
+    }
+    ctx.counters
+        .set_extra("log_tail_cut", f64::from(u8::from(rec.cut.is_some())));
+    ctx.counters
+        .set_extra("restored_version", rec.version as f64);
+    tracing::info!(
+        dir = %dir.display(),
+        version = rec.version,
+        instances = rec.instances,
+        snapshot = ?rec.snapshot_version,
+        replayed = rec.replayed,
+        snapshot_bytes = rec.snapshot_bytes,
+        log_bytes = rec.log_bytes,
+        ms = started.elapsed().as_secs_f64() * 1e3,
+        "graph restored"
+    );
+    Ok((graph, Some(store)))
 }
 
 /// Runs fusion until the shutdown fires; returns the final graph.
@@ -60,7 +131,10 @@ pub async fn run(
 ) -> Result<GlobalGraph, FusionServiceError> {
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
-    let mut graph = GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
+    let (mut graph, mut store) = start(&ctx, &settings)?;
+    ctx.counters
+        .set_extra("graph_version", graph.version() as f64);
+    ctx.counters.set_extra("instances", graph.len() as f64);
     let locals = bus
         .subscribe::<LocalSceneGraph>(&keys.local_graph_any())
         .await?;
@@ -69,7 +143,21 @@ pub async fn run(
         .queryable::<GraphSnapshot>(&keys.graph_snapshot())
         .await?;
     let presence = ctx.announce().await?;
-    tracing::info!("graph fusion up");
+    if store.is_some() {
+        // Followers at another version re-sync by snapshot (the queryable is up already). A
+        // put before any subscriber is known goes nowhere: wait a little for one.
+        deltas.wait_for_subscribers(ANNOUNCE_WAIT).await;
+        match deltas.put(GraphDelta::announcement(graph.version())).await {
+            Ok(_) => ctx.counters.published(),
+            Err(e) => tracing::warn!("cannot announce the graph: {}", ErrorChain(&e)),
+        }
+    }
+    tracing::info!(
+        version = graph.version(),
+        instances = graph.len(),
+        "graph fusion up"
+    );
+    let mut failure = None;
     loop {
         tokio::select! {
             msg = locals.recv() => {
@@ -87,6 +175,22 @@ pub async fn run(
                 ctx.counters.received_envelope(&env.sender, &received.key, env.seq);
                 match graph.fuse(&env.body) {
                     Ok(delta) => {
+                        // Write-ahead: stored before it is published.
+                        if let Some(store) = store.as_mut() {
+                            match store.record(&delta, &graph) {
+                                Ok(snapshot) => {
+                                    if snapshot {
+                                        ctx.counters.add_extra("snapshots_written", 1.0);
+                                    }
+                                    ctx.counters.set_extra("log_bytes", store.log_bytes() as f64);
+                                }
+                                Err(e) => {
+                                    tracing::error!("cannot store delta {}: {}", delta.version, ErrorChain(&e));
+                                    failure = Some(FusionServiceError::Store(e));
+                                    break;
+                                }
+                            }
+                        }
                         match deltas.put(delta).await {
                             Ok(_) => ctx.counters.published(),
                             Err(e) => tracing::warn!("cannot publish a delta: {}", ErrorChain(&e)),
@@ -111,5 +215,8 @@ pub async fn run(
         }
     }
     presence.close().await;
-    Ok(graph)
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(graph),
+    }
 }

@@ -3,7 +3,8 @@
 //! It holds the scene-graph dataset `D` (built from the training floor plans, or read from a
 //! JSONL file), follows the global scene graph (a snapshot at start, so a late joiner catches
 //! up, then every delta; a delta that does not follow its version means some were missed, and
-//! it re-queries the snapshot), and answers [`LikelihoodRequest`]s with `lambda(l) = pr(Q = 1 |
+//! it re-queries the snapshot; so does graph fusion's announcement of another version after a
+//! restart, also of an older one), and answers [`LikelihoodRequest`]s with `lambda(l) = pr(Q = 1 |
 //! labels near waypoint l)` once its graph is at least at the requested version. Requests that
 //! come early wait in a queue; after a timeout they are answered on the graph it has, and the
 //! reply says which version that was.
@@ -17,7 +18,7 @@ use sarp_bus::BusError;
 use sarp_context::{
     context_lambda, context_prior, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
 };
-use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
+use sarp_fusion::{Followed, FusionConfig, FusionError, GlobalGraph};
 use sarp_wire::{GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -111,18 +112,21 @@ impl Follower {
         })
     }
 
-    /// Applies a delta; `Ok(false)` when it does not follow (a gap: fetch a snapshot).
-    pub fn apply(&mut self, d: &GraphDelta) -> Result<bool, FusionError> {
-        match self.graph.apply_delta(d) {
-            Ok(_) => Ok(true),
-            Err(FusionError::Gap { .. }) => Ok(false),
-            Err(e) => Err(e),
-        }
+    /// Applies a delta, or says that a snapshot is needed (`sarp_fusion::GlobalGraph::follow`).
+    pub fn apply(&mut self, d: &GraphDelta) -> Result<Followed, FusionError> {
+        self.graph.follow(d)
     }
 
-    async fn resync(&mut self, bus: &sarp_bus::Bus, timeout: Duration) -> Result<bool, BusError> {
+    /// Replaces the graph by the leader's snapshot: a newer one, or with `older_ok` (the leader
+    /// restarted at an older version) any one.
+    async fn resync(
+        &mut self,
+        bus: &sarp_bus::Bus,
+        timeout: Duration,
+        older_ok: bool,
+    ) -> Result<bool, BusError> {
         if let Some(env) = bus.query_snapshot(timeout).await? {
-            if env.body.version >= self.graph.version() {
+            if older_ok || env.body.version >= self.graph.version() {
                 match GlobalGraph::from_snapshot(&env.body, FusionConfig::default()) {
                     Ok(g) => {
                         self.graph = g;
@@ -171,7 +175,7 @@ pub async fn run(
     // A query sent before the session has a link goes nowhere and returns at once.
     bus.wait_for_link(snapshot_timeout).await;
     let mut last_resync = Instant::now();
-    if follower.resync(&bus, snapshot_timeout).await? {
+    if follower.resync(&bus, snapshot_timeout, false).await? {
         tracing::info!(
             version = follower.graph.version(),
             "joined the graph by snapshot"
@@ -195,10 +199,15 @@ pub async fn run(
                         let env = r.envelope;
                         ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
                         match follower.apply(&env.body) {
-                            Ok(true) => {}
-                            Ok(false) => {
+                            Ok(Followed::Applied | Followed::AlreadyHad) => {}
+                            Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
+                                tracing::warn!(have = follower.graph.version(), leader = env.body.version, leader_behind, "graph fusion restarted at another version, re-querying the snapshot");
+                                ctx.counters.add_extra("leader_restarts", 1.0);
+                                follower.resync(&bus, snapshot_timeout, leader_behind).await?;
+                            }
+                            Ok(Followed::Resync { .. }) => {
                                 tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
-                                follower.resync(&bus, snapshot_timeout).await?;
+                                follower.resync(&bus, snapshot_timeout, false).await?;
                                 let _ = follower.apply(&env.body);
                             }
                             Err(e) => {
@@ -242,7 +251,7 @@ pub async fn run(
             && last_resync.elapsed() > Duration::from_millis(500)
         {
             last_resync = Instant::now();
-            follower.resync(&bus, snapshot_timeout).await?;
+            follower.resync(&bus, snapshot_timeout, false).await?;
         }
         let now = Instant::now();
         let version = follower.graph.version();

@@ -31,6 +31,12 @@ pub(crate) struct Fused {
 
 impl Fused {
     pub fn record(&mut self, d: &GraphDelta) {
+        if d.is_announcement() {
+            // Graph fusion restarted at this version (`GraphDelta::announcement`): it is the
+            // truth, also when older than what we saw (it lost state it never stored).
+            self.version = d.version;
+            return;
+        }
         self.version = self.version.max(d.version);
         let e = self
             .per_robot
@@ -304,5 +310,39 @@ pub(crate) async fn ask_inference(
                 return Ok(Some(None));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn delta(base: u64, version: u64, robot: &str, seq: u64) -> GraphDelta {
+        GraphDelta {
+            base_version: base,
+            version,
+            source_robot: robot.into(),
+            source_seq: seq,
+            instances: vec![],
+            relations: vec![],
+        }
+    }
+
+    #[test]
+    fn fused_follows_the_versions_and_a_restarted_fusion_announcement() {
+        let mut f = Fused::default();
+        f.record(&delta(0, 1, "r1", 0));
+        f.record(&delta(1, 2, "r2", 0));
+        f.record(&delta(2, 2, "r1", 1));
+        assert_eq!(f.version, 2);
+        assert_eq!(f.per_robot["r1"], 1);
+        // Fusion restarted with less than we saw: its version is the one to ask inference for.
+        f.record(&GraphDelta::announcement(1));
+        assert_eq!(f.version, 1);
+        assert!(
+            !f.per_robot.contains_key(""),
+            "an announcement names no robot"
+        );
+        assert_eq!(f.per_robot["r1"], 1, "images fused before stay fused");
     }
 }
