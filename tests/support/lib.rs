@@ -27,7 +27,16 @@ pub fn bin_dir() -> PathBuf {
 /// integration test of its own (each binary package has a `tests/cli.rs`), in the same build
 /// as these tests, so the binary is current. When only this package is tested and the binary is
 /// missing, it is built once with the cargo that runs the tests.
+///
+/// `SARP_BIN_DIR`, when set, names a directory to take the binaries from instead (nothing is
+/// built): for a target directory shared by several worktrees, where another build may
+/// replace `<target>/debug/<name>` at any moment.
 pub fn bin(package: &str, name: &str) -> PathBuf {
+    if let Some(dir) = std::env::var_os("SARP_BIN_DIR") {
+        let path = PathBuf::from(dir).join(name);
+        assert!(path.exists(), "SARP_BIN_DIR has no {}", path.display());
+        return path;
+    }
     static BUILD: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _guard = BUILD.lock().unwrap_or_else(|p| p.into_inner());
     let path = bin_dir().join(name);

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bp;
 mod building_cmd;
 mod eval;
+mod graph_cmd;
 mod launch;
 mod mcap_cmd;
 mod pomdp_cmd;
@@ -35,6 +36,8 @@ enum Command {
     Building(building_cmd::BuildingArgs),
     /// The paper's experiments: Table I and the H-2 scalability study.
     Eval(eval::EvalArgs),
+    /// The global scene graph a deployment holds (from graph fusion, or its state directory).
+    Graph(graph_cmd::GraphArgs),
     /// Start a deployment's processes (router, services, robots) and watch them until Ctrl-C.
     Launch(launch::LaunchArgs),
     /// Inspect MCAP recordings.
@@ -67,6 +70,7 @@ fn main() -> std::process::ExitCode {
         Command::Bp(a) => bp::run(a),
         Command::Building(a) => building_cmd::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Graph(a) => graph_cmd::run(a),
         Command::Launch(a) => launch::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),
         Command::Pomdp(a) => pomdp_cmd::run(a),
