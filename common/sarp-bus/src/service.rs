@@ -167,6 +167,12 @@ impl Counters {
     pub fn rejected(&self) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
     }
+    /// Counts a rejection and its reason: the status's `rejected` and its extra figure
+    /// `rejected.<reason>` (e.g. `rejected.schema_version`).
+    pub fn rejected_for(&self, reason: &str) {
+        self.rejected();
+        self.add_extra(&format!("rejected.{reason}"), 1.0);
+    }
     pub fn published(&self) {
         self.published.fetch_add(1, Ordering::Relaxed);
     }

@@ -29,6 +29,11 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 pub const DEFAULT_CELL_SIZE_M: f64 = 0.5;
 pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
+/// Most detections (and relations) one image may hold: a real detector gives tens; an image
+/// with more is refused rather than grow the graph by thousands of instances at once.
+pub const MAX_DETECTIONS_PER_IMAGE: usize = 1024;
+/// Largest world coordinate (metres) a fused position may have: a building is tens of metres.
+pub const MAX_WORLD_COORDINATE_M: f64 = 1.0e5;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionConfig {
@@ -242,11 +247,36 @@ impl GlobalGraph {
         if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
             return Err(bad("pose is not finite".into()));
         }
+        if (q.norm() - 1.0).abs() > 1e-3 {
+            return Err(bad(format!(
+                "pose rotation is not a unit quaternion (norm {})",
+                q.norm()
+            )));
+        }
+        if g.detections.len() > MAX_DETECTIONS_PER_IMAGE
+            || g.relations.len() > MAX_DETECTIONS_PER_IMAGE
+        {
+            return Err(bad(format!(
+                "{} detections and {} relations: more than {MAX_DETECTIONS_PER_IMAGE} in one image",
+                g.detections.len(),
+                g.relations.len()
+            )));
+        }
         for (i, d) in g.detections.iter().enumerate() {
             if !d.centroid_camera.iter().all(|v| v.is_finite()) {
                 return Err(bad(format!(
                     "detections[{i}].centroid_camera is not finite"
                 )));
+            }
+            let w = g.pose * d.centroid_camera;
+            if w.iter().any(|v| v.abs() > MAX_WORLD_COORDINATE_M) {
+                return Err(bad(format!(
+                    "detections[{i}] is {:.3e} m away: beyond {MAX_WORLD_COORDINATE_M} m",
+                    w.coords.amax()
+                )));
+            }
+            if !d.score.is_finite() {
+                return Err(bad(format!("detections[{i}].score is not finite")));
             }
         }
         let n = g.detections.len();

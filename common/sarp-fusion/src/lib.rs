@@ -11,4 +11,5 @@ pub mod graph;
 pub use error::FusionError;
 pub use graph::{
     Applied, Followed, FusionConfig, GlobalGraph, DEFAULT_CELL_SIZE_M, DEFAULT_MATCH_RADIUS_M,
+    MAX_DETECTIONS_PER_IMAGE, MAX_WORLD_COORDINATE_M,
 };

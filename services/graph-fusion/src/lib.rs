@@ -21,8 +21,19 @@ use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
 use sarp_store::{GraphStore, StoreError, StoreOptions};
+use sarp_wire::codec::DecodeErrorKind;
 use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph};
 use std::path::PathBuf;
+
+/// The status reason of a payload that did not decode.
+pub fn decode_reason(kind: &DecodeErrorKind) -> &'static str {
+    match kind {
+        DecodeErrorKind::SchemaVersion { .. } => "schema_version",
+        DecodeErrorKind::TooLarge { .. } => "too_large",
+        DecodeErrorKind::TrailingBytes { .. } => "trailing_bytes",
+        _ => "undecodable",
+    }
+}
 
 /// How long a restored fusion waits for a delta subscriber before it announces its version.
 const ANNOUNCE_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
@@ -166,13 +177,19 @@ pub async fn run(
                     Ok(r) => r,
                     Err(e) => {
                         ctx.counters.received_raw();
-                        ctx.counters.rejected();
+                        ctx.counters.rejected_for(decode_reason(&e.kind));
                         tracing::warn!("rejected local graph: {e}");
                         continue;
                     }
                 };
                 let env = &received.envelope;
                 ctx.counters.received_envelope(&env.sender, &received.key, env.seq);
+                // A robot's image comes on its own key: one naming another robot is refused.
+                if received.key.rsplit('/').next() != Some(env.body.robot_id.as_str()) {
+                    ctx.counters.rejected_for("robot_mismatch");
+                    tracing::warn!(key = received.key, robot = env.body.robot_id, "local graph of another robot's key; rejected");
+                    continue;
+                }
                 match graph.fuse(&env.body) {
                     Ok(delta) => {
                         // Write-ahead: stored before it is published.
@@ -199,7 +216,7 @@ pub async fn run(
                         ctx.counters.set_extra("instances", graph.len() as f64);
                     }
                     Err(e) => {
-                        ctx.counters.rejected();
+                        ctx.counters.rejected_for("invalid_content");
                         tracing::warn!(robot = env.body.robot_id, "local graph not fused: {e}");
                     }
                 }
