@@ -29,6 +29,11 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 pub const DEFAULT_CELL_SIZE_M: f64 = 0.5;
 pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
+/// Most detections (and relations) one image may hold: a real detector gives tens; an image
+/// with more is refused rather than grow the graph by thousands of instances at once.
+pub const MAX_DETECTIONS_PER_IMAGE: usize = 1024;
+/// Largest world coordinate (metres) a fused position may have: a building is tens of metres.
+pub const MAX_WORLD_COORDINATE_M: f64 = 1.0e5;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionConfig {
@@ -72,6 +77,21 @@ pub enum Applied {
     Applied,
     /// The graph already is at or past the delta's version (a duplicate or an empty delta).
     AlreadyHad,
+}
+
+/// What a follower must do with a leader's delta ([`GlobalGraph::follow`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Followed {
+    /// Applied: the follower is at the delta's version.
+    Applied,
+    /// Nothing to do (a duplicate, a delta the follower's snapshot already held, an empty
+    /// delta, the leader announcing the version the follower is at).
+    AlreadyHad,
+    /// The follower must fetch the leader's snapshot: it missed deltas (a gap), or the leader
+    /// announced another version after a restart. With `leader_behind` the leader is at an
+    /// older version than the follower (it restarted without some of its state) and the
+    /// snapshot replaces the follower's graph even though it is older.
+    Resync { leader_behind: bool },
 }
 
 type Cell = [i64; 3];
@@ -227,11 +247,36 @@ impl GlobalGraph {
         if !(t.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
             return Err(bad("pose is not finite".into()));
         }
+        if (q.norm() - 1.0).abs() > 1e-3 {
+            return Err(bad(format!(
+                "pose rotation is not a unit quaternion (norm {})",
+                q.norm()
+            )));
+        }
+        if g.detections.len() > MAX_DETECTIONS_PER_IMAGE
+            || g.relations.len() > MAX_DETECTIONS_PER_IMAGE
+        {
+            return Err(bad(format!(
+                "{} detections and {} relations: more than {MAX_DETECTIONS_PER_IMAGE} in one image",
+                g.detections.len(),
+                g.relations.len()
+            )));
+        }
         for (i, d) in g.detections.iter().enumerate() {
             if !d.centroid_camera.iter().all(|v| v.is_finite()) {
                 return Err(bad(format!(
                     "detections[{i}].centroid_camera is not finite"
                 )));
+            }
+            let w = g.pose * d.centroid_camera;
+            if w.iter().any(|v| v.abs() > MAX_WORLD_COORDINATE_M) {
+                return Err(bad(format!(
+                    "detections[{i}] is {:.3e} m away: beyond {MAX_WORLD_COORDINATE_M} m",
+                    w.coords.amax()
+                )));
+            }
+            if !d.score.is_finite() {
+                return Err(bad(format!("detections[{i}].score is not finite")));
             }
         }
         let n = g.detections.len();
@@ -375,6 +420,28 @@ impl GlobalGraph {
         self.write_delta(d);
         self.version = d.version;
         Ok(Applied::Applied)
+    }
+
+    /// A follower's step: [`Self::apply_delta`], plus what to do about a gap or a leader's
+    /// [announcement](GraphDelta::announcement) of its version after a restart.
+    pub fn follow(&mut self, d: &GraphDelta) -> Result<Followed, FusionError> {
+        if d.is_announcement() {
+            return Ok(if d.version == self.version {
+                Followed::AlreadyHad
+            } else {
+                Followed::Resync {
+                    leader_behind: d.version < self.version,
+                }
+            });
+        }
+        match self.apply_delta(d) {
+            Ok(Applied::Applied) => Ok(Followed::Applied),
+            Ok(Applied::AlreadyHad) => Ok(Followed::AlreadyHad),
+            Err(FusionError::Gap { .. }) => Ok(Followed::Resync {
+                leader_behind: false,
+            }),
+            Err(e) => Err(e),
+        }
     }
 
     /// The whole graph at its current version.
