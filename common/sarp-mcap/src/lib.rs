@@ -14,7 +14,13 @@
 //!   `mcap::WriteOptions`).
 //!
 //! The writer is synchronous ([`writer::RecordingWriter`]): one thread owns it.
+//!
+//! [`foxglove`] adds Foxglove topics (`/map`, `/graph`, `/robots`, `/tf`, `/belief`,
+//! `/belief/plot`, `/events`; JSON with Foxglove's JSON schemas) beside the raw channels, made
+//! from the recorded messages: offline by [`foxglove::convert`], live by
+//! [`writer::RecordingWriter::with_foxglove`]. The raw channels stay as they are.
 
+pub mod foxglove;
 pub mod reader;
 pub mod writer;
 

@@ -1,5 +1,6 @@
 //! Writing bus traffic to MCAP.
 
+use crate::foxglove::{Converter, FoxgloveChannels};
 use crate::{McapError, LIVELINESS_PREFIX};
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
@@ -64,6 +65,7 @@ pub struct RecordingWriter<W: Write + Seek> {
     writer: Writer<W>,
     channels: HashMap<(String, String, Option<String>), (u16, u32)>,
     written: u64,
+    foxglove: Option<(Converter, FoxgloveChannels)>,
 }
 
 impl<W: Write + Seek> RecordingWriter<W> {
@@ -85,7 +87,16 @@ impl<W: Write + Seek> RecordingWriter<W> {
             writer,
             channels: HashMap::new(),
             written: 0,
+            foxglove: None,
         })
+    }
+
+    /// Also writes the Foxglove topics each message causes, right after it (live
+    /// `recorder --foxglove`). The raw channels are written exactly as without it, and
+    /// [`written`](Self::written) still counts raw messages only.
+    pub fn with_foxglove(mut self, converter: Converter) -> Self {
+        self.foxglove = Some((converter, FoxgloveChannels::default()));
+        self
     }
 
     /// Appends one message.
@@ -119,11 +130,28 @@ impl<W: Write + Seek> RecordingWriter<W> {
         };
         self.writer.write_to_known_channel(&header, &msg.payload)?;
         self.written += 1;
+        if let Some((converter, channels)) = self.foxglove.as_mut() {
+            for m in converter.on_message(
+                &msg.key,
+                sarp_type.as_deref(),
+                &encoding,
+                &msg.payload,
+                msg.log_time_ns,
+            ) {
+                channels.write(&mut self.writer, &m)?;
+            }
+        }
         Ok(())
     }
 
+    /// Raw messages written.
     pub fn written(&self) -> u64 {
         self.written
+    }
+
+    /// Foxglove messages written (0 without [`with_foxglove`](Self::with_foxglove)).
+    pub fn foxglove_written(&self) -> u64 {
+        self.foxglove.as_ref().map_or(0, |(_, c)| c.written())
     }
 
     /// Closes the open chunk and flushes the sink: everything written so far survives a
