@@ -6,6 +6,7 @@
 //! end. The embedded mode (`sarp search`) runs this same function inside its process.
 //! [`replay`] is the way back: a recording published onto the bus again.
 
+pub mod foxglove;
 pub mod replay;
 
 use sarp_bus::{Bus, BusError, CallbackSubscriber};
@@ -47,8 +48,11 @@ fn cover(keys: &[String]) -> Result<Vec<String>, RecorderError> {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecorderStats {
     pub received: u64,
+    /// Raw messages written: equal to `received` when nothing was lost.
     pub written: u64,
     pub write_errors: u64,
+    /// Foxglove messages written besides them (`RecorderOptions::foxglove`).
+    pub foxglove_written: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -122,6 +126,24 @@ pub struct RecorderOptions {
     /// Close the open chunk at least this often (zero: only when it is full), so a killed
     /// recorder loses at most this much of a quiet fleet's traffic, not a whole chunk's worth.
     pub flush_interval: std::time::Duration,
+    /// Also write the Foxglove topics (`sarp_mcap::foxglove`) next to the raw channels; with
+    /// a world, `/map` too. The raw channels are the same either way.
+    pub foxglove: Option<FoxgloveOptions>,
+}
+
+/// What the live Foxglove topics need beyond the messages.
+#[derive(Clone, Default)]
+pub struct FoxgloveOptions {
+    /// The world the task's scene is drawn from (`/map`); none: no `/map`.
+    pub world: Option<Arc<sarp_world::World>>,
+}
+
+impl std::fmt::Debug for FoxgloveOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FoxgloveOptions")
+            .field("world", &self.world.is_some())
+            .finish()
+    }
 }
 
 impl RecorderOptions {
@@ -131,9 +153,13 @@ impl RecorderOptions {
             keys: vec!["sarp/**".into()],
             chunk_size: sarp_mcap::writer::DEFAULT_CHUNK_SIZE,
             flush_interval: DEFAULT_FLUSH_INTERVAL,
+            foxglove: None,
         }
     }
 }
+
+/// What the writer thread reports: raw messages written, write errors, Foxglove messages.
+type WriterCounts = (u64, u64, u64);
 
 /// A running recording. Dropping it without [`Recorder::finish`] still finishes the file on the
 /// writer thread, but the caller learns nothing of errors.
@@ -142,7 +168,7 @@ pub struct Recorder {
     received: Arc<AtomicU64>,
     written: Arc<AtomicU64>,
     subscribers: Vec<CallbackSubscriber>,
-    writer: Option<std::thread::JoinHandle<Result<(u64, u64), sarp_mcap::McapError>>>,
+    writer: Option<std::thread::JoinHandle<Result<WriterCounts, sarp_mcap::McapError>>>,
     out: PathBuf,
 }
 
@@ -170,6 +196,10 @@ impl Recorder {
     /// (the binary's and `sarp search`'s `service/recorder/<instance>/alive`).
     pub async fn start(bus: &Bus, options: &RecorderOptions) -> Result<Self, RecorderError> {
         let mut writer = create(&options.out, options.chunk_size)?;
+        if let Some(f) = &options.foxglove {
+            let maps = f.world.clone().map(foxglove::map_source);
+            writer = writer.with_foxglove(sarp_mcap::foxglove::Converter::new(maps));
+        }
         let flush_interval = options.flush_interval;
         let (tx, rx) = mpsc::channel::<Incoming>();
         let out = options.out.clone();
@@ -212,7 +242,8 @@ impl Recorder {
                     }
                 }
                 let written = writer.written();
-                writer.finish().map(|_| (written, errors))
+                let foxglove = writer.foxglove_written();
+                writer.finish().map(|_| (written, errors, foxglove))
             })
             .map_err(|source| RecorderError::Thread {
                 path: out.clone(),
@@ -298,16 +329,17 @@ impl Recorder {
         let joined = tokio::task::spawn_blocking(move || handle.map(|h| h.join()))
             .await
             .map_err(|_| RecorderError::WriterPanicked { path: out.clone() })?;
-        let (written, write_errors) = match joined {
+        let (written, write_errors, foxglove_written) = match joined {
             Some(Ok(Ok(counts))) => counts,
             Some(Ok(Err(source))) => return Err(RecorderError::Finish { path: out, source }),
             Some(Err(_)) => return Err(RecorderError::WriterPanicked { path: out }),
-            None => (0, 0),
+            None => (0, 0, 0),
         };
         let stats = RecorderStats {
             received: self.received(),
             written,
             write_errors,
+            foxglove_written,
         };
         if stats.received != stats.written {
             tracing::error!(?stats, "received and written counts differ");

@@ -27,6 +27,14 @@ struct Cli {
     /// 0 turns them off.
     #[arg(long, default_value_t = 1.0)]
     status_interval: f64,
+    /// Also write Foxglove topics (`/map`, `/graph`, `/robots`, `/tf`, `/belief`,
+    /// `/belief/plot`, `/events`) next to the raw channels, which stay as they are. `/map`
+    /// needs the data directory; without it the other topics are still written.
+    #[arg(long)]
+    foxglove: bool,
+    /// The data directory (`/map` of `--foxglove`); else `SARP_DATA_DIR`, else `../shared/data`.
+    #[arg(long, value_name = "DIR")]
+    data_dir: Option<PathBuf>,
     /// This recorder's instance name (liveliness and status keys).
     #[arg(long, default_value = "0")]
     instance: String,
@@ -59,6 +67,11 @@ async fn main() -> anyhow::Result<()> {
         cli.flush_interval
     );
     options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
+    if cli.foxglove {
+        options.foxglove = Some(recorder::FoxgloveOptions {
+            world: load_world(cli.data_dir.clone()),
+        });
+    }
     let recorder = Recorder::start(&bus, &options).await?;
     // After the subscriptions: whoever sees the token also knows them.
     let token = bus
@@ -91,6 +104,9 @@ async fn main() -> anyhow::Result<()> {
         cli.out.display(),
         stats.write_errors
     );
+    if cli.foxglove {
+        eprintln!("recorder: and {} Foxglove messages", stats.foxglove_written);
+    }
     if let Ok(bus) = std::sync::Arc::try_unwrap(bus) {
         bus.close().await;
     }
@@ -128,6 +144,18 @@ async fn publish_status(
         };
         if let Err(e) = bus.put(&key, status).await {
             tracing::warn!(error = %e, "cannot publish status");
+        }
+    }
+}
+
+/// The world `/map` is drawn from; the recording goes on without `/map` when it is missing.
+fn load_world(flag: Option<PathBuf>) -> Option<std::sync::Arc<sarp_world::World>> {
+    let loaded = sarp_world::DataDir::resolve(flag).and_then(|d| sarp_world::World::load(&d));
+    match loaded {
+        Ok(w) => Some(std::sync::Arc::new(w)),
+        Err(e) => {
+            tracing::warn!(error = %e, "no world: --foxglove writes no /map");
+            None
         }
     }
 }

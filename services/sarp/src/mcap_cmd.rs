@@ -1,11 +1,12 @@
-//! `sarp mcap info|cat`: look into recordings without other tools.
+//! `sarp mcap info|cat|foxglove`: look into recordings without other tools, or make them
+//! readable by Foxglove.
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use sarp_mcap::reader::key_matches;
 use sarp_mcap::Recording;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct McapArgs {
@@ -28,6 +29,25 @@ enum McapCommand {
         /// Only topics matching this key expression (repeatable; `*` and `**` wildcards).
         #[arg(long, value_name = "KEYEXPR")]
         topic: Vec<String>,
+    },
+    /// Write a copy of a recording with Foxglove topics (`/map`, `/graph`, `/robots`, `/tf`,
+    /// `/belief`, `/belief/plot`, `/events`) beside its channels, which are copied byte for
+    /// byte. Open the output in Foxglove (File > Open local file).
+    Foxglove {
+        #[arg(value_name = "IN.mcap")]
+        input: PathBuf,
+        #[arg(value_name = "OUT.mcap")]
+        output: PathBuf,
+        /// The data directory `/map` is drawn from; else `SARP_DATA_DIR`, else
+        /// `../shared/data`.
+        #[arg(long, value_name = "DIR")]
+        data_dir: Option<PathBuf>,
+        /// Write no `/map` (and need no data directory).
+        #[arg(long)]
+        no_map: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -76,6 +96,13 @@ pub fn run(args: &McapArgs) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        McapCommand::Foxglove {
+            input,
+            output,
+            data_dir,
+            no_map,
+            json,
+        } => foxglove(input, output, data_dir, *no_map, *json),
         McapCommand::Cat { file, topic } => {
             let rec = Recording::open(file)?;
             let stdout = std::io::stdout();
@@ -108,4 +135,76 @@ pub fn run(args: &McapArgs) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn foxglove(
+    input: &Path,
+    output: &Path,
+    data_dir: &Option<PathBuf>,
+    no_map: bool,
+    json: bool,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        input != output,
+        "{}: the output would overwrite the input",
+        output.display()
+    );
+    let started = std::time::Instant::now();
+    let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
+    let maps = if no_map {
+        None
+    } else {
+        let dir = sarp_world::DataDir::resolve(data_dir.clone())
+            .context("the data directory /map is drawn from (or pass --no-map)")?;
+        let world = sarp_world::World::load(&dir).context("loading the world for /map")?;
+        Some(recorder::foxglove::map_source(std::sync::Arc::new(world)))
+    };
+    let file =
+        std::fs::File::create(output).with_context(|| format!("creating {}", output.display()))?;
+    let converted = sarp_mcap::foxglove::convert(&bytes, std::io::BufWriter::new(file), maps);
+    let report = match converted {
+        Ok((w, report)) => {
+            w.into_inner()
+                .map_err(|e| e.into_error())
+                .and_then(|f| f.sync_all())
+                .with_context(|| format!("writing {}", output.display()))?;
+            report
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(output);
+            return Err(match e {
+                sarp_mcap::McapError::Format { message, .. } => sarp_mcap::McapError::Format {
+                    path: input.display().to_string(),
+                    message,
+                }
+                .into(),
+                other => anyhow::anyhow!("{}: {other}", input.display()),
+            });
+        }
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let out: u64 = report.converter.output.values().sum();
+        println!(
+            "{} -> {}: {} messages copied, {out} Foxglove messages in {:.2} s",
+            input.display(),
+            output.display(),
+            report.copied,
+            started.elapsed().as_secs_f64()
+        );
+        for (topic, n) in &report.converter.output {
+            println!("  {topic:<14} {n:>6}");
+        }
+        if report.converter.undecodable > 0 {
+            println!(
+                "  {} undecodable message(s), logged on /events",
+                report.converter.undecodable
+            );
+        }
+    }
+    if let Some(why) = &report.truncated {
+        eprintln!("note: {}: converted up to the cut: {why}", input.display());
+    }
+    Ok(())
 }
