@@ -1,7 +1,9 @@
 //! The fleet monitor: who is alive (robots and services, by Zenoh liveliness, with history),
 //! task progress, message rates per key, observation-to-command latency, and lost and
-//! duplicated messages per sender (envelope sequence numbers). It prints and publishes a JSON
-//! summary on `sarp/<fleet>/fleet/summary`.
+//! duplicated messages per sender (envelope sequence numbers). It publishes a JSON summary on
+//! `sarp/<fleet>/fleet/summary` every period, and prints a one-line human status whenever that
+//! line changes ([`FleetState::status_line`]; the JSON summaries instead with `json`), so that
+//! `sarp launch`'s terminal is not flooded.
 //!
 //! [`FleetState`] is the bookkeeping, with no I/O; [`run`] feeds it from the bus.
 
@@ -22,8 +24,10 @@ use std::time::Duration;
 pub struct MonitorSettings {
     /// How often the summary is published (ms).
     pub summary_period_ms: u64,
-    /// Print each summary to stdout.
+    /// Print to stdout: the status line when it changes (or, with `json`, every summary).
     pub print: bool,
+    /// Print the JSON summary every period instead of the status line (for scripts).
+    pub json: bool,
 }
 
 impl Default for MonitorSettings {
@@ -31,6 +35,7 @@ impl Default for MonitorSettings {
         Self {
             summary_period_ms: 1000,
             print: true,
+            json: false,
         }
     }
 }
@@ -164,6 +169,87 @@ impl FleetState {
         }
     }
 
+    /// One short line for a person: who is up, how the tasks go, what was rejected or lost.
+    /// It holds no rates or clocks, so it changes only when something a person cares about
+    /// does (the monitor prints it then).
+    pub fn status_line(&self) -> String {
+        let mut robots_up = Vec::new();
+        let mut robots_left = Vec::new();
+        let (mut services_up, mut services_left) = (0, 0);
+        for (key, alive) in &self.alive {
+            let chunks: Vec<&str> = key.split('/').collect();
+            match chunks[..] {
+                [_, _, "robot", id, "alive"] if *alive => robots_up.push(id),
+                [_, _, "robot", id, "alive"] => robots_left.push(id),
+                [_, _, "service", ..] if *alive => services_up += 1,
+                [_, _, "service", ..] => services_left += 1,
+                _ => {}
+            }
+        }
+        let mut parts = vec![format!(
+            "robots up: {}",
+            if robots_up.is_empty() {
+                "none".to_owned()
+            } else {
+                robots_up.join(" ")
+            }
+        )];
+        if !robots_left.is_empty() {
+            parts.push(format!("left: {}", robots_left.join(" ")));
+        }
+        parts.push(format!("services up: {services_up}"));
+        if services_left > 0 {
+            parts.push(format!("services gone: {services_left}"));
+        }
+        let last_ended = self.ended.back();
+        for (id, t) in &self.tasks {
+            let running = t["state"] == "running";
+            if !running && Some(id) != last_ended {
+                continue;
+            }
+            let what = match (t["target"].as_str(), t["scene"].as_str()) {
+                (Some(target), Some(scene)) => format!(" ({target} in {scene})"),
+                _ => String::new(),
+            };
+            let step = t["last_step"].as_u64().map(|s| format!(", step {s}"));
+            let state = if running {
+                format!("running{}", step.unwrap_or_default())
+            } else {
+                let o = &t["outcome"];
+                let at = o["reported_location"]
+                    .as_u64()
+                    .map(|l| format!("waypoint {l}"))
+                    .unwrap_or_else(|| "nothing".into());
+                format!(
+                    "ended {}: {at}, cost {:.1}, {} rounds",
+                    o["reason"].as_str().unwrap_or("?"),
+                    o["total_cost"].as_f64().unwrap_or(f64::NAN),
+                    o["steps"]
+                )
+            };
+            let lost = t["lost"]
+                .as_array()
+                .filter(|l| !l.is_empty())
+                .map(|l| {
+                    let ids: Vec<&str> = l.iter().filter_map(|r| r.as_str()).collect();
+                    format!(", lost {}", ids.join(" "))
+                })
+                .unwrap_or_default();
+            parts.push(format!("task {id}{what} {state}{lost}"));
+        }
+        let rejected: u64 = self.statuses.values().map(|s| s.rejected).sum();
+        if rejected > 0 {
+            parts.push(format!("rejected {rejected}"));
+        }
+        if self.seq.missing > 0 || self.seq.duplicates > 0 {
+            parts.push(format!(
+                "lost {}, duplicates {}",
+                self.seq.missing, self.seq.duplicates
+            ));
+        }
+        format!("fleet: {}", parts.join(" | "))
+    }
+
     /// The JSON summary after `elapsed_s` seconds of monitoring.
     pub fn summary(&self, elapsed_s: f64) -> serde_json::Value {
         let mut lat: Vec<f64> = self.latencies_ms.iter().copied().collect();
@@ -216,6 +302,7 @@ pub async fn run(
     let started = std::time::Instant::now();
     let mut state = FleetState::default();
     let mut tick = tokio::time::interval(Duration::from_millis(settings.summary_period_ms.max(10)));
+    let mut printed = String::new();
     loop {
         tokio::select! {
             change = alive.recv() => {
@@ -230,8 +317,14 @@ pub async fn run(
             }
             _ = tick.tick() => {
                 let summary = state.summary(started.elapsed().as_secs_f64());
-                if settings.print {
+                if settings.print && settings.json {
                     println!("{summary}");
+                } else if settings.print {
+                    let line = state.status_line();
+                    if line != printed {
+                        println!("{line}");
+                        printed = line;
+                    }
                 }
                 if bus.put_raw(&summary_key, summary.to_string().into_bytes(), ZEncoding::APPLICATION_JSON).await.is_ok() {
                     ctx.counters.published();
@@ -302,6 +395,56 @@ mod tests {
         assert_eq!(j["left"][0], "sarp/f/robot/r1/alive");
         assert_eq!(j["messages"]["sarp.Observation"], 3);
         assert_eq!(j["latency_ms"]["p50"], 2.5);
+    }
+
+    #[test]
+    fn the_status_line_says_who_is_up_and_how_tasks_go() {
+        let mut s = FleetState::default();
+        assert_eq!(s.status_line(), "fleet: robots up: none | services up: 0");
+        s.on_liveliness("sarp/f/robot/r1/alive", true, 1);
+        s.on_liveliness("sarp/f/robot/r2/alive", true, 1);
+        s.on_liveliness("sarp/f/service/policy/0/alive", true, 1);
+        let tk = "sarp/f/tasks";
+        let spec = sarp_wire::TaskSpec {
+            task_id: "t1".into(),
+            scene: "FloorPlan1".into(),
+            target: "Pot".into(),
+            robots: vec!["r1".into(), "r2".into()],
+            start_waypoints: vec![4, 1],
+            seed: 1,
+        };
+        s.on_sample(
+            tk,
+            &encode(&Envelope::new("policy", 0, 1, TaskEvent::Assigned(spec))),
+        );
+        let before = s.status_line();
+        assert_eq!(
+            before,
+            "fleet: robots up: r1 r2 | services up: 1 | task t1 (Pot in FloorPlan1) running"
+        );
+        // Traffic alone (a status with nothing rejected) does not change the line.
+        s.on_sample(
+            "sarp/f/robot/r1/observation",
+            &encode(&Envelope::new("r1", 0, 1, obs(0))),
+        );
+        assert_eq!(s.status_line(), before);
+        s.on_liveliness("sarp/f/robot/r2/alive", false, 2);
+        let outcome = sarp_wire::TaskOutcome {
+            task_id: "t1".into(),
+            reported_location: Some(3),
+            total_cost: 23.21,
+            steps: 3,
+            reason: "reported".into(),
+        };
+        s.on_sample(
+            tk,
+            &encode(&Envelope::new("policy", 1, 2, TaskEvent::Ended(outcome))),
+        );
+        assert_eq!(
+            s.status_line(),
+            "fleet: robots up: r1 | left: r2 | services up: 1 | task t1 (Pot in FloorPlan1) \
+             ended reported: waypoint 3, cost 23.2, 3 rounds"
+        );
     }
 
     #[test]

@@ -559,6 +559,7 @@ pub async fn run_search(
         fleet_monitor::MonitorSettings {
             summary_period_ms: 500,
             print: false,
+            ..Default::default()
         },
     ));
 
