@@ -102,3 +102,114 @@ fn a_malformed_recording_is_a_clear_error_and_leaves_no_output() {
     );
     assert!(!output.exists(), "a failed conversion leaves no file");
 }
+
+/// `recorder --foxglove`'s path, in process: a search replayed into a recorder that writes
+/// the Foxglove topics live. Its raw channels hold every replayed message, byte for byte
+/// (received = written), and its Foxglove topics are exactly what the offline conversion of
+/// its own raw channels gives.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_live_foxglove_recording_equals_its_offline_conversion() {
+    use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
+    use std::time::Duration;
+    use tokio::time::timeout;
+
+    let input =
+        sarp_mcap::Recording::open(&repo_root().join("recordings/search-2robots.mcap")).unwrap();
+    let fleet = "default";
+    let ep = loopback_endpoint(free_port().unwrap());
+    let open = |listen: Vec<String>, connect: Vec<String>, name: &'static str| {
+        let args = ZenohArgs::loopback_peer(fleet, listen, connect);
+        async move {
+            timeout(Duration::from_secs(10), Bus::open(&args, name))
+                .await
+                .expect("open in time")
+                .unwrap()
+        }
+    };
+    let rec_bus = open(vec![ep.clone()], vec![], "recorder").await;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live.mcap");
+    let mut options = recorder::RecorderOptions::new(&out);
+    options.foxglove = Some(recorder::FoxgloveOptions {
+        world: Some(sarp_tests::eval_setup().world.clone()),
+    });
+    let rec = timeout(
+        Duration::from_secs(10),
+        recorder::Recorder::start(&rec_bus, &options),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let player = open(vec![], vec![ep], "player").await;
+    assert!(player.wait_for_link(Duration::from_secs(20)).await);
+    let replay = recorder::replay::ReplayOptions {
+        pace: recorder::replay::Pace::AsFastAsPossible,
+        liveliness: false,
+        ..Default::default()
+    };
+    let report = timeout(
+        Duration::from_secs(30),
+        recorder::replay::replay(&player, &input, &replay, |_| {}),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let data = input.messages.iter().filter(|m| !m.is_liveliness()).count() as u64;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while rec.received() < data {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "{} of {data} received ({report:?})",
+            rec.received()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let stats = timeout(Duration::from_secs(20), rec.finish())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(stats.received, data);
+    assert_eq!(stats.written, stats.received);
+    assert!(stats.foxglove_written > 0);
+    timeout(Duration::from_secs(10), player.close())
+        .await
+        .unwrap();
+    timeout(Duration::from_secs(10), rec_bus.close())
+        .await
+        .unwrap();
+
+    let live_bytes = std::fs::read(&out).unwrap();
+    let live = sarp_mcap::Recording::from_bytes(&live_bytes).unwrap();
+    let is_foxglove = |m: &&sarp_mcap::RecordedMessage| m.topic.starts_with('/');
+    // The raw channels: every replayed message, per key in order, byte for byte.
+    let per_key = |msgs: &mut dyn Iterator<Item = &sarp_mcap::RecordedMessage>| {
+        let mut by: std::collections::BTreeMap<String, Vec<Vec<u8>>> = Default::default();
+        for m in msgs {
+            by.entry(m.topic.clone()).or_default().push(m.data.clone());
+        }
+        by
+    };
+    assert_eq!(
+        per_key(&mut live.messages.iter().filter(|m| !is_foxglove(m))),
+        per_key(&mut input.messages.iter().filter(|m| !m.is_liveliness()))
+    );
+    for (topic, _) in TOPICS {
+        assert!(live.matching(topic).count() > 0, "no {topic} written live");
+    }
+    let world = sarp_tests::eval_setup().world.clone();
+    let (offline, _) = sarp_mcap::foxglove::convert(
+        &live_bytes,
+        std::io::Cursor::new(Vec::new()),
+        Some(recorder::foxglove::map_source(world)),
+    )
+    .unwrap();
+    let offline = sarp_mcap::Recording::from_bytes(&offline.into_inner()).unwrap();
+    let foxglove = |r: &sarp_mcap::Recording| {
+        r.messages
+            .iter()
+            .filter(is_foxglove)
+            .map(|m| (m.topic.clone(), m.log_time_ns, m.data.clone()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(foxglove(&live), foxglove(&offline));
+}

@@ -200,9 +200,21 @@ fn rejections_are_warnings_on_events() {
 }
 
 #[test]
-fn conversion_is_deterministic() {
+fn conversion_is_deterministic_and_converting_twice_is_converting_once() {
     let input = recording("search-2robots.mcap");
-    assert_eq!(convert(&input, None).0, convert(&input, None).0);
+    let once = convert(&input, None).0;
+    assert_eq!(once, convert(&input, None).0);
+    let (twice, report) = convert(&once, None);
+    assert!(report.replaced > 0);
+    let messages = |b: &[u8]| {
+        Recording::from_bytes(b)
+            .unwrap()
+            .messages
+            .into_iter()
+            .map(|m| (m.topic, m.sequence, m.log_time_ns, m.data))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(messages(&twice), messages(&once));
 }
 
 #[test]

@@ -34,6 +34,10 @@ pub const ROOT_FRAME: &str = "map";
 /// The bus's world frame (y up).
 pub const WORLD_FRAME: &str = "sarp_world";
 
+/// Channel metadata key marking a Foxglove channel (value `1`), so that a converted file is
+/// told from its raw channels.
+pub const FOXGLOVE_METADATA: &str = "sarp_foxglove";
+
 /// One Foxglove topic of a converted recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FoxgloveTopic {
@@ -841,7 +845,7 @@ impl FoxgloveChannels {
                         id
                     }
                 };
-                let metadata = BTreeMap::from([("sarp_foxglove".to_owned(), "1".to_owned())]);
+                let metadata = BTreeMap::from([(FOXGLOVE_METADATA.to_owned(), "1".to_owned())]);
                 let c = writer.add_channel(schema_id, m.topic.topic, "json", &metadata)?;
                 self.channels.insert(m.topic.topic, (c, 0));
                 (c, 0)
@@ -871,6 +875,8 @@ impl FoxgloveChannels {
 pub struct ConvertReport {
     /// Raw messages copied (byte for byte, with their channels, sequences and times).
     pub copied: u64,
+    /// Foxglove messages of the input (a converted file) left out: they are made anew.
+    pub replaced: u64,
     pub converter: ConverterStats,
     /// Why reading stopped before the end of the input, for a file cut short.
     pub truncated: Option<String>,
@@ -908,11 +914,12 @@ pub fn convert<W: Write + Seek>(
     let mut raw_channels: HashMap<u16, u16> = HashMap::new();
     let mut raw_schemas: HashMap<u16, u16> = HashMap::new();
     let mut copied = 0u64;
+    let mut replaced = 0u64;
     let mut truncated = None;
     for m in stream {
         let m = match m {
             Ok(m) => m,
-            Err(e) if copied == 0 => {
+            Err(e) if copied == 0 && replaced == 0 => {
                 return Err(McapError::Format {
                     path: String::new(),
                     message: format!("no readable message: {e}"),
@@ -923,6 +930,17 @@ pub fn convert<W: Write + Seek>(
                 break;
             }
         };
+        if m.channel
+            .metadata
+            .get(FOXGLOVE_METADATA)
+            .map(String::as_str)
+            == Some("1")
+        {
+            // A converted file (or a `recorder --foxglove` one): its Foxglove topics are made
+            // anew from the raw channels, not copied beside the new ones.
+            replaced += 1;
+            continue;
+        }
         let channel = match raw_channels.get(&m.channel.id) {
             Some(c) => *c,
             None => {
@@ -971,6 +989,7 @@ pub fn convert<W: Write + Seek>(
     writer.finish()?;
     let report = ConvertReport {
         copied,
+        replaced,
         converter: converter.stats().clone(),
         truncated,
     };
