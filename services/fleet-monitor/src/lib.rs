@@ -7,6 +7,8 @@
 //!
 //! [`FleetState`] is the bookkeeping, with no I/O; [`run`] feeds it from the bus.
 
+pub mod http;
+
 use sarp_bus::bus::ZEncoding;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{now_ns, BusError};
@@ -61,7 +63,24 @@ pub struct FleetState {
     pub tasks: BTreeMap<String, serde_json::Value>,
     ended: VecDeque<String>,
     pub statuses: BTreeMap<String, Status>,
+    /// Robot id -> what it last did (the dashboard's robot table).
+    pub robots: BTreeMap<String, RobotView>,
 }
+
+/// A robot as the dashboard shows it.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RobotView {
+    /// Its waypoint after its last observation.
+    pub waypoint: Option<u32>,
+    /// Its last command's action, e.g. `Go(3)`.
+    pub last_command: Option<String>,
+    /// The stamp of its last observation or command (ns since the epoch).
+    pub last_seen_ns: u64,
+}
+
+/// Upper bounds (ms) of the latency histogram's buckets; the last bucket is everything above.
+pub const LATENCY_BUCKETS_MS: [f64; 10] =
+    [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0];
 
 /// The monitor runs for months: what it keeps per event is bounded, so its memory stays flat.
 pub const LATENCY_WINDOW: usize = 10_000;
@@ -69,6 +88,19 @@ pub const HISTORY_WINDOW: usize = 1_000;
 pub const ENDED_TASKS_KEPT: usize = 100;
 /// Observations waiting for their command; older ones (a lost robot's) are dropped.
 const OBSERVED_KEPT: usize = 10_000;
+
+/// Counts per [`LATENCY_BUCKETS_MS`] bucket, plus one for everything above the last bound.
+fn histogram(latencies_ms: &[f64]) -> Vec<u64> {
+    let mut h = vec![0u64; LATENCY_BUCKETS_MS.len() + 1];
+    for l in latencies_ms {
+        let i = LATENCY_BUCKETS_MS
+            .iter()
+            .position(|b| l <= b)
+            .unwrap_or(LATENCY_BUCKETS_MS.len());
+        h[i] += 1;
+    }
+    h
+}
 
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     if sorted.is_empty() {
@@ -98,6 +130,9 @@ impl FleetState {
         match kind {
             "sarp.Observation" => {
                 if let Ok(e) = decode::<Envelope<Observation>>(key, bytes) {
+                    let r = self.robots.entry(e.body.robot_id.clone()).or_default();
+                    r.waypoint = Some(e.body.waypoint);
+                    r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
                     self.observed
                         .insert((e.body.robot_id, e.body.step), e.stamp_ns);
                     if self.observed.len() > OBSERVED_KEPT {
@@ -108,6 +143,9 @@ impl FleetState {
             }
             "sarp.Command" => {
                 if let Ok(e) = decode::<Envelope<Command>>(key, bytes) {
+                    let r = self.robots.entry(e.body.robot_id.clone()).or_default();
+                    r.last_command = Some(format!("{:?}", e.body.action));
+                    r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
                     let prev = (e.body.robot_id.clone(), e.body.step.saturating_sub(1));
                     if let Some(t) = self.observed.remove(&prev) {
                         self.latencies_ms
@@ -121,6 +159,7 @@ impl FleetState {
                         .entry(e.body.task_id.clone())
                         .or_insert_with(|| json!({}));
                     p["last_step"] = json!(e.body.step);
+                    p["belief"] = json!(e.body.belief);
                 }
             }
             "sarp.TaskEvent" => {
@@ -279,11 +318,19 @@ impl FleetState {
             "tasks": self.tasks,
             "messages": self.counts,
             "rates_per_s": rates,
-            "latency_ms": {"count": lat.len(), "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99)},
+            "latency_ms": {"count": lat.len(), "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99),
+                "buckets_ms": LATENCY_BUCKETS_MS, "histogram": histogram(&lat)},
+            "robots": self.robots.iter().map(|(id, r)| {
+                let alive = self.alive.iter().any(|(k, a)| *a && k.ends_with(&format!("/robot/{id}/alive")));
+                (id.clone(), json!({"alive": alive, "waypoint": r.waypoint, "last_command": r.last_command, "last_seen_ns": r.last_seen_ns}))
+            }).collect::<BTreeMap<_, _>>(),
             "lost": self.seq.missing,
             "gaps": self.seq.gaps,
             "duplicates": self.seq.duplicates,
-            "services": self.statuses.iter().map(|(k, s)| (k.clone(), json!({"received": s.received, "rejected": s.rejected, "published": s.published, "gaps": s.gaps, "duplicates": s.duplicates}))).collect::<BTreeMap<_, _>>(),
+            "services": self.statuses.iter().map(|(k, s)| {
+                let alive = self.alive.iter().any(|(key, a)| *a && key.ends_with(&format!("/service/{k}/alive")));
+                (k.clone(), json!({"alive": alive, "received": s.received, "rejected": s.rejected, "published": s.published, "gaps": s.gaps, "duplicates": s.duplicates, "uptime_s": s.uptime_s}))
+            }).collect::<BTreeMap<_, _>>(),
         })
     }
 }
@@ -293,6 +340,18 @@ pub async fn run(
     ctx: ServiceContext,
     settings: MonitorSettings,
 ) -> Result<serde_json::Value, BusError> {
+    run_with_dashboard(ctx, settings, None).await
+}
+
+/// [`run`], serving the dashboard ([`http`]) on `dashboard` too. The monitor hands each
+/// summary to the server and never waits for it.
+pub async fn run_with_dashboard(
+    ctx: ServiceContext,
+    settings: MonitorSettings,
+    dashboard: Option<tokio::net::TcpListener>,
+) -> Result<serde_json::Value, BusError> {
+    let (summaries, watched) = tokio::sync::watch::channel(FleetState::default().summary(0.0));
+    let server = dashboard.map(|l| tokio::spawn(http::serve(l, watched)));
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let alive = bus.subscribe_liveliness(&keys.alive_all(), true).await?;
@@ -317,6 +376,7 @@ pub async fn run(
             }
             _ = tick.tick() => {
                 let summary = state.summary(started.elapsed().as_secs_f64());
+                summaries.send_replace(summary.clone());
                 if settings.print && settings.json {
                     println!("{summary}");
                 } else if settings.print {
@@ -345,6 +405,9 @@ pub async fn run(
         }
     }
     presence.close().await;
+    if let Some(server) = server {
+        server.abort();
+    }
     Ok(state.summary(started.elapsed().as_secs_f64()))
 }
 
@@ -395,6 +458,12 @@ mod tests {
         assert_eq!(j["left"][0], "sarp/f/robot/r1/alive");
         assert_eq!(j["messages"]["sarp.Observation"], 3);
         assert_eq!(j["latency_ms"]["p50"], 2.5);
+        assert_eq!(j["latency_ms"]["histogram"][2], 1, "2.5 ms is in (2, 5]");
+        assert_eq!(j["latency_ms"]["histogram"].as_array().unwrap().len(), 11);
+        assert_eq!(j["robots"]["r1"]["waypoint"], 0);
+        assert_eq!(j["robots"]["r1"]["last_command"], "Go(2)");
+        assert_eq!(j["robots"]["r1"]["alive"], false, "its token went");
+        assert_eq!(j["tasks"]["t"]["belief"][0], 1.0);
     }
 
     #[test]
