@@ -30,6 +30,10 @@ pub struct SearchArgs {
     /// Record every message to this MCAP file.
     #[arg(long, value_name = "FILE", default_missing_value = "recordings/search.mcap", num_args = 0..=1)]
     record: Option<PathBuf>,
+    /// With --record: also write the Foxglove topics (`/map`, `/graph`, `/robots`, `/tf`,
+    /// `/belief`, `/belief/plot`, `/events`) next to the raw channels.
+    #[arg(long, requires = "record")]
+    foxglove: bool,
     /// The agent the policy service runs: sarp (Algorithm 1), sarp_carry_bias, sarp_prior (from
     /// the context prior of the graph the fleet holds, if any), uniform (the context-free
     /// POMDP) or predefined (a fixed tour).
@@ -91,6 +95,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         robots: args.robots,
         seed: args.seed,
         record: args.record.clone(),
+        foxglove: args.foxglove,
         data_dir: args.data_dir.clone(),
         zenoh: args.zenoh.clone(),
         timeout: Duration::from_secs(args.timeout_s),

@@ -32,6 +32,8 @@ pub struct SearchConfig {
     pub robots: usize,
     pub seed: u64,
     pub record: Option<PathBuf>,
+    /// Also write the Foxglove topics into the recording (`recorder::RecorderOptions::foxglove`).
+    pub foxglove: bool,
     pub data_dir: Option<PathBuf>,
     /// The common Zenoh arguments; the fleet and any extra endpoints or `--cfg` apply to every
     /// embedded session.
@@ -55,6 +57,7 @@ impl Default for SearchConfig {
             robots: 1,
             seed: 1,
             record: None,
+            foxglove: false,
             data_dir: None,
             zenoh: ZenohArgs {
                 fleet: "default".into(),
@@ -460,6 +463,11 @@ pub async fn run_search(
             let bus = Bus::open(&connect(), "recorder").await?;
             let mut opts = RecorderOptions::new(path);
             opts.keys = vec![keys.all(), keys.alive_all()];
+            if config.foxglove {
+                opts.foxglove = Some(recorder::FoxgloveOptions {
+                    world: Some(setup.world.clone()),
+                });
+            }
             // Returns once its subscriptions are declared; the token, declared after them,
             // tells everyone else (see the readiness wait below).
             let rec = Recorder::start(&bus, &opts).await?;
