@@ -14,6 +14,9 @@ use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_wire::{Detection, Envelope, LocalSceneGraph, Relation, WireType};
 use std::time::{Duration, Instant};
 
+/// Images sent ahead of the deltas received (see the sending loop).
+const WINDOW: u64 = 2_000;
+
 const LABELS: [&str; 12] = [
     "Apple", "Bowl", "Cup", "Mug", "Plate", "Knife", "Fork", "Spoon", "Bread", "Tomato", "Lettuce",
     "Pot",
@@ -168,7 +171,18 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             })
             .collect();
         let t = Instant::now();
-        for (key, bytes) in &stream {
+        for (k, (key, bytes)) in stream.iter().enumerate() {
+            // At most WINDOW images ahead of the deltas: a sender that outruns fusion for
+            // seconds fills every queue on the way, and Zenoh then closes the link (blocking
+            // congestion control gives up after its `wait_before_close`).
+            if k as u64 % 100 == 0 {
+                deltas
+                    .wait_for(
+                        (published + k as u64).saturating_sub(WINDOW),
+                        "graph deltas",
+                    )
+                    .await?;
+            }
             robots_bus
                 .put_raw(key, bytes.clone(), encoding.clone())
                 .await?;
