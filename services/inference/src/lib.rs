@@ -175,6 +175,9 @@ pub async fn run(
     // A query sent before the session has a link goes nowhere and returns at once.
     bus.wait_for_link(snapshot_timeout).await;
     let mut last_resync = Instant::now();
+    // After a restarted fusion's announcement, until its snapshot is in: whether an older
+    // snapshot is welcome (the leader came back behind us).
+    let mut announced: Option<bool> = None;
     if follower.resync(&bus, snapshot_timeout, false).await? {
         tracing::info!(
             version = follower.graph.version(),
@@ -199,11 +202,16 @@ pub async fn run(
                         let env = r.envelope;
                         ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
                         match follower.apply(&env.body) {
-                            Ok(Followed::Applied | Followed::AlreadyHad) => {}
+                            Ok(Followed::Applied) => announced = None,
+                            Ok(Followed::AlreadyHad) => {}
                             Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
                                 tracing::warn!(have = follower.graph.version(), leader = env.body.version, leader_behind, "graph fusion restarted at another version, re-querying the snapshot");
                                 ctx.counters.add_extra("leader_restarts", 1.0);
-                                follower.resync(&bus, snapshot_timeout, leader_behind).await?;
+                                // A restarted fusion's queryable may not be routed yet when its
+                                // announcement arrives: an empty answer is asked again below.
+                                if !follower.resync(&bus, snapshot_timeout, leader_behind).await? {
+                                    announced = Some(leader_behind);
+                                }
                             }
                             Ok(Followed::Resync { .. }) => {
                                 tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
@@ -242,6 +250,18 @@ pub async fn run(
             }
             _ = tick.tick() => {}
             _ = ctx.shutdown.wait() => break,
+        }
+        // An announced restart whose snapshot did not come: ask again, at most twice a second.
+        if let Some(older_ok) = announced {
+            if last_resync.elapsed() > Duration::from_millis(500) {
+                last_resync = Instant::now();
+                if follower.resync(&bus, snapshot_timeout, older_ok).await? {
+                    announced = None;
+                    ctx.counters
+                        .set_extra("graph_version", follower.graph.version() as f64);
+                    ctx.counters.set_extra("resyncs", follower.resyncs as f64);
+                }
+            }
         }
         // Requests ahead of our graph while no delta comes: we may have missed the snapshot
         // or deltas; ask again, at most twice a second.

@@ -4,6 +4,7 @@
 //! delivers local graphs (its figure in this run, or raw Zenoh of the same payloads).
 
 use super::net::{Counter, Net, WAIT};
+use super::relay::WINDOW;
 use super::{BenchName, Ctx, Figure};
 use anyhow::Context;
 use nalgebra::{Isometry3, Point3};
@@ -13,9 +14,6 @@ use sarp_bus::service::{ServiceContext, Shutdown};
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_wire::{Detection, Envelope, LocalSceneGraph, Relation, WireType};
 use std::time::{Duration, Instant};
-
-/// Images sent ahead of the deltas received (see the sending loop).
-const WINDOW: u64 = 2_000;
 
 const LABELS: [&str; 12] = [
     "Apple", "Bowl", "Cup", "Mug", "Plate", "Knife", "Fork", "Spoon", "Bread", "Tomato", "Lettuce",
@@ -172,9 +170,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             .collect();
         let t = Instant::now();
         for (k, (key, bytes)) in stream.iter().enumerate() {
-            // At most WINDOW images ahead of the deltas: a sender that outruns fusion for
-            // seconds fills every queue on the way, and Zenoh then closes the link (blocking
-            // congestion control gives up after its `wait_before_close`).
+            // At most WINDOW images ahead of the deltas (see `relay::WINDOW`).
             if k as u64 % 100 == 0 {
                 deltas
                     .wait_for(

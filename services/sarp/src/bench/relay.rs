@@ -29,15 +29,28 @@ pub fn sample_image(setup: &sarp_system::SystemSetup) -> anyhow::Result<LocalSce
     ))
 }
 
-/// Puts `n` copies of `payload` on `key` as fast as blocking congestion control lets them go.
+/// Messages a sender may be ahead of its receiver. A sender that outruns a slower stage for
+/// seconds fills every queue on the way, and Zenoh then closes the link (blocking congestion
+/// control gives up after its `wait_before_close`, 5 s by default), losing what was queued.
+pub const WINDOW: u64 = 2_000;
+
+/// Puts `n` copies of `payload` on `key` as fast as blocking congestion control lets them go,
+/// at most [`WINDOW`] ahead of what `received` has counted past `base`.
 async fn blast(
     bus: &sarp_bus::Bus,
     key: &str,
     payload: &[u8],
     encoding: &ZEncoding,
     n: u64,
+    received: &Counter,
+    base: u64,
 ) -> anyhow::Result<()> {
-    for _ in 0..n {
+    for i in 0..n {
+        if i % 100 == 0 {
+            received
+                .wait_for((base + i).saturating_sub(WINDOW), key)
+                .await?;
+        }
         bus.put_raw(key, payload.to_vec(), encoding.clone()).await?;
     }
     Ok(())
@@ -90,22 +103,40 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     for (name, payload, encoding) in &cases {
         // Warm-up: first messages pay for route and buffer set-up.
         let warm = n / 10;
-        blast(&robot, &keys.perception_raw("r1"), payload, encoding, warm).await?;
+        blast(
+            &robot,
+            &keys.perception_raw("r1"),
+            payload,
+            encoding,
+            warm,
+            &locals,
+            delivered,
+        )
+        .await?;
         delivered += warm;
         locals.wait_for(delivered, "relay warm-up").await?;
         let base = raw_sink.count();
-        blast(&robot, &raw_key, payload, encoding, warm).await?;
+        blast(&robot, &raw_key, payload, encoding, warm, &raw_sink, base).await?;
         raw_sink.wait_for(base + warm, "raw Zenoh warm-up").await?;
 
         let t = Instant::now();
-        blast(&robot, &keys.perception_raw("r1"), payload, encoding, n).await?;
+        blast(
+            &robot,
+            &keys.perception_raw("r1"),
+            payload,
+            encoding,
+            n,
+            &locals,
+            delivered,
+        )
+        .await?;
         delivered += n;
         locals.wait_for(delivered, "relay").await?;
         let relay_rate = n as f64 / t.elapsed().as_secs_f64();
 
         let base = raw_sink.count();
         let t = Instant::now();
-        blast(&robot, &raw_key, payload, encoding, n).await?;
+        blast(&robot, &raw_key, payload, encoding, n, &raw_sink, base).await?;
         raw_sink.wait_for(base + n, "raw Zenoh").await?;
         let raw_rate = n as f64 / t.elapsed().as_secs_f64();
 
