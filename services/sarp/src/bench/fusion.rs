@@ -150,7 +150,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let relay_rate = ctx
         .figures
         .iter()
-        .find(|f| f.bench == "relay" && f.case.starts_with("bincode"))
+        .find(|f| f.bench == "relay" && f.case.starts_with("bincode in"))
         .map(|f| f.value);
     let mut published = 0;
     // Per robot, its next sequence number (robot r1 sends in every case).
