@@ -112,10 +112,6 @@ pub struct SearchReport {
     pub statuses: BTreeMap<String, Status>,
     #[serde(skip)]
     pub monitor_summary: serde_json::Value,
-    /// Observation-to-command latencies (ms) seen on the bus: a robot's observation of step k
-    /// to its command of step k + 1, by envelope time stamps (one clock: one process).
-    #[serde(skip)]
-    pub latencies_ms: Vec<f64>,
     /// Robots the policy announced as lost (`TaskEvent::RobotLost`).
     pub lost: Vec<String>,
 }
@@ -360,7 +356,6 @@ pub fn soak_tasks(
 pub struct TaskRun {
     pub outcome: TaskOutcome,
     pub rows: Vec<StepRow>,
-    pub latencies_ms: Vec<f64>,
     pub lost: Vec<String>,
 }
 
@@ -394,15 +389,10 @@ pub async fn drive_task(
     // and may arrive in either order, so a command waits here until that observation is in.
     let mut seen: BTreeMap<(String, u32), (u64, u32, TargetObservation)> = BTreeMap::new();
     let mut pending: Vec<(Command, u64)> = Vec::new();
-    let mut latencies_ms = Vec::new();
     let mut rows = Vec::new();
     let mut lost = Vec::new();
-    let mut emit = |c: &Command,
-                    stamp: u64,
-                    before: Option<(u64, u32, TargetObservation)>,
-                    latencies_ms: &mut Vec<f64>| {
+    let mut emit = |c: &Command, stamp: u64, before: Option<(u64, u32, TargetObservation)>| {
         let latency_ms = before.map(|(t, _, _)| stamp.saturating_sub(t) as f64 / 1e6);
-        latencies_ms.extend(latency_ms);
         let (at, z) = before.map_or((0, TargetObservation::NotApplicable), |(_, at, z)| (at, z));
         let row = StepRow {
             step: c.step,
@@ -458,7 +448,7 @@ pub async fn drive_task(
                 .copied()
             {
                 Some(before) => {
-                    emit(c, *stamp, Some(before), &mut latencies_ms);
+                    emit(c, *stamp, Some(before));
                     false
                 }
                 None => true,
@@ -474,13 +464,12 @@ pub async fn drive_task(
         let before = seen
             .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
             .copied();
-        emit(&c, stamp, before, &mut latencies_ms);
+        emit(&c, stamp, before);
     }
 
     Ok(TaskRun {
         outcome,
         rows,
-        latencies_ms,
         lost,
     })
 }
@@ -716,7 +705,6 @@ pub async fn run_search(
     let TaskRun {
         outcome,
         rows,
-        latencies_ms,
         lost,
     } = run;
     let graph = hub
@@ -779,7 +767,6 @@ pub async fn run_search(
         graph,
         statuses,
         monitor_summary,
-        latencies_ms,
         lost,
     })
 }

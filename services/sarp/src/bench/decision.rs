@@ -2,7 +2,7 @@
 //! step k + 1, by envelope stamps), through the embedded services and through a router,
 //! against the direct library call making the same decisions and the raw Zenoh round trip.
 
-use super::net::{Net, WAIT};
+use super::net::Net;
 use super::{quantile, BenchName, Ctx, Figure};
 use anyhow::Context;
 use sarp_agent::{build_agent, AgentSpec, RobotObservation, Task};
@@ -51,14 +51,6 @@ async fn searches(
         last = run_search(&cfg, setup.clone(), |_| {}).await?;
         ms.extend(decision_latencies(&last.rows));
         starts.extend(start_latencies(&last.rows));
-        if std::env::var_os("SARP_BENCH_ROWS").is_some() {
-            for r in &last.rows {
-                eprintln!(
-                    "  step {} {} at {} {} biased {} -> {} ({:?} ms)",
-                    r.step, r.robot, r.at, r.observation, r.biased, r.action, r.latency_ms
-                );
-            }
-        }
     }
     anyhow::ensure!(!ms.is_empty(), "the searches made no decisions");
     Ok((ms, starts, last))
@@ -118,57 +110,11 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
     Ok(ms)
 }
 
-/// Raw Zenoh round trips between two clients of a hub (echoed by the second), in ms.
+/// Raw Zenoh round trips between two clients of a hub, in ms.
 async fn raw_round_trips(n: u64) -> anyhow::Result<Vec<f64>> {
     let net = Net::new("rtt").await?;
     let (a, b) = (net.client("ping").await?, net.client("echo").await?);
-    let ping = format!("{}/bench/ping", net.hub.keys().root());
-    let pong = format!("{}/bench/pong", net.hub.keys().root());
-    let sub = b
-        .session()
-        .declare_subscriber(ping.clone())
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let back = b
-        .session()
-        .declare_publisher(pong.clone())
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let echo = tokio::spawn(async move {
-        while let Ok(s) = sub.recv_async().await {
-            if back.put(s.payload().clone()).await.is_err() {
-                break;
-            }
-        }
-    });
-    let pongs = a
-        .session()
-        .declare_subscriber(pong)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    a.wait_for_subscribers(&ping, WAIT).await?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let publisher = a
-        .session()
-        .declare_publisher(ping)
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let body = vec![0u8; 256];
-    let mut ms = Vec::new();
-    for _ in 0..n {
-        let t = Instant::now();
-        publisher
-            .put(body.clone())
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        tokio::time::timeout(WAIT, pongs.recv_async())
-            .await
-            .context("no pong")?
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    echo.abort();
-    drop(pongs);
+    let ms = super::net::round_trips(&a, &b, n).await?;
     a.close().await;
     b.close().await;
     net.close().await;

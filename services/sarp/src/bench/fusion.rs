@@ -35,15 +35,7 @@ fn image(robot: &str, seq: u64, objects: &[(usize, Point3<f64>)]) -> LocalSceneG
             centroid_camera: *p,
         })
         .collect();
-    let relations = (1..detections.len() as u32)
-        .step_by(2)
-        .map(|k| Relation {
-            subject: k,
-            predicate: "on".into(),
-            object: k - 1,
-            score: 0.9,
-        })
-        .collect();
+    let relations = on_relations(detections.len());
     LocalSceneGraph {
         robot_id: robot.into(),
         seq,
@@ -52,6 +44,19 @@ fn image(robot: &str, seq: u64, objects: &[(usize, Point3<f64>)]) -> LocalSceneG
         detections,
         relations,
     }
+}
+
+/// `on` relations between neighbours of an image's `n` detections (1 on 0, 3 on 2, ...).
+pub fn on_relations(n: usize) -> Vec<Relation> {
+    (1..n as u32)
+        .step_by(2)
+        .map(|k| Relation {
+            subject: k,
+            predicate: "on".into(),
+            object: k - 1,
+            score: 0.9,
+        })
+        .collect()
 }
 
 /// Per-image cost (us) of fusing images of `per_image` re-sightings of random objects of a
@@ -156,18 +161,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     // Per robot, its next sequence number (robot r1 sends in every case).
     let mut seqs: std::collections::HashMap<String, u64> = Default::default();
     for robots in [1u64, 10, 100] {
-        let stream: Vec<(String, Vec<u8>)> = (0..n)
-            .map(|i| {
-                let robot = format!("r{}", i % robots + 1);
-                let seq = seqs.entry(robot.clone()).or_insert(0);
-                let mut g = sample.clone();
-                g.robot_id = robot.clone();
-                g.seq = *seq;
-                let env = Envelope::new(format!("sim-robot.{robot}"), *seq, i, g);
-                *seq += 1;
-                (keys.local_graph(&robot), sarp_wire::codec::encode(&env))
-            })
-            .collect();
+        let stream = super::relay::local_graph_stream(&keys, &sample, n, robots, &mut seqs);
         let t = Instant::now();
         for (k, (key, bytes)) in stream.iter().enumerate() {
             // At most WINDOW images ahead of the deltas (see `relay::WINDOW`).

@@ -9,7 +9,7 @@ use anyhow::Context;
 use nalgebra::{Isometry3, Point3};
 use rand::{Rng, SeedableRng};
 use sarp_fusion::{FusionConfig, GlobalGraph};
-use sarp_wire::{Detection, LocalSceneGraph, Relation};
+use sarp_wire::{Detection, LocalSceneGraph};
 use std::time::Instant;
 
 fn graph(
@@ -39,15 +39,7 @@ fn graph(
                 ),
             })
             .collect();
-        let relations = (1..detections.len() as u32)
-            .step_by(2)
-            .map(|k| Relation {
-                subject: k,
-                predicate: "on".into(),
-                object: k - 1,
-                score: 0.9,
-            })
-            .collect();
+        let relations = super::fusion::on_relations(detections.len());
         seq += 1;
         g.fuse(&LocalSceneGraph {
             robot_id: "grow".into(),

@@ -104,3 +104,44 @@ impl Counter {
         Ok(())
     }
 }
+
+/// Raw Zenoh round trips of a 256-byte payload from `a` to `b` and back (echoed by `b`), in
+/// ms: the reference of every latency figure, over whatever links the two sessions have.
+pub async fn round_trips(a: &Bus, b: &Bus, n: u64) -> anyhow::Result<Vec<f64>> {
+    let z = |e: zenoh::Error| anyhow::anyhow!("{e}");
+    let ping = format!("{}/bench/ping", a.keys().root());
+    let pong = format!("{}/bench/pong", a.keys().root());
+    let sub = b
+        .session()
+        .declare_subscriber(ping.clone())
+        .await
+        .map_err(z)?;
+    let back = b
+        .session()
+        .declare_publisher(pong.clone())
+        .await
+        .map_err(z)?;
+    let echo = tokio::spawn(async move {
+        while let Ok(s) = sub.recv_async().await {
+            if back.put(s.payload().clone()).await.is_err() {
+                break;
+            }
+        }
+    });
+    let pongs = a.session().declare_subscriber(pong).await.map_err(z)?;
+    a.wait_for_subscribers(&ping, WAIT).await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let publisher = a.session().declare_publisher(ping).await.map_err(z)?;
+    let mut ms = Vec::new();
+    for _ in 0..n {
+        let t = std::time::Instant::now();
+        publisher.put(vec![0u8; 256]).await.map_err(z)?;
+        tokio::time::timeout(WAIT, pongs.recv_async())
+            .await
+            .context("no pong")?
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    echo.abort();
+    Ok(ms)
+}

@@ -87,16 +87,8 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let net = Net::new("recorder").await?;
     let keys = net.hub.keys().clone();
     let encoding = bincode_encoding(<Envelope<LocalSceneGraph>>::TYPE_NAME);
-    let stream: Vec<(String, Vec<u8>)> = (0..n)
-        .map(|i| {
-            let robot = format!("r{}", i % ROBOTS + 1);
-            let mut g = image.clone();
-            g.robot_id = robot.clone();
-            g.seq = i / ROBOTS;
-            let env = Envelope::new(format!("sim-robot.{robot}"), i / ROBOTS, i, g);
-            (keys.local_graph(&robot), sarp_wire::codec::encode(&env))
-        })
-        .collect();
+    let stream =
+        super::relay::local_graph_stream(&keys, &image, n, ROBOTS, &mut Default::default());
     let payload_bytes = stream[0].1.len();
     let enc_str = encoding.to_string();
 

@@ -29,6 +29,30 @@ pub fn sample_image(setup: &sarp_system::SystemSetup) -> anyhow::Result<LocalSce
     ))
 }
 
+/// `n` enveloped copies of `image`, sent by robots r1, r2, ... r`robots` in turn on their
+/// local-graph keys, as (key, bytes); each robot's sequence numbers go on from `seqs` (what it
+/// sent before), so a stream after another is no duplicate.
+pub fn local_graph_stream(
+    keys: &sarp_wire::keys::Keys,
+    image: &LocalSceneGraph,
+    n: u64,
+    robots: u64,
+    seqs: &mut std::collections::HashMap<String, u64>,
+) -> Vec<(String, Vec<u8>)> {
+    (0..n)
+        .map(|i| {
+            let robot = format!("r{}", i % robots + 1);
+            let seq = seqs.entry(robot.clone()).or_insert(0);
+            let mut g = image.clone();
+            g.robot_id = robot.clone();
+            g.seq = *seq;
+            let env = sarp_wire::Envelope::new(format!("sim-robot.{robot}"), *seq, i, g);
+            *seq += 1;
+            (keys.local_graph(&robot), sarp_wire::codec::encode(&env))
+        })
+        .collect()
+}
+
 /// Messages a sender may be ahead of its receiver. A sender that outruns a slower stage for
 /// seconds fills every queue on the way, and Zenoh then closes the link (blocking congestion
 /// control gives up after its `wait_before_close`, 5 s by default), losing what was queued.

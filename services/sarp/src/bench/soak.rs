@@ -5,7 +5,6 @@
 //!
 //! The processes are the binaries beside this one (`cargo build --release` builds them all).
 
-use super::net::WAIT;
 use super::{quantile, BenchName, Ctx, Figure};
 use anyhow::Context;
 use std::time::{Duration, Instant};
@@ -24,42 +23,7 @@ async fn routed_round_trips(router: &str, n: u64) -> anyhow::Result<Vec<f64>> {
     };
     let a = sarp_bus::Bus::open(&args, "bench-ping").await?;
     let b = sarp_bus::Bus::open(&args, "bench-echo").await?;
-    let ping = "sarp/soak/bench/ping".to_string();
-    let pong = "sarp/soak/bench/pong".to_string();
-    let z = |e: zenoh::Error| anyhow::anyhow!("{e}");
-    let sub = b
-        .session()
-        .declare_subscriber(ping.clone())
-        .await
-        .map_err(z)?;
-    let back = b
-        .session()
-        .declare_publisher(pong.clone())
-        .await
-        .map_err(z)?;
-    let echo = tokio::spawn(async move {
-        while let Ok(s) = sub.recv_async().await {
-            if back.put(s.payload().clone()).await.is_err() {
-                break;
-            }
-        }
-    });
-    let pongs = a.session().declare_subscriber(pong).await.map_err(z)?;
-    a.wait_for_subscribers(&ping, WAIT).await?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let publisher = a.session().declare_publisher(ping).await.map_err(z)?;
-    let mut ms = Vec::new();
-    for _ in 0..n {
-        let t = Instant::now();
-        publisher.put(vec![0u8; 256]).await.map_err(z)?;
-        tokio::time::timeout(WAIT, pongs.recv_async())
-            .await
-            .context("no pong")?
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    echo.abort();
-    drop(pongs);
+    let ms = super::net::round_trips(&a, &b, n).await?;
     a.close().await;
     b.close().await;
     Ok(ms)
