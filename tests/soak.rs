@@ -3,8 +3,11 @@
 //!
 //! Checked: every task ends (a report, or the step limit); no message is lost or duplicated (the sequence
 //! numbers seen by this client, by every service's status and by the fleet monitor); and the
-//! services' resident memory stays flat from the first round to the last. `SARP_SOAK_ROUNDS`
-//! sets the number of rounds (10 in CI); the figures are printed (`-- --nocapture`).
+//! services' resident memory stays flat from the first round to the last; the global graph
+//! levels off (graph fusion forgets instances seen once, mostly the detector's false positives,
+//! after `SARP_SOAK_FORGET` images: 240 here, about two rounds, so that 10 rounds show it; the
+//! service's default is 2,000). `SARP_SOAK_ROUNDS` sets the number of rounds (10 in CI); the
+//! figures are printed (`-- --nocapture`).
 
 use sarp_bus::{Bus, ZenohArgs};
 use sarp_tests::bin;
@@ -44,6 +47,8 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     }
     let setup = sarp_tests::system_setup();
     let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
+    // A count, or `off` (to see the graph grow without forgetting).
+    let forget = std::env::var("SARP_SOAK_FORGET").unwrap_or_else(|_| "240".into());
     let logs = tempfile::tempdir().unwrap();
     let sarp_tests::Launched {
         mut launcher,
@@ -51,7 +56,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         lines: _lines,
     } = sarp_tests::launch(
         "deployments/soak.deploy.json5",
-        &[format!("router={router}")],
+        &[format!("router={router}"), format!("forget={forget}")],
         logs.path(),
         Duration::from_secs(120),
     );
@@ -112,6 +117,8 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     let mut rss: Vec<BTreeMap<String, u64>> = Vec::new();
     let mut ended = 0;
     let mut reasons: BTreeMap<String, u32> = BTreeMap::new();
+    // Instances in the global graph after each round.
+    let mut sizes: Vec<usize> = Vec::new();
     for round in 0..rounds {
         let mut set = tokio::task::JoinSet::new();
         for spec in sarp_system::soak_tasks(&setup, round, TASKS, ROBOTS_PER_TASK).unwrap() {
@@ -145,23 +152,34 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
             round + 1,
             rss.last().unwrap()
         );
+        // What graph fusion holds: without forgetting it grows with every false positive of
+        // the detector at a new place (117 instances after round 1, 4,778 after round 300).
+        let g = hub
+            .query_snapshot(Duration::from_secs(5))
+            .await
+            .unwrap()
+            .map(|e| e.body)
+            .expect("graph fusion answers the snapshot query");
+        sizes.push(g.instances.len());
         if round == 0 || round + 1 == rounds {
-            // What graph fusion holds: its memory follows the graph, which grows with every
-            // false positive of the detector at a new place.
-            let g = hub
-                .query_snapshot(Duration::from_secs(5))
-                .await
-                .unwrap()
-                .map(|e| e.body);
-            if let Some(g) = g {
-                println!(
-                    "soak: global graph after round {}: version {}, {} instances, {} relations",
-                    round + 1,
-                    g.version,
-                    g.instances.len(),
-                    g.relations.len()
-                );
+            // Instances by sightings: 1, 2, 3, 4-7, 8+.
+            let mut by_sightings = [0usize; 5];
+            for i in &g.instances {
+                by_sightings[match i.observations {
+                    0..=1 => 0,
+                    2 => 1,
+                    3 => 2,
+                    4..=7 => 3,
+                    _ => 4,
+                }] += 1;
             }
+            println!(
+                "soak: global graph after round {}: version {}, {} instances (by sightings 1/2/3/4-7/8+: {by_sightings:?}), {} relations",
+                round + 1,
+                g.version,
+                g.instances.len(),
+                g.relations.len()
+            );
         }
     }
     let elapsed = started.elapsed().as_secs_f64();
@@ -197,6 +215,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     // Flat memory: after a warm-up of a fifth of the rounds (the policy service caches one
     // solved policy per target and start waypoint, 30 here), to the end of the last round,
     // no service grows by more than 10% + 4 MiB.
+    println!("soak: instances after each round {sizes:?}");
     let warm = (rounds / 5).max(1) - 1;
     let (first, last) = (&rss[warm], &rss[rss.len() - 1]);
     let mut grew = Vec::new();
@@ -215,6 +234,32 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         grew.is_empty(),
         "memory grew over {rounds} rounds: {grew:?}"
     );
+    // The graph levels off: once the window has passed (images per round: 5 tasks x 4 robots
+    // x their steps, about 80), the last round's graph is at most half again as large as the
+    // largest of the rounds after the window's first end. Without forgetting it grows by
+    // about 200 instances a round.
+    let fusion = statuses
+        .iter()
+        .find(|(k, _)| k.starts_with("graph-fusion/"))
+        .map(|(_, s)| s.clone())
+        .expect("graph fusion's status");
+    let forgotten = fusion
+        .extra
+        .iter()
+        .find(|(k, _)| k == "forgotten")
+        .map_or(0.0, |(_, v)| *v);
+    println!("soak: graph fusion forgot {forgotten} instances");
+    if rounds >= 6 && forget != "off" {
+        assert!(forgotten > 0.0, "nothing forgotten: {:?}", fusion.extra);
+        // (Not quite flat: a false positive that lands within the match radius of an earlier
+        // one is seen twice and stays; measured +1-2% a round, against +30% without forgetting.)
+        let settled = *sizes[2..rounds / 2].iter().max().unwrap();
+        let last = *sizes.last().unwrap();
+        assert!(
+            last as f64 <= 1.5 * settled as f64,
+            "the graph kept growing: {sizes:?}"
+        );
+    }
     drop(_all);
     Arc::try_unwrap(hub).ok().unwrap().close().await;
     assert_eq!(launcher.terminate(Duration::from_secs(60)), Some(0));

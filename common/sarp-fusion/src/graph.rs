@@ -21,11 +21,19 @@
 //!
 //! Ids are assigned 0, 1, 2, ... in order of creation; matching breaks distance ties by the
 //! lower id. Fusion is therefore deterministic given the order of the local graphs.
+//!
+//! Forgetting ([`FusionConfig::forget_after_images`]): an instance seen in one image and not
+//! matched again in the next `W` fused images (of any robot) is removed with its relations, and
+//! the delta of the image that removed it lists it in `removed`. Most such instances are the
+//! detector's false positives, which otherwise grow the graph without bound (the 300-round
+//! soak grew to 4,778 instances); an object seen twice stays. The clock is the count of images
+//! fused since the graph was built or restored: after a restore (snapshot, store) every
+//! instance seen once gets a whole window from then, since a snapshot carries no clock.
 
 use crate::error::FusionError;
 use nalgebra::{Point3, Vector3};
 use sarp_wire::{GraphDelta, GraphSnapshot, Instance, InstanceRelation, LocalSceneGraph};
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 
 pub const DEFAULT_CELL_SIZE_M: f64 = 0.5;
 pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
@@ -34,6 +42,10 @@ pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
 pub const MAX_DETECTIONS_PER_IMAGE: usize = 1024;
 /// Largest world coordinate (metres) a fused position may have: a building is tens of metres.
 pub const MAX_WORLD_COORDINATE_M: f64 = 1.0e5;
+/// Images after which an instance seen once is forgotten: about 100 rounds of a 20-robot fleet,
+/// far longer than one search (tens of images), short enough that a fleet's graph stops
+/// growing from false positives within a long deployment.
+pub const DEFAULT_FORGET_AFTER_IMAGES: u64 = 2000;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionConfig {
@@ -41,6 +53,9 @@ pub struct FusionConfig {
     pub match_radius_m: f64,
     /// Detections scoring below this are ignored.
     pub min_score: f32,
+    /// Forget an instance seen once when this many images were fused after its own without
+    /// matching it again; `None` keeps every instance for ever.
+    pub forget_after_images: Option<u64>,
 }
 
 impl Default for FusionConfig {
@@ -49,6 +64,7 @@ impl Default for FusionConfig {
             cell_size_m: DEFAULT_CELL_SIZE_M,
             match_radius_m: DEFAULT_MATCH_RADIUS_M,
             min_score: 0.0,
+            forget_after_images: Some(DEFAULT_FORGET_AFTER_IMAGES),
         }
     }
 }
@@ -65,6 +81,11 @@ impl FusionConfig {
         if self.match_radius_m / self.cell_size_m > 16.0 {
             return Err(FusionError::BadConfig(
                 "match_radius_m is more than 16 cells: raise cell_size_m".into(),
+            ));
+        }
+        if self.forget_after_images == Some(0) {
+            return Err(FusionError::BadConfig(
+                "forget_after_images must be at least 1 (or off)".into(),
             ));
         }
         Ok(())
@@ -106,6 +127,15 @@ pub struct GlobalGraph {
     instances: BTreeMap<u64, Instance>,
     index: HashMap<(String, Cell), BTreeSet<u64>>,
     relations: BTreeMap<RelKey, u32>,
+    /// `relations`' keys as (object, predicate, subject): an instance's relations in both
+    /// directions without a scan.
+    by_object: BTreeSet<(u64, String, u64)>,
+    /// Images fused since the graph was built or restored: forgetting's clock.
+    images: u64,
+    /// Instances seen once, with the image that created them, oldest first. Built when the
+    /// graph first fuses (a follower keeps none).
+    once: Option<VecDeque<(u64, u64)>>,
+    forgotten: u64,
 }
 
 impl GlobalGraph {
@@ -118,6 +148,10 @@ impl GlobalGraph {
             instances: BTreeMap::new(),
             index: HashMap::new(),
             relations: BTreeMap::new(),
+            by_object: BTreeSet::new(),
+            images: 0,
+            once: None,
+            forgotten: 0,
         })
     }
 
@@ -134,6 +168,7 @@ impl GlobalGraph {
             source_seq: 0,
             instances: snapshot.instances.clone(),
             relations: snapshot.relations.clone(),
+            removed: Vec::new(),
         };
         g.check_delta(&delta, "snapshot")?;
         g.write_delta(&delta);
@@ -155,6 +190,16 @@ impl GlobalGraph {
 
     pub fn is_empty(&self) -> bool {
         self.instances.is_empty()
+    }
+
+    /// Instances this graph removed by forgetting (as a leader, since it was built).
+    pub fn forgotten(&self) -> u64 {
+        self.forgotten
+    }
+
+    /// Relations in the graph.
+    pub fn relation_count(&self) -> usize {
+        self.relations.len()
     }
 
     /// Instances by ascending id.
@@ -201,6 +246,78 @@ impl GlobalGraph {
         self.index.entry(key).or_default().insert(inst.id);
         self.next_id = self.next_id.max(inst.id + 1);
         self.instances.insert(inst.id, inst);
+    }
+
+    fn insert_relation(&mut self, k: RelKey, observations: u32) {
+        self.by_object.insert((k.2, k.1.clone(), k.0));
+        self.relations.insert(k, observations);
+    }
+
+    /// Removes an instance and every relation it takes part in.
+    fn remove_instance(&mut self, id: u64) {
+        self.unindex(id);
+        self.instances.remove(&id);
+        let as_subject: Vec<RelKey> = self
+            .relations
+            .range((id, String::new(), 0)..)
+            .take_while(|(k, _)| k.0 == id)
+            .map(|(k, _)| k.clone())
+            .collect();
+        for k in as_subject {
+            self.by_object.remove(&(k.2, k.1.clone(), k.0));
+            self.relations.remove(&k);
+        }
+        let as_object: Vec<(u64, String, u64)> = self
+            .by_object
+            .range((id, String::new(), 0)..)
+            .take_while(|k| k.0 == id)
+            .cloned()
+            .collect();
+        for k in as_object {
+            self.relations.remove(&(k.2, k.1.clone(), k.0));
+            self.by_object.remove(&k);
+        }
+    }
+
+    /// The queue of instances seen once, built from the graph at the first fuse (after a
+    /// restore every such instance gets a whole window from now).
+    fn once_queue(&mut self) -> &mut VecDeque<(u64, u64)> {
+        let images = self.images;
+        let instances = &self.instances;
+        self.once.get_or_insert_with(|| {
+            instances
+                .values()
+                .filter(|i| i.observations == 1)
+                .map(|i| (images, i.id))
+                .collect()
+        })
+    }
+
+    /// Removes the instances whose window ran out at this image, sorted.
+    fn forget(&mut self) -> Vec<u64> {
+        let Some(window) = self.config.forget_after_images else {
+            return Vec::new();
+        };
+        let images = self.images;
+        let mut due = Vec::new();
+        let once = self.once_queue();
+        while let Some(&(at, id)) = once.front() {
+            if images - at < window {
+                break;
+            }
+            once.pop_front();
+            due.push(id);
+        }
+        let mut removed: Vec<u64> = due
+            .into_iter()
+            .filter(|id| self.instances.get(id).is_some_and(|i| i.observations == 1))
+            .collect();
+        removed.sort_unstable();
+        for &id in &removed {
+            self.remove_instance(id);
+        }
+        self.forgotten += removed.len() as u64;
+        removed
     }
 
     /// The nearest unclaimed instance of `label` within the match radius of `p`.
@@ -297,6 +414,12 @@ impl GlobalGraph {
     pub fn fuse(&mut self, g: &LocalSceneGraph) -> Result<GraphDelta, FusionError> {
         self.check_local(g)?;
         let base_version = self.version;
+        let forgetting = self.config.forget_after_images.is_some();
+        if forgetting {
+            // Built before the clock moves: a restored instance seen once gets W images.
+            self.once_queue();
+        }
+        self.images += 1;
         let mut claimed = BTreeSet::new();
         let mut det_inst: Vec<Option<u64>> = Vec::with_capacity(g.detections.len());
         for d in &g.detections {
@@ -326,6 +449,10 @@ impl GlobalGraph {
             };
             claimed.insert(inst.id);
             det_inst.push(Some(inst.id));
+            if forgetting && inst.observations == 1 {
+                let images = self.images;
+                self.once_queue().push_back((images, inst.id));
+            }
             self.put(inst);
         }
         let mut rel_keys: BTreeSet<RelKey> = BTreeSet::new();
@@ -338,10 +465,11 @@ impl GlobalGraph {
             }
         }
         for k in &rel_keys {
-            let n = self.relations.entry(k.clone()).or_insert(0);
-            *n = n.saturating_add(1);
+            let n = self.relations.get(k).map_or(1, |n| n.saturating_add(1));
+            self.insert_relation(k.clone(), n);
         }
-        if !claimed.is_empty() {
+        let removed = self.forget();
+        if !claimed.is_empty() || !removed.is_empty() {
             self.version += 1;
         }
         Ok(GraphDelta {
@@ -365,6 +493,7 @@ impl GlobalGraph {
                     }
                 })
                 .collect(),
+            removed,
         })
     }
 
@@ -390,6 +519,11 @@ impl GlobalGraph {
                 }
             }
         }
+        for &id in &d.removed {
+            if !in_delta.contains(&id) && !self.instances.contains_key(&id) {
+                return Err(bad(format!("removes unknown instance {id}")));
+            }
+        }
         Ok(())
     }
 
@@ -398,9 +532,13 @@ impl GlobalGraph {
             self.put(i.clone());
         }
         for r in &d.relations {
-            self.relations
-                .insert((r.subject, r.predicate.clone(), r.object), r.observations);
+            self.insert_relation((r.subject, r.predicate.clone(), r.object), r.observations);
         }
+        for &id in &d.removed {
+            self.remove_instance(id);
+        }
+        // A follower keeps no forgetting queue; should it ever fuse, it builds one afresh.
+        self.once = None;
     }
 
     /// Applies a leader's delta. Deltas must come in order: one whose base is not this graph's

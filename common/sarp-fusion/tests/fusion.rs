@@ -358,6 +358,7 @@ fn a_delta_naming_unknown_instances_is_refused() {
             object: 4,
             observations: 1,
         }],
+        removed: vec![],
     };
     assert!(matches!(
         g.apply_delta(&d),
@@ -430,4 +431,140 @@ fn a_follower_resyncs_on_a_gap_and_on_a_restarted_leader_at_another_version() {
     let mut empty = GraphDelta::announcement(v - 2);
     empty.source_robot = "r1".into();
     assert_eq!(follower.follow(&empty).unwrap(), Followed::AlreadyHad);
+}
+
+fn forgetting(window: Option<u64>) -> GlobalGraph {
+    GlobalGraph::new(FusionConfig {
+        forget_after_images: window,
+        ..FusionConfig::default()
+    })
+    .unwrap()
+}
+
+/// One image of `robot`: a steady Table (seen every time) plus, when `ghost` is given, a
+/// one-off detection there with a relation to the table.
+fn with_ghost(robot: &str, seq: u64, ghost: Option<(&str, Point3<f64>)>) -> LocalSceneGraph {
+    let table = ("Table", Point3::new(0.0, 0.8, 3.0));
+    match ghost {
+        Some(g) => local(
+            robot,
+            seq,
+            pose(0.0, 0.0, 0.0),
+            &[table, g],
+            &[(1, "on", 0)],
+        ),
+        None => local(robot, seq, pose(0.0, 0.0, 0.0), &[table], &[]),
+    }
+}
+
+#[test]
+fn an_instance_seen_once_is_forgotten_after_the_window_with_its_relations() {
+    let mut g = forgetting(Some(3));
+    let ghost = ("Mug", Point3::new(5.0, 0.9, 5.0));
+    let d0 = g.fuse(&with_ghost("r1", 0, Some(ghost))).unwrap();
+    assert_eq!(d0.instances.len(), 2);
+    assert_eq!(g.relation_count(), 1);
+    let mug = d0.instances.iter().find(|i| i.label == "Mug").unwrap().id;
+    // Three more images without the mug: gone at the third, in that image's delta.
+    for seq in 1..3 {
+        let d = g.fuse(&with_ghost("r1", seq, None)).unwrap();
+        assert!(d.removed.is_empty(), "image {seq}: {d:?}");
+        assert!(g.instance(mug).is_some());
+    }
+    let before = g.version();
+    let d = g.fuse(&with_ghost("r1", 3, None)).unwrap();
+    assert_eq!(d.removed, vec![mug]);
+    assert_eq!(d.version, before + 1);
+    assert!(g.instance(mug).is_none());
+    assert_eq!(g.relation_count(), 0, "the mug's relation went with it");
+    assert_eq!(g.triplets(), Vec::<(String, String, String)>::new());
+    assert_eq!(g.forgotten(), 1);
+    // The table, seen in every image, stays for ever.
+    for seq in 4..20 {
+        assert!(g
+            .fuse(&with_ghost("r1", seq, None))
+            .unwrap()
+            .removed
+            .is_empty());
+    }
+    assert_eq!(g.labels(), vec!["Table".to_string()]);
+}
+
+#[test]
+fn an_instance_seen_twice_is_kept_and_forgetting_off_keeps_everything() {
+    let ghost = ("Mug", Point3::new(5.0, 0.9, 5.0));
+    let mut g = forgetting(Some(3));
+    g.fuse(&with_ghost("r1", 0, Some(ghost))).unwrap();
+    g.fuse(&with_ghost("r2", 0, Some(ghost))).unwrap();
+    for seq in 1..10 {
+        g.fuse(&with_ghost("r1", seq, None)).unwrap();
+    }
+    assert_eq!(g.len(), 2, "seen twice: kept");
+    let mut off = forgetting(None);
+    off.fuse(&with_ghost("r1", 0, Some(ghost))).unwrap();
+    for seq in 1..10 {
+        off.fuse(&with_ghost("r1", seq, None)).unwrap();
+    }
+    assert_eq!((off.len(), off.forgotten()), (2, 0));
+    assert!(GlobalGraph::new(FusionConfig {
+        forget_after_images: Some(0),
+        ..FusionConfig::default()
+    })
+    .is_err());
+}
+
+#[test]
+fn a_follower_applying_deltas_with_removals_equals_the_leader() {
+    let mut leader = forgetting(Some(5));
+    let mut follower = forgetting(Some(5));
+    let mut removed = 0;
+    for seq in 0..200u64 {
+        // A false positive at a new place in every other image.
+        let ghost_at = Point3::new((seq % 17) as f64 * 1.3, 0.9, (seq / 17) as f64 * 1.1 + 10.0);
+        let ghost = (seq % 2 == 0).then_some(("Apple", ghost_at));
+        let d = leader.fuse(&with_ghost("r1", seq, ghost)).unwrap();
+        removed += d.removed.len();
+        follower.apply_delta(&d).unwrap();
+        assert_eq!(follower.snapshot(), leader.snapshot(), "after image {seq}");
+    }
+    assert!(removed > 90, "{removed} forgotten");
+    // A follower that starts from the leader's snapshot holds the same graph too.
+    let late = GlobalGraph::from_snapshot(&leader.snapshot(), FusionConfig::default()).unwrap();
+    assert_eq!(late.snapshot(), leader.snapshot());
+}
+
+#[test]
+fn false_positives_no_longer_grow_the_graph_without_bound() {
+    let window = 50;
+    let mut g = forgetting(Some(window));
+    let mut peak = 0;
+    for seq in 0..5000u64 {
+        // Every image a false positive somewhere new (a 100 x 50 m building, 1 m apart).
+        let ghost_at = Point3::new((seq % 100) as f64, 0.9, (seq / 100) as f64 + 10.0);
+        g.fuse(&with_ghost("r1", seq, Some(("Apple", ghost_at))))
+            .unwrap();
+        peak = peak.max(g.len());
+    }
+    // The table plus one window of ghosts, and their relations to the table.
+    assert_eq!(peak, window as usize + 1);
+    assert_eq!(g.forgotten(), 5000 - window);
+    assert_eq!(g.relation_count(), window as usize);
+}
+
+#[test]
+fn a_restored_graph_gives_every_instance_seen_once_a_whole_window() {
+    let mut g = forgetting(Some(4));
+    let ghost = ("Mug", Point3::new(5.0, 0.9, 5.0));
+    g.fuse(&with_ghost("r1", 0, Some(ghost))).unwrap();
+    g.fuse(&with_ghost("r1", 1, None)).unwrap();
+    let mut restored = GlobalGraph::from_snapshot(&g.snapshot(), g.config().clone()).unwrap();
+    for seq in 2..5 {
+        assert!(restored
+            .fuse(&with_ghost("r1", seq, None))
+            .unwrap()
+            .removed
+            .is_empty());
+    }
+    let d = restored.fuse(&with_ghost("r1", 5, None)).unwrap();
+    assert_eq!(d.removed.len(), 1, "four images after the restore: {d:?}");
 }

@@ -11,6 +11,10 @@
 //!   payload (the delta in bincode 2, standard config, as on the wire). Deltas that change
 //!   nothing (`version == base_version`) are not logged.
 //!
+//! Format 2 (wire schema version 3) is written; format 1 (wire schema version 2, deltas without
+//! `removed`) is still read, and a format-1 directory opened for writing is compacted at once
+//! into format 2.
+//!
 //! Every `snapshot_every` deltas the store compacts: a new snapshot, then a new empty log whose
 //! base is the snapshot's version. A crash between the two renames leaves the new snapshot and
 //! the old log; its deltas up to the snapshot's version are skipped on the next open.

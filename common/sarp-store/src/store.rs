@@ -3,7 +3,7 @@
 use crate::error::{CutReason, StoreError, TailCut};
 use crate::frame::{self, Next, MAX_PAYLOAD};
 use sarp_fusion::{Applied, FusionConfig, GlobalGraph};
-use sarp_wire::{GraphDelta, GraphSnapshot};
+use sarp_wire::{GraphDelta, GraphDeltaV2, GraphSnapshot};
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -15,8 +15,12 @@ pub const SNAPSHOT_FILE: &str = "graph.snapshot";
 
 const LOG_MAGIC: &[u8; 8] = b"SARPDLOG";
 const SNAPSHOT_MAGIC: &[u8; 8] = b"SARPSNAP";
-/// Format 1: payloads are the `GraphDelta` / `GraphSnapshot` of wire schema version 2.
-const FORMAT: u16 = 1;
+/// Format 2: payloads are the `GraphDelta` / `GraphSnapshot` of wire schema version 3 (a delta
+/// carries the instances it forgets). Format 1 (wire schema version 2) is still read: its
+/// snapshot has today's layout, its deltas [`GraphDeltaV2`]'s; a directory opened for writing
+/// with a format-1 log is compacted at once, so that one log never mixes two layouts.
+const FORMAT: u16 = 2;
+const OLDEST_FORMAT: u16 = 1;
 /// magic (8), format (2), reserved zeros (6), base version (8).
 const LOG_HEADER: usize = 24;
 /// magic (8), format (2), reserved zeros (2), payload length (4), payload CRC-32 (4).
@@ -141,7 +145,7 @@ fn read_snapshot(dir: &Path) -> Result<Option<(GraphSnapshot, u64)>, StoreError>
         });
     }
     let format = u16::from_le_bytes([head[8], head[9]]);
-    if format != FORMAT {
+    if !(OLDEST_FORMAT..=FORMAT).contains(&format) {
         return Err(StoreError::Format {
             path,
             found: format,
@@ -168,6 +172,8 @@ fn read_snapshot(dir: &Path) -> Result<Option<(GraphSnapshot, u64)>, StoreError>
 
 /// The log replayed onto `graph`; the offset where the good part ends and the cut, if any.
 struct Replay {
+    /// The log's format (today's when there was no header).
+    format: u16,
     replayed: u64,
     skipped: u64,
     good_len: usize,
@@ -183,6 +189,7 @@ fn replay(path: &Path, bytes: &[u8], graph: &mut GlobalGraph) -> Result<Replay, 
     let Some((head, _)) = bytes.split_first_chunk::<LOG_HEADER>() else {
         // Not even a header: nothing was ever logged after it. Start afresh.
         return Ok(Replay {
+            format: FORMAT,
             replayed: 0,
             skipped: 0,
             good_len: 0,
@@ -197,7 +204,7 @@ fn replay(path: &Path, bytes: &[u8], graph: &mut GlobalGraph) -> Result<Replay, 
         });
     }
     let format = u16::from_le_bytes([head[8], head[9]]);
-    if format != FORMAT {
+    if !(OLDEST_FORMAT..=FORMAT).contains(&format) {
         return Err(StoreError::Format {
             path: path.to_path_buf(),
             found: format,
@@ -222,7 +229,12 @@ fn replay(path: &Path, bytes: &[u8], graph: &mut GlobalGraph) -> Result<Replay, 
             Next::Bad(reason) => break Some(cut_at(at, reason)),
             Next::Frame { payload, end } => (payload, end),
         };
-        let delta = match decode::<GraphDelta>(payload) {
+        let decoded = if format == OLDEST_FORMAT {
+            decode::<GraphDeltaV2>(payload).map(GraphDelta::from)
+        } else {
+            decode::<GraphDelta>(payload)
+        };
+        let delta = match decoded {
             Ok(d) => d,
             Err(m) => break Some(cut_at(at, CutReason::Undecodable(m))),
         };
@@ -234,6 +246,7 @@ fn replay(path: &Path, bytes: &[u8], graph: &mut GlobalGraph) -> Result<Replay, 
         at = end;
     };
     Ok(Replay {
+        format,
         replayed,
         skipped,
         good_len: at.min(bytes.len()),
@@ -246,7 +259,7 @@ fn load(
     dir: &Path,
     config: FusionConfig,
     repair: bool,
-) -> Result<(GlobalGraph, Recovery, u64), StoreError> {
+) -> Result<(GlobalGraph, Recovery, u64, u16), StoreError> {
     let snapshot = read_snapshot(dir)?;
     let mut graph = match &snapshot {
         Some((s, _)) => GlobalGraph::from_snapshot(s, config),
@@ -264,6 +277,7 @@ fn load(
     let r = match &bytes {
         Some(b) => replay(&path, b, &mut graph)?,
         None => Replay {
+            format: FORMAT,
             replayed: 0,
             skipped: 0,
             good_len: 0,
@@ -295,7 +309,7 @@ fn load(
         snapshot_bytes,
         log_bytes,
     };
-    Ok((graph, recovery, r.replayed + r.skipped))
+    Ok((graph, recovery, r.replayed + r.skipped, r.format))
 }
 
 impl GraphStore {
@@ -307,13 +321,13 @@ impl GraphStore {
         options: StoreOptions,
     ) -> Result<(Self, GlobalGraph, Recovery), StoreError> {
         fs::create_dir_all(dir).map_err(io(dir))?;
-        let (graph, recovery, in_log) = load(dir, config, true)?;
+        let (graph, recovery, in_log, format) = load(dir, config, true)?;
         let path = dir.join(LOG_FILE);
         let log = OpenOptions::new()
             .append(true)
             .open(&path)
             .map_err(io(&path))?;
-        let store = Self {
+        let mut store = Self {
             dir: dir.to_path_buf(),
             log,
             options: StoreOptions {
@@ -324,13 +338,17 @@ impl GraphStore {
             log_bytes: recovery.log_bytes,
             snapshots_written: 0,
         };
+        if format != FORMAT {
+            // Today's deltas must not follow an older layout's in one file.
+            store.compact(&graph.snapshot())?;
+        }
         Ok((store, graph, recovery))
     }
 
     /// The graph a state directory holds, read without changing anything (a bad tail is
     /// reported, not cut): what `sarp graph show --state-dir` prints.
     pub fn read(dir: &Path, config: FusionConfig) -> Result<(GlobalGraph, Recovery), StoreError> {
-        let (graph, recovery, _) = load(dir, config, false)?;
+        let (graph, recovery, _, _) = load(dir, config, false)?;
         Ok((graph, recovery))
     }
 
@@ -410,5 +428,74 @@ impl GraphStore {
     /// Snapshots written since the store was opened.
     pub fn snapshots_written(&self) -> u64 {
         self.snapshots_written
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sarp_wire::{Instance, InstanceRelation};
+
+    fn instance(id: u64) -> Instance {
+        Instance {
+            id,
+            label: "Mug".into(),
+            position: nalgebra::Point3::new(id as f64, 0.9, 1.0),
+            observations: 1,
+            seen_by: vec!["r1".into()],
+        }
+    }
+
+    #[test]
+    fn a_format_1_directory_is_read_and_compacted_into_today_s_format() {
+        let dir = std::env::temp_dir().join(format!("sarp-store-v1-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        // A log as format 1 wrote it: header with format 1, frames of version-2 deltas.
+        let mut log = log_header(0).to_vec();
+        log[8..10].copy_from_slice(&1u16.to_le_bytes());
+        for v in 1..=2u64 {
+            let d = GraphDeltaV2 {
+                base_version: v - 1,
+                version: v,
+                source_robot: "r1".into(),
+                source_seq: v,
+                instances: vec![instance(v)],
+                relations: if v == 2 {
+                    vec![InstanceRelation {
+                        subject: 2,
+                        predicate: "near".into(),
+                        object: 1,
+                        observations: 1,
+                    }]
+                } else {
+                    vec![]
+                },
+            };
+            log.extend(frame::frame(&sarp_wire::codec::encode(&d)));
+        }
+        fs::write(dir.join(LOG_FILE), &log).unwrap();
+        let (read, rec) = GraphStore::read(&dir, FusionConfig::default()).unwrap();
+        assert_eq!((rec.version, rec.instances, rec.replayed), (2, 2, 2));
+        assert_eq!(read.relation_count(), 1);
+        let (mut store, graph, rec) =
+            GraphStore::open(&dir, FusionConfig::default(), StoreOptions::default()).unwrap();
+        assert_eq!((rec.version, rec.cut.is_none()), (2, true));
+        assert_eq!(graph.snapshot(), read.snapshot());
+        // Compacted: today's format, so today's deltas can follow.
+        let head = fs::read(dir.join(LOG_FILE)).unwrap();
+        assert_eq!(u16::from_le_bytes([head[8], head[9]]), FORMAT);
+        let mut next = GraphDelta::announcement(2);
+        next.version = 3;
+        next.source_robot = "r1".into();
+        next.removed = vec![1];
+        assert!(store.append(&next).unwrap());
+        drop(store);
+        let (again, rec) = GraphStore::read(&dir, FusionConfig::default()).unwrap();
+        assert_eq!(
+            (rec.version, again.len(), again.relation_count()),
+            (3, 1, 0)
+        );
+        fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -144,6 +144,7 @@ fn a_fresh_directory_and_a_graph_without_changes_round_trip() {
         source_seq: 4,
         instances: vec![],
         relations: vec![],
+        removed: vec![],
     };
     assert!(
         !store.append(&empty).unwrap(),

@@ -1,6 +1,6 @@
 //! The registry of wire types by name: how a recording is decoded without knowing its writer.
 
-use crate::codec::{decode_as, decode_json, DecodeError, DecodeErrorKind, Encoding};
+use crate::codec::{decode, decode_json, DecodeError, DecodeErrorKind, Encoding};
 use crate::messages::*;
 use crate::perception::RawPerception;
 use crate::{Envelope, WireType};
@@ -30,7 +30,7 @@ fn via<T: WireType>(
     bytes: &[u8],
 ) -> Result<serde_json::Value, DecodeError> {
     match enc {
-        Encoding::Bincode => decode_as::<T>(key, T::TYPE_NAME, bytes).map(to_value),
+        Encoding::Bincode => decode::<T>(key, bytes).map(to_value),
         Encoding::Json => decode_json::<T>(key, T::TYPE_NAME, bytes).map(to_value),
     }
 }

@@ -122,13 +122,67 @@ pub fn encode<T: Serialize>(value: &T) -> Vec<u8> {
 }
 
 /// Decodes a bincode payload of type `T` received on `key`, checking size, trailing bytes and
-/// the envelope's schema version.
+/// the envelope's schema version. Bytes of an older version this build still reads
+/// ([`OLDEST_READABLE_SCHEMA_VERSION`](crate::OLDEST_READABLE_SCHEMA_VERSION)) decode with that
+/// version's layout where `T`'s changed since ([`WireType::decode_older`]).
 pub fn decode<T: WireType>(key: &str, bytes: &[u8]) -> Result<T, DecodeError> {
-    decode_as(key, T::TYPE_NAME, bytes)
+    let found = check_size_and_version(key, T::TYPE_NAME, bytes)?;
+    if let Some(found) = found.filter(|&v| v != crate::SCHEMA_VERSION) {
+        if let Some(older) = T::decode_older(found, key, bytes) {
+            return older;
+        }
+    }
+    decode_body_as(key, T::TYPE_NAME, bytes)
 }
 
-/// Like [`decode`] but with an explicit type name for messages, for types outside the catalog.
+/// Like [`decode`] but with an explicit type name for messages, for types outside the catalog
+/// (read with today's layout only).
 pub fn decode_as<T: serde::de::DeserializeOwned>(
+    key: &str,
+    type_name: &str,
+    bytes: &[u8],
+) -> Result<T, DecodeError> {
+    check_size_and_version(key, type_name, bytes)?;
+    decode_body_as(key, type_name, bytes)
+}
+
+/// The size cap, and the schema version every envelope starts with (a varint u16): checked
+/// first, so that a peer on another version gets a clear message rather than a confusing field
+/// error. Returns the version found (`None` for the foreign perception input, which has none,
+/// or bytes too short to hold one).
+fn check_size_and_version(
+    key: &str,
+    type_name: &str,
+    bytes: &[u8],
+) -> Result<Option<u16>, DecodeError> {
+    let err = |kind| DecodeError {
+        key: key.to_owned(),
+        type_name: type_name.to_owned(),
+        kind,
+    };
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(err(DecodeErrorKind::TooLarge { bytes: bytes.len() }));
+    }
+    if type_name == "sarp.RawPerception" {
+        return Ok(None);
+    }
+    match bincode::decode_from_slice::<u16, _>(bytes, limited()) {
+        Ok((found, _)) => {
+            if !(crate::OLDEST_READABLE_SCHEMA_VERSION..=crate::SCHEMA_VERSION).contains(&found) {
+                return Err(err(DecodeErrorKind::SchemaVersion {
+                    found,
+                    expected: crate::SCHEMA_VERSION,
+                }));
+            }
+            Ok(Some(found))
+        }
+        Err(_) => Ok(None),
+    }
+}
+
+/// Decodes `bytes` as `T` with no version logic: the size cap and trailing bytes only. For the
+/// readers of older layouts ([`WireType::decode_older`]).
+pub fn decode_body_as<T: serde::de::DeserializeOwned>(
     key: &str,
     type_name: &str,
     bytes: &[u8],
@@ -140,18 +194,6 @@ pub fn decode_as<T: serde::de::DeserializeOwned>(
     };
     if bytes.len() > MAX_MESSAGE_BYTES {
         return Err(err(DecodeErrorKind::TooLarge { bytes: bytes.len() }));
-    }
-    // Every envelope starts with its schema version (a varint u16): check it first, so that a
-    // peer on another version gets a clear message rather than a confusing field error.
-    if type_name != "sarp.RawPerception" {
-        if let Ok((found, _)) = bincode::decode_from_slice::<u16, _>(bytes, limited()) {
-            if found != crate::SCHEMA_VERSION {
-                return Err(err(DecodeErrorKind::SchemaVersion {
-                    found,
-                    expected: crate::SCHEMA_VERSION,
-                }));
-            }
-        }
     }
     let (value, consumed) = bincode::serde::decode_from_slice::<T, _>(bytes, limited())
         .map_err(|e| err(DecodeErrorKind::Bincode(e.to_string())))?;
@@ -227,6 +269,48 @@ mod tests {
                 found: 99,
                 expected: crate::SCHEMA_VERSION
             }
+        );
+    }
+
+    #[test]
+    fn version_2_bytes_still_decode_and_older_ones_are_refused() {
+        use crate::{GraphDelta, GraphDeltaV2};
+        let v2 = GraphDeltaV2 {
+            base_version: 4,
+            version: 5,
+            source_robot: "r1".into(),
+            source_seq: 9,
+            instances: vec![],
+            relations: vec![],
+        };
+        let mut old = Envelope::new("gf", 7, 8, v2.clone());
+        old.schema_version = 2;
+        let got = decode::<Envelope<GraphDelta>>("k", &encode(&old)).unwrap();
+        assert_eq!(got.body, GraphDelta::from(v2));
+        assert!(got.body.removed.is_empty());
+        assert_eq!((got.schema_version, got.seq), (2, 7));
+        // A type whose layout did not change reads as today's.
+        let mut ping = Envelope::new(
+            "t",
+            1,
+            2,
+            Ping {
+                index: 3,
+                payload: vec![],
+            },
+        );
+        ping.schema_version = 2;
+        assert_eq!(decode::<Envelope<Ping>>("k", &encode(&ping)).unwrap(), ping);
+        // Today's delta is not misread as version 2's, nor version 2's as today's.
+        let mut today = Envelope::new("gf", 1, 1, GraphDelta::announcement(3));
+        today.body.removed = vec![1, 2];
+        today.schema_version = 2;
+        assert!(decode::<Envelope<GraphDelta>>("k", &encode(&today)).is_err());
+        ping.schema_version = 1;
+        let e = decode::<Envelope<Ping>>("k", &encode(&ping)).unwrap_err();
+        assert!(
+            matches!(e.kind, DecodeErrorKind::SchemaVersion { found: 1, .. }),
+            "{e}"
         );
     }
 

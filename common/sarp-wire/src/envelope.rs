@@ -5,8 +5,15 @@ use std::collections::BTreeMap;
 
 /// Bumped whenever any wire type changes layout. Receivers reject other versions instead of
 /// misreading bytes (bincode is not self-describing). Version 2 (2026-12-15): a
-/// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`).
-pub const SCHEMA_VERSION: u16 = 2;
+/// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`). Version 3
+/// (2026-12-20): a [`GraphDelta`](crate::GraphDelta) carries the instances it forgets
+/// (`removed`).
+pub const SCHEMA_VERSION: u16 = 3;
+
+/// The oldest version this build still reads (the committed recordings and state directories
+/// of version 2): [`crate::WireType::decode_older`] reads the types whose layout changed since.
+/// Senders always write [`SCHEMA_VERSION`].
+pub const OLDEST_READABLE_SCHEMA_VERSION: u16 = 2;
 
 /// Header plus body. `seq` counts per sender from 0, so a receiver can tell a lost message from a
 /// late one; `stamp_ns` is the sender's wall clock at publish time (Unix epoch, nanoseconds).
@@ -41,11 +48,14 @@ pub struct EnvelopeHeader {
     pub stamp_ns: u64,
 }
 
-/// Reads the header of a bincode envelope, if `bytes` starts with one of this schema version.
+/// Reads the header of a bincode envelope, if `bytes` starts with one of a schema version this
+/// build reads.
 pub fn peek_header(bytes: &[u8]) -> Option<EnvelopeHeader> {
     let config = bincode::config::standard().with_limit::<4096>();
     let (h, _): (EnvelopeHeader, usize) = bincode::serde::decode_from_slice(bytes, config).ok()?;
-    (h.schema_version == SCHEMA_VERSION).then_some(h)
+    (OLDEST_READABLE_SCHEMA_VERSION..=SCHEMA_VERSION)
+        .contains(&h.schema_version)
+        .then_some(h)
 }
 
 /// What [`SeqTracker::observe`] concluded about one message.

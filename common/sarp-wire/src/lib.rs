@@ -25,7 +25,7 @@ pub mod messages;
 pub mod perception;
 
 pub use codec::{DecodeError, Encoding};
-pub use envelope::{Envelope, SeqTracker, SCHEMA_VERSION};
+pub use envelope::{Envelope, SeqTracker, OLDEST_READABLE_SCHEMA_VERSION, SCHEMA_VERSION};
 pub use messages::*;
 
 /// A message type that travels on the bus. The name tags Zenoh payloads (`Encoding` schema) and
@@ -33,4 +33,11 @@ pub use messages::*;
 pub trait WireType: serde::Serialize + serde::de::DeserializeOwned {
     /// Stable, versioned type name, e.g. `sarp.LocalSceneGraph`.
     const TYPE_NAME: &'static str;
+
+    /// Decodes bytes of an older schema version (at least
+    /// [`OLDEST_READABLE_SCHEMA_VERSION`]) whose layout of this type differs from today's;
+    /// `None` when the layout did not change (the bytes decode as today's).
+    fn decode_older(_version: u16, _key: &str, _bytes: &[u8]) -> Option<Result<Self, DecodeError>> {
+        None
+    }
 }

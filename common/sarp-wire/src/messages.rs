@@ -69,9 +69,10 @@ pub struct InstanceRelation {
     pub observations: u32,
 }
 
-/// What one fused local graph changed: instances created or updated (their new state) and
-/// relations created or updated. Applying deltas `base_version+1..=version` in order to a snapshot
-/// at `base_version` gives the snapshot at `version`.
+/// What one fused local graph changed: instances created or updated (their new state),
+/// relations created or updated, and instances forgotten. Applying deltas
+/// `base_version+1..=version` in order to a snapshot at `base_version` gives the snapshot at
+/// `version`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GraphDelta {
     pub base_version: u64,
@@ -81,6 +82,36 @@ pub struct GraphDelta {
     pub source_seq: u64,
     pub instances: Vec<Instance>,
     pub relations: Vec<InstanceRelation>,
+    /// Instances removed by forgetting (seen once, then not again within fusion's window),
+    /// sorted; their relations go with them. Applied after `instances` and `relations`.
+    /// Schema version 3 added it.
+    pub removed: Vec<u64>,
+}
+
+/// [`GraphDelta`] as wire schema version 2 laid it out (no `removed`): the reader of the
+/// recordings and state directories written before version 3.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraphDeltaV2 {
+    pub base_version: u64,
+    pub version: u64,
+    pub source_robot: String,
+    pub source_seq: u64,
+    pub instances: Vec<Instance>,
+    pub relations: Vec<InstanceRelation>,
+}
+
+impl From<GraphDeltaV2> for GraphDelta {
+    fn from(d: GraphDeltaV2) -> Self {
+        Self {
+            base_version: d.base_version,
+            version: d.version,
+            source_robot: d.source_robot,
+            source_seq: d.source_seq,
+            instances: d.instances,
+            relations: d.relations,
+            removed: Vec::new(),
+        }
+    }
 }
 
 impl GraphDelta {
@@ -96,6 +127,7 @@ impl GraphDelta {
             source_seq: 0,
             instances: Vec::new(),
             relations: Vec::new(),
+            removed: Vec::new(),
         }
     }
 
@@ -106,6 +138,7 @@ impl GraphDelta {
             && self.base_version == self.version
             && self.instances.is_empty()
             && self.relations.is_empty()
+            && self.removed.is_empty()
     }
 }
 
@@ -275,9 +308,34 @@ macro_rules! wire_type {
     };
 }
 
+/// Version 2's graph delta had no `removed`: read it with its own layout.
+impl WireType for crate::Envelope<GraphDelta> {
+    const TYPE_NAME: &'static str = "sarp.GraphDelta";
+
+    fn decode_older(
+        version: u16,
+        key: &str,
+        bytes: &[u8],
+    ) -> Option<Result<Self, crate::DecodeError>> {
+        (version == 2).then(|| {
+            crate::codec::decode_body_as::<crate::Envelope<GraphDeltaV2>>(
+                key,
+                Self::TYPE_NAME,
+                bytes,
+            )
+            .map(|e| crate::Envelope {
+                schema_version: e.schema_version,
+                sender: e.sender,
+                seq: e.seq,
+                stamp_ns: e.stamp_ns,
+                body: e.body.into(),
+            })
+        })
+    }
+}
+
 wire_type! {
     crate::Envelope<LocalSceneGraph> => "sarp.LocalSceneGraph",
-    crate::Envelope<GraphDelta> => "sarp.GraphDelta",
     crate::Envelope<GraphSnapshot> => "sarp.GraphSnapshot",
     crate::Envelope<LikelihoodRequest> => "sarp.LikelihoodRequest",
     crate::Envelope<LikelihoodReply> => "sarp.LikelihoodReply",

@@ -134,6 +134,7 @@ fn decoders() -> Vec<Decoder> {
                     source_seq: 2,
                     instances: instances(2),
                     relations: relations(),
+                    removed: vec![7, 9],
                 })),
                 encode(&env(GraphDelta::announcement(17))),
             ]),
@@ -340,7 +341,9 @@ fn bytes_of(input: &Input, seeds: &[Vec<u8>], enveloped: bool) -> (Vec<u8>, bool
             // The schema version is the first field: a varint (one byte below 251).
             let mut b = encode(version);
             b.extend(&s[1..]);
-            (b, true)
+            // An older version this build reads may decode (a layout that did not change).
+            let readable = (OLDEST_READABLE_SCHEMA_VERSION..=SCHEMA_VERSION).contains(version);
+            (b, !readable)
         }
         Input::Mutate { seed, edits } => {
             let mut b = pick(seed).clone();

@@ -127,7 +127,7 @@ proptest! {
             prop::collection::vec(instance(), 0..4), prop::collection::vec(irel(), 0..4))) {
         let (base_version, version, source_robot, source_seq, instances, relations) = v;
         both(&Envelope::new("gf", 1, 2, GraphDelta { base_version, version, source_robot, source_seq,
-            instances: instances.clone(), relations: relations.clone() }));
+            instances: instances.clone(), relations: relations.clone(), removed: vec![base_version, version] }));
         both(&Envelope::new("gf", 1, 2, GraphSnapshot { version, instances, relations }));
     }
 

@@ -4,6 +4,10 @@
 //! `sarp/<fleet>/graph/snapshot` for late joiners and restarted services (they ask with
 //! `sarp_bus::Bus::query_snapshot`).
 //!
+//! Instances seen once and not again within `forget_after_images` fused images (default
+//! 2,000; `null` in the settings or `--forget-after-images off` keeps all) are forgotten: the
+//! delta that removes them lists them in `removed`, and the status counts them (`forgotten`).
+//!
 //! Every fused local graph gives one delta, also when nothing changed (`version ==
 //! base_version`): followers ignore it, but it tells the policy that the robot's image has been
 //! fused, so it can ask inference about a graph that contains it.
@@ -58,6 +62,9 @@ pub struct FusionSettings {
     pub cell_size_m: f64,
     pub match_radius_m: f64,
     pub min_score: f32,
+    /// Forget an instance seen once after this many more fused images that did not match it
+    /// (`null`: keep everything). See `sarp_fusion::FusionConfig::forget_after_images`.
+    pub forget_after_images: Option<u64>,
     /// Where the graph is kept across restarts (`--state-dir` overrides it); `None`: memory only.
     pub state_dir: Option<PathBuf>,
     /// Deltas between two snapshots of the state directory.
@@ -74,6 +81,7 @@ impl Default for FusionSettings {
             cell_size_m: c.cell_size_m,
             match_radius_m: c.match_radius_m,
             min_score: c.min_score,
+            forget_after_images: c.forget_after_images,
             state_dir: None,
             snapshot_every: s.snapshot_every,
             fsync: s.fsync,
@@ -87,6 +95,7 @@ impl FusionSettings {
             cell_size_m: self.cell_size_m,
             match_radius_m: self.match_radius_m,
             min_score: self.min_score,
+            forget_after_images: self.forget_after_images,
         }
     }
 
@@ -214,6 +223,8 @@ pub async fn run(
                         }
                         ctx.counters.set_extra("graph_version", graph.version() as f64);
                         ctx.counters.set_extra("instances", graph.len() as f64);
+                        ctx.counters.set_extra("relations", graph.relation_count() as f64);
+                        ctx.counters.set_extra("forgotten", graph.forgotten() as f64);
                     }
                     Err(e) => {
                         ctx.counters.rejected_for("invalid_content");

@@ -325,6 +325,7 @@ mod tests {
             source_seq: seq,
             instances: vec![],
             relations: vec![],
+            removed: vec![],
         }
     }
 

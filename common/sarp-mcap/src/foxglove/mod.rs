@@ -527,6 +527,25 @@ impl Converter {
             self.relations
                 .insert((r.subject, r.predicate, r.object), r.observations);
         }
+        // Forgotten instances leave the scene with their relations.
+        let deletions: Vec<SceneEntityDeletion> = e
+            .body
+            .removed
+            .iter()
+            .map(|id| {
+                self.instances.remove(id);
+                SceneEntityDeletion {
+                    timestamp: Time::from_ns(t),
+                    kind: DELETE_MATCHING_ID,
+                    id: format!("instance/{id}"),
+                }
+            })
+            .collect();
+        if !e.body.removed.is_empty() {
+            let gone: std::collections::BTreeSet<u64> = e.body.removed.iter().copied().collect();
+            self.relations
+                .retain(|(s, _, o), _| !gone.contains(s) && !gone.contains(o));
+        }
         let mut entities: Vec<SceneEntity> = changed
             .iter()
             .filter_map(|id| self.instances.get(id))
@@ -537,7 +556,7 @@ impl Converter {
             GRAPH,
             t,
             &SceneUpdate {
-                deletions: vec![],
+                deletions,
                 entities,
             },
         );

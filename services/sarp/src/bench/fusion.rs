@@ -63,7 +63,11 @@ pub fn on_relations(n: usize) -> Vec<Relation> {
 /// graph of `size` instances.
 fn per_image_cost(size: usize, images: usize, per_image: usize) -> anyhow::Result<(f64, usize)> {
     let side = (size as f64).sqrt().ceil() as usize;
-    let mut g = GlobalGraph::new(FusionConfig::default())?;
+    let mut g = GlobalGraph::new(FusionConfig {
+        // A graph of exactly `size` instances, each seen once while it grows: keep them all.
+        forget_after_images: None,
+        ..FusionConfig::default()
+    })?;
     let all: Vec<(usize, Point3<f64>)> = (0..size).map(|i| (i, grid_position(i, side))).collect();
     for (k, chunk) in all.chunks(50).enumerate() {
         g.fuse(&image("grow", k as u64, chunk))?;

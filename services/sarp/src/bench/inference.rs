@@ -18,7 +18,11 @@ fn graph(
     lo: Point3<f64>,
     hi: Point3<f64>,
 ) -> anyhow::Result<GlobalGraph> {
-    let mut g = GlobalGraph::new(FusionConfig::default())?;
+    let mut g = GlobalGraph::new(FusionConfig {
+        // A graph of exactly `size` instances, each seen once while it grows: keep them all.
+        forget_after_images: None,
+        ..FusionConfig::default()
+    })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(size as u64);
     let mut seq = 0;
     // New instances only where no instance of the label is within the match radius; stop at
