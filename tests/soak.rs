@@ -251,8 +251,9 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     println!("soak: graph fusion forgot {forgotten} instances");
     if rounds >= 6 && forget != "off" {
         assert!(forgotten > 0.0, "nothing forgotten: {:?}", fusion.extra);
-        // (Not quite flat: a false positive that lands within the match radius of an earlier
-        // one is seen twice and stays; measured +1-2% a round, against +30% without forgetting.)
+        // (Not flat: a false positive that lands within the match radius of an earlier one is
+        // seen twice and stays. Measured, rounds 3 to 10: 635 -> 735 instances with a window
+        // of 240, 647 -> 1,602 without forgetting; docs/design.md §9 has the 300-round runs.)
         let settled = *sizes[2..rounds / 2].iter().max().unwrap();
         let last = *sizes.last().unwrap();
         assert!(
