@@ -2,7 +2,8 @@
 //! the router (with access control) and every service and both robots in client mode from
 //! `deployments/demo.deploy.json5`; `sarp task` runs a 2-robot search to its end; the result
 //! must be the embedded `sarp search` of the same seed, the recording must hold the whole
-//! search; SIGTERM to the launcher stops everything, leaving no process behind.
+//! search; the fleet monitor's dashboard shows both robots, every service and the outcome in
+//! headless Chromium; SIGTERM to the launcher stops everything, leaving no process behind.
 
 use sarp_mcap::Recording;
 use sarp_tests::{bin, repo_root};
@@ -18,6 +19,75 @@ fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let line = stdout.lines().last().unwrap_or_default();
     serde_json::from_str(line).unwrap_or_else(|e| panic!("{what}: {e}: {stdout}"))
+}
+
+/// The fleet monitor's dashboard after the task, loaded in headless Chromium (its scripts
+/// run: the DOM is what a browser shows): both robots, every service and the task's outcome
+/// are on the page, and its screenshot is saved as a test artifact (`target/tmp/dashboard.png`).
+fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
+    let Some(chromium) = sarp_tests::chromium() else {
+        eprintln!("SKIPPED the dashboard in Chromium (SARP_SKIP_BROWSER=1)");
+        return;
+    };
+    let url = format!("http://{addr}/");
+    let budget = "--virtual-time-budget=3000".to_owned();
+    let dom = sarp_tests::chromium_run(&chromium, &url, &["--dump-dom".to_owned(), budget.clone()]);
+    let row = |table: &str, key: &str| {
+        let start = dom
+            .find(&format!("<table id=\"{table}\""))
+            .unwrap_or_else(|| panic!("no table {table} in {dom}"));
+        let body = &dom[start..];
+        let body = &body[..body.find("</table>").unwrap_or(body.len())];
+        let at = body
+            .find(&format!("<tr data-key=\"{key}\">"))
+            .unwrap_or_else(|| panic!("no {key} in the {table} table: {body}"));
+        let r = &body[at..];
+        r[..r.find("</tr>").unwrap_or(r.len())].to_owned()
+    };
+    for robot in ["r1", "r2"] {
+        let r = row("robots", robot);
+        assert!(r.contains(&format!("<td>{robot}</td>")), "{r}");
+    }
+    for service in [
+        "recorder/0",
+        "perception-relay/0",
+        "graph-fusion/0",
+        "inference/0",
+        "policy/0",
+        "fleet-monitor/0",
+    ] {
+        let r = row("services", service);
+        assert!(r.contains("<td class=\"yes\">yes</td>"), "{service} not alive: {r}");
+    }
+    let task = dom
+        .split("<tr data-key=\"")
+        .skip(1)
+        .find(|r| r.contains("class=\"outcome\""))
+        .unwrap_or_else(|| panic!("no task row: {dom}"));
+    let outcome = format!(
+        "<td class=\"outcome\">reported at {}</td>",
+        result["reported_location"]
+    );
+    assert!(task.contains(&outcome), "{outcome} not in {task}");
+    assert!(
+        task.contains(&format!("<td>{}</td>", result["steps"])),
+        "rounds {} not in {task}",
+        result["steps"]
+    );
+    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
+    let _ = std::fs::remove_file(&shot);
+    sarp_tests::chromium_run(
+        &chromium,
+        &url,
+        &[
+            format!("--screenshot={}", shot.display()),
+            "--window-size=1280,1000".to_owned(),
+            budget,
+        ],
+    );
+    let png = std::fs::read(&shot).unwrap_or_default();
+    assert!(png.starts_with(b"\x89PNG"), "no screenshot at {}", shot.display());
+    eprintln!("dashboard screenshot: {}", shot.display());
 }
 
 #[test]
@@ -40,10 +110,13 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
     let dir = tempfile::tempdir().unwrap();
     let recording = dir.path().join("demo.mcap");
     let logs = dir.path().join("logs");
+    let dashboard = format!("127.0.0.1:{}", sarp_bus::free_port().unwrap());
     let sets = [
         format!("router={router}"),
         format!("router_listen={router}"),
         format!("recording={}", recording.display()),
+        format!("dashboard={dashboard}"),
+        "foxglove_ws=127.0.0.1:0".to_owned(),
     ];
     let sarp_tests::Launched {
         mut launcher,
@@ -103,6 +176,7 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
     }
     assert_eq!(result["reason"], "reported", "{result}");
     assert!(result["lost"].as_array().unwrap().is_empty(), "{result}");
+    dashboard_in_a_browser(&dashboard, &result);
 
     // Stop everything; the recorder finishes its file.
     let code = launcher.terminate(Duration::from_secs(60));

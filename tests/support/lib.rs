@@ -278,3 +278,70 @@ pub fn system_setup() -> std::sync::Arc<sarp_system::SystemSetup> {
         })
         .clone()
 }
+
+/// Headless Chromium for the dashboard test: `SARP_CHROMIUM`, else `chromium` on the path
+/// (Debian's `chromium`, installed by `.ci/run`). Missing, it is a failure that says how to
+/// install it, unless `SARP_SKIP_BROWSER=1` says to skip (then `None`).
+pub fn chromium() -> Option<PathBuf> {
+    let candidates = std::env::var_os("SARP_CHROMIUM")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain(["chromium", "chromium-browser"].map(PathBuf::from));
+    for c in candidates {
+        let ok = Command::new(&c)
+            .arg("--version")
+            .output()
+            .map(|o| o.status.success())
+            .unwrap_or(false);
+        if ok {
+            return Some(c);
+        }
+    }
+    assert!(
+        std::env::var("SARP_SKIP_BROWSER").is_ok_and(|v| v == "1"),
+        "no headless Chromium: install Debian's `chromium` (apt-get install -y chromium; .ci/run \
+         does) or set SARP_CHROMIUM=PATH; SARP_SKIP_BROWSER=1 skips the browser checks"
+    );
+    None
+}
+
+/// Runs headless Chromium on `url` with `args` (e.g. `--dump-dom`, `--screenshot=FILE`), in
+/// its own throw-away profile, and returns its stdout; panics if it fails or takes over 90 s.
+pub fn chromium_run(chromium: &Path, url: &str, args: &[String]) -> String {
+    let profile = tempfile::tempdir().expect("a temporary Chromium profile");
+    let mut cmd = Command::new(chromium);
+    cmd.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--no-first-run",
+        "--hide-scrollbars",
+    ])
+    .arg(format!("--user-data-dir={}", profile.path().display()))
+    .args(args)
+    .arg(url)
+    .stdout(std::process::Stdio::piped())
+    .stderr(std::process::Stdio::piped());
+    let child = ChildGuard::spawn("chromium", &mut cmd);
+    let pid = child.pid();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let mut child = child;
+    let c = child.child.take().expect("spawned");
+    std::thread::spawn(move || {
+        let _ = tx.send(c.wait_with_output());
+    });
+    let out = match rx.recv_timeout(Duration::from_secs(90)) {
+        Ok(out) => out.expect("chromium runs"),
+        Err(_) => {
+            signal(pid, "KILL");
+            panic!("chromium on {url} took over 90 s");
+        }
+    };
+    assert!(
+        out.status.success(),
+        "chromium {args:?} {url} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}

@@ -49,6 +49,22 @@ fn classify<'a>(key: &str, zenoh_encoding: &'a str) -> (&'a str, Option<String>)
     (encoding, sarp_type)
 }
 
+impl Converter {
+    /// One message as it came off the bus: its key (or `@liveliness/<key>`, see
+    /// [`Incoming::liveliness`]), its Zenoh encoding string and its bytes. What
+    /// `recorder --foxglove` and the live view (`fleet-monitor --foxglove-ws`) feed in.
+    pub fn on_sample(
+        &mut self,
+        key: &str,
+        zenoh_encoding: &str,
+        payload: &[u8],
+        log_time_ns: u64,
+    ) -> Vec<crate::foxglove::FoxgloveMessage> {
+        let (encoding, sarp_type) = classify(key, zenoh_encoding);
+        self.on_message(key, sarp_type.as_deref(), encoding, payload, log_time_ns)
+    }
+}
+
 fn publish_time(payload: &[u8], encoding: &str, log_time_ns: u64) -> u64 {
     match encoding {
         "bincode" => sarp_wire::envelope::peek_header(payload).map(|h| h.stamp_ns),
@@ -152,9 +168,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.writer.write_to_known_channel(&header, payload)?;
         self.written += 1;
         if let Some((converter, channels)) = self.foxglove.as_mut() {
-            let (encoding, sarp_type) = classify(key, zenoh_encoding);
-            for m in converter.on_message(key, sarp_type.as_deref(), encoding, payload, log_time_ns)
-            {
+            for m in converter.on_sample(key, zenoh_encoding, payload, log_time_ns) {
                 channels.write(&mut self.writer, &m)?;
             }
         }

@@ -1,6 +1,7 @@
 //! The fleet dashboard (`fleet-monitor --http ADDR`): one page, its CSS and JavaScript embedded
 //! in the binary (no build step, no CDN), `/api/fleet` (the monitor's JSON summary) and
-//! `/api/events` (the same summary as server-sent events, one per monitor period).
+//! `/api/events` (the same summary as server-sent events, one per monitor period) and
+//! `/api/map` (the floor plan of the latest task's scene, [`map_json`]; `null` before any).
 //!
 //! A small HTTP/1.1 server on tokio's TCP listener, GET and HEAD only, one request per
 //! connection: the dashboard needs nothing more, and it adds no dependency (hyper or axum
@@ -33,6 +34,7 @@ pub enum Route {
     },
     Fleet,
     Events,
+    Map,
     NotFound,
     MethodNotAllowed,
     BadRequest,
@@ -68,6 +70,7 @@ pub fn route(head: &str) -> (Route, bool) {
         },
         "/api/fleet" => Route::Fleet,
         "/api/events" => Route::Events,
+        "/api/map" => Route::Map,
         _ => Route::NotFound,
     };
     (r, head_only)
@@ -86,14 +89,40 @@ fn response(status: &str, content_type: &str, body: &[u8], head_only: bool) -> V
     out
 }
 
-/// Serves the dashboard on `listener` until the task is dropped or aborted.
+/// The map `/api/map` serves, from the plain geometry the Foxglove `/map` is drawn from (the
+/// bus's world frame: x and z on the floor): the reachable cells, the receptacles, the
+/// waypoints in the task's order (the belief's order) and their edges.
+pub fn map_json(scene: &str, g: &sarp_mcap::foxglove::MapGeometry) -> serde_json::Value {
+    let xz = |p: &[f64; 3]| [p[0], p[2]];
+    serde_json::json!({
+        "scene": scene,
+        "cell_size_m": g.cell_size_m,
+        "cells": g.cells.iter().map(xz).collect::<Vec<_>>(),
+        "receptacles": g.receptacles.iter().map(|(t, p)| serde_json::json!({"type": t, "at": xz(p)})).collect::<Vec<_>>(),
+        "waypoints": g.waypoints.iter().map(xz).collect::<Vec<_>>(),
+        "edges": g.edges,
+    })
+}
+
+/// Serves the dashboard on `listener` until the task is dropped or aborted, with no map.
 pub async fn serve(listener: TcpListener, summaries: watch::Receiver<serde_json::Value>) {
+    let (_none, map) = watch::channel(serde_json::Value::Null);
+    serve_with_map(listener, summaries, map).await
+}
+
+/// [`serve`], with the latest task's map on `/api/map`.
+pub async fn serve_with_map(
+    listener: TcpListener,
+    summaries: watch::Receiver<serde_json::Value>,
+    map: watch::Receiver<serde_json::Value>,
+) {
     loop {
         match listener.accept().await {
             Ok((stream, _)) => {
                 let rx = summaries.clone();
+                let map = map.clone();
                 tokio::spawn(async move {
-                    if let Err(e) = handle(stream, rx).await {
+                    if let Err(e) = handle(stream, rx, map).await {
                         tracing::debug!(error = %e, "dashboard connection");
                     }
                 });
@@ -125,6 +154,7 @@ async fn read_head(stream: &mut TcpStream) -> std::io::Result<Option<String>> {
 async fn handle(
     mut stream: TcpStream,
     mut summaries: watch::Receiver<serde_json::Value>,
+    map: watch::Receiver<serde_json::Value>,
 ) -> std::io::Result<()> {
     let head = match tokio::time::timeout(REQUEST_TIMEOUT, read_head(&mut stream)).await {
         Ok(r) => r?,
@@ -141,6 +171,10 @@ async fn handle(
         }
         Route::Fleet => {
             let body = summaries.borrow().to_string();
+            response("200 OK", "application/json", body.as_bytes(), head_only)
+        }
+        Route::Map => {
+            let body = map.borrow().to_string();
             response("200 OK", "application/json", body.as_bytes(), head_only)
         }
         Route::NotFound => response("404 Not Found", "text/plain", b"not found\n", head_only),
@@ -191,6 +225,7 @@ mod tests {
         assert!(matches!(get("/app.js?v=1"), Route::Asset { .. }));
         assert_eq!(get("/api/fleet"), Route::Fleet);
         assert_eq!(get("/api/events"), Route::Events);
+        assert_eq!(get("/api/map"), Route::Map);
         assert_eq!(get("/nope"), Route::NotFound);
         assert_eq!(get("/../etc/passwd"), Route::NotFound);
         assert_eq!(route("POST / HTTP/1.1\r\n\r\n").0, Route::MethodNotAllowed);

@@ -7,6 +7,7 @@
 //!
 //! [`FleetState`] is the bookkeeping, with no I/O; [`run`] feeds it from the bus.
 
+pub mod foxglove_ws;
 pub mod http;
 
 use sarp_bus::bus::ZEncoding;
@@ -350,8 +351,60 @@ pub async fn run_with_dashboard(
     settings: MonitorSettings,
     dashboard: Option<tokio::net::TcpListener>,
 ) -> Result<serde_json::Value, BusError> {
+    let views = Views {
+        dashboard,
+        ..Default::default()
+    };
+    run_with_views(ctx, settings, views).await
+}
+
+/// What the monitor serves besides the bus.
+#[derive(Default)]
+pub struct Views {
+    /// The dashboard ([`http`]).
+    pub dashboard: Option<tokio::net::TcpListener>,
+    /// The Foxglove live view ([`foxglove_ws`]).
+    pub foxglove_ws: Option<(tokio::net::TcpListener, foxglove_ws::LiveOptions)>,
+    /// Where the dashboard's map (`/api/map`) of each assigned task's scene comes from
+    /// (`recorder::foxglove::map_source`); `None`: no map.
+    pub maps: Option<sarp_mcap::foxglove::MapSource>,
+}
+
+/// The scene of a task assignment, if `bytes` on `key` is one.
+fn assigned_scene(key: &str, bytes: &[u8]) -> Option<String> {
+    if type_of_key(key) != Some("sarp.TaskEvent") {
+        return None;
+    }
+    match decode::<Envelope<TaskEvent>>(key, bytes).ok()?.body {
+        TaskEvent::Assigned(spec) => Some(spec.scene),
+        _ => None,
+    }
+}
+
+/// [`run`], serving the dashboard and the Foxglove live view if given. The monitor hands
+/// each message to them and never waits for them.
+pub async fn run_with_views(
+    ctx: ServiceContext,
+    settings: MonitorSettings,
+    views: Views,
+) -> Result<serde_json::Value, BusError> {
     let (summaries, watched) = tokio::sync::watch::channel(FleetState::default().summary(0.0));
-    let server = dashboard.map(|l| tokio::spawn(http::serve(l, watched)));
+    let (map_tx, map_rx) = tokio::sync::watch::channel(serde_json::Value::Null);
+    let server = views
+        .dashboard
+        .map(|l| tokio::spawn(http::serve_with_map(l, watched, map_rx)));
+    let mut maps = views.maps;
+    let mut mapped: Option<String> = None;
+    let live = match views.foxglove_ws {
+        None => None,
+        Some((listener, options)) => match foxglove_ws::LiveView::start(listener, options) {
+            Ok(v) => Some(v),
+            Err(e) => {
+                tracing::error!(error = %e, "cannot start the Foxglove live view");
+                None
+            }
+        },
+    };
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let alive = bus.subscribe_liveliness(&keys.alive_all(), true).await?;
@@ -367,14 +420,37 @@ pub async fn run_with_dashboard(
             change = alive.recv() => {
                 let Ok(change) = change else { break };
                 state.on_liveliness(&change.key, change.alive, now_ns());
+                if let Some(v) = &live {
+                    v.feed().liveliness(&change.key, change.alive);
+                }
             }
             s = all.recv() => {
                 let Ok(s) = s else { break };
                 if s.key == summary_key { continue; }
                 ctx.counters.received_raw();
                 state.on_sample(&s.key, &s.payload);
+                if let Some(maps) = maps.as_mut() {
+                    match assigned_scene(&s.key, &s.payload) {
+                        Some(scene) if mapped.as_deref() != Some(scene.as_str()) => {
+                            match maps(&scene) {
+                                Ok(g) => { map_tx.send_replace(http::map_json(&scene, &g)); }
+                                Err(e) => tracing::warn!(scene, error = %e, "no map for the dashboard"),
+                            }
+                            mapped = Some(scene);
+                        }
+                        _ => {}
+                    }
+                }
+                if let Some(v) = &live {
+                    v.feed().sample(&s.key, s.encoding.to_string(), s.payload);
+                }
             }
             _ = tick.tick() => {
+                if let Some(v) = &live {
+                    for (name, value) in v.counters().figures() {
+                        ctx.counters.set_extra(name, value as f64);
+                    }
+                }
                 let summary = state.summary(started.elapsed().as_secs_f64());
                 summaries.send_replace(summary.clone());
                 if settings.print && settings.json {
@@ -407,6 +483,11 @@ pub async fn run_with_dashboard(
     presence.close().await;
     if let Some(server) = server {
         server.abort();
+    }
+    if let Some(v) = live {
+        let dropped = v.counters().dropped.load(std::sync::atomic::Ordering::Relaxed);
+        v.stop().await;
+        tracing::info!(dropped, "Foxglove live view stopped");
     }
     Ok(state.summary(started.elapsed().as_secs_f64()))
 }

@@ -34,6 +34,11 @@ pub struct SearchArgs {
     /// `/belief`, `/belief/plot`, `/events`) next to the raw channels.
     #[arg(long, requires = "record")]
     foxglove: bool,
+    /// Serve the live view over the Foxglove WebSocket protocol while the search runs
+    /// (Foxglove: Open connection, `ws://ADDR`): the topics of `--foxglove`. Alone it is
+    /// 127.0.0.1:8765, a bare port is on 127.0.0.1; any other address is served as given.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    foxglove_ws: Option<String>,
     /// The agent the policy service runs: sarp (Algorithm 1), sarp_carry_bias, sarp_prior (from
     /// the context prior of the graph the fleet holds, if any), uniform (the context-free
     /// POMDP) or predefined (a fixed tour).
@@ -83,7 +88,28 @@ fn belief_str(b: &[f64]) -> String {
     format!("[{}]", parts.join(" "))
 }
 
+/// `8765` -> 127.0.0.1:8765 (loopback unless the user names another address).
+fn listen_addr(flag: &str, a: &str) -> anyhow::Result<std::net::SocketAddr> {
+    if let Ok(port) = a.parse::<u16>() {
+        return Ok(std::net::SocketAddr::from(([127, 0, 0, 1], port)));
+    }
+    a.parse()
+        .with_context(|| format!("{flag} {a}: expected ADDRESS:PORT (e.g. 127.0.0.1:8765) or a port"))
+}
+
 pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
+    // Listening before the set-up: a client may connect at once (it is served once the
+    // monitor starts).
+    let foxglove_ws = match &args.foxglove_ws {
+        None => None,
+        Some(a) => {
+            let addr = listen_addr("--foxglove-ws", a)?;
+            let l = std::net::TcpListener::bind(addr)
+                .with_context(|| format!("--foxglove-ws {a}: cannot listen on {addr}"))?;
+            eprintln!("sarp search: Foxglove live view on ws://{}/", l.local_addr()?);
+            Some(Arc::new(l))
+        }
+    };
     let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
     let scene = match &args.building {
         Some(file) => sarp_system::building_scene(&setup.world, file)?,
@@ -100,6 +126,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         zenoh: args.zenoh.clone(),
         timeout: Duration::from_secs(args.timeout_s),
         inject_malformed: args.inject_malformed,
+        foxglove_ws,
         ..Default::default()
     };
     config.policy.method = args.method.as_str().to_owned();

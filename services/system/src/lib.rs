@@ -47,6 +47,9 @@ pub struct SearchConfig {
     /// Fault injection: before the task, publish malformed perception input on the first
     /// robot's raw key (see [`MALFORMED_INPUTS`]); the relay must reject and count each one.
     pub inject_malformed: bool,
+    /// Serve the Foxglove live view (`fleet_monitor::foxglove_ws`) on this listener, bound by
+    /// the caller (so that it listens from the start, and the address is the caller's).
+    pub foxglove_ws: Option<Arc<std::net::TcpListener>>,
 }
 
 impl Default for SearchConfig {
@@ -67,6 +70,7 @@ impl Default for SearchConfig {
             timeout: Duration::from_secs(120),
             drop_robot: None,
             inject_malformed: false,
+            foxglove_ws: None,
         }
     }
 }
@@ -608,13 +612,30 @@ pub async fn run_search(
     let (monitor_trigger, monitor_shutdown) = Shutdown::new();
     let monitor_ctx = open(&connect(), "fleet-monitor", "0", &monitor_shutdown).await?;
     let monitor_bus = monitor_ctx.bus.clone();
-    let monitor = tokio::spawn(fleet_monitor::run(
+    let mut views = fleet_monitor::Views::default();
+    if let Some(l) = &config.foxglove_ws {
+        let listener = l
+            .try_clone()
+            .and_then(|l| {
+                l.set_nonblocking(true)?;
+                tokio::net::TcpListener::from_std(l)
+            })
+            .context("--foxglove-ws: using the listener")?;
+        let options = fleet_monitor::foxglove_ws::LiveOptions {
+            maps: Some(recorder::foxglove::map_source(setup.world.clone())),
+            name: "sarp search".into(),
+            ..Default::default()
+        };
+        views.foxglove_ws = Some((listener, options));
+    }
+    let monitor = tokio::spawn(fleet_monitor::run_with_views(
         monitor_ctx,
         fleet_monitor::MonitorSettings {
             summary_period_ms: 500,
             print: false,
             ..Default::default()
         },
+        views,
     ));
 
     // Ready when the hub has seen the token of every process started above, by name: each

@@ -18,6 +18,7 @@
 //! Each robot's pose is the frame `robot/<id>` (child of `sarp_world`).
 
 pub mod schema;
+pub mod ws;
 
 use crate::{McapError, LIVELINESS_PREFIX};
 use schema::*;
