@@ -87,26 +87,27 @@ impl LiveCounters {
 /// Where the monitor puts what it receives; never blocks.
 #[derive(Clone)]
 pub struct LiveFeed {
-    tx: std::sync::mpsc::Sender<Incoming>,
+    /// `None` stops the converter thread.
+    tx: std::sync::mpsc::Sender<Option<Incoming>>,
 }
 
 impl LiveFeed {
     /// A bus message: key, Zenoh encoding string, bytes.
     pub fn sample(&self, key: &str, zenoh_encoding: String, payload: Vec<u8>) {
         // The converter thread lives as long as the view: a send fails only after stop.
-        let _ = self.tx.send(Incoming {
+        let _ = self.tx.send(Some(Incoming {
             key: key.to_owned(),
             zenoh_encoding,
             payload,
             log_time_ns: sarp_bus::now_ns(),
-        });
+        }));
     }
 
     /// A liveliness token joined (`alive`) or left.
     pub fn liveliness(&self, key: &str, alive: bool) {
         let _ = self
             .tx
-            .send(Incoming::liveliness(key, alive, sarp_bus::now_ns()));
+            .send(Some(Incoming::liveliness(key, alive, sarp_bus::now_ns())));
     }
 }
 
@@ -208,7 +209,7 @@ impl LiveView {
         let addr = listener.local_addr()?;
         let counters = Arc::new(LiveCounters::default());
         let hub = Arc::new(Mutex::new(Hub::default()));
-        let (tx, rx) = std::sync::mpsc::channel::<Incoming>();
+        let (tx, rx) = std::sync::mpsc::channel::<Option<Incoming>>();
         let converter = {
             let (hub, counters, maps) = (hub.clone(), counters.clone(), options.maps);
             std::thread::Builder::new()
@@ -246,11 +247,12 @@ impl LiveView {
         self.addr
     }
 
-    /// Closes every connection and stops converting.
+    /// Closes every connection and stops converting (what was fed before is converted first;
+    /// clones of the feed may outlive it).
     pub async fn stop(self) {
         self.accept.abort();
         let _ = self.accept.await;
-        drop(self.feed);
+        let _ = self.feed.tx.send(None);
         let converter = self.converter;
         let _ = tokio::task::spawn_blocking(move || converter.join()).await;
     }
@@ -258,13 +260,13 @@ impl LiveView {
 
 /// The converter thread: bus messages in, every subscribed client's queue out.
 fn convert(
-    rx: std::sync::mpsc::Receiver<Incoming>,
+    rx: std::sync::mpsc::Receiver<Option<Incoming>>,
     maps: Option<MapSource>,
     hub: &Mutex<Hub>,
     counters: &LiveCounters,
 ) {
     let mut converter = Converter::new(maps);
-    for m in rx {
+    for m in rx.iter().map_while(|m| m) {
         LiveCounters::add(&counters.input, 1);
         let out = converter.on_sample(&m.key, &m.zenoh_encoding, &m.payload, m.log_time_ns);
         if out.is_empty() {
