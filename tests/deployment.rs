@@ -57,7 +57,10 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         "fleet-monitor/0",
     ] {
         let r = row("services", service);
-        assert!(r.contains("<td class=\"yes\">yes</td>"), "{service} not alive: {r}");
+        assert!(
+            r.contains("<td class=\"yes\">yes</td>"),
+            "{service} not alive: {r}"
+        );
     }
     let task = dom
         .split("<tr data-key=\"")
@@ -86,7 +89,11 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         ],
     );
     let png = std::fs::read(&shot).unwrap_or_default();
-    assert!(png.starts_with(b"\x89PNG"), "no screenshot at {}", shot.display());
+    assert!(
+        png.starts_with(b"\x89PNG"),
+        "no screenshot at {}",
+        shot.display()
+    );
     eprintln!("dashboard screenshot: {}", shot.display());
 }
 

@@ -97,7 +97,10 @@ fn a_python_foxglove_client_follows_a_running_search() {
         .iter()
         .filter_map(|e| e.as_str())
         .collect();
-    assert!(robots.contains(&"robot/r1") && robots.contains(&"robot/r2"), "{robots:?}");
+    assert!(
+        robots.contains(&"robot/r1") && robots.contains(&"robot/r2"),
+        "{robots:?}"
+    );
     let instances = topics["/graph"]["entities"]
         .as_array()
         .unwrap()

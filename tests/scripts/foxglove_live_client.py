@@ -47,7 +47,11 @@ def open_connection(url, deadline):
 
 def main(url, schema_dir, timeout_s, topics):
     deadline = time.monotonic() + timeout_s
-    ws = open_connection(url, deadline)
+    with open_connection(url, deadline) as ws:
+        follow(ws, schema_dir, deadline, topics)
+
+
+def follow(ws, schema_dir, deadline, topics):
     info = json.loads(ws.recv(timeout=30))
     if info.get("op") != "serverInfo":
         fail(f"first message is not serverInfo: {info}")

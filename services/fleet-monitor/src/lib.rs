@@ -485,7 +485,10 @@ pub async fn run_with_views(
         server.abort();
     }
     if let Some(v) = live {
-        let dropped = v.counters().dropped.load(std::sync::atomic::Ordering::Relaxed);
+        let dropped = v
+            .counters()
+            .dropped
+            .load(std::sync::atomic::Ordering::Relaxed);
         v.stop().await;
         tracing::info!(dropped, "Foxglove live view stopped");
     }

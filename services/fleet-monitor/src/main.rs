@@ -95,8 +95,9 @@ fn listen_addr(flag: &str, a: &str) -> anyhow::Result<std::net::SocketAddr> {
     if let Ok(port) = a.parse::<u16>() {
         return Ok(std::net::SocketAddr::from(([127, 0, 0, 1], port)));
     }
-    a.parse()
-        .with_context(|| format!("{flag} {a}: expected ADDRESS:PORT (e.g. 127.0.0.1:8080) or a port"))
+    a.parse().with_context(|| {
+        format!("{flag} {a}: expected ADDRESS:PORT (e.g. 127.0.0.1:8080) or a port")
+    })
 }
 
 /// The world `/map` is drawn from; the live view goes on without `/map` when it is missing.

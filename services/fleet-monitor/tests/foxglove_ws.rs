@@ -209,7 +209,10 @@ async fn bad_client_messages_get_an_error_status_and_the_connection_goes_on() {
     hello(&mut ws).await;
     for (bad, want) in [
         (Message::text("not json"), "not a JSON object"),
-        (Message::text(r#"{"op":"bogus"}"#), "unsupported op \"bogus\""),
+        (
+            Message::text(r#"{"op":"bogus"}"#),
+            "unsupported op \"bogus\"",
+        ),
         (
             Message::text(r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":99}]}"#),
             "no channel 99",
@@ -218,7 +221,10 @@ async fn bad_client_messages_get_an_error_status_and_the_connection_goes_on() {
             Message::text(r#"{"op":"unsubscribe","subscriptionIds":[5]}"#),
             "no subscription 5",
         ),
-        (Message::binary(vec![1u8, 0, 0, 0, 0]), "binary client message"),
+        (
+            Message::binary(vec![1u8, 0, 0, 0, 0]),
+            "binary client message",
+        ),
     ] {
         timeout(T, ws.send(bad)).await.unwrap().unwrap();
         let status = next_json(&mut ws).await;
@@ -248,12 +254,20 @@ async fn bad_client_messages_get_an_error_status_and_the_connection_goes_on() {
     );
     // Unsubscribed channels stay quiet; a subscribed one gets the next message.
     subscribe(&mut ws, &[(3, channel_id(&EVENTS))]).await;
-    timeout(T, ws.send(Message::text(r#"{"op":"unsubscribe","subscriptionIds":[2]}"#)))
+    timeout(
+        T,
+        ws.send(Message::text(
+            r#"{"op":"unsubscribe","subscriptionIds":[2]}"#,
+        )),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    // The unsubscribe is in once a refusal sent after it comes back.
+    timeout(T, ws.send(Message::text("{}")))
         .await
         .unwrap()
         .unwrap();
-    // The unsubscribe is in once a refusal sent after it comes back.
-    timeout(T, ws.send(Message::text("{}"))).await.unwrap().unwrap();
     assert_eq!(next_json(&mut ws).await["level"], 2);
     live.feed()
         .sample(COMMAND_KEY, COMMAND_ENCODING.into(), command(4, 4));

@@ -93,8 +93,9 @@ fn listen_addr(flag: &str, a: &str) -> anyhow::Result<std::net::SocketAddr> {
     if let Ok(port) = a.parse::<u16>() {
         return Ok(std::net::SocketAddr::from(([127, 0, 0, 1], port)));
     }
-    a.parse()
-        .with_context(|| format!("{flag} {a}: expected ADDRESS:PORT (e.g. 127.0.0.1:8765) or a port"))
+    a.parse().with_context(|| {
+        format!("{flag} {a}: expected ADDRESS:PORT (e.g. 127.0.0.1:8765) or a port")
+    })
 }
 
 pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
@@ -106,7 +107,10 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
             let addr = listen_addr("--foxglove-ws", a)?;
             let l = std::net::TcpListener::bind(addr)
                 .with_context(|| format!("--foxglove-ws {a}: cannot listen on {addr}"))?;
-            eprintln!("sarp search: Foxglove live view on ws://{}/", l.local_addr()?);
+            eprintln!(
+                "sarp search: Foxglove live view on ws://{}/",
+                l.local_addr()?
+            );
             Some(Arc::new(l))
         }
     };

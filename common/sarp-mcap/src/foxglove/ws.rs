@@ -439,7 +439,10 @@ mod tests {
             ("not json", "not a JSON object"),
             ("[1,2]", "not a JSON object"),
             (r#"{"x":1}"#, "no string field `op`"),
-            (r#"{"op":"setParameters"}"#, "unsupported op \"setParameters\""),
+            (
+                r#"{"op":"setParameters"}"#,
+                "unsupported op \"setParameters\"",
+            ),
             (r#"{"op":"subscribe"}"#, "field `subscriptions`"),
             (
                 r#"{"op":"subscribe","subscriptions":[{"id":-1,"channelId":1}]}"#,
