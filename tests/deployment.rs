@@ -30,7 +30,7 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         return;
     };
     let url = format!("http://{addr}/");
-    let budget = "--virtual-time-budget=3000".to_owned();
+    let budget = "--timeout=3000".to_owned();
     let dom = sarp_tests::chromium_run(&chromium, &url, &["--dump-dom".to_owned(), budget.clone()]);
     let row = |table: &str, key: &str| {
         let start = dom

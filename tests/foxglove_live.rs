@@ -8,7 +8,6 @@
 use sarp_tests::{bin, data_dir, repo_root, ChildGuard};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 /// `SARP_PYTHON` with `websockets` and `jsonschema` (`.ci/run` installs them from
 /// `tests/scripts/requirements.txt`); in CI (`CI` set) their absence is a failure.

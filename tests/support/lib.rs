@@ -305,8 +305,10 @@ pub fn chromium() -> Option<PathBuf> {
     None
 }
 
-/// Runs headless Chromium on `url` with `args` (e.g. `--dump-dom`, `--screenshot=FILE`), in
-/// its own throw-away profile, and returns its stdout; panics if it fails or takes over 90 s.
+/// Runs headless Chromium on `url` with `args` (e.g. `--dump-dom`, `--screenshot=FILE`,
+/// `--timeout=MS`; not `--virtual-time-budget`, which never runs out while the page holds its
+/// server-sent events open), in its own throw-away profile, and returns its stdout; panics if
+/// it fails or takes over 90 s.
 pub fn chromium_run(chromium: &Path, url: &str, args: &[String]) -> String {
     let profile = tempfile::tempdir().expect("a temporary Chromium profile");
     let mut cmd = Command::new(chromium);
