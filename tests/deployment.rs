@@ -77,6 +77,17 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         "rounds {} not in {task}",
         result["steps"]
     );
+    // The map of the task's scene, with both robots on it and a circle per waypoint.
+    for robot in ["r1", "r2"] {
+        assert!(
+            dom.contains(&format!("<g class=\"robot\" data-robot=\"{robot}\">")),
+            "{robot} not on the map: {dom}"
+        );
+    }
+    assert!(
+        dom.contains("class=\"waypoint\" data-waypoint=\"0\""),
+        "no waypoints: {dom}"
+    );
     let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
     let _ = std::fs::remove_file(&shot);
     sarp_tests::chromium_run(
