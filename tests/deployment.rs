@@ -29,8 +29,10 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         eprintln!("SKIPPED the dashboard in Chromium (SARP_SKIP_BROWSER=1)");
         return;
     };
-    let url = format!("http://{addr}/");
-    let budget = "--timeout=3000".to_owned();
+    // One snapshot (`?once`: no live stream), so that the virtual time budget runs out once
+    // the page's requests (the summary, the map) are answered and its scripts have run.
+    let url = format!("http://{addr}/?once");
+    let budget = "--virtual-time-budget=10000".to_owned();
     let dom = sarp_tests::chromium_run(&chromium, &url, &["--dump-dom".to_owned(), budget.clone()]);
     let row = |table: &str, key: &str| {
         let start = dom

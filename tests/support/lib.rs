@@ -306,9 +306,8 @@ pub fn chromium() -> Option<PathBuf> {
 }
 
 /// Runs headless Chromium on `url` with `args` (e.g. `--dump-dom`, `--screenshot=FILE`,
-/// `--timeout=MS`; not `--virtual-time-budget`, which never runs out while the page holds its
-/// server-sent events open), in its own throw-away profile, and returns its stdout; panics if
-/// it fails or takes over 90 s.
+/// `--virtual-time-budget=MS`, which never runs out while a page holds a stream open), in its
+/// own throw-away profile, and returns its stdout; panics if it fails or takes over 90 s.
 pub fn chromium_run(chromium: &Path, url: &str, args: &[String]) -> String {
     let profile = tempfile::tempdir().expect("a temporary Chromium profile");
     let mut cmd = Command::new(chromium);

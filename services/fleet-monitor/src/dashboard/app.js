@@ -194,4 +194,7 @@ function show(s) {
   drawMap(s);
 }
 
-fetch("/api/fleet").then((r) => r.json()).then(show).finally(connect);
+// `/?once`: one snapshot, no live stream (for printing and headless browsers, whose virtual
+// time never runs out while a stream is open).
+const live = !new URLSearchParams(location.search).has("once");
+fetch("/api/fleet").then((r) => r.json()).then(show).finally(() => { if (live) connect(); });
