@@ -7,10 +7,14 @@
 //! `lambda`, the service waits until fusion has fused the round's images (the graph deltas name
 //! each image's robot and seq), asks inference at that graph version and passes the reply to
 //! the step; without a reply in time the step runs with no bias (`lambda = 1`), and the
-//! `likelihood_timeouts` counter says so. A robot whose liveliness token disappears, or that
+//! `likelihood_timeouts` counter says so. A robot whose liveliness token disappears for longer
+//! than `robot_lost_grace_ms` (a router restart takes every token away for a moment), or that
 //! stays silent past a timeout, is announced with `TaskEvent::RobotLost`; the task goes on
-//! with the others.
+//! with the others. While a round waits for a robot's observation, the robot's command is sent
+//! again every `command_resend_ms` (`commands_resent`), so a command or an observation lost
+//! while the router was down does not stall the task.
 
+pub mod journal;
 mod round;
 mod task;
 
@@ -48,6 +52,16 @@ pub struct PolicySettings {
     pub fusion_timeout_ms: u64,
     /// How long to wait for inference's `lambda` (ms); without it the bias is skipped.
     pub likelihood_timeout_ms: u64,
+    /// While a round waits for a robot's observation, its command is sent again this often
+    /// (ms): a command or observation lost while a router was down is made good (the robot
+    /// answers a repeated command with its observation again). 0: never.
+    pub command_resend_ms: u64,
+    /// How long a robot's liveliness token may be gone before the robot is lost (ms): a
+    /// router restart takes every token away until the clients have reconnected.
+    pub robot_lost_grace_ms: u64,
+    /// Where the task journals go (`policy --state-dir DIR`, see [`journal`]): a restarted
+    /// policy picks up the tasks it finds there. None: tasks live in memory only.
+    pub state_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for PolicySettings {
@@ -61,6 +75,9 @@ impl Default for PolicySettings {
             observation_timeout_ms: 20_000,
             fusion_timeout_ms: 3_000,
             likelihood_timeout_ms: 5_000,
+            command_resend_ms: 2_000,
+            robot_lost_grace_ms: 5_000,
+            state_dir: None,
         }
     }
 }
@@ -116,6 +133,78 @@ pub enum PolicyError {
 const ENDED_TASKS_KEPT: usize = 1_000;
 const EARLY_TASKS_KEPT: usize = 64;
 
+/// The journals in the state directory, read back (a torn tail cut); one that cannot be read
+/// is reported, counted and renamed `*.bad`, so that it is not tried at every start.
+fn resumable(ctx: &ServiceContext, settings: &PolicySettings) -> Vec<(std::path::PathBuf, journal::Resumed)> {
+    let Some(dir) = &settings.state_dir else {
+        return Vec::new();
+    };
+    let paths = match journal::list(dir) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!("cannot list the task journals: {e}");
+            ctx.counters.add_extra("journal_errors", 1.0);
+            return Vec::new();
+        }
+    };
+    let mut out = Vec::new();
+    for path in paths {
+        match journal::read(&path) {
+            Ok(r) => {
+                if r.cut_bytes > 0 {
+                    tracing::warn!(path = %path.display(), cut_bytes = r.cut_bytes, "torn last line of a task journal cut");
+                    ctx.counters.add_extra("journal_tail_cut", 1.0);
+                }
+                out.push((path, r));
+            }
+            Err(e) => {
+                tracing::error!("{e}; set aside as .bad");
+                ctx.counters.add_extra("journal_errors", 1.0);
+                let _ = std::fs::rename(&path, path.with_extension("jsonl.bad"));
+            }
+        }
+    }
+    out
+}
+
+/// Runs one task (a new one, or one resumed from its journal) and publishes its end.
+#[allow(clippy::too_many_arguments)]
+fn spawn_task(
+    ctx: &ServiceContext,
+    maps: &Maps,
+    settings: &PolicySettings,
+    method: Method,
+    spec: sarp_wire::TaskSpec,
+    rx: mpsc::UnboundedReceiver<TaskInput>,
+    fused: watch::Receiver<Fused>,
+    known: u64,
+    resume: Option<(std::path::PathBuf, journal::Resumed)>,
+) {
+    let (ctx, maps, settings) = (ctx.clone(), maps.clone(), settings.clone());
+    tokio::spawn(async move {
+        let task = spec.task_id.clone();
+        let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused, known, resume).await {
+            Ok(Some(o)) => o,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::error!(task, "task failed: {e}");
+                TaskOutcome {
+                    task_id: task,
+                    reported_location: None,
+                    total_cost: 0.0,
+                    steps: 0,
+                    reason: format!("failed: {e}"),
+                }
+            }
+        };
+        tracing::info!(task = outcome.task_id, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
+        if let Err(e) = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await {
+            tracing::warn!("cannot publish the end of a task: {e}");
+        }
+        ctx.counters.add_extra("tasks_ended", 1.0);
+    });
+}
+
 /// Runs the policy service until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
@@ -141,11 +230,29 @@ pub async fn run(
     let (fused_tx, fused_rx) = watch::channel(Fused::default());
     let mut running: HashMap<String, (Vec<String>, mpsc::UnboundedSender<TaskInput>)> =
         HashMap::new();
+    // The tasks a policy before this one was running: picked up from their journals.
+    for (path, resumed) in resumable(&ctx, &settings) {
+        let spec = resumed.header.spec.clone();
+        if running.contains_key(&spec.task_id) {
+            continue;
+        }
+        tracing::info!(task = spec.task_id, rounds = resumed.rounds.len(), cut_bytes = resumed.cut_bytes, "resuming a task from its journal");
+        ctx.counters.add_extra("tasks_resumed", 1.0);
+        let (tx, rx) = mpsc::unbounded_channel();
+        running.insert(spec.task_id.clone(), (spec.robots.clone(), tx));
+        let known = fused_rx.borrow().version;
+        spawn_task(&ctx, &maps, &settings, method, spec, rx, fused_rx.clone(), known, Some((path, resumed)));
+    }
     // Observations of a task whose assignment has not arrived yet, and the tasks that ended
     // (their late observations are dropped): both bounded, the policy runs for months.
     let mut early: HashMap<String, Vec<Observation>> = HashMap::new();
     let mut early_order: VecDeque<String> = VecDeque::new();
     let mut ended: VecDeque<String> = VecDeque::new();
+    // Robots of running tasks whose token went, and when they count as lost.
+    let mut missing: HashMap<String, tokio::time::Instant> = HashMap::new();
+    let grace = std::time::Duration::from_millis(settings.robot_lost_grace_ms);
+    let mut tick = tokio::time::interval(std::time::Duration::from_millis(100));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tracing::info!(method = method.as_str(), "policy up");
     loop {
         tokio::select! {
@@ -160,25 +267,9 @@ pub async fn run(
                             let _ = tx.send(TaskInput::Observation(o));
                         }
                         running.insert(spec.task_id.clone(), (spec.robots.clone(), tx));
-                        let (ctx, maps, settings, fused) = (ctx.clone(), maps.clone(), settings.clone(), fused_rx.clone());
                         // The graph the fleet held when the task was assigned (before its own images).
-                        let known = fused.borrow().version;
-                        tokio::spawn(async move {
-                            let task = spec.task_id.clone();
-                            let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused, known).await {
-                                Ok(Some(o)) => o,
-                                Ok(None) => return,
-                                Err(e) => {
-                                    tracing::error!(task, "task failed: {e}");
-                                    TaskOutcome { task_id: task, reported_location: None, total_cost: 0.0, steps: 0, reason: format!("failed: {e}") }
-                                }
-                            };
-                            tracing::info!(task = outcome.task_id, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
-                            if let Err(e) = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await {
-                                tracing::warn!("cannot publish the end of a task: {e}");
-                            }
-                            ctx.counters.add_extra("tasks_ended", 1.0);
-                        });
+                        let known = fused_rx.borrow().version;
+                        spawn_task(&ctx, &maps, &settings, method, spec, rx, fused_rx.clone(), known, None);
                     }
                     TaskEvent::Assigned(_) | TaskEvent::RobotLost { .. } => {}
                     TaskEvent::Ended(o) => {
@@ -236,21 +327,33 @@ pub async fn run(
             }
             change = alive.recv() => {
                 let Ok(change) = change else { break };
-                if !change.alive {
-                    if let Some(robot) = keys.robot_of(&change.key) {
-                        // Only a robot of a running task is news; one leaving after its task
-                        // ended (a normal shutdown) is not.
-                        let tasks = running.values().filter(|(rs, tx)| !tx.is_closed() && rs.iter().any(|r| r == robot));
-                        for (_, tx) in tasks {
-                            tracing::warn!(robot, "robot liveliness lost during a task");
-                            let _ = tx.send(TaskInput::Lost(robot.to_owned()));
-                        }
+                let Some(robot) = keys.robot_of(&change.key) else { continue };
+                if change.alive {
+                    if missing.remove(robot).is_some() {
+                        tracing::info!(robot, "robot liveliness back within the grace period");
+                        ctx.counters.add_extra("robots_returned", 1.0);
                     }
+                } else if running.values().any(|(rs, tx)| !tx.is_closed() && rs.iter().any(|r| r == robot)) {
+                    // Only a robot of a running task is news; one leaving after its task
+                    // ended (a normal shutdown) is not. It is lost unless its token comes
+                    // back within the grace period (a router restart, a link that recovers).
+                    missing.entry(robot.to_owned()).or_insert_with(|| tokio::time::Instant::now() + grace);
                 }
             }
+            _ = tick.tick(), if !missing.is_empty() => {}
             _ = ctx.shutdown.wait() => break,
         }
         running.retain(|_, (_, tx)| !tx.is_closed());
+        let now = tokio::time::Instant::now();
+        let gone: Vec<String> = missing.iter().filter(|(_, t)| **t <= now).map(|(r, _)| r.clone()).collect();
+        for robot in gone {
+            missing.remove(&robot);
+            let tasks = running.values().filter(|(rs, _)| rs.iter().any(|r| *r == robot));
+            for (_, tx) in tasks {
+                tracing::warn!(robot, "robot liveliness lost during a task");
+                let _ = tx.send(TaskInput::Lost(robot.clone()));
+            }
+        }
     }
     // The last status goes out before the token goes.
     presence.close().await;

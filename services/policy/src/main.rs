@@ -17,13 +17,20 @@ struct Args {
     /// Solved policies kept in memory (least recently used ones are dropped).
     #[arg(long, default_value_t = sarp_agent::DEFAULT_POLICY_CACHE_CAP)]
     policy_cache: usize,
+    /// Keep a journal of every running task in DIR (one JSON-lines file per task, removed when
+    /// it ends): restarted, also after `kill -9`, the policy picks those tasks up again.
+    #[arg(long, value_name = "DIR")]
+    state_dir: Option<PathBuf>,
 }
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> anyhow::Result<()> {
     sarp_bus::service::init_tracing();
     let args = Args::parse();
-    let settings: policy::PolicySettings = args.service.settings()?;
+    let mut settings: policy::PolicySettings = args.service.settings()?;
+    if args.state_dir.is_some() {
+        settings.state_dir = args.state_dir.clone();
+    }
     settings.method()?;
     settings.coordination()?;
     // A mistake in the arguments is reported before anything is loaded.

@@ -7,7 +7,7 @@ use sarp_agent::{RobotObservation, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_wire::{
-    Action, GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Observation,
+    Action, Command, GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Observation,
     TargetObservation, TaskEvent, TaskSpec,
 };
 use std::collections::BTreeMap;
@@ -96,7 +96,10 @@ fn convert(o: &Observation, robot: usize, n: usize) -> Result<RobotObservation, 
 }
 
 /// Waits for every active robot's observation of the task's current round (robots that go
-/// silent past the timeout are lost); `None` when the service shuts down.
+/// silent past the timeout are lost); `None` when the service shuts down. Every
+/// `command_resend_ms` it sends again the command (`sent`: the last one per robot) of each
+/// robot whose observation is still missing.
+#[allow(clippy::too_many_arguments)]
 pub(crate) async fn collect_round(
     ctx: &ServiceContext,
     settings: &PolicySettings,
@@ -104,6 +107,7 @@ pub(crate) async fn collect_round(
     task: &mut Task,
     inbox: &mut mpsc::UnboundedReceiver<TaskInput>,
     buffered: &mut Vec<Observation>,
+    sent: &BTreeMap<usize, Command>,
     n: usize,
 ) -> Result<Option<Round>, BusError> {
     let step = task.round();
@@ -121,10 +125,22 @@ pub(crate) async fn collect_round(
     *buffered = later;
     let deadline =
         tokio::time::Instant::now() + Duration::from_millis(settings.observation_timeout_ms);
+    let period = Duration::from_millis(settings.command_resend_ms.max(1));
+    let mut resend = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
     while task.active_robots().iter().any(|r| !round.contains_key(r)) {
         let input = tokio::select! {
             i = inbox.recv() => i,
             _ = tokio::time::sleep_until(deadline) => None,
+            _ = resend.tick(), if settings.command_resend_ms > 0 => {
+                for i in task.active_robots() {
+                    let Some(c) = sent.get(&i).filter(|c| c.step == step && !round.contains_key(&i)) else { continue };
+                    tracing::info!(task = spec.task_id, robot = c.robot_id, step, "no observation yet: command sent again");
+                    ctx.bus.put(&ctx.bus.keys().command(&c.robot_id), c.clone()).await?;
+                    ctx.counters.published();
+                    ctx.counters.add_extra("commands_resent", 1.0);
+                }
+                continue;
+            }
             _ = ctx.shutdown.wait() => return Ok(None),
         };
         match input {

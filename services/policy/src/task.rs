@@ -10,6 +10,10 @@ use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
 use sarp_world::{BuildingName, SearchMap, World};
+use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
+use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::Arc;
 use tokio::sync::{mpsc, watch};
 
@@ -74,6 +78,7 @@ pub(crate) async fn run_task(
     mut inbox: mpsc::UnboundedReceiver<TaskInput>,
     mut fused: watch::Receiver<Fused>,
     known_version: u64,
+    resume: Option<(PathBuf, Resumed)>,
 ) -> Result<Option<TaskOutcome>, PolicyError> {
     let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
     if spec.robots.is_empty() || starts.len() != spec.robots.len() {
@@ -107,6 +112,7 @@ pub(crate) async fn run_task(
     ctx.counters.add_extra("policies_used", 1.0);
     let mut buffered = Vec::new();
     let mut lost = Vec::new();
+    let mut prior_used: Option<Vec<f64>> = None;
     let agent = match method {
         Method::Sarp => AgentSpec::Sarp { carry_bias: false },
         Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
@@ -117,9 +123,12 @@ pub(crate) async fn run_task(
         Method::SarpPrior => {
             // The prior needs a graph the fleet already held when the task was assigned; on an
             // empty one the task starts from the uniform belief, as SARP does. Inference answers
-            // on the graph it has when asked, which may hold the task's first images too.
+            // on the graph it has when asked, which may hold the task's first images too. A
+            // resumed task starts from the prior its journal holds.
             let version = known_version;
-            let prior = if version > 0 {
+            let prior = if let Some((_, r)) = &resume {
+                r.header.prior.clone()
+            } else if version > 0 {
                 match ask_inference(
                     ctx,
                     settings,
@@ -139,6 +148,7 @@ pub(crate) async fn run_task(
             } else {
                 None
             };
+            prior_used = prior.clone();
             match prior {
                 Some(lambda0) => {
                     ctx.counters.add_extra("context_priors", 1.0);
@@ -165,6 +175,47 @@ pub(crate) async fn run_task(
             ctx.bus.put(&ctx.bus.keys().tasks(), event).await?;
         }
     }
+    // The last command sent to each robot (by index), sent again while its observation is late.
+    let mut sent: BTreeMap<usize, Command> = BTreeMap::new();
+    let mut journal = match (&settings.state_dir, resume) {
+        (None, _) => None,
+        (Some(_), Some((path, resumed))) => {
+            // Where the policy before this one was: the journal's rounds stepped again.
+            for r in &resumed.rounds {
+                for &i in &r.inactive {
+                    if task.is_active(i) {
+                        task.lose(i);
+                    }
+                }
+                let observations: Vec<RobotObservation> =
+                    r.observations.iter().map(RobotObservation::from).collect();
+                let out = task.step(&observations, r.lambda.as_deref())?;
+                sent.extend(commands(&spec, &task, &out));
+                if let Some(end) = out.end {
+                    let _ = Journal::reopen(&path).and_then(Journal::finish);
+                    return Ok(Some(outcome(&spec, &end)));
+                }
+            }
+            ctx.counters
+                .add_extra("rounds_replayed", resumed.rounds.len() as f64);
+            tracing::info!(task = spec.task_id, round = task.round(), "task resumed; its last commands go out again");
+            for c in sent.values() {
+                ctx.bus
+                    .put(&ctx.bus.keys().command(&c.robot_id), c.clone())
+                    .await?;
+                ctx.counters.published();
+                ctx.counters.add_extra("commands_resent", 1.0);
+            }
+            journaled(ctx, &spec, Journal::reopen(&path))
+        }
+        (Some(dir), None) => {
+            let header = Header {
+                spec: spec.clone(),
+                prior: prior_used,
+            };
+            journaled(ctx, &spec, Journal::create(dir, &header))
+        }
+    };
     tracing::info!(task = spec.task_id, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
     loop {
         let Some(round) = collect_round(
@@ -174,6 +225,7 @@ pub(crate) async fn run_task(
             &mut task,
             &mut inbox,
             &mut buffered,
+            &sent,
             n,
         )
         .await?
@@ -200,8 +252,58 @@ pub(crate) async fn run_task(
         } else {
             None
         };
+        // Write-ahead: the round is in the journal before its commands go out.
+        if let Some(j) = journal.as_mut() {
+            let record = RoundRecord {
+                inactive: (0..spec.robots.len())
+                    .filter(|&i| !task.is_active(i))
+                    .collect(),
+                observations: round.observations.iter().map(Looked::from).collect(),
+                lambda: lambda.clone(),
+            };
+            if let Err(e) = j.round(&record) {
+                tracing::warn!(task = spec.task_id, "{e}; the task goes on without a journal");
+                ctx.counters.add_extra("journal_errors", 1.0);
+                journal = None;
+            }
+        }
         let out = task.step(&round.observations, lambda.as_deref())?;
-        for (r, action) in &out.commands {
+        for (r, cmd) in commands(&spec, &task, &out) {
+            ctx.bus
+                .put(&ctx.bus.keys().command(&cmd.robot_id.clone()), cmd.clone())
+                .await?;
+            ctx.counters.published();
+            sent.insert(r, cmd);
+        }
+        if let Some(end) = out.end {
+            if let Some(Err(e)) = journal.map(Journal::finish) {
+                tracing::warn!(task = spec.task_id, "{e}");
+                ctx.counters.add_extra("journal_errors", 1.0);
+            }
+            return Ok(Some(outcome(&spec, &end)));
+        }
+    }
+}
+
+/// The journal to write, or none (reported and counted) when it cannot be written.
+fn journaled(
+    ctx: &ServiceContext,
+    spec: &TaskSpec,
+    journal: Result<Journal, crate::journal::JournalError>,
+) -> Option<Journal> {
+    journal
+        .map_err(|e| {
+            tracing::warn!(task = spec.task_id, "{e}; the task goes on without a journal");
+            ctx.counters.add_extra("journal_errors", 1.0);
+        })
+        .ok()
+}
+
+/// The commands of a step, by robot index.
+fn commands(spec: &TaskSpec, task: &Task, out: &StepOutcome) -> Vec<(usize, Command)> {
+    out.commands
+        .iter()
+        .map(|(r, action)| {
             let cmd = Command {
                 task_id: spec.task_id.clone(),
                 robot_id: spec.robots[*r].clone(),
@@ -210,19 +312,17 @@ pub(crate) async fn run_task(
                 belief: task.belief().acting().to_vec(),
                 biased: out.biased,
             };
-            ctx.bus
-                .put(&ctx.bus.keys().command(&cmd.robot_id.clone()), cmd)
-                .await?;
-            ctx.counters.published();
-        }
-        if let Some(end) = out.end {
-            return Ok(Some(TaskOutcome {
-                task_id: spec.task_id.clone(),
-                reported_location: end.reported.map(|j| j as u32),
-                total_cost: end.cost,
-                steps: end.rounds,
-                reason: end.reason.as_str().to_owned(),
-            }));
-        }
+            (*r, cmd)
+        })
+        .collect()
+}
+
+fn outcome(spec: &TaskSpec, end: &TaskEnd) -> TaskOutcome {
+    TaskOutcome {
+        task_id: spec.task_id.clone(),
+        reported_location: end.reported.map(|j| j as u32),
+        total_cost: end.cost,
+        steps: end.rounds,
+        reason: end.reason.as_str().to_owned(),
     }
 }

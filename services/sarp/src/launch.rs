@@ -94,6 +94,73 @@ pub struct ProcessSpec {
     /// Extra environment variables.
     #[serde(default)]
     pub env: BTreeMap<String, String>,
+    /// What to do when it exits: `never` (the default: report it) or `on-failure` (start it
+    /// again, with a back-off, unless it exited with status 0).
+    #[serde(default)]
+    pub restart: Option<String>,
+}
+
+/// When the launcher starts a process again after it exited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Restart {
+    /// Never: an exit is reported (and with `--stop-on-exit` stops everything).
+    #[default]
+    Never,
+    /// After an exit with a status other than 0 (a crash, a signal), with a back-off.
+    OnFailure,
+}
+
+impl Restart {
+    fn parse(s: Option<&str>) -> Result<Self, String> {
+        match s {
+            None | Some("never") => Ok(Restart::Never),
+            Some("on-failure") => Ok(Restart::OnFailure),
+            Some(other) => Err(format!(
+                "restart {other:?}: expected \"never\" (the default) or \"on-failure\""
+            )),
+        }
+    }
+}
+
+impl ProcessSpec {
+    /// Its restart policy (checked by [`Deployment::parse`]).
+    pub fn restart_policy(&self) -> Restart {
+        Restart::parse(self.restart.as_deref()).unwrap_or_default()
+    }
+}
+
+/// The delay before a crashed process is started again: `initial` after its first crash (or
+/// after it stayed up for `reset_after`), doubled after each crash that follows sooner, up to
+/// `cap`. Plain arithmetic, no clock: the launcher passes how long the process was up.
+#[derive(Debug, Clone)]
+pub struct Backoff {
+    pub initial: Duration,
+    pub cap: Duration,
+    pub reset_after: Duration,
+    last: Option<Duration>,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self {
+            initial: Duration::from_millis(500),
+            cap: Duration::from_secs(10),
+            reset_after: Duration::from_secs(30),
+            last: None,
+        }
+    }
+}
+
+impl Backoff {
+    /// The delay before the next start of a process that crashed after being up for `uptime`.
+    pub fn next(&mut self, uptime: Duration) -> Duration {
+        let delay = match self.last {
+            Some(last) if uptime < self.reset_after => (last * 2).min(self.cap),
+            _ => self.initial,
+        };
+        self.last = Some(delay);
+        delay
+    }
 }
 
 /// Fills `{name}` from `vars`; `{{` is a literal brace. An unknown name is an error.
@@ -133,6 +200,9 @@ impl Deployment {
             for (i, p) in procs.iter().enumerate() {
                 if p.run.is_empty() {
                     bail!("{origin}: hosts.{host}[{i}] ({}): `run` is empty", p.name);
+                }
+                if let Err(e) = Restart::parse(p.restart.as_deref()) {
+                    bail!("{origin}: hosts.{host}[{i}] ({}): {e}", p.name);
                 }
             }
         }
@@ -194,6 +264,7 @@ impl Deployment {
                         .iter()
                         .map(|(k, v)| Ok((k.clone(), sub(v, &what)?)))
                         .collect::<anyhow::Result<_>>()?,
+                    restart: p.restart.clone(),
                 });
             }
         }
@@ -218,6 +289,11 @@ struct Running {
     spec: ProcessSpec,
     child: Child,
     exited: Option<ExitStatus>,
+    started: Instant,
+    backoff: Backoff,
+    /// When it is to be started again (`restart: on-failure` after a crash).
+    restart_at: Option<Instant>,
+    restarts: u32,
 }
 
 fn program(name: &str) -> PathBuf {
@@ -237,14 +313,21 @@ fn program(name: &str) -> PathBuf {
 }
 
 /// Starts one process; says so on stdout (with its pid, which tests and scripts read).
-fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Running> {
+/// A restart (`again`) appends to the process's log file instead of starting a new one, so the
+/// crashed run's last lines stay.
+fn start(spec: &ProcessSpec, log_dir: Option<&Path>, again: bool) -> anyhow::Result<Running> {
     let mut cmd = Command::new(program(&spec.run[0]));
     cmd.args(&spec.run[1..])
         .envs(&spec.env)
         .stdin(Stdio::null());
     if let Some(dir) = log_dir {
         let path = dir.join(format!("{}.log", spec.name.replace('/', "_")));
-        let file = std::fs::File::create(&path)
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(again)
+            .truncate(!again)
+            .open(&path)
             .with_context(|| format!("creating log file {}", path.display()))?;
         cmd.stdout(file.try_clone()?).stderr(file);
     }
@@ -270,6 +353,10 @@ fn start(spec: &ProcessSpec, log_dir: Option<&Path>) -> anyhow::Result<Running> 
         spec: spec.clone(),
         child,
         exited: None,
+        started: Instant::now(),
+        backoff: Backoff::default(),
+        restart_at: None,
+        restarts: 0,
     })
 }
 
@@ -299,6 +386,66 @@ fn reap(running: &mut [Running]) -> Vec<(String, ExitStatus)> {
         }
     }
     out
+}
+
+/// Reaps the children that exited, schedules a restart (with its back-off) of those whose
+/// policy is `on-failure` and that did not exit with status 0, starts those that are due, and
+/// returns the names of the others that exited (failures to report).
+fn supervise(running: &mut [Running], log_dir: Option<&Path>) -> Vec<String> {
+    let mut failures = Vec::new();
+    let now = Instant::now();
+    for r in running.iter_mut() {
+        if r.exited.is_some() {
+            continue;
+        }
+        let Ok(Some(status)) = r.child.try_wait() else {
+            continue;
+        };
+        r.exited = Some(status);
+        let name = &r.spec.name;
+        if r.spec.restart_policy() == Restart::OnFailure && !status.success() {
+            let delay = r.backoff.next(now.duration_since(r.started));
+            r.restarts += 1;
+            r.restart_at = Some(now + delay);
+            say!(
+                "launch: {name} exited ({}); restarting in {:.1} s (restart {})",
+                status_str(&status),
+                delay.as_secs_f64(),
+                r.restarts
+            );
+            tracing::warn!(process = name, status = %status_str(&status), delay_s = delay.as_secs_f64(), restart = r.restarts, "process crashed; restarting");
+        } else {
+            say!(
+                "launch: {name} exited unexpectedly ({})",
+                status_str(&status)
+            );
+            tracing::error!(process = name, status = %status_str(&status), "process exited");
+            failures.push(name.clone());
+        }
+    }
+    for r in running.iter_mut() {
+        if !r.restart_at.is_some_and(|t| t <= now) {
+            continue;
+        }
+        match start(&r.spec, log_dir, true) {
+            Ok(new) => {
+                r.child = new.child;
+                r.started = new.started;
+                r.exited = None;
+                r.restart_at = None;
+            }
+            Err(e) => {
+                let delay = r.backoff.next(Duration::ZERO);
+                say!(
+                    "launch: {} could not be restarted ({e:#}); trying again in {:.1} s",
+                    r.spec.name,
+                    delay.as_secs_f64()
+                );
+                r.restart_at = Some(now + delay);
+            }
+        }
+    }
+    failures
 }
 
 /// Stops children in reverse start order: SIGTERM, then SIGKILL after the grace period.
@@ -471,18 +618,14 @@ async fn launch(
                 _ = shutdown.wait() => break,
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {}
             }
-            for (name, status) in reap(&mut running) {
-                say!(
-                    "launch: {name} exited unexpectedly ({})",
-                    status_str(&status)
-                );
-                tracing::error!(process = name, status = %status_str(&status), "process exited");
-                failures.push(name);
-            }
+            failures.extend(supervise(&mut running, args.log_dir.as_deref()));
             if args.stop_on_exit && !failures.is_empty() {
                 break;
             }
-            if running.iter().all(|r| r.exited.is_some()) {
+            if running
+                .iter()
+                .all(|r| r.exited.is_some() && r.restart_at.is_none())
+            {
                 break;
             }
         }
@@ -514,7 +657,7 @@ async fn bring_up(
     let deadline = tokio::time::Instant::now() + Duration::from_secs(args.ready_timeout_s);
     let log_dir = args.log_dir.as_deref();
     for p in procs.iter().filter(|p| p.first) {
-        running.push(start(p, log_dir)?);
+        running.push(start(p, log_dir, false)?);
     }
     // The router may not listen yet: a client config with the default single attempt fails
     // `open`, one that waits without end blocks in it. Retry the first, bound the second.
@@ -558,7 +701,7 @@ async fn bring_up(
     }
     wait_ready(&hub, running, deadline, shutdown).await?;
     for p in procs.iter().filter(|p| !p.first) {
-        running.push(start(p, log_dir)?);
+        running.push(start(p, log_dir, false)?);
     }
     wait_ready(&hub, running, deadline, shutdown).await?;
     Ok(hub)
@@ -678,6 +821,44 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("hosts.a[0] (x)"), "{e}");
+    }
+
+    #[test]
+    fn restart_policies_are_read_and_a_bad_one_is_named() {
+        let d = Deployment::parse(
+            r#"{ monitor: [], hosts: { a: [
+                { name: "x", run: ["x"], restart: "on-failure" },
+                { name: "y", run: ["y"], restart: "never" },
+                { name: "z", run: ["z"] } ] } }"#,
+            "d.json5",
+        )
+        .unwrap();
+        let (_, procs) = d.resolve(&[], &[]).unwrap();
+        let policies: Vec<Restart> = procs.iter().map(ProcessSpec::restart_policy).collect();
+        assert_eq!(
+            policies,
+            [Restart::OnFailure, Restart::Never, Restart::Never]
+        );
+        let e = Deployment::parse(
+            r#"{ monitor: [], hosts: { a: [ { name: "ok", run: ["x"] }, { name: "x", run: ["x"], restart: "always" } ] } }"#,
+            "d.json5",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("d.json5: hosts.a[1] (x): restart \"always\"") && e.contains("on-failure"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_back_off_doubles_to_its_cap_and_resets_after_a_long_run() {
+        let mut b = Backoff::default();
+        let quick = Duration::from_secs(1);
+        let delays: Vec<f64> = (0..7).map(|_| b.next(quick).as_secs_f64()).collect();
+        assert_eq!(delays, [0.5, 1.0, 2.0, 4.0, 8.0, 10.0, 10.0]);
+        assert_eq!(b.next(Duration::from_secs(30)), Duration::from_millis(500));
+        assert_eq!(b.next(quick), Duration::from_secs(1));
     }
 
     #[test]

@@ -2,7 +2,11 @@
 //! the rest of the system it is a robot like any other: it holds a liveliness token, takes an
 //! image where it starts when a task names it (step 0), and on each [`Command`] executes the
 //! action, publishes what its detector sees as a bincode `RawPerception` on its raw perception
-//! key, then its [`Observation`].
+//! key, then its [`Observation`]. Between commands it stays where the last one took it (a
+//! robot keeps its last command until a new one comes, also while its router is down); a
+//! command of the step it last executed, sent again (the policy re-sends a command whose
+//! observation does not come, e.g. lost in a router restart), is answered with the same
+//! observation again, without moving (`observations_resent` in its status).
 //!
 //! The simulator owns its world: which floor plan and which ALFRED placement it stands in are
 //! its settings, not part of the task (the policy must not know where the objects are). Its
@@ -37,6 +41,10 @@ pub struct SimRobotSettings {
     /// On a building: the placement of every room, in building order.
     #[serde(default)]
     pub placements: Vec<usize>,
+    /// How long a move takes (ms): the robot answers a command this long after it came, as a
+    /// real robot does once it has driven there. 0 (the default): at once.
+    #[serde(default)]
+    pub move_ms: u64,
 }
 
 /// What simulated robots share: the world, the detector model, and the model parameters their
@@ -66,7 +74,7 @@ async fn publish_step<M: SearchMap>(
     step: u32,
     action: Option<Action>,
     cost: f64,
-) -> Result<(), BusError> {
+) -> Result<Observation, BusError> {
     let keys = ctx.bus.keys();
     let g = robot.look();
     let seq = g.seq;
@@ -94,9 +102,9 @@ async fn publish_step<M: SearchMap>(
         cost,
         local_graph_seq: Some(seq),
     };
-    ctx.bus.put(&keys.observation(robot.id()), obs).await?;
+    ctx.bus.put(&keys.observation(robot.id()), obs.clone()).await?;
     ctx.counters.published();
-    Ok(())
+    Ok(obs)
 }
 
 /// Runs the robot until the shutdown fires.
@@ -149,6 +157,8 @@ async fn run_on<M: SearchMap>(
     tracing::info!(robot = id, floor_plan = settings.floor_plan, "sim robot up");
     let mut current: Option<(TaskSpec, SimRobot<M>)> = None;
     let mut last_step = 0u32;
+    // What it last said, for a command that comes again (see below).
+    let mut last_observation: Option<Observation> = None;
     loop {
         tokio::select! {
             msg = tasks.recv() => {
@@ -171,13 +181,14 @@ async fn run_on<M: SearchMap>(
                                 continue;
                             }
                         };
-                        publish_step(&ctx, &mut robot, &spec.task_id, 0, None, 0.0).await?;
+                        last_observation = Some(publish_step(&ctx, &mut robot, &spec.task_id, 0, None, 0.0).await?);
                         last_step = 0;
                         current = Some((spec, robot));
                     }
                     TaskEvent::Ended(outcome) => {
                         if current.as_ref().is_some_and(|(s, _)| s.task_id == outcome.task_id) {
                             current = None;
+                            last_observation = None;
                         }
                     }
                     TaskEvent::RobotLost { .. } => {}
@@ -189,15 +200,34 @@ async fn run_on<M: SearchMap>(
                 ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
                 let cmd = r.envelope.body;
                 let Some((spec, robot)) = current.as_mut() else { continue };
-                if cmd.task_id != spec.task_id || cmd.step <= last_step {
+                if cmd.task_id != spec.task_id || cmd.step < last_step {
                     ctx.counters.rejected();
+                    continue;
+                }
+                if cmd.step == last_step {
+                    // The command it already executed, sent again: the policy did not get the
+                    // observation (lost while a router was down). The robot stays where the
+                    // command took it and says again what it saw there.
+                    if let Some(o) = last_observation.as_ref().filter(|o| o.step == cmd.step) {
+                        ctx.bus.put(&keys.observation(&id), o.clone()).await?;
+                        ctx.counters.published();
+                        ctx.counters.add_extra("observations_resent", 1.0);
+                    } else {
+                        ctx.counters.rejected();
+                    }
                     continue;
                 }
                 last_step = cmd.step;
                 if let Action::Go(j) = cmd.action {
+                    if settings.move_ms > 0 {
+                        tokio::select! {
+                            _ = tokio::time::sleep(std::time::Duration::from_millis(settings.move_ms)) => {}
+                            _ = ctx.shutdown.wait() => break,
+                        }
+                    }
                     let m = robot.go(j as usize);
                     let task = spec.task_id.clone();
-                    publish_step(&ctx, robot, &task, cmd.step, Some(cmd.action), m.cost).await?;
+                    last_observation = Some(publish_step(&ctx, robot, &task, cmd.step, Some(cmd.action), m.cost).await?);
                 }
             }
             _ = ctx.shutdown.wait() => break,

@@ -34,6 +34,10 @@ struct Args {
     /// With `--seed`: the target type `sarp task --target` names (it narrows the draw).
     #[arg(long, requires = "seed")]
     target: Option<String>,
+    /// How long each move takes (ms), as on a real robot: a command is answered this long
+    /// after it came (default 0: at once).
+    #[arg(long, default_value_t = 0)]
+    move_ms: u64,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -96,6 +100,7 @@ async fn main() -> anyhow::Result<()> {
             floor_plan: scene.clone(),
             placement,
             placements: placements.clone(),
+            move_ms: args.move_ms,
         };
         let sim = sim.clone();
         let id = id.clone();

@@ -389,6 +389,7 @@ pub async fn drive_task(
     // and may arrive in either order, so a command waits here until that observation is in.
     let mut seen: BTreeMap<(String, u32), (u64, u32, TargetObservation)> = BTreeMap::new();
     let mut pending: Vec<(Command, u64)> = Vec::new();
+    let mut commanded: std::collections::BTreeSet<(String, u32)> = Default::default();
     let mut rows = Vec::new();
     let mut lost = Vec::new();
     let mut emit = |c: &Command, stamp: u64, before: Option<(u64, u32, TargetObservation)>| {
@@ -419,14 +420,16 @@ pub async fn drive_task(
                 if let Ok(r) = o? {
                     let o = r.envelope.body;
                     if o.task_id == task_id {
-                        seen.insert((o.robot_id.clone(), o.step), (r.envelope.stamp_ns, o.waypoint, o.observation));
+                        seen.entry((o.robot_id.clone(), o.step)).or_insert((r.envelope.stamp_ns, o.waypoint, o.observation));
                     }
                 }
             }
             c = commands.recv() => {
                 if let Ok(r) = c? {
-                    if r.envelope.body.task_id == task_id {
-                        pending.push((r.envelope.body, r.envelope.stamp_ns));
+                    // A command sent again (its observation was late) is one decision: one row.
+                    let c = r.envelope.body;
+                    if c.task_id == task_id && commanded.insert((c.robot_id.clone(), c.step)) {
+                        pending.push((c, r.envelope.stamp_ns));
                     }
                 }
             }
@@ -591,6 +594,7 @@ pub async fn run_search(
                 floor_plan: planned.spec.scene.clone(),
                 placement: planned.placement,
                 placements: planned.placements.clone(),
+                move_ms: 0,
             };
             let sim = sim_robot::SimWorld {
                 world: setup.world.clone(),

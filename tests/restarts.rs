@@ -1,0 +1,405 @@
+//! Restarts everywhere (issue 16, item 3), every component its own OS process under
+//! `sarp launch`:
+//!
+//! - a process with `restart: "on-failure"` killed with SIGKILL is started again after its
+//!   back-off (0.5 s, then doubling), its liveliness token comes back; one with the default
+//!   `never` stays down and is reported; a clean exit (status 0) is not restarted;
+//! - the router of `deployments/restart.deploy.json5` killed with SIGKILL mid-task is started
+//!   again on the same endpoint, every client reconnects, and the task goes on to its report;
+//! - of the two meshed routers of `deployments/meshed.deploy.json5`, each killed mid-task in
+//!   turn, the fleet keeps running on the other and the task ends.
+//!
+//! The tests run one at a time (each brings up a whole deployment on a small machine).
+
+use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
+use sarp_tests::{bin, repo_root, signal, unique_fleet, Launched};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+fn build_binaries() {
+    bin("sarp", "sarp");
+    for (package, name) in [
+        ("perception-relay", "perception-relay"),
+        ("graph-fusion", "graph-fusion"),
+        ("inference", "inference"),
+        ("policy", "policy"),
+        ("fleet-monitor", "fleet-monitor"),
+        ("sim-robot", "sim-robot"),
+    ] {
+        bin(package, name);
+    }
+}
+
+/// The next launcher line that satisfies `ok` within `wait` (the lines before it go to `seen`).
+fn line_where(
+    lines: &Receiver<String>,
+    seen: &mut Vec<String>,
+    wait: Duration,
+    what: &str,
+    ok: impl Fn(&str) -> bool,
+) -> String {
+    let deadline = Instant::now() + wait;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let Ok(line) = lines.recv_timeout(left) else {
+            panic!("no launcher line {what} within {wait:?}: {seen:#?}");
+        };
+        seen.push(line.clone());
+        if ok(&line) {
+            return line;
+        }
+    }
+}
+
+/// The pid in a `launch: started NAME (pid N)` line.
+fn started_pid(line: &str) -> u32 {
+    line.rsplit_once("(pid ")
+        .and_then(|(_, p)| p.trim_end_matches(')').parse().ok())
+        .unwrap_or_else(|| panic!("no pid in {line:?}"))
+}
+
+/// A client of the deployment's routers with the deployment's client config (it waits for a
+/// router and retries its endpoints after losing one).
+async fn client(fleet: &str, routers: &[String]) -> Bus {
+    let args = ZenohArgs {
+        config: Some(repo_root().join("deployments/local/client.json5")),
+        connect: routers.to_vec(),
+        fleet: fleet.to_owned(),
+        ..Default::default()
+    };
+    tokio::time::timeout(Duration::from_secs(20), Bus::open(&args, "restart-test"))
+        .await
+        .expect("the test client opens in time")
+        .expect("the test client opens")
+}
+
+async fn change(sub: &sarp_bus::LivelinessSubscriber, wait: Duration, what: &str) -> bool {
+    tokio::time::timeout(wait, sub.recv())
+        .await
+        .unwrap_or_else(|_| panic!("no liveliness change of {what} within {wait:?}"))
+        .expect("the liveliness subscriber is open")
+        .alive
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_crashed_process_is_restarted_with_a_back_off_only_under_on_failure() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let fleet = unique_fleet("relaunch");
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let client_args = |service: &str| {
+        format!(
+            r#"["{service}", "--config", "deployments/local/client.json5", "--connect", "{router}", "--fleet", "{fleet}"]"#
+        )
+    };
+    let description = dir.path().join("relaunch.deploy.json5");
+    std::fs::write(
+        &description,
+        format!(
+            r#"{{
+  monitor: ["--config", "deployments/local/client.json5", "--connect", "{router}", "--fleet", "{fleet}"],
+  hosts: {{ base: [
+    {{ name: "router", first: true,
+       run: ["sarp", "router", "--config", "deployments/local/router.json5", "--listen", "{router}"] }},
+    {{ name: "fleet-monitor", restart: "on-failure", ready: "sarp/{fleet}/service/fleet-monitor/0/alive",
+       run: {} }},
+    {{ name: "perception-relay", ready: "sarp/{fleet}/service/perception-relay/0/alive",
+       run: {} }},
+  ] }},
+}}"#,
+            client_args("fleet-monitor"),
+            client_args("perception-relay"),
+        ),
+    )
+    .unwrap();
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        description.to_str().unwrap(),
+        &[],
+        &dir.path().join("logs"),
+        Duration::from_secs(60),
+    );
+    let hub = client(&fleet, std::slice::from_ref(&router)).await;
+    let keys = hub.keys().clone();
+    let monitor_key = keys.service_alive("fleet-monitor", "0");
+    let relay_key = keys.service_alive("perception-relay", "0");
+    let monitor = hub.subscribe_liveliness(&monitor_key, false).await.unwrap();
+    let relay = hub.subscribe_liveliness(&relay_key, false).await.unwrap();
+    sarp_tests::wait_for_tokens(&hub, &monitor_key, 1, Duration::from_secs(10)).await;
+    sarp_tests::wait_for_tokens(&hub, &relay_key, 1, Duration::from_secs(10)).await;
+    let mut seen = Vec::new();
+
+    // SIGKILL to both: the on-failure one comes back after 0.5 s, the other stays down.
+    signal(pids["fleet-monitor"], "KILL");
+    signal(pids["perception-relay"], "KILL");
+    let wait = Duration::from_secs(20);
+    let line = line_where(&lines, &mut seen, wait, "on the restart", |l| {
+        l.starts_with("launch: fleet-monitor exited")
+    });
+    assert_eq!(
+        line,
+        "launch: fleet-monitor exited (signal 9); restarting in 0.5 s (restart 1)"
+    );
+    let restarted = line_where(&lines, &mut seen, wait, "on the new start", |l| {
+        l.starts_with("launch: started fleet-monitor ")
+    });
+    let second_pid = started_pid(&restarted);
+    assert_ne!(second_pid, pids["fleet-monitor"]);
+    assert!(
+        seen.iter()
+            .any(|l| l == "launch: perception-relay exited unexpectedly (signal 9)"),
+        "{seen:#?}"
+    );
+    assert!(!change(&monitor, wait, "the killed monitor").await);
+    assert!(
+        change(&monitor, wait, "the restarted monitor").await,
+        "its token is back"
+    );
+    assert!(!change(&relay, wait, "the killed relay").await);
+
+    // Killed again soon after: the delay doubles.
+    signal(second_pid, "KILL");
+    let line = line_where(&lines, &mut seen, wait, "on the second restart", |l| {
+        l.starts_with("launch: fleet-monitor exited")
+    });
+    assert_eq!(
+        line,
+        "launch: fleet-monitor exited (signal 9); restarting in 1.0 s (restart 2)"
+    );
+    let restarted = line_where(&lines, &mut seen, wait, "on the third start", |l| {
+        l.starts_with("launch: started fleet-monitor ")
+    });
+    assert!(!change(&monitor, wait, "the killed monitor").await);
+    assert!(change(&monitor, wait, "the restarted monitor").await);
+    // The relay (restart: never) never came back.
+    assert_eq!(hub.alive_count(&relay_key).await.unwrap(), 0);
+    assert!(
+        relay.try_recv().is_none(),
+        "the relay's token stays away: {seen:#?}"
+    );
+
+    // A clean exit (SIGTERM: the service stops with status 0) is not restarted.
+    signal(started_pid(&restarted), "TERM");
+    let line = line_where(&lines, &mut seen, wait, "on the clean exit", |l| {
+        l.starts_with("launch: fleet-monitor exited")
+    });
+    assert_eq!(line, "launch: fleet-monitor exited unexpectedly (exit code 0)");
+    assert!(!change(&monitor, wait, "the stopped monitor").await);
+    std::thread::sleep(Duration::from_secs(1));
+    let later: Vec<String> = lines.try_iter().collect();
+    assert!(
+        !later.iter().any(|l| l.contains("started fleet-monitor")),
+        "{later:#?}"
+    );
+    hub.close().await;
+    // Two processes exited for good: the launcher says so in its exit status.
+    assert_eq!(launcher.terminate(Duration::from_secs(30)), Some(1));
+}
+
+/// Drives `spec` on `hub`, and kills `victim` with SIGKILL once the task's first command has
+/// gone out (its robots on their way); returns the task's run.
+async fn task_with_a_kill(hub: &Bus, spec: &sarp_wire::TaskSpec, victim: u32) -> sarp_system::TaskRun {
+    let mut killed = false;
+    let run = sarp_system::drive_task(
+        hub,
+        spec,
+        Duration::from_secs(60),
+        |row| {
+            if !killed && row.step >= 1 {
+                signal(victim, "KILL");
+                killed = true;
+            }
+        },
+        || None,
+    )
+    .await
+    .expect("the task ends");
+    assert!(killed, "the kill happened during the task");
+    run
+}
+
+fn assert_went_on(run: &sarp_system::TaskRun, what: &str) {
+    assert_eq!(run.outcome.reason, "reported", "{what}: {run:?}");
+    assert!(run.lost.is_empty(), "{what}: no robot lost: {run:?}");
+    assert!(
+        run.outcome.steps >= 2,
+        "{what}: rounds after the kill: {run:?}"
+    );
+    assert!(
+        run.rows.iter().any(|r| r.step >= 2),
+        "{what}: commands after the kill: {run:?}"
+    );
+}
+
+fn planned(task_id: &str) -> sarp_wire::TaskSpec {
+    let setup = sarp_tests::system_setup();
+    // The placement the deployments' robots stand in (`sim-robot --seed 1`).
+    let mut spec = sarp_system::plan_task(&setup, "FloorPlan1", None, 2, 1)
+        .expect("the task plans")
+        .spec;
+    spec.task_id = task_id.to_owned();
+    spec
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let spec = planned("router-restart");
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/restart.deploy.json5",
+        &[
+            format!("router={router}"),
+            format!("state={}", dir.path().join("state").display()),
+        ],
+        &dir.path().join("logs"),
+        Duration::from_secs(120),
+    );
+    let hub = client("restart", std::slice::from_ref(&router)).await;
+    let t0 = Instant::now();
+    let run = task_with_a_kill(&hub, &spec, pids["router"]).await;
+    eprintln!(
+        "task with a router restart: {:.1} s, {} rounds, {} commands",
+        t0.elapsed().as_secs_f64(),
+        run.outcome.steps,
+        run.rows.len()
+    );
+    assert_went_on(&run, "after the router restart");
+    let mut seen = Vec::new();
+    let line = line_where(&lines, &mut seen, Duration::from_secs(5), "on the router", |l| {
+        l.starts_with("launch: router exited")
+    });
+    assert_eq!(
+        line,
+        "launch: router exited (signal 9); restarting in 0.5 s (restart 1)"
+    );
+    hub.close().await;
+    // The restarted router and every client stop cleanly: no failure to report.
+    assert_eq!(
+        launcher.terminate(Duration::from_secs(60)),
+        Some(0),
+        "{seen:#?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let router_a = loopback_endpoint(free_port().unwrap());
+    let router_b = loopback_endpoint(free_port().unwrap());
+    let logs = tempfile::tempdir().unwrap();
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/meshed.deploy.json5",
+        &[format!("router_a={router_a}"), format!("router_b={router_b}")],
+        logs.path(),
+        Duration::from_secs(120),
+    );
+    let hub = client("meshed", &[router_a.clone(), router_b.clone()]).await;
+    let mut seen = Vec::new();
+
+    let run = task_with_a_kill(&hub, &planned("meshed-a"), pids["router-a"]).await;
+    assert_went_on(&run, "with router-a killed");
+    let restarted = line_where(&lines, &mut seen, Duration::from_secs(20), "on router-a", |l| {
+        l.starts_with("launch: started router-a ")
+    });
+    // router-b re-links with the restarted router-a; give the retry a moment.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+
+    let run = task_with_a_kill(&hub, &planned("meshed-b"), pids["router-b"]).await;
+    assert_went_on(&run, "with router-b killed");
+    assert!(seen.iter().any(|l| l.starts_with("launch: router-a exited (signal 9)")));
+    line_where(&lines, &mut seen, Duration::from_secs(20), "on router-b", |l| {
+        l.starts_with("launch: router-b exited (signal 9)")
+    });
+    assert_ne!(started_pid(&restarted), pids["router-a"]);
+    hub.close().await;
+    assert_eq!(
+        launcher.terminate(Duration::from_secs(60)),
+        Some(0),
+        "{seen:#?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let spec = planned("policy-restart");
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/restart.deploy.json5",
+        &[
+            format!("router={router}"),
+            format!("state={}", state.display()),
+        ],
+        &dir.path().join("logs"),
+        Duration::from_secs(120),
+    );
+    let hub = client("restart", std::slice::from_ref(&router)).await;
+    let statuses = hub
+        .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
+        .await
+        .unwrap();
+    let run = task_with_a_kill(&hub, &spec, pids["policy"]).await;
+    assert_went_on(&run, "after the policy restart");
+    let mut seen = Vec::new();
+    line_where(&lines, &mut seen, Duration::from_secs(5), "on the policy", |l| {
+        l.starts_with("launch: policy exited (signal 9); restarting in 0.5 s")
+    });
+    // The restarted policy says it resumed the task from its journal and replayed its rounds.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let m = tokio::time::timeout(left, statuses.recv())
+            .await
+            .expect("a status of the restarted policy that counts the resumed task")
+            .unwrap()
+            .unwrap();
+        let s = m.envelope.body;
+        let extra = |name: &str| s.extra.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        if extra("tasks_resumed") == Some(1.0) && extra("tasks_ended") == Some(1.0) {
+            break s;
+        }
+    };
+    let replayed = status
+        .extra
+        .iter()
+        .find(|(n, _)| n == "rounds_replayed")
+        .map(|(_, v)| *v);
+    assert!(replayed.is_some_and(|r| r >= 1.0), "{status:?}");
+    // The journal went with the task's end.
+    let left: Vec<_> = std::fs::read_dir(state.join("policy"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    hub.close().await;
+    assert_eq!(
+        launcher.terminate(Duration::from_secs(60)),
+        Some(0),
+        "{seen:#?}"
+    );
+}
