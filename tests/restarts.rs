@@ -237,6 +237,28 @@ fn assert_went_on(run: &sarp_system::TaskRun, what: &str) {
     );
 }
 
+/// The first status of `service` within 20 s whose extra figures satisfy `ok`.
+async fn status_where(
+    sub: &sarp_bus::TypedSubscriber<sarp_wire::Status>,
+    what: &str,
+    ok: impl Fn(&dyn Fn(&str) -> Option<f64>) -> bool,
+) -> sarp_wire::Status {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let m = tokio::time::timeout(left, sub.recv())
+            .await
+            .unwrap_or_else(|_| panic!("no status showed {what}"))
+            .expect("the subscriber is open")
+            .expect("a good status");
+        let s = m.envelope.body;
+        let extra = |name: &str| s.extra.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        if ok(&extra) {
+            return s;
+        }
+    }
+}
+
 fn planned(task_id: &str) -> sarp_wire::TaskSpec {
     let setup = sarp_tests::system_setup();
     // The placement the deployments' robots stand in (`sim-robot --seed 1`).
@@ -268,6 +290,10 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
         Duration::from_secs(120),
     );
     let hub = client("restart", std::slice::from_ref(&router)).await;
+    let policy = hub
+        .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
+        .await
+        .unwrap();
     let t0 = Instant::now();
     let run = task_with_a_kill(&hub, &spec, pids["router"]).await;
     eprintln!(
@@ -277,6 +303,14 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
         run.rows.len()
     );
     assert_went_on(&run, "after the router restart");
+    // The robots' observations of the round under way went while the router was down (a move
+    // takes 0.3 s, the router's restart at least 0.5 s): the policy sent their commands again,
+    // and the robots' tokens came back before they counted as lost.
+    let s = status_where(&policy, "a command sent again", |x| {
+        x("commands_resent").is_some_and(|n| n >= 1.0)
+    })
+    .await;
+    eprintln!("policy after the router restart: {:?}", s.extra);
     let mut seen = Vec::new();
     let line = line_where(&lines, &mut seen, Duration::from_secs(5), "on the router", |l| {
         l.starts_with("launch: router exited")
@@ -370,20 +404,11 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
         l.starts_with("launch: policy exited (signal 9); restarting in 0.5 s")
     });
     // The restarted policy says it resumed the task from its journal and replayed its rounds.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let m = tokio::time::timeout(left, statuses.recv())
-            .await
-            .expect("a status of the restarted policy that counts the resumed task")
-            .unwrap()
-            .unwrap();
-        let s = m.envelope.body;
-        let extra = |name: &str| s.extra.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
-        if extra("tasks_resumed") == Some(1.0) && extra("tasks_ended") == Some(1.0) {
-            break s;
-        }
-    };
+    let status = status_where(&statuses, "the resumed task's end", |x| {
+        x("tasks_resumed") == Some(1.0) && x("tasks_ended") == Some(1.0)
+    })
+    .await;
+    eprintln!("the restarted policy: {:?}", status.extra);
     let replayed = status
         .extra
         .iter()
