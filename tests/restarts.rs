@@ -6,8 +6,10 @@
 //!   `never` stays down and is reported; a clean exit (status 0) is not restarted;
 //! - the router of `deployments/restart.deploy.json5` killed with SIGKILL mid-task is started
 //!   again on the same endpoint, every client reconnects, and the task goes on to its report;
-//! - of the two meshed routers of `deployments/meshed.deploy.json5`, each killed mid-task in
-//!   turn, the fleet keeps running on the other and the task ends.
+//! - of the two meshed routers of `deployments/meshed.deploy.json5`, each killed mid-task (and
+//!   not restarted), the fleet keeps running on the other and the task ends;
+//! - the policy killed with SIGKILL mid-task is restarted, replays the task's journal and the
+//!   task goes on to its report.
 //!
 //! The tests run one at a time (each brings up a whole deployment on a small machine).
 
@@ -332,43 +334,70 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
 async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() {
     let _one = ONE_AT_A_TIME.lock().await;
     build_binaries();
-    let router_a = loopback_endpoint(free_port().unwrap());
-    let router_b = loopback_endpoint(free_port().unwrap());
-    let logs = tempfile::tempdir().unwrap();
-    let Launched {
-        mut launcher,
-        lines,
-        pids,
-    } = sarp_tests::launch(
-        "deployments/meshed.deploy.json5",
-        &[format!("router_a={router_a}"), format!("router_b={router_b}")],
-        logs.path(),
-        Duration::from_secs(120),
-    );
-    let hub = client("meshed", &[router_a.clone(), router_b.clone()]).await;
-    let mut seen = Vec::new();
-
-    let run = task_with_a_kill(&hub, &planned("meshed-a"), pids["router-a"]).await;
-    assert_went_on(&run, "with router-a killed");
-    let restarted = line_where(&lines, &mut seen, Duration::from_secs(20), "on router-a", |l| {
-        l.starts_with("launch: started router-a ")
-    });
-    // router-b re-links with the restarted router-a; give the retry a moment.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-
-    let run = task_with_a_kill(&hub, &planned("meshed-b"), pids["router-b"]).await;
-    assert_went_on(&run, "with router-b killed");
-    assert!(seen.iter().any(|l| l.starts_with("launch: router-a exited (signal 9)")));
-    line_where(&lines, &mut seen, Duration::from_secs(20), "on router-b", |l| {
-        l.starts_with("launch: router-b exited (signal 9)")
-    });
-    assert_ne!(started_pid(&restarted), pids["router-a"]);
-    hub.close().await;
-    assert_eq!(
-        launcher.terminate(Duration::from_secs(60)),
-        Some(0),
-        "{seen:#?}"
-    );
+    // Each router in turn is killed and not restarted: the task must end through the other.
+    for (victim, keep) in [("router-a", "restart_a=never"), ("router-b", "restart_b=never")] {
+        let router_a = loopback_endpoint(free_port().unwrap());
+        let router_b = loopback_endpoint(free_port().unwrap());
+        let logs = tempfile::tempdir().unwrap();
+        let Launched {
+            mut launcher,
+            lines,
+            pids,
+        } = sarp_tests::launch(
+            "deployments/meshed.deploy.json5",
+            &[
+                format!("router_a={router_a}"),
+                format!("router_b={router_b}"),
+                keep.to_owned(),
+            ],
+            logs.path(),
+            Duration::from_secs(120),
+        );
+        let hub = client("meshed", &[router_a.clone(), router_b.clone()]).await;
+        let policy = hub
+            .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
+            .await
+            .unwrap();
+        let t0 = Instant::now();
+        let run = task_with_a_kill(&hub, &planned(&format!("meshed-{victim}")), pids[victim]).await;
+        eprintln!(
+            "{victim} killed: task in {:.1} s, {} rounds",
+            t0.elapsed().as_secs_f64(),
+            run.outcome.steps
+        );
+        assert_went_on(&run, &format!("with {victim} killed"));
+        let mut seen = Vec::new();
+        line_where(&lines, &mut seen, Duration::from_secs(5), "on the victim", |l| {
+            l.starts_with(&format!("launch: {victim} exited"))
+        });
+        assert_eq!(
+            seen.last().map(String::as_str),
+            Some(format!("launch: {victim} exited unexpectedly (signal 9)").as_str()),
+            "not restarted"
+        );
+        // Every service still reports, through the router that is left.
+        let s = status_where(&policy, "the policy's status after the task", |x| {
+            x("tasks_ended") == Some(1.0)
+        })
+        .await;
+        eprintln!("policy: {:?}", s.extra);
+        sarp_tests::wait_for_tokens(
+            &hub,
+            "sarp/meshed/service/*/0/alive",
+            5,
+            Duration::from_secs(10),
+        )
+        .await;
+        sarp_tests::wait_for_tokens(&hub, "sarp/meshed/robot/*/alive", 2, Duration::from_secs(10))
+            .await;
+        assert!(
+            !lines.try_iter().any(|l| l.contains(&format!("started {victim}"))),
+            "{victim} stays down"
+        );
+        hub.close().await;
+        // The victim's exit is reported in the launcher's exit status; the rest stop cleanly.
+        assert_eq!(launcher.terminate(Duration::from_secs(60)), Some(1));
+    }
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -95,7 +95,7 @@ pub struct ProcessSpec {
     #[serde(default)]
     pub env: BTreeMap<String, String>,
     /// What to do when it exits: `never` (the default: report it) or `on-failure` (start it
-    /// again, with a back-off, unless it exited with status 0).
+    /// again, with a back-off, unless it exited with status 0). May be a `{variable}`.
     #[serde(default)]
     pub restart: Option<String>,
 }
@@ -201,7 +201,9 @@ impl Deployment {
                 if p.run.is_empty() {
                     bail!("{origin}: hosts.{host}[{i}] ({}): `run` is empty", p.name);
                 }
-                if let Err(e) = Restart::parse(p.restart.as_deref()) {
+                // A `{variable}` is checked once it is filled in (`resolve`).
+                let literal = p.restart.as_deref().filter(|r| !r.contains('{'));
+                if let Err(e) = Restart::parse(literal) {
                     bail!("{origin}: hosts.{host}[{i}] ({}): {e}", p.name);
                 }
             }
@@ -264,8 +266,12 @@ impl Deployment {
                         .iter()
                         .map(|(k, v)| Ok((k.clone(), sub(v, &what)?)))
                         .collect::<anyhow::Result<_>>()?,
-                    restart: p.restart.clone(),
+                    restart: p.restart.as_deref().map(|r| sub(r, &what)).transpose()?,
                 });
+                let last = out.last().expect("just pushed");
+                if let Err(e) = Restart::parse(last.restart.as_deref()) {
+                    bail!("{what}: {e}");
+                }
             }
         }
         let mut names = std::collections::BTreeSet::new();
@@ -849,6 +855,15 @@ mod tests {
             e.starts_with("d.json5: hosts.a[1] (x): restart \"always\"") && e.contains("on-failure"),
             "{e}"
         );
+        let d = Deployment::parse(
+            r#"{ vars: { r: "never" }, monitor: [], hosts: { a: [ { name: "x", run: ["x"], restart: "{r}" } ] } }"#,
+            "d.json5",
+        )
+        .unwrap();
+        let (_, procs) = d.resolve(&[], &["r=on-failure".into()]).unwrap();
+        assert_eq!(procs[0].restart_policy(), Restart::OnFailure);
+        let e = d.resolve(&[], &["r=sometimes".into()]).unwrap_err().to_string();
+        assert!(e.contains("hosts.a.x") && e.contains("\"sometimes\""), "{e}");
     }
 
     #[test]
