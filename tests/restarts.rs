@@ -191,7 +191,10 @@ async fn a_crashed_process_is_restarted_with_a_back_off_only_under_on_failure() 
     let line = line_where(&lines, &mut seen, wait, "on the clean exit", |l| {
         l.starts_with("launch: fleet-monitor exited")
     });
-    assert_eq!(line, "launch: fleet-monitor exited unexpectedly (exit code 0)");
+    assert_eq!(
+        line,
+        "launch: fleet-monitor exited unexpectedly (exit code 0)"
+    );
     assert!(!change(&monitor, wait, "the stopped monitor").await);
     std::thread::sleep(Duration::from_secs(1));
     let later: Vec<String> = lines.try_iter().collect();
@@ -206,7 +209,11 @@ async fn a_crashed_process_is_restarted_with_a_back_off_only_under_on_failure() 
 
 /// Drives `spec` on `hub`, and kills `victim` with SIGKILL once the task's first command has
 /// gone out (its robots on their way); returns the task's run.
-async fn task_with_a_kill(hub: &Bus, spec: &sarp_wire::TaskSpec, victim: u32) -> sarp_system::TaskRun {
+async fn task_with_a_kill(
+    hub: &Bus,
+    spec: &sarp_wire::TaskSpec,
+    victim: u32,
+) -> sarp_system::TaskRun {
     let mut killed = false;
     let run = sarp_system::drive_task(
         hub,
@@ -314,9 +321,13 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
     .await;
     eprintln!("policy after the router restart: {:?}", s.extra);
     let mut seen = Vec::new();
-    let line = line_where(&lines, &mut seen, Duration::from_secs(5), "on the router", |l| {
-        l.starts_with("launch: router exited")
-    });
+    let line = line_where(
+        &lines,
+        &mut seen,
+        Duration::from_secs(5),
+        "on the router",
+        |l| l.starts_with("launch: router exited"),
+    );
     assert_eq!(
         line,
         "launch: router exited (signal 9); restarting in 0.5 s (restart 1)"
@@ -335,7 +346,10 @@ async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() 
     let _one = ONE_AT_A_TIME.lock().await;
     build_binaries();
     // Each router in turn is killed and not restarted: the task must end through the other.
-    for (victim, keep) in [("router-a", "restart_a=never"), ("router-b", "restart_b=never")] {
+    for (victim, keep) in [
+        ("router-a", "restart_a=never"),
+        ("router-b", "restart_b=never"),
+    ] {
         let router_a = loopback_endpoint(free_port().unwrap());
         let router_b = loopback_endpoint(free_port().unwrap());
         let logs = tempfile::tempdir().unwrap();
@@ -367,9 +381,13 @@ async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() 
         );
         assert_went_on(&run, &format!("with {victim} killed"));
         let mut seen = Vec::new();
-        line_where(&lines, &mut seen, Duration::from_secs(5), "on the victim", |l| {
-            l.starts_with(&format!("launch: {victim} exited"))
-        });
+        line_where(
+            &lines,
+            &mut seen,
+            Duration::from_secs(5),
+            "on the victim",
+            |l| l.starts_with(&format!("launch: {victim} exited")),
+        );
         assert_eq!(
             seen.last().map(String::as_str),
             Some(format!("launch: {victim} exited unexpectedly (signal 9)").as_str()),
@@ -388,10 +406,17 @@ async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() 
             Duration::from_secs(10),
         )
         .await;
-        sarp_tests::wait_for_tokens(&hub, "sarp/meshed/robot/*/alive", 2, Duration::from_secs(10))
-            .await;
+        sarp_tests::wait_for_tokens(
+            &hub,
+            "sarp/meshed/robot/*/alive",
+            2,
+            Duration::from_secs(10),
+        )
+        .await;
         assert!(
-            !lines.try_iter().any(|l| l.contains(&format!("started {victim}"))),
+            !lines
+                .try_iter()
+                .any(|l| l.contains(&format!("started {victim}"))),
             "{victim} stays down"
         );
         hub.close().await;
@@ -429,9 +454,13 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
     let run = task_with_a_kill(&hub, &spec, pids["policy"]).await;
     assert_went_on(&run, "after the policy restart");
     let mut seen = Vec::new();
-    line_where(&lines, &mut seen, Duration::from_secs(5), "on the policy", |l| {
-        l.starts_with("launch: policy exited (signal 9); restarting in 0.5 s")
-    });
+    line_where(
+        &lines,
+        &mut seen,
+        Duration::from_secs(5),
+        "on the policy",
+        |l| l.starts_with("launch: policy exited (signal 9); restarting in 0.5 s"),
+    );
     // The restarted policy says it resumed the task from its journal and replayed its rounds.
     let status = status_where(&statuses, "the resumed task's end", |x| {
         x("tasks_resumed") == Some(1.0) && x("tasks_ended") == Some(1.0)

@@ -203,7 +203,10 @@ pub fn read(path: &Path) -> Result<Resumed, JournalError> {
     let mut header: Option<Header> = None;
     let mut rounds = Vec::new();
     let mut good = 0usize;
-    let mut lines = bytes.split_inclusive(|&b| b == b'\n').enumerate().peekable();
+    let mut lines = bytes
+        .split_inclusive(|&b| b == b'\n')
+        .enumerate()
+        .peekable();
     while let Some((i, line)) = lines.next() {
         let last = lines.peek().is_none();
         let whole = line.ends_with(b"\n");

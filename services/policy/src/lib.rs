@@ -135,7 +135,10 @@ const EARLY_TASKS_KEPT: usize = 64;
 
 /// The journals in the state directory, read back (a torn tail cut); one that cannot be read
 /// is reported, counted and renamed `*.bad`, so that it is not tried at every start.
-fn resumable(ctx: &ServiceContext, settings: &PolicySettings) -> Vec<(std::path::PathBuf, journal::Resumed)> {
+fn resumable(
+    ctx: &ServiceContext,
+    settings: &PolicySettings,
+) -> Vec<(std::path::PathBuf, journal::Resumed)> {
     let Some(dir) = &settings.state_dir else {
         return Vec::new();
     };
@@ -183,7 +186,11 @@ fn spawn_task(
     let (ctx, maps, settings) = (ctx.clone(), maps.clone(), settings.clone());
     tokio::spawn(async move {
         let task = spec.task_id.clone();
-        let outcome = match run_task(&ctx, &maps, &settings, method, spec, rx, fused, known, resume).await {
+        let outcome = match run_task(
+            &ctx, &maps, &settings, method, spec, rx, fused, known, resume,
+        )
+        .await
+        {
             Ok(Some(o)) => o,
             Ok(None) => return,
             Err(e) => {
@@ -198,7 +205,11 @@ fn spawn_task(
             }
         };
         tracing::info!(task = outcome.task_id, reported = ?outcome.reported_location, cost = outcome.total_cost, steps = outcome.steps, reason = outcome.reason, "task ended");
-        if let Err(e) = ctx.bus.put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome)).await {
+        if let Err(e) = ctx
+            .bus
+            .put(&ctx.bus.keys().tasks(), TaskEvent::Ended(outcome))
+            .await
+        {
             tracing::warn!("cannot publish the end of a task: {e}");
         }
         ctx.counters.add_extra("tasks_ended", 1.0);
@@ -236,12 +247,27 @@ pub async fn run(
         if running.contains_key(&spec.task_id) {
             continue;
         }
-        tracing::info!(task = spec.task_id, rounds = resumed.rounds.len(), cut_bytes = resumed.cut_bytes, "resuming a task from its journal");
+        tracing::info!(
+            task = spec.task_id,
+            rounds = resumed.rounds.len(),
+            cut_bytes = resumed.cut_bytes,
+            "resuming a task from its journal"
+        );
         ctx.counters.add_extra("tasks_resumed", 1.0);
         let (tx, rx) = mpsc::unbounded_channel();
         running.insert(spec.task_id.clone(), (spec.robots.clone(), tx));
         let known = fused_rx.borrow().version;
-        spawn_task(&ctx, &maps, &settings, method, spec, rx, fused_rx.clone(), known, Some((path, resumed)));
+        spawn_task(
+            &ctx,
+            &maps,
+            &settings,
+            method,
+            spec,
+            rx,
+            fused_rx.clone(),
+            known,
+            Some((path, resumed)),
+        );
     }
     // Observations of a task whose assignment has not arrived yet, and the tasks that ended
     // (their late observations are dropped): both bounded, the policy runs for months.
@@ -345,10 +371,16 @@ pub async fn run(
         }
         running.retain(|_, (_, tx)| !tx.is_closed());
         let now = tokio::time::Instant::now();
-        let gone: Vec<String> = missing.iter().filter(|(_, t)| **t <= now).map(|(r, _)| r.clone()).collect();
+        let gone: Vec<String> = missing
+            .iter()
+            .filter(|(_, t)| **t <= now)
+            .map(|(r, _)| r.clone())
+            .collect();
         for robot in gone {
             missing.remove(&robot);
-            let tasks = running.values().filter(|(rs, _)| rs.iter().any(|r| *r == robot));
+            let tasks = running
+                .values()
+                .filter(|(rs, _)| rs.iter().any(|r| *r == robot));
             for (_, tx) in tasks {
                 tracing::warn!(robot, "robot liveliness lost during a task");
                 let _ = tx.send(TaskInput::Lost(robot.clone()));

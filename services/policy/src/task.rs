@@ -1,17 +1,17 @@
 //! One task on the bus: its policy, its agent, and the loop that feeds it rounds and publishes
 //! its commands. Every decision is `sarp_agent::Task`'s.
 
+use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
 use crate::round::{ask_inference, collect_round, fetch_lambda, Fused, TaskInput};
 use crate::{Maps, PolicyError, PolicySettings};
 use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
 use sarp_agent::{HierarchicalPlan, Plan, Planner};
+use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
 use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
 use sarp_world::{BuildingName, SearchMap, World};
-use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
-use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -198,7 +198,11 @@ pub(crate) async fn run_task(
             }
             ctx.counters
                 .add_extra("rounds_replayed", resumed.rounds.len() as f64);
-            tracing::info!(task = spec.task_id, round = task.round(), "task resumed; its last commands go out again");
+            tracing::info!(
+                task = spec.task_id,
+                round = task.round(),
+                "task resumed; its last commands go out again"
+            );
             for c in sent.values() {
                 ctx.bus
                     .put(&ctx.bus.keys().command(&c.robot_id), c.clone())
@@ -262,7 +266,10 @@ pub(crate) async fn run_task(
                 lambda: lambda.clone(),
             };
             if let Err(e) = j.round(&record) {
-                tracing::warn!(task = spec.task_id, "{e}; the task goes on without a journal");
+                tracing::warn!(
+                    task = spec.task_id,
+                    "{e}; the task goes on without a journal"
+                );
                 ctx.counters.add_extra("journal_errors", 1.0);
                 journal = None;
             }
@@ -293,7 +300,10 @@ fn journaled(
 ) -> Option<Journal> {
     journal
         .map_err(|e| {
-            tracing::warn!(task = spec.task_id, "{e}; the task goes on without a journal");
+            tracing::warn!(
+                task = spec.task_id,
+                "{e}; the task goes on without a journal"
+            );
             ctx.counters.add_extra("journal_errors", 1.0);
         })
         .ok()

@@ -852,7 +852,8 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            e.starts_with("d.json5: hosts.a[1] (x): restart \"always\"") && e.contains("on-failure"),
+            e.starts_with("d.json5: hosts.a[1] (x): restart \"always\"")
+                && e.contains("on-failure"),
             "{e}"
         );
         let d = Deployment::parse(
@@ -862,8 +863,14 @@ mod tests {
         .unwrap();
         let (_, procs) = d.resolve(&[], &["r=on-failure".into()]).unwrap();
         assert_eq!(procs[0].restart_policy(), Restart::OnFailure);
-        let e = d.resolve(&[], &["r=sometimes".into()]).unwrap_err().to_string();
-        assert!(e.contains("hosts.a.x") && e.contains("\"sometimes\""), "{e}");
+        let e = d
+            .resolve(&[], &["r=sometimes".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("hosts.a.x") && e.contains("\"sometimes\""),
+            "{e}"
+        );
     }
 
     #[test]

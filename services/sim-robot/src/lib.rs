@@ -102,7 +102,9 @@ async fn publish_step<M: SearchMap>(
         cost,
         local_graph_seq: Some(seq),
     };
-    ctx.bus.put(&keys.observation(robot.id()), obs.clone()).await?;
+    ctx.bus
+        .put(&keys.observation(robot.id()), obs.clone())
+        .await?;
     ctx.counters.published();
     Ok(obs)
 }
