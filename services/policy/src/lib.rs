@@ -380,7 +380,7 @@ pub async fn run(
             missing.remove(&robot);
             let tasks = running
                 .values()
-                .filter(|(rs, _)| rs.iter().any(|r| *r == robot));
+                .filter(|(rs, _)| rs.contains(&robot));
             for (_, tx) in tasks {
                 tracing::warn!(robot, "robot liveliness lost during a task");
                 let _ = tx.send(TaskInput::Lost(robot.clone()));

@@ -430,7 +430,7 @@ fn supervise(running: &mut [Running], log_dir: Option<&Path>) -> Vec<String> {
         }
     }
     for r in running.iter_mut() {
-        if !r.restart_at.is_some_and(|t| t <= now) {
+        if r.restart_at.is_none_or(|t| t > now) {
             continue;
         }
         match start(&r.spec, log_dir, true) {
