@@ -378,9 +378,7 @@ pub async fn run(
             .collect();
         for robot in gone {
             missing.remove(&robot);
-            let tasks = running
-                .values()
-                .filter(|(rs, _)| rs.contains(&robot));
+            let tasks = running.values().filter(|(rs, _)| rs.contains(&robot));
             for (_, tx) in tasks {
                 tracing::warn!(robot, "robot liveliness lost during a task");
                 let _ = tx.send(TaskInput::Lost(robot.clone()));
