@@ -329,10 +329,33 @@ impl FleetState {
             "gaps": self.seq.gaps,
             "duplicates": self.seq.duplicates,
             "services": self.statuses.iter().map(|(k, s)| {
-                let alive = self.alive.iter().any(|(key, a)| *a && key.ends_with(&format!("/service/{k}/alive")));
+                let alive = self.status_alive(k, s);
                 (k.clone(), json!({"alive": alive, "received": s.received, "rejected": s.rejected, "published": s.published, "gaps": s.gaps, "duplicates": s.duplicates, "uptime_s": s.uptime_s}))
             }).collect::<BTreeMap<_, _>>(),
         })
+    }
+}
+
+impl FleetState {
+    /// Whether the sender of status `key` (`service/instance`) is up: by its service token, or,
+    /// for a robot's own process (a simulated robot reports a status but holds its robot's
+    /// token, `robot/<id>/alive`, not a service token), by the token of the robot it names.
+    fn status_alive(&self, key: &str, status: &Status) -> bool {
+        let service = format!("/service/{key}/alive");
+        let robot = format!("/robot/{}/alive", status.instance);
+        let mut has_service_token = false;
+        let mut robot_alive = false;
+        for (k, &a) in &self.alive {
+            if k.ends_with(&service) {
+                if a {
+                    return true;
+                }
+                has_service_token = true;
+            } else if k.ends_with(&robot) {
+                robot_alive |= a;
+            }
+        }
+        !has_service_token && robot_alive
     }
 }
 
@@ -548,6 +571,37 @@ mod tests {
         assert_eq!(j["robots"]["r1"]["last_command"], "Go(2)");
         assert_eq!(j["robots"]["r1"]["alive"], false, "its token went");
         assert_eq!(j["tasks"]["t"]["belief"][0], 1.0);
+    }
+
+    #[test]
+    fn a_robot_process_status_is_alive_by_its_robot_token() {
+        let mut s = FleetState::default();
+        let status = |service: &str, instance: &str| Status {
+            service: service.into(),
+            instance: instance.into(),
+            uptime_s: 1.0,
+            received: 0,
+            rejected: 0,
+            published: 0,
+            last_seq: vec![],
+            gaps: 0,
+            duplicates: 0,
+            extra: vec![],
+        };
+        for (svc, inst) in [("sim-robot", "r1"), ("policy", "0")] {
+            let key = format!("sarp/f/status/{svc}/{inst}");
+            s.on_sample(&key, &encode(&Envelope::new(svc, 0, 1, status(svc, inst))));
+        }
+        s.on_liveliness("sarp/f/robot/r1/alive", true, 1);
+        s.on_liveliness("sarp/f/service/policy/0/alive", true, 1);
+        let j = s.summary(1.0);
+        assert_eq!(j["services"]["sim-robot/r1"]["alive"], true, "{j}");
+        assert_eq!(j["services"]["policy/0"]["alive"], true);
+        s.on_liveliness("sarp/f/robot/r1/alive", false, 2);
+        s.on_liveliness("sarp/f/service/policy/0/alive", false, 2);
+        let j = s.summary(1.0);
+        assert_eq!(j["services"]["sim-robot/r1"]["alive"], false);
+        assert_eq!(j["services"]["policy/0"]["alive"], false);
     }
 
     #[test]
