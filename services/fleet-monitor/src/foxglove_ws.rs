@@ -200,6 +200,7 @@ pub struct LiveView {
     addr: std::net::SocketAddr,
     accept: tokio::task::JoinHandle<()>,
     converter: std::thread::JoinHandle<()>,
+    hub: Arc<Mutex<Hub>>,
 }
 
 impl LiveView {
@@ -219,7 +220,7 @@ impl LiveView {
         let session = sarp_bus::now_ns().to_string();
         let accept = tokio::spawn(accept(
             listener,
-            hub,
+            hub.clone(),
             counters.clone(),
             options.queue,
             options.name,
@@ -232,6 +233,7 @@ impl LiveView {
             addr,
             accept,
             converter,
+            hub,
         })
     }
 
@@ -247,14 +249,28 @@ impl LiveView {
         self.addr
     }
 
-    /// Closes every connection and stops converting (what was fed before is converted first;
-    /// clones of the feed may outlive it).
+    /// Stops converting and closes every connection. What was fed before is converted and
+    /// sent first (each client's queue for at most a second), so that the last messages of a
+    /// search, its task's end among them, reach the viewers. Clones of the feed may outlive it.
     pub async fn stop(self) {
-        self.accept.abort();
-        let _ = self.accept.await;
         let _ = self.feed.tx.send(None);
         let converter = self.converter;
         let _ = tokio::task::spawn_blocking(move || converter.join()).await;
+        let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(1);
+        loop {
+            let pending = lock(&self.hub)
+                .clients
+                .iter()
+                .any(|c| !lock(&c.queue).frames.is_empty());
+            if !pending || tokio::time::Instant::now() >= deadline {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+        }
+        // The frames taken last may still be on their way through the socket.
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        self.accept.abort();
+        let _ = self.accept.await;
     }
 }
 

@@ -494,13 +494,20 @@ pub async fn run_with_views(
     }
     // What arrived before the shutdown still counts (`sarp search` stops the monitor once it
     // has everyone's last message).
+    // The live view gets them too (the task's end is often among them).
     while let Some(change) = alive.try_recv() {
         state.on_liveliness(&change.key, change.alive, now_ns());
+        if let Some(v) = &live {
+            v.feed().liveliness(&change.key, change.alive);
+        }
     }
     while let Some(s) = all.try_recv() {
         if s.key != summary_key {
             ctx.counters.received_raw();
             state.on_sample(&s.key, &s.payload);
+            if let Some(v) = &live {
+                v.feed().sample(&s.key, s.encoding.to_string(), s.payload);
+            }
         }
     }
     presence.close().await;
