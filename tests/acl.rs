@@ -1,9 +1,12 @@
-//! The base station's access control, end to end: `sarp router` runs
-//! `deployments/base-station/router.json5` (usrpwd credentials + ACL) as its own process, and
-//! in-process clients log in with the committed client configs as `services`, `r1` and `r2`.
-//! Robot r1's own traffic flows both ways; everything it may not do (write under r2's prefix,
-//! into the global graph or a task, forge its own commands, read r2's commands, query what is
-//! not the graph) never arrives; a client with a wrong password or none never links.
+//! The base station's access control, end to end, in both of its deployments: `sarp router`
+//! runs as its own process with `deployments/base-station/router.json5` (usrpwd credentials)
+//! or `deployments/tls/router.json5` (mutual TLS, subjects by certificate common name, with
+//! certificates made by `sarp certs make`), and in-process clients log in with the committed
+//! client configs as `services`, `r1`, `r2` and `perception-relay`. The same checks run over
+//! both: robot r1's own traffic flows both ways; everything it may not do (write under r2's
+//! prefix, into the global graph or a task, forge its own commands, read r2's commands, query
+//! what is not the graph) never arrives; a client that cannot prove who it is (a wrong password
+//! or none; a certificate from another CA or none) never links.
 //!
 //! Each "nothing arrives" check sends the denied messages first, then a message that is
 //! allowed on the same link, waits for that one and then one more second: had the router let
@@ -11,9 +14,10 @@
 
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
 use sarp_tests::{bin, repo_root, ChildGuard};
+use serde_json::Value;
 use std::future::IntoFuture;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -53,24 +57,6 @@ fn client_args(config: &Path, endpoint: &str, cfg: Vec<String>) -> ZenohArgs {
         fleet: "demo".into(),
         ..Default::default()
     }
-}
-
-/// Opens a client that must log in.
-async fn login(config: &str, endpoint: &str, name: &str) -> Bus {
-    let bus = step(
-        name,
-        Bus::open(
-            &client_args(&repo_root().join(config), endpoint, bounded_connect(STEP)),
-            name,
-        ),
-    )
-    .await
-    .unwrap_or_else(|e| panic!("{name}: {e}"));
-    assert!(
-        bus.wait_for_link(ARRIVE).await,
-        "{name} did not link to the router with {config}"
-    );
-    bus
 }
 
 async fn put(session: &Session, key: &str, payload: &str) {
@@ -177,27 +163,185 @@ async fn serve(
     (task, count)
 }
 
-/// Starts the router from the repo root (its config names the credentials file relative to
-/// the current directory) and waits for its `up` line.
-/// The router of `deployments/base-station/router.json5` on `endpoint`: `sarp router`, or
-/// zenohd when `SARP_ZENOHD` names a zenohd 1.10.2 binary (the same config must work with
-/// both; zenohd prints no ready line, so its port is polled).
-fn start_router(endpoint: &str) -> ChildGuard {
+/// How clients prove who they are to the router.
+enum Auth {
+    /// `deployments/base-station/`: usrpwd users.
+    Usrpwd,
+    /// `deployments/tls/`: certificates made by `sarp certs make` into
+    /// `<root>/deployments/tls/certs` (the router runs in `root`, so the committed config's
+    /// relative paths find them), and a second CA's in `<root>/foreign`.
+    Tls { root: tempfile::TempDir },
+}
+
+/// A router of one of the two deployments, on its own port, and how to log in to it.
+struct Deployment {
+    auth: Auth,
+    endpoint: String,
+    _router: ChildGuard,
+}
+
+impl Deployment {
+    fn usrpwd() -> Self {
+        let endpoint = loopback_endpoint(free_port().unwrap());
+        let router = start_router("deployments/base-station/router.json5", &endpoint, None);
+        Self {
+            auth: Auth::Usrpwd,
+            endpoint,
+            _router: router,
+        }
+    }
+
+    fn tls() -> Self {
+        let root = tempfile::tempdir().unwrap();
+        let certs = root.path().join("deployments/tls/certs");
+        certs_make(&certs, &[]);
+        // An identity the fleet's CA signed but the router's subjects do not name.
+        certs_make(&certs, &["--client", "r3"]);
+        // Another CA, with a certificate in r1's name.
+        certs_make(&root.path().join("foreign"), &["--client", "r1"]);
+        let port = free_port().unwrap();
+        let router = start_router(
+            "deployments/tls/router.json5",
+            &format!("tls/127.0.0.1:{port}"),
+            Some(root.path()),
+        );
+        Self {
+            auth: Auth::Tls { root },
+            endpoint: format!("tls/127.0.0.1:{port}"),
+            _router: router,
+        }
+    }
+
+    /// The committed client config of `identity` (`services`, `r1`, ...).
+    fn config(&self, identity: &str) -> PathBuf {
+        repo_root().join(match (&self.auth, identity) {
+            (Auth::Usrpwd, r) if r.starts_with('r') => format!("deployments/robots/{r}.json5"),
+            (Auth::Usrpwd, kind) => format!("deployments/base-station/clients/{kind}.json5"),
+            (Auth::Tls { .. }, id) => format!("deployments/tls/clients/{id}.json5"),
+        })
+    }
+
+    /// The arguments of a client with `identity`'s committed config; over TLS the certificate
+    /// paths point into the test's directory (`certs` says whose: `Some((dir, name))`, or
+    /// `None` for no certificate at all).
+    fn args(&self, identity: &str, cfg: Vec<String>) -> ZenohArgs {
+        let mut cfg = cfg;
+        if let Auth::Tls { root } = &self.auth {
+            let certs = root.path().join("deployments/tls/certs");
+            cfg.extend(tls_paths(&certs.join("ca.pem"), Some((&certs, identity))));
+        }
+        client_args(&self.config(identity), &self.endpoint, cfg)
+    }
+
+    /// Opens a client that must log in as `identity`.
+    async fn login(&self, identity: &str) -> Bus {
+        let args = self.args(identity, bounded_connect(STEP));
+        let bus = step(identity, Bus::open(&args, identity))
+            .await
+            .unwrap_or_else(|e| panic!("{identity}: {e}"));
+        assert!(
+            bus.wait_for_link(ARRIVE).await,
+            "{identity} did not link to the router with {args:?}"
+        );
+        bus
+    }
+
+    /// Clients that cannot prove who they are, each with what is wrong with it.
+    fn intruders(&self) -> Vec<(&'static str, ZenohArgs)> {
+        let quick = || bounded_connect(Duration::from_secs(2));
+        match &self.auth {
+            Auth::Usrpwd => {
+                let mut wrong = quick();
+                wrong.push("transport/auth/usrpwd/password:\"not-the-password\"".to_owned());
+                vec![
+                    ("a wrong password", self.args("services", wrong)),
+                    (
+                        "no credentials",
+                        client_args(
+                            &repo_root().join("deployments/local/client.json5"),
+                            &self.endpoint,
+                            quick(),
+                        ),
+                    ),
+                ]
+            }
+            Auth::Tls { root } => {
+                let certs = root.path().join("deployments/tls/certs");
+                let foreign = root.path().join("foreign");
+                let mut other_ca = quick();
+                other_ca.extend(tls_paths(&certs.join("ca.pem"), Some((&foreign, "r1"))));
+                let mut no_cert = quick();
+                no_cert.extend(tls_paths(&certs.join("ca.pem"), None));
+                let r1 = self.config("r1");
+                vec![
+                    (
+                        "r1's name in a certificate from another CA",
+                        client_args(&r1, &self.endpoint, other_ca),
+                    ),
+                    (
+                        "no client certificate",
+                        client_args(&r1, &self.endpoint, no_cert),
+                    ),
+                ]
+            }
+        }
+    }
+}
+
+/// `--cfg` overrides naming the CA to trust and the client's certificate (`Some((dir, name))`:
+/// `dir/name.pem` and `dir/name.key`; `None`: present none, mutual TLS off on this side).
+fn tls_paths(ca: &Path, client: Option<(&Path, &str)>) -> Vec<String> {
+    let key = |k: &str, v: &Path| format!("transport/link/tls/{k}:{:?}", v.display().to_string());
+    let mut cfg = vec![key("root_ca_certificate", ca)];
+    match client {
+        Some((dir, name)) => {
+            cfg.push(key("connect_certificate", &dir.join(format!("{name}.pem"))));
+            cfg.push(key("connect_private_key", &dir.join(format!("{name}.key"))));
+        }
+        None => {
+            cfg.push("transport/link/tls/enable_mtls:false".to_owned());
+            cfg.push("transport/link/tls/connect_certificate:null".to_owned());
+            cfg.push("transport/link/tls/connect_private_key:null".to_owned());
+        }
+    }
+    cfg
+}
+
+/// `sarp certs make --out dir ARGS`, as a user runs it.
+fn certs_make(dir: &Path, args: &[&str]) {
+    let out = Command::new(bin("sarp", "sarp"))
+        .args(["certs", "make", "--out"])
+        .arg(dir)
+        .args(args)
+        .output()
+        .expect("sarp certs make runs");
+    assert!(
+        out.status.success(),
+        "sarp certs make --out {} {args:?}: {}",
+        dir.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The router of `config` (relative to the repo root) on `endpoint`, in `cwd` (default: the
+/// repo root, where the configs' relative paths point): `sarp router`, or zenohd when
+/// `SARP_ZENOHD` names a zenohd 1.10.2 binary (the same config must work with both; zenohd
+/// prints no ready line, so its port is polled).
+fn start_router(config: &str, endpoint: &str, cwd: Option<&Path>) -> ChildGuard {
+    let config = repo_root().join(config);
+    let cwd = cwd.map_or_else(repo_root, Path::to_path_buf);
     if let Some(zenohd) = std::env::var_os("SARP_ZENOHD") {
         let router = ChildGuard::spawn(
             "zenohd",
             Command::new(zenohd)
-                .current_dir(repo_root())
-                .args([
-                    "-c",
-                    "deployments/base-station/router.json5",
-                    "-l",
-                    endpoint,
-                ])
+                .current_dir(&cwd)
+                .arg("-c")
+                .arg(&config)
+                .args(["-l", endpoint])
                 .stdout(Stdio::null())
                 .stderr(Stdio::null()),
         );
-        let addr = endpoint.trim_start_matches("tcp/");
+        let addr = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
         while std::net::TcpStream::connect(addr).is_err() {
             assert!(
@@ -211,14 +355,11 @@ fn start_router(endpoint: &str) -> ChildGuard {
     let mut router = ChildGuard::spawn(
         "sarp router",
         Command::new(bin("sarp", "sarp"))
-            .current_dir(repo_root())
-            .args([
-                "router",
-                "--config",
-                "deployments/base-station/router.json5",
-                "--listen",
-                endpoint,
-            ])
+            .current_dir(&cwd)
+            .arg("router")
+            .arg("--config")
+            .arg(&config)
+            .args(["--listen", endpoint])
             .stdout(Stdio::piped())
             .stderr(Stdio::null()),
     );
@@ -246,17 +387,77 @@ fn start_router(endpoint: &str) -> ChildGuard {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn robots_are_confined_to_their_own_keys() {
-    let endpoint = loopback_endpoint(free_port().unwrap());
-    let _router = start_router(&endpoint);
+    confined(&Deployment::usrpwd()).await;
+}
 
-    let services = login(
-        "deployments/base-station/clients/services.json5",
-        &endpoint,
-        "services",
+#[tokio::test(flavor = "multi_thread")]
+async fn robots_are_confined_to_their_own_keys_over_mutual_tls() {
+    let deployment = Deployment::tls();
+    confined(&deployment).await;
+    stranger_may_do_nothing(&deployment).await;
+}
+
+/// A certificate the fleet's CA signed for a name no subject lists (`r3`) links, but the
+/// router's default deny drops everything it sends and sends it nothing.
+async fn stranger_may_do_nothing(dep: &Deployment) {
+    let services = dep.login("services").await;
+    let svc = services.session();
+    let everything = subscribe(svc, "sarp/demo/**").await;
+    let args = dep.args("r1", bounded_connect(STEP));
+    let mut cfg = args.cfg.clone();
+    if let Auth::Tls { root } = &dep.auth {
+        let certs = root.path().join("deployments/tls/certs");
+        cfg.extend(tls_paths(&certs.join("ca.pem"), Some((&certs, "r3"))));
+    }
+    let stranger = step("r3", Bus::open(&ZenohArgs { cfg, ..args }, "r3"))
+        .await
+        .unwrap_or_else(|e| panic!("r3: {e}"));
+    assert!(
+        stranger.wait_for_link(ARRIVE).await,
+        "r3 (the fleet's CA, a name the ACL does not know) did not link"
+    );
+    let stranger_sees = subscribe(stranger.session(), "sarp/demo/**").await;
+    for key in [
+        "sarp/demo/robot/r3/observation",
+        "sarp/demo/robot/r1/observation",
+        "sarp/demo/tasks",
+    ] {
+        put(stranger.session(), key, "r3-denied").await;
+    }
+    let r1 = dep.login("r1").await;
+    let (ok, mut seen) = put_until_received(
+        r1.session(),
+        "sarp/demo/robot/r1/status",
+        "r1-control-3",
+        &everything,
     )
     .await;
-    let r1 = login("deployments/robots/r1.json5", &endpoint, "robot-r1").await;
-    let r2 = login("deployments/robots/r2.json5", &endpoint, "robot-r2").await;
+    assert!(ok, "the control message after r3's puts never arrived");
+    seen.extend(drain(&everything, SETTLE).await);
+    assert!(
+        !seen.iter().any(|(_, p)| p == "r3-denied"),
+        "r3 wrote into the fleet: {seen:?}"
+    );
+    // The services' command to r1 and task event reach r1 but not r3 (r3 subscribed first).
+    let r1_commands = subscribe(r1.session(), "sarp/demo/robot/r1/command").await;
+    let (ok, _) =
+        put_until_received(svc, "sarp/demo/robot/r1/command", "svc-r1", &r1_commands).await;
+    assert!(ok, "r1 never received the control command");
+    put(svc, "sarp/demo/tasks", "svc-task").await;
+    // (A session delivers its own puts to its own subscribers: only the services' count.)
+    let got = drain(&stranger_sees, SETTLE).await;
+    let foreign: Vec<_> = got.iter().filter(|(_, p)| p.starts_with("svc-")).collect();
+    assert!(foreign.is_empty(), "r3 received fleet traffic: {foreign:?}");
+    for bus in [stranger, r1, services] {
+        bus.close().await;
+    }
+}
+
+/// The rights table of `deployments/base-station/README.md`, checked through `dep`'s router.
+async fn confined(dep: &Deployment) {
+    let services = dep.login("services").await;
+    let r1 = dep.login("r1").await;
+    let r2 = dep.login("r2").await;
     let (svc, s1, s2) = (services.session(), r1.session(), r2.session());
     let everything = subscribe(svc, "sarp/demo/**").await;
     let alive = step(
@@ -429,31 +630,15 @@ async fn robots_are_confined_to_their_own_keys() {
     assert!(foreign.is_empty(), "r1 read r2's traffic: {foreign:?}");
 
     // --- clients that cannot log in never link ---
-    let wrong_password = {
-        let mut cfg = bounded_connect(Duration::from_secs(2));
-        cfg.push("transport/auth/usrpwd/password:\"not-the-password\"".to_owned());
-        cfg
-    };
-    let intruders = [
-        (
-            "deployments/base-station/clients/services.json5",
-            wrong_password,
-        ),
-        (
-            "deployments/local/client.json5",
-            bounded_connect(Duration::from_secs(2)),
-        ),
-    ];
-    for (config, cfg) in intruders {
-        let args = client_args(&repo_root().join(config), &endpoint, cfg);
+    for (what, args) in dep.intruders() {
         match timeout(STEP, Bus::open(&args, "intruder")).await {
-            Err(_) => panic!("opening a client with {config} and {args:?} did not end"),
+            Err(_) => panic!("opening a client with {what} ({args:?}) did not end"),
             // Refused: the usrpwd handshake fails on every attempt.
             Ok(Err(_)) => {}
             Ok(Ok(bus)) => {
                 assert!(
                     !bus.wait_for_link(Duration::from_secs(2)).await,
-                    "a client with {config} and {args:?} linked"
+                    "a client with {what} linked ({args:?})"
                 );
                 put(bus.session(), "sarp/demo/robot/r1/observation", "intruder").await;
                 bus.close().await;
@@ -471,12 +656,7 @@ async fn robots_are_confined_to_their_own_keys() {
 
     // --- a service kind writes only its own outputs: the perception relay may publish local
     // graphs and its status, not robot commands, graph deltas or task events ---
-    let relay = login(
-        "deployments/base-station/clients/perception-relay.json5",
-        &endpoint,
-        "perception-relay",
-    )
-    .await;
+    let relay = dep.login("perception-relay").await;
     let sr = relay.session();
     for key in [
         "sarp/demo/robot/r1/command",
@@ -508,5 +688,74 @@ async fn robots_are_confined_to_their_own_keys() {
     drop(tokens);
     for bus in [r1, r2, services] {
         bus.close().await;
+    }
+}
+
+/// The TLS router's rights are the usrpwd router's, word for word: the same rules and policies,
+/// the same subjects with each user name as a certificate common name; `sarp certs make`
+/// issues a certificate for every name a subject lists; and each TLS client config presents
+/// its own identity's certificate.
+#[test]
+fn the_tls_router_grants_what_the_usrpwd_router_grants() {
+    let load = |path: &str| -> Value {
+        let text = std::fs::read_to_string(repo_root().join(path)).unwrap();
+        json5::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+    };
+    let usrpwd = load("deployments/base-station/router.json5");
+    let tls = load("deployments/tls/router.json5");
+    let acl = |v: &Value, k: &str| v["access_control"][k].clone();
+    for part in ["enabled", "default_permission", "rules", "policies"] {
+        assert_eq!(acl(&usrpwd, part), acl(&tls, part), "access_control.{part}");
+    }
+    let subjects = |v: &Value, names: &str| -> Vec<(String, Vec<String>)> {
+        acl(v, "subjects")
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                let list = s[names]
+                    .as_array()
+                    .unwrap_or_else(|| panic!("{s}: no {names}"));
+                (
+                    s["id"].as_str().unwrap().to_owned(),
+                    list.iter()
+                        .map(|n| n.as_str().unwrap().to_owned())
+                        .collect(),
+                )
+            })
+            .collect()
+    };
+    let by_user = subjects(&usrpwd, "usernames");
+    assert_eq!(by_user, subjects(&tls, "cert_common_names"), "subjects");
+    assert_eq!(
+        tls["transport"]["link"]["tls"]["enable_mtls"],
+        Value::Bool(true)
+    );
+    assert!(
+        tls["transport"]["auth"].is_null(),
+        "the TLS router needs no usrpwd"
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    certs_make(dir.path(), &[]);
+    for (_, names) in &by_user {
+        for name in names {
+            assert!(
+                dir.path().join(format!("{name}.pem")).exists(),
+                "sarp certs make issues no certificate for subject name {name}"
+            );
+            let client = load(&format!("deployments/tls/clients/{name}.json5"));
+            let link = &client["transport"]["link"]["tls"];
+            assert_eq!(
+                link["connect_certificate"].as_str(),
+                Some(format!("deployments/tls/certs/{name}.pem").as_str()),
+                "{name}'s client config"
+            );
+            assert_eq!(
+                link["connect_private_key"].as_str(),
+                Some(format!("deployments/tls/certs/{name}.key").as_str())
+            );
+            assert_eq!(link["enable_mtls"], Value::Bool(true), "{name}");
+        }
     }
 }

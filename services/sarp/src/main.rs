@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod bp;
 mod building_cmd;
+mod certs_cmd;
 mod eval;
 mod graph_cmd;
 mod launch;
@@ -38,6 +39,8 @@ enum Command {
     Bp(bp::BpArgs),
     /// Buildings: several iTHOR rooms joined by doors (make one, show one).
     Building(building_cmd::BuildingArgs),
+    /// Certificates for a TLS deployment: a test CA and one certificate per identity.
+    Certs(certs_cmd::CertsArgs),
     /// The paper's experiments: Table I and the H-2 scalability study.
     Eval(eval::EvalArgs),
     /// The global scene graph a deployment holds (from graph fusion, or its state directory).
@@ -74,6 +77,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Bp(a) => bp::run(a),
         Command::Building(a) => building_cmd::run(a),
+        Command::Certs(a) => certs_cmd::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Graph(a) => graph_cmd::run(a),
         Command::Launch(a) => launch::run(a),

@@ -408,3 +408,68 @@ fn bench_reports_every_figure_with_its_ceiling_and_refuses_unknown_benches() {
         "{err}"
     );
 }
+
+/// `sarp certs make` issues into a directory, extends it with the CA it finds there, and
+/// refuses what would lock someone out or make certificates no one accepts, naming why.
+#[test]
+fn certificates_are_made_extended_and_never_silently_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("certs");
+    let o = out.to_str().unwrap();
+    let r = sarp_testkit::cli::run(env!("CARGO_BIN_EXE_sarp"), &["certs", "make", "--out", o]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    for name in ["ca", "router", "operator", "policy", "r1", "r2"] {
+        assert!(out.join(format!("{name}.pem")).exists(), "{name}.pem");
+        assert!(out.join(format!("{name}.key")).exists(), "{name}.key");
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(out.join("r1.key"))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o777, 0o600, "a private key is the owner's only");
+    }
+    let ca_before = std::fs::read(out.join("ca.pem")).unwrap();
+    let r1_before = std::fs::read(out.join("r1.pem")).unwrap();
+
+    // Again: every identity exists, nothing is replaced.
+    let (code, err) = sarp(&["certs", "make", "--out", o]);
+    assert_eq!(code, 1);
+    assert!(err.contains("r1") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read(out.join("r1.pem")).unwrap(), r1_before);
+
+    // A new robot: issued by the CA found there, which is kept.
+    let r = sarp_testkit::cli::run(
+        env!("CARGO_BIN_EXE_sarp"),
+        &["certs", "make", "--out", o, "--client", "r3"],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert!(out.join("r3.pem").exists() && !out.join("router-2.pem").exists());
+    assert_eq!(std::fs::read(out.join("ca.pem")).unwrap(), ca_before);
+
+    for (args, says) in [
+        (vec!["--client", "r 1"], "\"r 1\""),
+        (vec!["--client", "r4", "--client", "r4"], "named twice"),
+        (vec!["--client", "ca"], "\"ca\""),
+        (
+            vec!["--router", "r5", "--host", "not a host"],
+            "\"not a host\"",
+        ),
+        (vec!["--client", "r6", "--days", "0"], "0 days"),
+    ] {
+        let mut all = vec!["certs", "make", "--out", o];
+        all.extend(args.iter().copied());
+        let (code, err) = sarp(&all);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+
+    // Half a CA is refused, not replaced by a new one.
+    std::fs::remove_file(out.join("ca.key")).unwrap();
+    let (code, err) = sarp(&["certs", "make", "--out", o, "--client", "r7"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("only one of ca.pem and ca.key"), "{err}");
+    assert!(!out.join("r7.pem").exists());
+}
