@@ -9,7 +9,10 @@
 //! - of the two meshed routers of `deployments/meshed.deploy.json5`, each killed mid-task (and
 //!   not restarted), the fleet keeps running on the other and the task ends;
 //! - the policy killed with SIGKILL mid-task is restarted, replays the task's journal and the
-//!   task goes on to its report.
+//!   task goes on to its report;
+//! - graph fusion killed with SIGKILL mid-task is restarted, comes back at the version it had
+//!   published with the same instances, and the task ends exactly as the undisturbed embedded
+//!   search of the same seed does.
 //!
 //! The tests run one at a time (each brings up a whole deployment on a small machine).
 
@@ -479,6 +482,138 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
         .map(|e| e.unwrap().file_name())
         .collect();
     assert!(left.is_empty(), "{left:?}");
+    hub.close().await;
+    assert_eq!(
+        launcher.terminate(Duration::from_secs(60)),
+        Some(0),
+        "{seen:#?}"
+    );
+}
+
+/// The embedded `sarp search --robots 2 --seed 1 --json`: the undisturbed run of `planned`.
+fn undisturbed_search() -> serde_json::Value {
+    let out = std::process::Command::new(bin("sarp", "sarp"))
+        .current_dir(repo_root())
+        .env("SARP_DATA_DIR", sarp_tests::data_dir())
+        .args(["search", "--robots", "2", "--seed", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "sarp search: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("sarp search --json prints JSON")
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_ends_as_undisturbed() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let reference = undisturbed_search();
+    let spec = planned("fusion-restart");
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    // Moves long enough that the restarted fusion (0.5 s back-off, start, restore, link) is
+    // back before the robots' next images: then no image is lost and the task is undisturbed.
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/restart.deploy.json5",
+        &[
+            format!("router={router}"),
+            format!("state={}", dir.path().join("state").display()),
+            "move_ms=6000".to_owned(),
+        ],
+        &dir.path().join("logs"),
+        Duration::from_secs(120),
+    );
+    let hub = client("restart", std::slice::from_ref(&router)).await;
+    // Every delta in order, and the snapshot asked for as soon as the restarted fusion
+    // announces itself (before the robots' next images can change it).
+    let deltas = hub
+        .subscribe::<sarp_wire::GraphDelta>(&hub.keys().graph_delta())
+        .await
+        .unwrap();
+    let asker = client("restart", std::slice::from_ref(&router)).await;
+    let watcher = tokio::spawn(async move {
+        let mut before = Vec::new();
+        loop {
+            let d = tokio::time::timeout(Duration::from_secs(90), deltas.recv())
+                .await
+                .expect("graph fusion announced itself within 90 s")
+                .expect("the delta subscriber is open")
+                .expect("a good delta")
+                .envelope
+                .body;
+            if d.is_announcement() {
+                let snapshot = asker
+                    .query_snapshot(Duration::from_secs(3))
+                    .await
+                    .unwrap()
+                    .expect("the restarted fusion answers the snapshot query");
+                asker.close().await;
+                return (before, d, snapshot.body);
+            }
+            before.push(d);
+        }
+    });
+    let run = task_with_a_kill(&hub, &spec, pids["graph-fusion"]).await;
+    let (before, announced, snapshot) = watcher.await.unwrap();
+    let mut seen = Vec::new();
+    line_where(
+        &lines,
+        &mut seen,
+        Duration::from_secs(5),
+        "on graph fusion",
+        |l| l.starts_with("launch: graph-fusion exited (signal 9); restarting in 0.5 s"),
+    );
+
+    // The version and the instances it had published before the kill.
+    let last = before.iter().map(|d| d.version).max().unwrap_or(0);
+    assert!(
+        last > 0,
+        "fusion published deltas before the kill: {before:?}"
+    );
+    assert_eq!(announced.version, last, "the announced version");
+    let mut ids = std::collections::BTreeSet::new();
+    for d in &before {
+        ids.extend(d.instances.iter().map(|i| i.id));
+        for r in &d.removed {
+            ids.remove(r);
+        }
+    }
+    assert_eq!(
+        snapshot.version, last,
+        "the snapshot right after the restart"
+    );
+    let restored: std::collections::BTreeSet<u64> =
+        snapshot.instances.iter().map(|i| i.id).collect();
+    assert_eq!(
+        restored, ids,
+        "the restored instances are the published ones"
+    );
+
+    // The task ends as the undisturbed search of the same seed does.
+    assert_went_on(&run, "after the graph fusion restart");
+    assert_eq!(
+        run.outcome.reported_location.map(u64::from),
+        reference["reported_location"].as_u64(),
+        "{run:?} vs {reference}"
+    );
+    assert_eq!(
+        u64::from(run.outcome.steps),
+        reference["steps"].as_u64().unwrap(),
+        "{run:?} vs {reference}"
+    );
+    let cost = reference["total_cost"].as_f64().unwrap();
+    assert!(
+        (run.outcome.total_cost - cost).abs() < 1e-9,
+        "cost {} vs {cost}: {run:?}",
+        run.outcome.total_cost
+    );
     hub.close().await;
     assert_eq!(
         launcher.terminate(Duration::from_secs(60)),
