@@ -46,6 +46,11 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         let r = &body[at..];
         r[..r.find("</tr>").unwrap_or(r.len())].to_owned()
     };
+    // The header says what the page shows: a snapshot, not a live stream still connecting.
+    assert!(
+        dom.contains("<span id=\"connection\" class=\"state\">snapshot at "),
+        "the header of a ?once page: {dom}"
+    );
     for robot in ["r1", "r2"] {
         let r = row("robots", robot);
         assert!(r.contains(&format!("<td>{robot}</td>")), "{r}");
@@ -97,7 +102,8 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
         &url,
         &[
             format!("--screenshot={}", shot.display()),
-            "--window-size=1280,1000".to_owned(),
+            // Tall enough for the whole page: tables and the map below them.
+            "--window-size=1280,1500".to_owned(),
             budget,
         ],
     );

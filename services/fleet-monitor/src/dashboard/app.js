@@ -197,4 +197,12 @@ function show(s) {
 // `/?once`: one snapshot, no live stream (for printing and headless browsers, whose virtual
 // time never runs out while a stream is open).
 const live = !new URLSearchParams(location.search).has("once");
-fetch("/api/fleet").then((r) => r.json()).then(show).finally(() => { if (live) connect(); });
+fetch("/api/fleet").then((r) => r.json()).then(show).then(() => {
+  if (!live) {
+    const state = document.getElementById("connection");
+    state.textContent = "snapshot at " + new Date().toLocaleTimeString();
+    state.className = "state";
+  }
+}, () => {
+  document.getElementById("connection").textContent = "cannot read /api/fleet";
+}).finally(() => { if (live) connect(); });
