@@ -10,6 +10,9 @@
 //!   not restarted), the fleet keeps running on the other and the task ends;
 //! - the policy killed with SIGKILL mid-task is restarted, replays the task's journal and the
 //!   task goes on to its report;
+//! - the policy killed with SIGKILL just before a task is assigned (so that no policy hears
+//!   the assignment) is restarted, gets the assignment again when its token appears, and the
+//!   task ends exactly as the undisturbed embedded search of the same seed does;
 //! - graph fusion killed with SIGKILL mid-task is restarted, comes back at the version it had
 //!   published with the same instances, and the task ends exactly as the undisturbed embedded
 //!   search of the same seed does.
@@ -614,6 +617,77 @@ async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_end
         "cost {} vs {cost}: {run:?}",
         run.outcome.total_cost
     );
+    hub.close().await;
+    assert_eq!(
+        launcher.terminate(Duration::from_secs(60)),
+        Some(0),
+        "{seen:#?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_task_assigned_while_the_policy_is_down_is_taken_up_by_the_restarted_policy() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    build_binaries();
+    let reference = undisturbed_search();
+    let spec = planned("assigned-while-down");
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let Launched {
+        mut launcher,
+        lines,
+        pids,
+    } = sarp_tests::launch(
+        "deployments/restart.deploy.json5",
+        &[
+            format!("router={router}"),
+            format!("state={}", dir.path().join("state").display()),
+        ],
+        &dir.path().join("logs"),
+        Duration::from_secs(120),
+    );
+    let hub = client("restart", std::slice::from_ref(&router)).await;
+    let statuses = hub
+        .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
+        .await
+        .unwrap();
+    // No policy runs when the assignment goes out: the launcher starts one 0.5 s later.
+    signal(pids["policy"], "KILL");
+    let run = sarp_system::drive_task(&hub, &spec, Duration::from_secs(60), |_| {}, || None)
+        .await
+        .expect("the task ends");
+    let mut seen = Vec::new();
+    line_where(
+        &lines,
+        &mut seen,
+        Duration::from_secs(5),
+        "on the policy",
+        |l| l.starts_with("launch: policy exited (signal 9); restarting in 0.5 s"),
+    );
+    assert_eq!(run.outcome.reason, "reported", "{run:?}");
+    assert!(run.lost.is_empty(), "no robot lost: {run:?}");
+    assert_eq!(
+        run.outcome.reported_location.map(u64::from),
+        reference["reported_location"].as_u64(),
+        "{run:?} vs {reference}"
+    );
+    assert_eq!(
+        u64::from(run.outcome.steps),
+        reference["steps"].as_u64().unwrap(),
+        "{run:?} vs {reference}"
+    );
+    let cost = reference["total_cost"].as_f64().unwrap();
+    assert!(
+        (run.outcome.total_cost - cost).abs() < 1e-9,
+        "cost {} vs {cost}: {run:?}",
+        run.outcome.total_cost
+    );
+    // The restarted policy ran the task once.
+    let status = status_where(&statuses, "the task's end", |x| {
+        x("tasks_ended") == Some(1.0)
+    })
+    .await;
+    eprintln!("the restarted policy: {:?}", status.extra);
     hub.close().await;
     assert_eq!(
         launcher.terminate(Duration::from_secs(60)),

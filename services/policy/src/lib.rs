@@ -287,7 +287,9 @@ pub async fn run(
                 let Ok(r) = msg else { ctx.counters.rejected(); continue };
                 ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
                 match r.envelope.body {
-                    TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) => {
+                    // An assignment comes again while its sender has seen no command of the
+                    // task (`sarp_system::drive_task`): one task, started once.
+                    TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) && !ended.contains(&spec.task_id) => {
                         let (tx, rx) = mpsc::unbounded_channel();
                         for o in early.remove(&spec.task_id).unwrap_or_default() {
                             let _ = tx.send(TaskInput::Observation(o));
@@ -297,7 +299,8 @@ pub async fn run(
                         let known = fused_rx.borrow().version;
                         spawn_task(&ctx, &maps, &settings, method, spec, rx, fused_rx.clone(), known, None);
                     }
-                    TaskEvent::Assigned(_) | TaskEvent::RobotLost { .. } => {}
+                    TaskEvent::Assigned(_) => ctx.counters.add_extra("assignments_repeated", 1.0),
+                    TaskEvent::RobotLost { .. } => {}
                     TaskEvent::Ended(o) => {
                         running.remove(&o.task_id);
                         early.remove(&o.task_id);

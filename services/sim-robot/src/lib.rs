@@ -170,6 +170,19 @@ async fn run_on<M: SearchMap>(
                 match r.envelope.body {
                     TaskEvent::Assigned(spec) => {
                         let Some(index) = spec.robots.iter().position(|r| *r == id) else { continue };
+                        if current.as_ref().is_some_and(|(s, _)| s.task_id == spec.task_id) {
+                            // The assignment sent again: no policy decided on the task yet (it
+                            // was down when the first one came). Before any command, say again
+                            // what it saw where it stands; after one, nothing changes.
+                            if last_step == 0 {
+                                if let Some(o) = last_observation.clone() {
+                                    ctx.bus.put(&keys.observation(&id), o).await?;
+                                    ctx.counters.published();
+                                    ctx.counters.add_extra("observations_resent", 1.0);
+                                }
+                            }
+                            continue;
+                        }
                         if spec.scene != settings.floor_plan {
                             tracing::warn!(task = spec.task_id, scene = spec.scene, "task is in another floor plan; ignored");
                             continue;

@@ -385,8 +385,16 @@ pub async fn drive_task(
     // must reach a remote subscriber (the policy, whose token the caller waited for).
     hub.wait_for_subscribers(&keys.tasks(), READY_TIMEOUT.min(timeout))
         .await?;
-    let task = spec.clone();
-    hub.put(&keys.tasks(), TaskEvent::Assigned(task)).await?;
+    // A policy that comes up after the assignment went out (it was down, restarting) never
+    // heard of the task: while no command of the task has been seen, the assignment is sent
+    // again whenever a policy's token appears. The policy starts a task once, and a robot
+    // answers a repeated assignment with its first observation again; an undisturbed task
+    // sends it once.
+    let policies = hub
+        .subscribe_liveliness(&keys.service_alive("policy", "*"), false)
+        .await?;
+    hub.put(&keys.tasks(), TaskEvent::Assigned(spec.clone()))
+        .await?;
 
     // Per (robot, step): the observation's stamp, waypoint and outcome. A command of step k is
     // decided on the robot's observation of step k - 1; the two come from different sessions
@@ -445,6 +453,11 @@ pub async fn drive_task(
                         TaskEvent::RobotLost { task_id: t, robot_id } if t == task_id => lost.push(robot_id),
                         _ => {}
                     }
+                }
+            }
+            p = policies.recv(), if commanded.is_empty() => {
+                if p?.alive {
+                    hub.put(&keys.tasks(), TaskEvent::Assigned(spec.clone())).await?;
                 }
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {timeout:?}"),
