@@ -45,6 +45,46 @@ fn cover(keys: &[String]) -> Result<Vec<String>, RecorderError> {
     Ok(out)
 }
 
+/// What the recorder binary does when its `--out` file is already there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum IfExists {
+    /// Keep it and write the first free `<stem>.<n>.<ext>` beside it (`demo.mcap` ->
+    /// `demo.1.mcap`): a recorder restarted after a crash never destroys what the one before
+    /// it wrote.
+    #[default]
+    Number,
+    /// Replace it.
+    Overwrite,
+    /// Refuse to start.
+    Fail,
+}
+
+/// The file a recording of `out` goes to under `policy`; an error when `Fail` finds it taken.
+pub fn recording_path(out: &Path, policy: IfExists) -> Result<PathBuf, RecorderError> {
+    if !out.exists() || policy == IfExists::Overwrite {
+        return Ok(out.to_owned());
+    }
+    if policy == IfExists::Fail {
+        return Err(RecorderError::Exists {
+            path: out.to_owned(),
+        });
+    }
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = out
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    (1u32..)
+        .map(|n| out.with_file_name(format!("{stem}.{n}{ext}")))
+        .find(|p| !p.exists())
+        .ok_or_else(|| RecorderError::Exists {
+            path: out.to_owned(),
+        })
+}
+
 /// What the recorder did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecorderStats {
@@ -58,6 +98,8 @@ pub struct RecorderStats {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
+    #[error("{path} exists (--if-exists number writes beside it, overwrite replaces it)")]
+    Exists { path: PathBuf },
     #[error("cannot create {path}")]
     Create {
         path: PathBuf,
@@ -407,7 +449,33 @@ impl Recorder {
 
 #[cfg(test)]
 mod tests {
-    use super::cover;
+    use super::{cover, recording_path, IfExists};
+
+    #[test]
+    fn an_existing_recording_is_kept_unless_told_otherwise() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("demo.mcap");
+        assert_eq!(recording_path(&out, IfExists::Number).unwrap(), out);
+        std::fs::write(&out, b"first").unwrap();
+        let second = recording_path(&out, IfExists::Number).unwrap();
+        assert_eq!(second, dir.path().join("demo.1.mcap"));
+        std::fs::write(&second, b"second").unwrap();
+        assert_eq!(
+            recording_path(&out, IfExists::Number).unwrap(),
+            dir.path().join("demo.2.mcap")
+        );
+        assert_eq!(recording_path(&out, IfExists::Overwrite).unwrap(), out);
+        let err = recording_path(&out, IfExists::Fail)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("demo.mcap exists"), "{err}");
+        let bare = dir.path().join("noext");
+        std::fs::write(&bare, b"x").unwrap();
+        assert_eq!(
+            recording_path(&bare, IfExists::Number).unwrap(),
+            dir.path().join("noext.1")
+        );
+    }
 
     #[test]
     fn overlapping_keys_are_subscribed_once() {

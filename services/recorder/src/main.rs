@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::Parser;
-use recorder::{Recorder, RecorderOptions};
+use recorder::{IfExists, Recorder, RecorderOptions};
 use sarp_bus::{Bus, ZenohArgs};
 use std::path::PathBuf;
 
@@ -13,6 +13,11 @@ struct Cli {
     /// The MCAP file to write.
     #[arg(short, long, value_name = "FILE.mcap")]
     out: PathBuf,
+    /// When FILE.mcap exists: `number` keeps it and writes the first free FILE.<n>.mcap
+    /// beside it (a recorder restarted after a crash destroys nothing), `overwrite` replaces
+    /// it, `fail` refuses to start.
+    #[arg(long, value_enum, default_value_t = IfExists::Number)]
+    if_exists: IfExists,
     /// Key expressions to record (repeatable). Default: `sarp/**`.
     #[arg(short, long = "key", value_name = "KEYEXPR")]
     keys: Vec<String>,
@@ -56,7 +61,15 @@ async fn main() -> anyhow::Result<()> {
             .await
             .context("opening the Zenoh session")?,
     );
-    let mut options = RecorderOptions::new(&cli.out);
+    let out = recorder::recording_path(&cli.out, cli.if_exists)?;
+    if out != cli.out {
+        tracing::warn!(
+            exists = %cli.out.display(),
+            out = %out.display(),
+            "the recording file exists; recording beside it (--if-exists)"
+        );
+    }
+    let mut options = RecorderOptions::new(&out);
     if !cli.keys.is_empty() {
         options.keys = cli.keys.clone();
     }
@@ -101,7 +114,7 @@ async fn main() -> anyhow::Result<()> {
         "recorder: received {} messages, wrote {} to {} ({} write errors)",
         stats.received,
         stats.written,
-        cli.out.display(),
+        out.display(),
         stats.write_errors
     );
     if cli.foxglove {
