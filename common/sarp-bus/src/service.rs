@@ -1,15 +1,18 @@
 //! What every SARP service shares, in one place: tracing to stderr, a shutdown signal
 //! (SIGINT/SIGTERM or a trigger held by an embedding process), a liveliness token, counters of
 //! what it received, rejected and published with per-sender sequence tracking, and the periodic
-//! [`Status`] built from them.
+//! [`Status`] built from them. [`Counters::admit`] is the one gate every typed subscription's
+//! messages go through: decode errors, content and key checks (`sarp_wire::validate`) and
+//! stale sequence numbers are refused there and counted by reason (`rejected.<reason>`).
 //!
 //! A service's library entry takes a [`ServiceContext`]: the binary builds one from its
 //! arguments and signals, `sarp search` builds one per embedded service with its own session,
 //! so the same code runs both ways.
 
-use crate::bus::{Bus, BusError};
+use crate::bus::{Bus, BusError, Received};
 use sarp_wire::envelope::SeqVerdict;
-use sarp_wire::{SeqTracker, Status};
+use sarp_wire::validate::check_envelope;
+use sarp_wire::{DecodeError, Rejection, SeqTracker, Status, Validate};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -141,8 +144,15 @@ pub struct Counters {
 }
 
 impl Counters {
-    /// Counts a received envelope and checks its sequence number against its sender's.
-    pub fn received_envelope(&self, sender: &str, key: &str, seq: u64) -> SeqVerdict {
+    /// Counts a received envelope and checks its sequence number against its sender's
+    /// (`SeqTracker`'s rule: a verdict that is not [`SeqVerdict::is_fresh`] is a stale message).
+    pub fn received_envelope(
+        &self,
+        sender: &str,
+        key: &str,
+        seq: u64,
+        stamp_ns: u64,
+    ) -> SeqVerdict {
         self.received.fetch_add(1, Ordering::Relaxed);
         // Sequence numbers count per (sender, key): a sender numbers each key on its own.
         let id = format!("{sender}@{key}");
@@ -150,13 +160,15 @@ impl Counters {
             .seq
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .observe(&id, seq);
+            .observe_stamped(&id, seq, stamp_ns);
         match verdict {
             SeqVerdict::Gap { missing } => {
                 tracing::warn!(sender, key, seq, missing, "sequence gap")
             }
-            SeqVerdict::Duplicate => tracing::warn!(sender, key, seq, "duplicate or late message"),
-            SeqVerdict::InOrder => {}
+            SeqVerdict::Restart => {
+                tracing::info!(sender, key, seq, "sender restarted its numbering")
+            }
+            SeqVerdict::Duplicate { .. } | SeqVerdict::InOrder => {}
         }
         verdict
     }
@@ -168,10 +180,64 @@ impl Counters {
         self.rejected.fetch_add(1, Ordering::Relaxed);
     }
     /// Counts a rejection and its reason: the status's `rejected` and its extra figure
-    /// `rejected.<reason>` (e.g. `rejected.schema_version`).
-    pub fn rejected_for(&self, reason: &str) {
+    /// `rejected.<reason>` (e.g. `rejected.schema_version`). Returns how many of that reason
+    /// there have been.
+    pub fn rejected_for(&self, reason: &str) -> u64 {
         self.rejected();
-        self.add_extra(&format!("rejected.{reason}"), 1.0);
+        let mut extra = self.extra.lock().unwrap_or_else(|p| p.into_inner());
+        let n = extra.entry(format!("rejected.{reason}")).or_insert(0.0);
+        *n += 1.0;
+        *n as u64
+    }
+    /// Counts a rejection by its [`Reason`] and logs it: at warn for the 1st, 2nd, 4th, 8th ...
+    /// of a reason, else at debug, so that a flood of garbage cannot flood the log (no clock:
+    /// the same input gives the same log).
+    pub fn reject(&self, key: &str, why: &Rejection) {
+        let reason = why.reason();
+        let n = self.rejected_for(reason.as_str());
+        if n.is_power_of_two() {
+            tracing::warn!(key, %reason, count = n, "rejected: {why}");
+        } else {
+            tracing::debug!(key, %reason, count = n, "rejected: {why}");
+        }
+    }
+    /// The one gate of a typed subscription's messages: counts each as received and returns it
+    /// if it decoded, passed [`check_envelope`] (content, key), passed the service's own
+    /// `check` (what needs its state, e.g. a robot not in the task) and is not stale by its
+    /// sequence number; otherwise counts and logs the rejection with its reason
+    /// ([`Counters::reject`]) and returns `None`. The sequence record moves only for messages
+    /// that passed every other check, so a refused message cannot lock its sender out.
+    pub fn admit_with<B: Validate>(
+        &self,
+        msg: Result<Received<B>, DecodeError>,
+        check: impl FnOnce(&Received<B>) -> Result<(), Rejection>,
+    ) -> Option<Received<B>> {
+        let r = match msg {
+            Ok(r) => r,
+            Err(e) => {
+                self.received_raw();
+                let key = e.key.clone();
+                self.reject(&key, &Rejection::Decode(e));
+                return None;
+            }
+        };
+        let env = &r.envelope;
+        if let Err(why) = check_envelope(&r.key, env).and_then(|()| check(&r)) {
+            self.received_raw();
+            self.reject(&r.key, &why);
+            return None;
+        }
+        match self.received_envelope(&env.sender, &r.key, env.seq, env.stamp_ns) {
+            SeqVerdict::Duplicate { last } => {
+                self.reject(&r.key, &Rejection::StaleSeq { seq: env.seq, last });
+                None
+            }
+            _ => Some(r),
+        }
+    }
+    /// [`Counters::admit_with`] with no check of the service's own.
+    pub fn admit<B: Validate>(&self, msg: Result<Received<B>, DecodeError>) -> Option<Received<B>> {
+        self.admit_with(msg, |_| Ok(()))
     }
     pub fn published(&self) {
         self.published.fetch_add(1, Ordering::Relaxed);

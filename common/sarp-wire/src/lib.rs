@@ -14,6 +14,8 @@
 //! * [`codec`]: bincode 2 for internal traffic (with a size limit on decode), JSON for foreign
 //!   input; decode failures are typed errors naming the key expression.
 //! * [`keys`]: every key expression of the system, built from a fleet and robot id.
+//! * [`validate`]: what a receiver refuses and why ([`validate::Reason`], counted as
+//!   `rejected.<reason>`): the content checks of every message type and of its key.
 //! * [`catalog`]: the registry of wire types by name, used to tag payloads and to turn any
 //!   recorded payload back into JSON.
 
@@ -23,10 +25,12 @@ pub mod envelope;
 pub mod keys;
 pub mod messages;
 pub mod perception;
+pub mod validate;
 
 pub use codec::{DecodeError, Encoding};
 pub use envelope::{Envelope, SeqTracker, OLDEST_READABLE_SCHEMA_VERSION, SCHEMA_VERSION};
 pub use messages::*;
+pub use validate::{Reason, Rejection, Validate};
 
 /// A message type that travels on the bus. The name tags Zenoh payloads (`Encoding` schema) and
 /// MCAP channels, so a recording can be decoded without knowing which service wrote it.

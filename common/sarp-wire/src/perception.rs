@@ -15,6 +15,11 @@ use std::collections::BTreeSet;
 /// swaps usually survive this test, but Euler angles and zeros do not).
 pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 
+/// Most objects (and most relations) one image may hold: fusion's own bound
+/// (`sarp_fusion::MAX_DETECTIONS_PER_IMAGE`), refused here already so that the relay does not
+/// forward what fusion would refuse.
+pub const MAX_OBJECTS_PER_IMAGE: usize = 1024;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RawPose {
     pub position: [f64; 3],
@@ -131,6 +136,18 @@ impl RawPerception {
                 format!(
                     "{:?} is not a valid id (1-64 of [A-Za-z0-9._-])",
                     self.robot_id
+                ),
+            ));
+        }
+        if self.objects.len() > MAX_OBJECTS_PER_IMAGE
+            || self.relations.len() > MAX_OBJECTS_PER_IMAGE
+        {
+            return Err(bad(
+                "objects",
+                format!(
+                    "{} objects and {} relations: more than {MAX_OBJECTS_PER_IMAGE} in one image",
+                    self.objects.len(),
+                    self.relations.len()
                 ),
             ));
         }

@@ -14,9 +14,12 @@ use sarp_bus::bus::ZEncoding;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{now_ns, BusError};
 use sarp_wire::codec::decode;
-use sarp_wire::envelope::peek_header;
+use sarp_wire::envelope::{peek_header, SeqVerdict};
 use sarp_wire::keys::type_of_key;
-use sarp_wire::{Command, Envelope, Observation, SeqTracker, Status, TaskEvent};
+use sarp_wire::validate::check_envelope;
+use sarp_wire::{
+    Command, Envelope, Observation, Rejection, SeqTracker, Status, TaskEvent, Validate, WireType,
+};
 use serde_json::json;
 use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
@@ -89,6 +92,11 @@ pub const HISTORY_WINDOW: usize = 1_000;
 pub const ENDED_TASKS_KEPT: usize = 100;
 /// Observations waiting for their command; older ones (a lost robot's) are dropped.
 const OBSERVED_KEPT: usize = 10_000;
+/// Robots shown (the least recently heard from goes first), running tasks besides the ended
+/// ones, and services' statuses: bounded, since their ids come from the messages.
+pub const ROBOTS_KEPT: usize = 4_096;
+pub const TASKS_KEPT: usize = 1_000;
+pub const STATUSES_KEPT: usize = 4_096;
 
 /// Counts per [`LATENCY_BUCKETS_MS`] bucket, plus one for everything above the last bound.
 fn histogram(latencies_ms: &[f64]) -> Vec<u64> {
@@ -121,92 +129,135 @@ impl FleetState {
         }
     }
 
-    /// One sample of any sarp key.
-    pub fn on_sample(&mut self, key: &str, bytes: &[u8]) {
+    /// One sample of any sarp key. Every sample counts (per key class, and by its envelope's
+    /// sequence number); on the keys the monitor reads (observations, commands, statuses,
+    /// task events) a message is used only if it decodes, passes `sarp_wire::validate`'s
+    /// checks and is not stale (sent before one already accepted from its sender on its key),
+    /// and the error says why not (the monitor counts it as `rejected.<reason>`).
+    pub fn on_sample(&mut self, key: &str, bytes: &[u8]) -> Result<(), Rejection> {
         let kind = type_of_key(key).unwrap_or("other");
         *self.counts.entry(kind.to_owned()).or_insert(0) += 1;
-        if let Some(h) = peek_header(bytes) {
-            self.seq.observe(&format!("{}@{key}", h.sender), h.seq);
+        match kind {
+            "sarp.Observation" | "sarp.Command" | "sarp.TaskEvent" | "sarp.Status" => {}
+            _ => {
+                if let Some(h) = peek_header(bytes) {
+                    self.seq
+                        .observe_stamped(&format!("{}@{key}", h.sender), h.seq, h.stamp_ns);
+                }
+                return Ok(());
+            }
         }
         match kind {
             "sarp.Observation" => {
-                if let Ok(e) = decode::<Envelope<Observation>>(key, bytes) {
-                    let r = self.robots.entry(e.body.robot_id.clone()).or_default();
-                    r.waypoint = Some(e.body.waypoint);
-                    r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
-                    self.observed
-                        .insert((e.body.robot_id, e.body.step), e.stamp_ns);
-                    if self.observed.len() > OBSERVED_KEPT {
-                        // The smallest keys: a robot that went silent long ago.
-                        self.observed.pop_first();
-                    }
+                let e = self.read::<Observation>(key, bytes)?;
+                self.robot(&e.body.robot_id).waypoint = Some(e.body.waypoint);
+                let r = self.robot(&e.body.robot_id);
+                r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
+                self.observed
+                    .insert((e.body.robot_id, e.body.step), e.stamp_ns);
+                if self.observed.len() > OBSERVED_KEPT {
+                    // The smallest keys: a robot that went silent long ago.
+                    self.observed.pop_first();
                 }
             }
             "sarp.Command" => {
-                if let Ok(e) = decode::<Envelope<Command>>(key, bytes) {
-                    let r = self.robots.entry(e.body.robot_id.clone()).or_default();
-                    r.last_command = Some(format!("{:?}", e.body.action));
-                    r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
-                    let prev = (e.body.robot_id.clone(), e.body.step.saturating_sub(1));
-                    if let Some(t) = self.observed.remove(&prev) {
-                        self.latencies_ms
-                            .push_back(e.stamp_ns.saturating_sub(t) as f64 / 1e6);
-                        while self.latencies_ms.len() > LATENCY_WINDOW {
-                            self.latencies_ms.pop_front();
-                        }
+                let e = self.read::<Command>(key, bytes)?;
+                let r = self.robot(&e.body.robot_id);
+                r.last_command = Some(format!("{:?}", e.body.action));
+                r.last_seen_ns = r.last_seen_ns.max(e.stamp_ns);
+                let prev = (e.body.robot_id.clone(), e.body.step.saturating_sub(1));
+                if let Some(t) = self.observed.remove(&prev) {
+                    self.latencies_ms
+                        .push_back(e.stamp_ns.saturating_sub(t) as f64 / 1e6);
+                    while self.latencies_ms.len() > LATENCY_WINDOW {
+                        self.latencies_ms.pop_front();
                     }
-                    let p = self
-                        .tasks
-                        .entry(e.body.task_id.clone())
-                        .or_insert_with(|| json!({}));
-                    p["last_step"] = json!(e.body.step);
-                    p["belief"] = json!(e.body.belief);
                 }
+                let p = self.task(&e.body.task_id)?;
+                p["last_step"] = json!(e.body.step);
+                p["belief"] = json!(e.body.belief);
             }
-            "sarp.TaskEvent" => {
-                if let Ok(e) = decode::<Envelope<TaskEvent>>(key, bytes) {
-                    match e.body {
-                        TaskEvent::Assigned(s) => {
-                            let p = self
-                                .tasks
-                                .entry(s.task_id.clone())
-                                .or_insert_with(|| json!({}));
-                            p["state"] = json!("running");
-                            p["robots"] = json!(s.robots);
-                            p["target"] = json!(s.target);
-                            p["scene"] = json!(s.scene);
-                        }
-                        TaskEvent::RobotLost { task_id, robot_id } => {
-                            let p = self.tasks.entry(task_id).or_insert_with(|| json!({}));
-                            let mut lost = p["lost"].as_array().cloned().unwrap_or_default();
-                            lost.push(json!(robot_id));
-                            p["lost"] = json!(lost);
-                        }
-                        TaskEvent::Ended(o) => {
-                            let p = self
-                                .tasks
-                                .entry(o.task_id.clone())
-                                .or_insert_with(|| json!({}));
-                            p["state"] = json!("ended");
-                            p["outcome"] = serde_json::to_value(&o).unwrap_or_default();
-                            self.ended.push_back(o.task_id.clone());
-                            while self.ended.len() > ENDED_TASKS_KEPT {
-                                if let Some(old) = self.ended.pop_front() {
-                                    self.tasks.remove(&old);
-                                }
-                            }
+            "sarp.TaskEvent" => match self.read::<TaskEvent>(key, bytes)?.body {
+                TaskEvent::Assigned(s) => {
+                    let p = self.task(&s.task_id)?;
+                    p["state"] = json!("running");
+                    p["robots"] = json!(s.robots);
+                    p["target"] = json!(s.target);
+                    p["scene"] = json!(s.scene);
+                }
+                TaskEvent::RobotLost { task_id, robot_id } => {
+                    let p = self.task(&task_id)?;
+                    let mut lost = p["lost"].as_array().cloned().unwrap_or_default();
+                    if lost.len() < sarp_wire::validate::MAX_TASK_ROBOTS {
+                        lost.push(json!(robot_id));
+                    }
+                    p["lost"] = json!(lost);
+                }
+                TaskEvent::Ended(o) => {
+                    let p = self.task(&o.task_id)?;
+                    p["state"] = json!("ended");
+                    p["outcome"] = serde_json::to_value(&o).unwrap_or_default();
+                    self.ended.push_back(o.task_id.clone());
+                    while self.ended.len() > ENDED_TASKS_KEPT {
+                        if let Some(old) = self.ended.pop_front() {
+                            self.tasks.remove(&old);
                         }
                     }
                 }
-            }
+            },
             "sarp.Status" => {
-                if let Ok(e) = decode::<Envelope<Status>>(key, bytes) {
-                    self.statuses
-                        .insert(format!("{}/{}", e.body.service, e.body.instance), e.body);
+                let e = self.read::<Status>(key, bytes)?;
+                let name = format!("{}/{}", e.body.service, e.body.instance);
+                if !self.statuses.contains_key(&name) && self.statuses.len() >= STATUSES_KEPT {
+                    return Err(Rejection::Overloaded("the status table"));
                 }
+                self.statuses.insert(name, e.body);
             }
             _ => {}
         }
+        Ok(())
+    }
+
+    /// Decodes and checks a message on a key the monitor reads, then its sequence number
+    /// (only a message that passed the rest moves the sender's record).
+    fn read<B: Validate>(&mut self, key: &str, bytes: &[u8]) -> Result<Envelope<B>, Rejection>
+    where
+        Envelope<B>: WireType,
+    {
+        let e = decode::<Envelope<B>>(key, bytes)?;
+        check_envelope(key, &e)?;
+        match self
+            .seq
+            .observe_stamped(&format!("{}@{key}", e.sender), e.seq, e.stamp_ns)
+        {
+            SeqVerdict::Duplicate { last } => Err(Rejection::StaleSeq { seq: e.seq, last }),
+            _ => Ok(e),
+        }
+    }
+
+    /// A robot's view, made room for if new: the robot heard from least recently goes when
+    /// [`ROBOTS_KEPT`] are known (ids made up by a hostile peer cannot grow the table).
+    fn robot(&mut self, id: &str) -> &mut RobotView {
+        if !self.robots.contains_key(id) && self.robots.len() >= ROBOTS_KEPT {
+            if let Some(old) = self
+                .robots
+                .iter()
+                .min_by_key(|(_, r)| r.last_seen_ns)
+                .map(|(k, _)| k.clone())
+            {
+                self.robots.remove(&old);
+            }
+        }
+        self.robots.entry(id.to_owned()).or_default()
+    }
+
+    /// A task's progress; a new task when [`TASKS_KEPT`] are known besides the ended ones is
+    /// refused (`overloaded`): commands and events of made-up tasks cannot grow the table.
+    fn task(&mut self, id: &str) -> Result<&mut serde_json::Value, Rejection> {
+        if !self.tasks.contains_key(id) && self.tasks.len() >= TASKS_KEPT + ENDED_TASKS_KEPT {
+            return Err(Rejection::Overloaded("the task table"));
+        }
+        Ok(self.tasks.entry(id.to_owned()).or_insert_with(|| json!({})))
     }
 
     /// One short line for a person: who is up, how the tasks go, what was rejected or lost.
@@ -451,7 +502,9 @@ pub async fn run_with_views(
                 let Ok(s) = s else { break };
                 if s.key == summary_key { continue; }
                 ctx.counters.received_raw();
-                state.on_sample(&s.key, &s.payload);
+                if let Err(why) = state.on_sample(&s.key, &s.payload) {
+                    ctx.counters.reject(&s.key, &why);
+                }
                 if let Some(maps) = maps.as_mut() {
                     match assigned_scene(&s.key, &s.payload) {
                         Some(scene) if mapped.as_deref() != Some(scene.as_str()) => {
@@ -504,7 +557,9 @@ pub async fn run_with_views(
     while let Some(s) = all.try_recv() {
         if s.key != summary_key {
             ctx.counters.received_raw();
-            state.on_sample(&s.key, &s.payload);
+            if let Err(why) = state.on_sample(&s.key, &s.payload) {
+                ctx.counters.reject(&s.key, &why);
+            }
             if let Some(v) = &live {
                 v.feed().sample(&s.key, s.encoding.to_string(), s.payload);
             }
@@ -546,11 +601,84 @@ mod tests {
         }
     }
 
+    fn accept(s: &mut FleetState, key: &str, bytes: &[u8]) {
+        s.on_sample(key, bytes).expect("accepted");
+    }
+
+    #[test]
+    fn hostile_samples_are_refused_with_their_reason_and_tables_stay_bounded() {
+        use sarp_wire::Reason;
+        let mut s = FleetState::default();
+        let ok = "sarp/f/robot/r1/observation";
+        let reason = |s: &mut FleetState, key: &str, bytes: &[u8]| {
+            s.on_sample(key, bytes).unwrap_err().reason()
+        };
+        assert_eq!(reason(&mut s, ok, &[0xFF; 20]), Reason::Undecodable);
+        let mut nan = obs(0);
+        nan.pose.translation.vector.x = f64::NAN;
+        let bytes = encode(&Envelope::new("r1", 0, 1, nan));
+        assert_eq!(reason(&mut s, ok, &bytes), Reason::InvalidContent);
+        let mut other = obs(0);
+        other.robot_id = "r2".into();
+        let bytes = encode(&Envelope::new("r1", 0, 1, other));
+        assert_eq!(reason(&mut s, ok, &bytes), Reason::RobotMismatch);
+        let status = Status {
+            service: "policy".into(),
+            instance: "0".into(),
+            uptime_s: 1.0,
+            received: 0,
+            rejected: 0,
+            published: 0,
+            last_seq: vec![],
+            gaps: 0,
+            duplicates: 0,
+            extra: vec![],
+        };
+        let bytes = encode(&Envelope::new("p", 0, 1, status));
+        assert_eq!(
+            reason(&mut s, "sarp/f/status/inference/0", &bytes),
+            Reason::KeyMismatch
+        );
+        assert!(
+            s.robots.is_empty() && s.statuses.is_empty(),
+            "nothing refused is shown"
+        );
+        // Made-up robots and tasks: the tables stay bounded.
+        for i in 0..ROBOTS_KEPT + 10 {
+            let mut o = obs(0);
+            o.robot_id = format!("x{i}");
+            let key = format!("sarp/f/robot/x{i}/observation");
+            accept(&mut s, &key, &encode(&Envelope::new("r", 0, i as u64, o)));
+        }
+        assert_eq!(s.robots.len(), ROBOTS_KEPT);
+        let mut refused = 0;
+        for i in 0..TASKS_KEPT + ENDED_TASKS_KEPT + 10 {
+            let cmd = Command {
+                task_id: format!("t{i}"),
+                robot_id: "r1".into(),
+                step: 1,
+                action: Action::Go(0),
+                belief: vec![1.0],
+                biased: false,
+            };
+            let bytes = encode(&Envelope::new("p", i as u64, 1, cmd));
+            if s.on_sample("sarp/f/robot/r1/command", &bytes).is_err() {
+                refused += 1;
+            }
+        }
+        assert_eq!(s.tasks.len(), TASKS_KEPT + ENDED_TASKS_KEPT);
+        assert_eq!(refused, 10);
+    }
+
     #[test]
     fn latency_loss_duplicates_and_presence() {
         let mut s = FleetState::default();
         let (ok, ck) = ("sarp/f/robot/r1/observation", "sarp/f/robot/r1/command");
-        s.on_sample(ok, &encode(&Envelope::new("r1", 0, 1_000_000, obs(0))));
+        accept(
+            &mut s,
+            ok,
+            &encode(&Envelope::new("r1", 0, 1_000_000, obs(0))),
+        );
         let cmd = Command {
             task_id: "t".into(),
             robot_id: "r1".into(),
@@ -559,11 +687,20 @@ mod tests {
             belief: vec![1.0],
             biased: false,
         };
-        s.on_sample(ck, &encode(&Envelope::new("policy", 0, 3_500_000, cmd)));
+        accept(
+            &mut s,
+            ck,
+            &encode(&Envelope::new("policy", 0, 3_500_000, cmd)),
+        );
         assert_eq!(s.latencies_ms, [2.5]);
         // seq 3 after 0: two lost; then 3 again: a duplicate.
-        s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
-        s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
+        accept(
+            &mut s,
+            ok,
+            &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))),
+        );
+        let again = s.on_sample(ok, &encode(&Envelope::new("r1", 3, 4_000_000, obs(1))));
+        assert_eq!(again.unwrap_err().reason(), sarp_wire::Reason::StaleSeq);
         s.on_liveliness("sarp/f/robot/r1/alive", true, 1);
         s.on_liveliness("sarp/f/robot/r1/alive", false, 2);
         let j = s.summary(1.0);
@@ -597,7 +734,11 @@ mod tests {
         };
         for (svc, inst) in [("sim-robot", "r1"), ("policy", "0")] {
             let key = format!("sarp/f/status/{svc}/{inst}");
-            s.on_sample(&key, &encode(&Envelope::new(svc, 0, 1, status(svc, inst))));
+            accept(
+                &mut s,
+                &key,
+                &encode(&Envelope::new(svc, 0, 1, status(svc, inst))),
+            );
         }
         s.on_liveliness("sarp/f/robot/r1/alive", true, 1);
         s.on_liveliness("sarp/f/service/policy/0/alive", true, 1);
@@ -627,7 +768,8 @@ mod tests {
             start_waypoints: vec![4, 1],
             seed: 1,
         };
-        s.on_sample(
+        accept(
+            &mut s,
             tk,
             &encode(&Envelope::new("policy", 0, 1, TaskEvent::Assigned(spec))),
         );
@@ -637,7 +779,8 @@ mod tests {
             "fleet: robots up: r1 r2 | services up: 1 | task t1 (Pot in FloorPlan1) running"
         );
         // Traffic alone (a status with nothing rejected) does not change the line.
-        s.on_sample(
+        accept(
+            &mut s,
             "sarp/f/robot/r1/observation",
             &encode(&Envelope::new("r1", 0, 1, obs(0))),
         );
@@ -650,7 +793,8 @@ mod tests {
             steps: 3,
             reason: "reported".into(),
         };
-        s.on_sample(
+        accept(
+            &mut s,
             tk,
             &encode(&Envelope::new("policy", 1, 2, TaskEvent::Ended(outcome))),
         );
@@ -670,7 +814,7 @@ mod tests {
         for step in 0..(LATENCY_WINDOW as u32 + 50) {
             let mut o = obs(step);
             o.step = step;
-            s.on_sample(ok, &encode(&Envelope::new("r1", step as u64, 1, o)));
+            accept(&mut s, ok, &encode(&Envelope::new("r1", step as u64, 1, o)));
             let cmd = Command {
                 task_id: "t".into(),
                 robot_id: "r1".into(),
@@ -679,7 +823,11 @@ mod tests {
                 belief: vec![1.0],
                 biased: false,
             };
-            s.on_sample(ck, &encode(&Envelope::new("policy", step as u64, 2, cmd)));
+            accept(
+                &mut s,
+                ck,
+                &encode(&Envelope::new("policy", step as u64, 2, cmd)),
+            );
         }
         assert_eq!(s.latencies_ms.len(), LATENCY_WINDOW);
         assert!(s.observed.is_empty(), "used observations are dropped");
@@ -691,7 +839,8 @@ mod tests {
                 steps: 1,
                 reason: "reported".into(),
             };
-            s.on_sample(
+            accept(
+                &mut s,
                 tk,
                 &encode(&Envelope::new("policy", i as u64, 3, TaskEvent::Ended(o))),
             );

@@ -25,19 +25,8 @@ use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
 use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
 use sarp_store::{GraphStore, StoreError, StoreOptions};
-use sarp_wire::codec::DecodeErrorKind;
-use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph};
+use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph, Rejection};
 use std::path::PathBuf;
-
-/// The status reason of a payload that did not decode.
-pub fn decode_reason(kind: &DecodeErrorKind) -> &'static str {
-    match kind {
-        DecodeErrorKind::SchemaVersion { .. } => "schema_version",
-        DecodeErrorKind::TooLarge { .. } => "too_large",
-        DecodeErrorKind::TrailingBytes { .. } => "trailing_bytes",
-        _ => "undecodable",
-    }
-}
 
 /// How long a restored fusion waits for a delta subscriber before it announces its version.
 const ANNOUNCE_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
@@ -182,23 +171,10 @@ pub async fn run(
         tokio::select! {
             msg = locals.recv() => {
                 let Ok(msg) = msg else { break };
-                let received = match msg {
-                    Ok(r) => r,
-                    Err(e) => {
-                        ctx.counters.received_raw();
-                        ctx.counters.rejected_for(decode_reason(&e.kind));
-                        tracing::warn!("rejected local graph: {e}");
-                        continue;
-                    }
-                };
+                // Decoding, the key (a robot's image comes on its own key: one naming another
+                // robot is refused) and stale sequence numbers: `Counters::admit`.
+                let Some(received) = ctx.counters.admit(msg) else { continue };
                 let env = &received.envelope;
-                ctx.counters.received_envelope(&env.sender, &received.key, env.seq);
-                // A robot's image comes on its own key: one naming another robot is refused.
-                if received.key.rsplit('/').next() != Some(env.body.robot_id.as_str()) {
-                    ctx.counters.rejected_for("robot_mismatch");
-                    tracing::warn!(key = received.key, robot = env.body.robot_id, "local graph of another robot's key; rejected");
-                    continue;
-                }
                 match graph.fuse(&env.body) {
                     Ok(delta) => {
                         // Write-ahead: stored before it is published.
@@ -226,14 +202,12 @@ pub async fn run(
                         ctx.counters.set_extra("relations", graph.relation_count() as f64);
                         ctx.counters.set_extra("forgotten", graph.forgotten() as f64);
                     }
-                    Err(e) => {
-                        ctx.counters.rejected_for("invalid_content");
-                        tracing::warn!(robot = env.body.robot_id, "local graph not fused: {e}");
-                    }
+                    Err(e) => ctx.counters.reject(&received.key, &Rejection::invalid("local graph", e)),
                 }
             }
             query = snapshots.recv() => {
                 let Ok(query) = query else { break };
+                // The selector's parameters are not read: any query gets the whole graph.
                 match snapshots.reply(&query, graph.snapshot()).await {
                     Ok(_) => ctx.counters.add_extra("snapshots_served", 1.0),
                     Err(e) => tracing::warn!("cannot reply to a snapshot query: {}", ErrorChain(&e)),

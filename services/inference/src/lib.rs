@@ -19,7 +19,13 @@ use sarp_context::{
     context_lambda, context_prior, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
 };
 use sarp_fusion::{Followed, FusionConfig, FusionError, GlobalGraph};
-use sarp_wire::{GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest};
+use sarp_wire::{
+    GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Rejection, Validate,
+};
+
+/// Most requests waiting for their graph version: a policy has one outstanding per task; more
+/// than this is a flood, refused as `overloaded`.
+pub const MAX_PENDING_REQUESTS: usize = 1_024;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -119,13 +125,20 @@ impl Follower {
 
     /// Replaces the graph by the leader's snapshot: a newer one, or with `older_ok` (the leader
     /// restarted at an older version) any one.
+    /// A snapshot that fails its content checks (`sarp_wire::Validate`) is refused and counted
+    /// like any other message.
     async fn resync(
         &mut self,
-        bus: &sarp_bus::Bus,
+        ctx: &ServiceContext,
         timeout: Duration,
         older_ok: bool,
     ) -> Result<bool, BusError> {
-        if let Some(env) = bus.query_snapshot(timeout).await? {
+        if let Some(env) = ctx.bus.query_snapshot(timeout).await? {
+            if let Err(e) = env.body.validate() {
+                ctx.counters
+                    .reject(&ctx.bus.keys().graph_snapshot(), &Rejection::Invalid(e));
+                return Ok(false);
+            }
             if older_ok || env.body.version >= self.graph.version() {
                 match GlobalGraph::from_snapshot(&env.body, FusionConfig::default()) {
                     Ok(g) => {
@@ -178,7 +191,7 @@ pub async fn run(
     // After a restarted fusion's announcement, until its snapshot is in: whether an older
     // snapshot is welcome (the leader came back behind us).
     let mut announced: Option<bool> = None;
-    if follower.resync(&bus, snapshot_timeout, false).await? {
+    if follower.resync(&ctx, snapshot_timeout, false).await? {
         tracing::info!(
             version = follower.graph.version(),
             "joined the graph by snapshot"
@@ -197,56 +210,38 @@ pub async fn run(
         tokio::select! {
             msg = deltas.recv() => {
                 let Ok(msg) = msg else { break };
-                match msg {
-                    Ok(r) => {
-                        let env = r.envelope;
-                        ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
-                        match follower.apply(&env.body) {
-                            Ok(Followed::Applied) => announced = None,
-                            Ok(Followed::AlreadyHad) => {}
-                            Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
-                                tracing::warn!(have = follower.graph.version(), leader = env.body.version, leader_behind, "graph fusion restarted at another version, re-querying the snapshot");
-                                ctx.counters.add_extra("leader_restarts", 1.0);
-                                // A restarted fusion's queryable may not be routed yet when its
-                                // announcement arrives: an empty answer is asked again below.
-                                if !follower.resync(&bus, snapshot_timeout, leader_behind).await? {
-                                    announced = Some(leader_behind);
-                                }
-                            }
-                            Ok(Followed::Resync { .. }) => {
-                                tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
-                                follower.resync(&bus, snapshot_timeout, false).await?;
-                                let _ = follower.apply(&env.body);
-                            }
-                            Err(e) => {
-                                ctx.counters.rejected();
-                                tracing::warn!("bad delta: {e}");
-                            }
+                let Some(r) = ctx.counters.admit(msg) else { continue };
+                let env = r.envelope;
+                match follower.apply(&env.body) {
+                    Ok(Followed::Applied) => announced = None,
+                    Ok(Followed::AlreadyHad) => {}
+                    Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
+                        tracing::warn!(have = follower.graph.version(), leader = env.body.version, leader_behind, "graph fusion restarted at another version, re-querying the snapshot");
+                        ctx.counters.add_extra("leader_restarts", 1.0);
+                        // A restarted fusion's queryable may not be routed yet when its
+                        // announcement arrives: an empty answer is asked again below.
+                        if !follower.resync(&ctx, snapshot_timeout, leader_behind).await? {
+                            announced = Some(leader_behind);
                         }
-                        ctx.counters.set_extra("graph_version", follower.graph.version() as f64);
-                        ctx.counters.set_extra("resyncs", follower.resyncs as f64);
                     }
-                    Err(e) => {
-                        ctx.counters.received_raw();
-                        ctx.counters.rejected();
-                        tracing::warn!("rejected delta: {e}");
+                    Ok(Followed::Resync { .. }) => {
+                        tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
+                        follower.resync(&ctx, snapshot_timeout, false).await?;
+                        let _ = follower.apply(&env.body);
                     }
+                    Err(e) => ctx.counters.reject(&r.key, &Rejection::invalid("graph delta", e)),
                 }
+                ctx.counters.set_extra("graph_version", follower.graph.version() as f64);
+                ctx.counters.set_extra("resyncs", follower.resyncs as f64);
             }
             msg = requests.recv() => {
                 let Ok(msg) = msg else { break };
-                match msg {
-                    Ok(r) => {
-                        let env = r.envelope;
-                        ctx.counters.received_envelope(&env.sender, &r.key, env.seq);
-                        pending.push((env.body, Instant::now() + request_timeout));
-                    }
-                    Err(e) => {
-                        ctx.counters.received_raw();
-                        ctx.counters.rejected();
-                        tracing::warn!("rejected request: {e}");
-                    }
-                }
+                // A flood of requests cannot grow the queue: beyond its bound they are refused.
+                let full = pending.len() >= MAX_PENDING_REQUESTS;
+                let Some(r) = ctx.counters.admit_with(msg, |_| {
+                    if full { Err(Rejection::Overloaded("the request queue")) } else { Ok(()) }
+                }) else { continue };
+                pending.push((r.envelope.body, Instant::now() + request_timeout));
             }
             _ = tick.tick() => {}
             _ = ctx.shutdown.wait() => break,
@@ -255,7 +250,7 @@ pub async fn run(
         if let Some(older_ok) = announced {
             if last_resync.elapsed() > Duration::from_millis(500) {
                 last_resync = Instant::now();
-                if follower.resync(&bus, snapshot_timeout, older_ok).await? {
+                if follower.resync(&ctx, snapshot_timeout, older_ok).await? {
                     announced = None;
                     ctx.counters
                         .set_extra("graph_version", follower.graph.version() as f64);
@@ -271,7 +266,7 @@ pub async fn run(
             && last_resync.elapsed() > Duration::from_millis(500)
         {
             last_resync = Instant::now();
-            follower.resync(&bus, snapshot_timeout, false).await?;
+            follower.resync(&ctx, snapshot_timeout, false).await?;
         }
         let now = Instant::now();
         let version = follower.graph.version();
@@ -294,10 +289,11 @@ pub async fn run(
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
                 },
-                Err(e) => {
-                    ctx.counters.rejected();
-                    tracing::warn!(task = req.task_id, "inference failed: {e}");
-                }
+                // E.g. a target the dataset does not know.
+                Err(e) => ctx.counters.reject(
+                    &keys.likelihood_requests(),
+                    &Rejection::invalid(format!("request of task {:?}", req.task_id), e),
+                ),
             }
         }
     }

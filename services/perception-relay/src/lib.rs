@@ -11,25 +11,14 @@
 use sarp_bus::bus::split_encoding;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
-use sarp_wire::codec::decode_as;
+use sarp_wire::codec::{decode_as, decode_json};
 use sarp_wire::perception::{LabelSet, RawPerception};
-use sarp_wire::{LocalSceneGraph, WireType};
+use sarp_wire::{LocalSceneGraph, Rejection, WireType};
 
-/// Why a raw scene graph was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum Rejection {
-    #[error("key {0} names no robot")]
-    NoRobot(String),
-    #[error("undecodable payload: {0}")]
-    Decode(String),
-    #[error("invalid field {0}")]
-    Invalid(String),
-    #[error("payload robot_id {payload:?} differs from the key's robot {key:?}")]
-    Spoofed { key: String, payload: String },
-}
-
-/// Decodes and validates one raw payload that arrived for robot `key_robot` with MIME type
-/// `mime`. JSON when the MIME type says so, bincode otherwise.
+/// Decodes and validates one raw payload that arrived on `key` for robot `key_robot` with MIME
+/// type `mime`: JSON when the MIME type says so, bincode otherwise. The rejection's reason is
+/// what the relay counts (`sarp_wire::Reason`): a decode error's, `invalid_content` for a
+/// field that fails `RawPerception::validate`, `robot_mismatch` for another robot's graph.
 pub fn convert(
     key: &str,
     key_robot: &str,
@@ -38,18 +27,17 @@ pub fn convert(
     labels: &LabelSet,
 ) -> Result<LocalSceneGraph, Rejection> {
     let raw = if mime == "application/json" || mime == "text/json" {
-        RawPerception::from_json(bytes).map_err(|e| Rejection::Decode(e.to_string()))?
+        decode_json::<RawPerception>(key, RawPerception::TYPE_NAME, bytes)?
     } else {
-        decode_as::<RawPerception>(key, RawPerception::TYPE_NAME, bytes)
-            .map_err(|e| Rejection::Decode(e.to_string()))?
+        decode_as::<RawPerception>(key, RawPerception::TYPE_NAME, bytes)?
     };
     let graph = raw
         .validate(labels)
-        .map_err(|e| Rejection::Invalid(e.to_string()))?;
+        .map_err(|e| Rejection::invalid("raw perception", e))?;
     if graph.robot_id != key_robot {
-        return Err(Rejection::Spoofed {
+        return Err(Rejection::RobotMismatch {
             key: key_robot.to_owned(),
-            payload: graph.robot_id,
+            body: graph.robot_id,
         });
     }
     Ok(graph)
@@ -75,7 +63,10 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
         let (mime, _) = split_encoding(&sample.encoding);
         let result = match keys.robot_of(&key) {
             Some(robot) => convert(&key, robot, &mime, &sample.payload, &labels),
-            None => Err(Rejection::NoRobot(key.clone())),
+            None => Err(Rejection::KeyMismatch {
+                key: key.clone(),
+                body: "a key with no robot".into(),
+            }),
         };
         match result {
             Ok(graph) => {
@@ -85,10 +76,7 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
                     Err(e) => tracing::warn!("cannot forward to {out}: {}", ErrorChain(&e)),
                 }
             }
-            Err(why) => {
-                ctx.counters.rejected();
-                tracing::warn!(key, "rejected raw perception: {why}");
-            }
+            Err(why) => ctx.counters.reject(&key, &why),
         }
     }
     presence.close().await;
@@ -98,6 +86,7 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sarp_wire::Reason;
 
     const GOOD: &str = r#"{"robot_id":"r1","seq":1,"stamp_ns":5,
       "pose":{"position":[1.0,0.0,2.0],"orientation_xyzw":[0,0,0,1]},
@@ -113,9 +102,18 @@ mod tests {
         let again = convert("k", "r1", "application/octet-stream", &bin, &labels).unwrap();
         assert_eq!(again, g);
         let e = convert("k", "r1", "application/json", b"{not json", &labels).unwrap_err();
-        assert!(matches!(e, Rejection::Decode(_)), "{e}");
+        assert_eq!(e.reason(), Reason::Undecodable, "{e}");
+        let e = convert("k", "r1", "application/octet-stream", &bin[1..], &labels).unwrap_err();
+        assert_eq!(e.reason(), Reason::Undecodable, "{e}");
+        let mut trailing = bin.clone();
+        trailing.push(0);
+        let e = convert("k", "r1", "application/octet-stream", &trailing, &labels).unwrap_err();
+        assert_eq!(e.reason(), Reason::TrailingBytes, "{e}");
+        let huge = vec![b' '; sarp_wire::codec::MAX_MESSAGE_BYTES + 1];
+        let e = convert("k", "r1", "application/json", &huge, &labels).unwrap_err();
+        assert_eq!(e.reason(), Reason::TooLarge, "{e}");
         let e = convert("k", "r2", "application/json", GOOD.as_bytes(), &labels).unwrap_err();
-        assert!(matches!(e, Rejection::Spoofed { .. }), "{e}");
+        assert_eq!(e.reason(), Reason::RobotMismatch, "{e}");
         let e = convert(
             "k",
             "r1",
@@ -125,5 +123,6 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("objects[0].label"), "{e}");
+        assert_eq!(e.reason(), Reason::InvalidContent);
     }
 }

@@ -22,7 +22,7 @@ use round::{Fused, TaskInput};
 use sarp_agent::{Method, Planner};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
-use sarp_wire::{GraphDelta, LikelihoodReply, Observation, TaskEvent, TaskOutcome};
+use sarp_wire::{GraphDelta, LikelihoodReply, Observation, Rejection, TaskEvent, TaskOutcome};
 use sarp_world::World;
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
@@ -132,6 +132,9 @@ pub enum PolicyError {
 /// many not-yet-assigned tasks it buffers observations for.
 const ENDED_TASKS_KEPT: usize = 1_000;
 const EARLY_TASKS_KEPT: usize = 64;
+/// How many observations of one not-yet-assigned task it keeps (a task's robots' step-0
+/// observations are what races its assignment).
+const EARLY_OBSERVATIONS_KEPT: usize = 1_024;
 
 /// The journals in the state directory, read back (a torn tail cut); one that cannot be read
 /// is reported, counted and renamed `*.bad`, so that it is not tried at every start.
@@ -284,8 +287,7 @@ pub async fn run(
         tokio::select! {
             msg = tasks.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                let Some(r) = ctx.counters.admit(msg) else { continue };
                 match r.envelope.body {
                     TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) => {
                         let (tx, rx) = mpsc::unbounded_channel();
@@ -312,13 +314,19 @@ pub async fn run(
             }
             msg = observations.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                // Another robot's observation on a robot's key is refused by `admit`; one of a
+                // running task from a robot not in it here, and a flood of observations of a
+                // task never assigned by the bound on what is kept for it.
+                let Some(r) = ctx.counters.admit_with(msg, |r| {
+                    let o = &r.envelope.body;
+                    match running.get(&o.task_id) {
+                        Some((robots, _)) if !robots.contains(&o.robot_id) => Err(Rejection::UnknownRobot(o.robot_id.clone())),
+                        None if early.get(&o.task_id).is_some_and(|e| e.len() >= EARLY_OBSERVATIONS_KEPT) => Err(Rejection::Overloaded("the observations of a task not yet assigned")),
+                        _ => Ok(()),
+                    }
+                }) else { continue };
                 let o = r.envelope.body;
-                if keys.robot_of(&r.key) != Some(o.robot_id.as_str()) {
-                    ctx.counters.rejected();
-                    tracing::warn!(key = r.key, robot = o.robot_id, "observation for another robot's key; rejected");
-                } else if let Some((_, tx)) = running.get(&o.task_id) {
+                if let Some((_, tx)) = running.get(&o.task_id) {
                     let _ = tx.send(TaskInput::Observation(o));
                 } else if ended.contains(&o.task_id) {
                     ctx.counters.add_extra("late_observations", 1.0);
@@ -338,16 +346,14 @@ pub async fn run(
             }
             msg = replies.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                let Some(r) = ctx.counters.admit(msg) else { continue };
                 if let Some((_, tx)) = running.get(&r.envelope.body.task_id) {
                     let _ = tx.send(TaskInput::Reply(r.envelope.body));
                 }
             }
             msg = deltas.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                let Some(r) = ctx.counters.admit(msg) else { continue };
                 let d = r.envelope.body;
                 fused_tx.send_modify(|f| f.record(&d));
             }

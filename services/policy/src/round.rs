@@ -8,7 +8,7 @@ use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
 use sarp_wire::{
     Action, Command, GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Observation,
-    TargetObservation, TaskEvent, TaskSpec,
+    Rejection, TargetObservation, TaskEvent, TaskSpec,
 };
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -29,6 +29,11 @@ pub(crate) struct Fused {
     pub per_robot: BTreeMap<String, u64>,
 }
 
+/// How many robots' last fused images [`Fused`] remembers; beyond it the robot of the smallest
+/// id is forgotten (its round then waits `fusion_timeout_ms` at most): deltas naming made-up
+/// robots cannot grow it.
+pub(crate) const FUSED_ROBOTS_KEPT: usize = 4_096;
+
 impl Fused {
     pub fn record(&mut self, d: &GraphDelta) {
         if d.is_announcement() {
@@ -38,6 +43,11 @@ impl Fused {
             return;
         }
         self.version = self.version.max(d.version);
+        if self.per_robot.len() >= FUSED_ROBOTS_KEPT
+            && !self.per_robot.contains_key(&d.source_robot)
+        {
+            self.per_robot.pop_first();
+        }
         let e = self
             .per_robot
             .entry(d.source_robot.clone())
@@ -146,7 +156,9 @@ pub(crate) async fn collect_round(
         match input {
             Some(TaskInput::Observation(o)) => {
                 match spec.robots.iter().position(|r| *r == o.robot_id) {
-                    None => ctx.counters.rejected(),
+                    // The service refuses these already (`unknown_robot`); a task's inbox
+                    // gets only its own robots'.
+                    None => {}
                     Some(i) if o.step == step && task.is_active(i) => {
                         round.insert(i, o);
                     }
@@ -183,11 +195,9 @@ pub(crate) async fn collect_round(
             Ok(ro) => observations.push(ro),
             Err(why) => {
                 // A robot that reports the impossible cannot be planned for: it leaves the task.
-                ctx.counters.rejected();
-                tracing::warn!(
-                    task = spec.task_id,
-                    robot = o.robot_id,
-                    "unusable observation: {why}"
+                ctx.counters.reject(
+                    &ctx.bus.keys().observation(&o.robot_id),
+                    &Rejection::invalid(format!("observation of task {:?}", spec.task_id), why),
                 );
                 lose(ctx, spec, task, *i).await?;
                 continue;
@@ -305,11 +315,16 @@ pub(crate) async fn ask_inference(
                 if r.lambda.len() == waypoints.len() {
                     return Ok(Some(Some(r.lambda)));
                 }
-                ctx.counters.rejected();
-                tracing::warn!(
-                    task = spec.task_id,
-                    request_id,
-                    "{what} of the wrong length; {without}"
+                ctx.counters.reject(
+                    &ctx.bus.keys().likelihood_replies(),
+                    &Rejection::invalid(
+                        "lambda",
+                        format!(
+                            "{what} of {} entries for {} waypoints; {without}",
+                            r.lambda.len(),
+                            waypoints.len()
+                        ),
+                    ),
                 );
                 return Ok(Some(None));
             }
@@ -361,5 +376,17 @@ mod tests {
             "an announcement names no robot"
         );
         assert_eq!(f.per_robot["r1"], 1, "images fused before stay fused");
+    }
+
+    #[test]
+    fn fused_remembers_a_bounded_number_of_robots() {
+        let mut f = Fused::default();
+        for i in 0..FUSED_ROBOTS_KEPT + 5 {
+            f.record(&delta(i as u64, i as u64 + 1, &format!("r{i:05}"), 0));
+        }
+        assert_eq!(f.per_robot.len(), FUSED_ROBOTS_KEPT);
+        assert!(f
+            .per_robot
+            .contains_key(&format!("r{:05}", FUSED_ROBOTS_KEPT + 4)));
     }
 }

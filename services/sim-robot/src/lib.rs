@@ -25,7 +25,9 @@ use sarp_bus::BusError;
 use sarp_sim::{robot_seed, Motion, SimRobot};
 use sarp_wire::codec::encode;
 use sarp_wire::perception::RawPerception;
-use sarp_wire::{Action, Command, Observation, TargetObservation, TaskEvent, TaskSpec, WireType};
+use sarp_wire::{
+    Action, Command, Observation, Rejection, TargetObservation, TaskEvent, TaskSpec, WireType,
+};
 use sarp_world::{BuildingName, DetectorModel, Scene, SearchMap, World};
 use std::sync::Arc;
 
@@ -165,8 +167,7 @@ async fn run_on<M: SearchMap>(
         tokio::select! {
             msg = tasks.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                let Some(r) = ctx.counters.admit(msg) else { continue };
                 match r.envelope.body {
                     TaskEvent::Assigned(spec) => {
                         let Some(index) = spec.robots.iter().position(|r| *r == id) else { continue };
@@ -178,8 +179,7 @@ async fn run_on<M: SearchMap>(
                         let mut robot = match SimRobot::in_rooms(&sim.detector, scenes.clone(), map, &id, &spec.target, start, robot_seed(spec.seed, index), motion) {
                             Ok(r) => r,
                             Err(e) => {
-                                ctx.counters.rejected();
-                                tracing::warn!(task = spec.task_id, "cannot take part: {e}");
+                                ctx.counters.reject(&r.key, &Rejection::invalid(format!("task {:?}", spec.task_id), e));
                                 continue;
                             }
                         };
@@ -198,14 +198,25 @@ async fn run_on<M: SearchMap>(
             }
             msg = commands.recv() => {
                 let Ok(msg) = msg else { break };
-                let Ok(r) = msg else { ctx.counters.rejected(); continue };
-                ctx.counters.received_envelope(&r.envelope.sender, &r.key, r.envelope.seq);
+                // Decoding, content, another robot's command on its key, a stale seq: `admit`;
+                // then what needs the robot's state: a command of another task (or of none),
+                // of a step it has moved past, or to a waypoint outside its map.
+                let current_task = current.as_ref().map(|(s, _)| s.task_id.as_str());
+                let Some(r) = ctx.counters.admit_with(msg, |r| {
+                    let cmd = &r.envelope.body;
+                    if current_task != Some(cmd.task_id.as_str()) {
+                        return Err(Rejection::UnknownTask(cmd.task_id.clone()));
+                    }
+                    if cmd.step < last_step {
+                        return Err(Rejection::StaleStep { step: cmd.step, last: last_step });
+                    }
+                    match cmd.action {
+                        Action::Go(j) | Action::Report(j) if j as usize >= map.len() => Err(Rejection::invalid("action", format!("waypoint {j} outside the map ({} waypoints)", map.len()))),
+                        _ => Ok(()),
+                    }
+                }) else { continue };
                 let cmd = r.envelope.body;
                 let Some((spec, robot)) = current.as_mut() else { continue };
-                if cmd.task_id != spec.task_id || cmd.step < last_step {
-                    ctx.counters.rejected();
-                    continue;
-                }
                 if cmd.step == last_step {
                     // The command it already executed, sent again: the policy did not get the
                     // observation (lost while a router was down). The robot stays where the
@@ -215,7 +226,7 @@ async fn run_on<M: SearchMap>(
                         ctx.counters.published();
                         ctx.counters.add_extra("observations_resent", 1.0);
                     } else {
-                        ctx.counters.rejected();
+                        ctx.counters.reject(&r.key, &Rejection::StaleStep { step: cmd.step, last: last_step });
                     }
                     continue;
                 }
