@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests: locating binaries, child processes that are always
 //! cleaned up, the repo's Python tools.
 
+pub mod hostile;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
