@@ -68,21 +68,6 @@ fn command(task: &str, robot: &str, step: u32, to: u32) -> Command {
     }
 }
 
-fn a_status(service: &str, instance: &str) -> Status {
-    Status {
-        service: service.into(),
-        instance: instance.into(),
-        uptime_s: 1.0,
-        received: 0,
-        rejected: 0,
-        published: 0,
-        last_seq: vec![],
-        gaps: 0,
-        duplicates: 0,
-        extra: vec![],
-    }
-}
-
 /// A task assignment naming a robot twice: no task can be planned from it.
 fn twice(spec: &TaskSpec, task: &str) -> TaskEvent {
     let mut bad = spec.clone();
@@ -90,6 +75,26 @@ fn twice(spec: &TaskSpec, task: &str) -> TaskEvent {
     bad.robots = vec![spec.robots[0].clone(); 2];
     bad.start_waypoints = vec![0; 2];
     TaskEvent::Assigned(bad)
+}
+
+/// Sends on `tasks` garbage and a task naming its robot twice, then the valid assignment of
+/// `spec`, then another assignment sent before it (`stale_seq`); returns the hostile ones.
+async fn hostile_tasks(b: &Bench, spec: &TaskSpec) -> Vec<Hostile> {
+    let sarp = |seq, body| envelope("sarp-task.0", seq, body);
+    let key = b.keys.tasks();
+    let mut tasks = byte_classes(&sarp(10, TaskEvent::Assigned(spec.clone())));
+    tasks.push(("invalid_content", encode(&sarp(11, twice(spec, "bad")))));
+    b.send(&key, &tasks).await;
+    let valid = sarp(20, TaskEvent::Assigned(spec.clone()));
+    b.put(&key, &valid).await;
+    let mut stale = spec.clone();
+    stale.task_id = "stale".into();
+    tasks.push((
+        "stale_seq",
+        encode(&before(&valid, TaskEvent::Assigned(stale))),
+    ));
+    b.send(&key, &tasks[tasks.len() - 1..]).await;
+    tasks
 }
 
 /// The one-robot task of FloorPlan1 that `sarp task --seed 1` assigns.
@@ -122,16 +127,10 @@ async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
         ctx,
         graph_fusion::FusionSettings::default(),
     ));
-    let deltas = b
-        .client
-        .subscribe::<GraphDelta>(&b.keys.graph_delta())
-        .await
-        .unwrap();
+    let deltas = b.subscribe::<GraphDelta>(&b.keys.graph_delta()).await;
     let status = b
-        .client
         .subscribe::<Status>(&b.keys.status("graph-fusion", "0"))
-        .await
-        .unwrap();
+        .await;
     b.wait_alive(&b.keys.service_alive("graph-fusion", "0"))
         .await;
     let key = b.keys.local_graph("r1");
@@ -169,12 +168,7 @@ async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
         within(&deltas, QUIET).await.is_none(),
         "the stale image was not fused"
     );
-    b.trigger.trigger();
-    let graph = tokio::time::timeout(Duration::from_secs(10), fusion)
-        .await
-        .unwrap()
-        .unwrap()
-        .expect("fusion stops cleanly");
+    let graph = b.stop(fusion).await;
     assert_eq!(graph.len(), 2);
 }
 
@@ -184,15 +178,11 @@ async fn the_perception_relay_rejects_each_hostile_input_with_a_counted_reason()
     let ctx = b.service("perception-relay", "0").await;
     let relay = tokio::spawn(perception_relay::run(ctx, LabelSet::new(["Apple"])));
     let forwarded = b
-        .client
         .subscribe::<LocalSceneGraph>(&b.keys.local_graph_any())
-        .await
-        .unwrap();
+        .await;
     let status = b
-        .client
         .subscribe::<Status>(&b.keys.status("perception-relay", "0"))
-        .await
-        .unwrap();
+        .await;
     b.wait_alive(&b.keys.service_alive("perception-relay", "0"))
         .await;
     let key = b.keys.perception_raw("r1");
@@ -240,12 +230,7 @@ async fn the_perception_relay_rejects_each_hostile_input_with_a_counted_reason()
     let all: Vec<Hostile> = bincode.into_iter().chain(json).collect();
     counted(&status, &all).await;
     assert!(within(&forwarded, QUIET).await.is_none());
-    b.trigger.trigger();
-    tokio::time::timeout(Duration::from_secs(10), relay)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    b.stop(relay).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -260,15 +245,11 @@ async fn inference_rejects_hostile_deltas_and_requests_with_counted_reasons() {
     };
     let service = tokio::spawn(inference::run(ctx, tiny_dataset(), settings));
     let replies = b
-        .client
         .subscribe::<LikelihoodReply>(&b.keys.likelihood_replies())
-        .await
-        .unwrap();
+        .await;
     let status = b
-        .client
         .subscribe::<Status>(&b.keys.status("inference", "0"))
-        .await
-        .unwrap();
+        .await;
     b.wait_alive(&b.keys.service_alive("inference", "0")).await;
 
     let delta = |base, version, x: f64| GraphDelta {
@@ -355,12 +336,7 @@ async fn inference_rejects_hostile_deltas_and_requests_with_counted_reasons() {
         within(&replies, QUIET).await.is_none(),
         "the stale request is not answered"
     );
-    b.trigger.trigger();
-    tokio::time::timeout(Duration::from_secs(10), service)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    b.stop(service).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -379,33 +355,10 @@ async fn the_policy_rejects_hostile_input_on_each_of_its_keys_with_counted_reaso
         ..Default::default()
     };
     let service = tokio::spawn(policy::run(ctx, maps, settings));
-    let commands = b
-        .client
-        .subscribe::<Command>(&b.keys.command_any())
-        .await
-        .unwrap();
-    let status = b
-        .client
-        .subscribe::<Status>(&b.keys.status("policy", "0"))
-        .await
-        .unwrap();
+    let commands = b.subscribe::<Command>(&b.keys.command_any()).await;
+    let status = b.subscribe::<Status>(&b.keys.status("policy", "0")).await;
     b.wait_alive(&b.keys.service_alive("policy", "0")).await;
-    let sarp = |seq, body| envelope("sarp-task.0", seq, body);
-
-    // tasks: garbage, and a task naming its robot twice; then the valid task.
-    let tkey = b.keys.tasks();
-    let mut tasks = byte_classes(&sarp(10, TaskEvent::Assigned(p.spec.clone())));
-    tasks.push(("invalid_content", encode(&sarp(11, twice(&p.spec, "bad")))));
-    b.send(&tkey, &tasks).await;
-    let valid = sarp(20, TaskEvent::Assigned(p.spec.clone()));
-    b.put(&tkey, &valid).await;
-    let mut stale = p.spec.clone();
-    stale.task_id = "stale".into();
-    tasks.push((
-        "stale_seq",
-        encode(&before(&valid, TaskEvent::Assigned(stale))),
-    ));
-    b.send(&tkey, &tasks[tasks.len() - 1..]).await;
+    let tasks = hostile_tasks(&b, &p.spec).await;
     // Every task event counted: the valid task runs (a robot is "not in the task" only then).
     counted(&status, &tasks).await;
 
@@ -484,12 +437,7 @@ async fn the_policy_rejects_hostile_input_on_each_of_its_keys_with_counted_reaso
         within(&commands, QUIET).await.is_none(),
         "no command for a hostile task or observation"
     );
-    b.trigger.trigger();
-    tokio::time::timeout(Duration::from_secs(10), service)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    b.stop(service).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -513,37 +461,17 @@ async fn a_simulated_robot_rejects_hostile_tasks_and_commands_with_counted_reaso
     };
     let service = tokio::spawn(sim_robot::run(ctx, sim, settings));
     let observations = b
-        .client
         .subscribe::<Observation>(&b.keys.observation(&robot))
-        .await
-        .unwrap();
-    let status = b
-        .client
-        .subscribe::<Status>(&b.keys.robot_status(&robot))
-        .await
-        .unwrap();
+        .await;
+    let status = b.subscribe::<Status>(&b.keys.robot_status(&robot)).await;
     b.wait_alive(&b.keys.robot_alive(&robot)).await;
-    let sarp = |seq, body| envelope("sarp-task.0", seq, body);
-
-    let tkey = b.keys.tasks();
-    let mut tasks = byte_classes(&sarp(10, TaskEvent::Assigned(p.spec.clone())));
-    tasks.push(("invalid_content", encode(&sarp(11, twice(&p.spec, "bad")))));
-    b.send(&tkey, &tasks).await;
-    let valid = sarp(20, TaskEvent::Assigned(p.spec.clone()));
-    b.put(&tkey, &valid).await;
+    let tasks = hostile_tasks(&b, &p.spec).await;
     let o = next(&observations).await.body;
     assert_eq!(
         (o.task_id.as_str(), o.step),
         ("t", 0),
         "the valid task's start"
     );
-    let mut stale = p.spec.clone();
-    stale.task_id = "stale".into();
-    tasks.push((
-        "stale_seq",
-        encode(&before(&valid, TaskEvent::Assigned(stale))),
-    ));
-    b.send(&tkey, &tasks[tasks.len() - 1..]).await;
 
     let start = p.spec.start_waypoints[0];
     let ckey = b.keys.command(&robot);
@@ -596,12 +524,7 @@ async fn a_simulated_robot_rejects_hostile_tasks_and_commands_with_counted_reaso
         within(&observations, QUIET).await.is_none(),
         "nothing hostile moved the robot or started a task"
     );
-    b.trigger.trigger();
-    tokio::time::timeout(Duration::from_secs(10), service)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    b.stop(service).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -615,10 +538,8 @@ async fn the_fleet_monitor_rejects_hostile_input_on_the_keys_it_reads_with_count
     };
     let service = tokio::spawn(fleet_monitor::run(ctx, settings));
     let status = b
-        .client
         .subscribe::<Status>(&b.keys.status("fleet-monitor", "0"))
-        .await
-        .unwrap();
+        .await;
     b.wait_alive(&b.keys.service_alive("fleet-monitor", "0"))
         .await;
     fn e<B>(seq: u64, body: B) -> sarp_wire::Envelope<B> {
@@ -659,15 +580,15 @@ async fn the_fleet_monitor_rejects_hostile_input_on_the_keys_it_reads_with_count
         (b.keys.status("x", "0"), "x", "0"),
         (b.keys.robot_status("r1"), "sim-robot", "r1"),
     ] {
-        let mut nan = a_status(service, instance);
+        let mut nan = Status::new(service, instance);
         nan.uptime_s = f64::NAN;
-        let mut hostile = byte_classes(&e(10, a_status(service, instance)));
+        let mut hostile = byte_classes(&e(10, Status::new(service, instance)));
         hostile.extend([
             ("invalid_content", encode(&e(11, nan))),
-            ("key_mismatch", encode(&e(12, a_status("y", "1")))),
+            ("key_mismatch", encode(&e(12, Status::new("y", "1")))),
         ]);
         b.send(&key, &hostile).await;
-        b.put(&key, &e(20, a_status(service, instance))).await;
+        b.put(&key, &e(20, Status::new(service, instance))).await;
         all.extend(hostile);
     }
 
@@ -686,12 +607,7 @@ async fn the_fleet_monitor_rejects_hostile_input_on_the_keys_it_reads_with_count
     all.extend(hostile);
 
     counted(&status, &all).await;
-    b.trigger.trigger();
-    let summary = tokio::time::timeout(Duration::from_secs(10), service)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    let summary = b.stop(service).await;
     let robots = summary["robots"].as_object().unwrap();
     assert_eq!(robots.keys().collect::<Vec<_>>(), ["r1"], "{summary:#}");
     assert_eq!(robots["r1"]["waypoint"], 3, "the valid observation's");

@@ -151,6 +151,31 @@ impl Bench {
         }
     }
 
+    /// A subscription of the test client.
+    pub async fn subscribe<B>(&self, key: &str) -> TypedSubscriber<B>
+    where
+        Envelope<B>: WireType,
+    {
+        self.client
+            .subscribe::<B>(key)
+            .await
+            .expect("a subscription")
+    }
+
+    /// Triggers the shutdown and waits (up to 10 s) for the service under test to end; panics
+    /// unless it ended cleanly.
+    pub async fn stop<T, E: std::fmt::Debug>(
+        &self,
+        service: tokio::task::JoinHandle<Result<T, E>>,
+    ) -> T {
+        self.trigger.trigger();
+        tokio::time::timeout(Duration::from_secs(10), service)
+            .await
+            .expect("the service stops in time")
+            .expect("the service does not panic")
+            .expect("the service stops cleanly")
+    }
+
     /// Puts one envelope (its own sender, seq and stamp) on `key`.
     pub async fn put<B: Serialize>(&self, key: &str, env: &Envelope<B>) {
         self.send(key, &[("", encode(env))]).await

@@ -294,6 +294,24 @@ pub struct Status {
     pub extra: Vec<(String, f64)>,
 }
 
+impl Status {
+    /// The status of `service`/`instance` with every counter at zero and nothing in it.
+    pub fn new(service: impl Into<String>, instance: impl Into<String>) -> Self {
+        Self {
+            service: service.into(),
+            instance: instance.into(),
+            uptime_s: 0.0,
+            received: 0,
+            rejected: 0,
+            published: 0,
+            last_seq: Vec::new(),
+            gaps: 0,
+            duplicates: 0,
+            extra: Vec::new(),
+        }
+    }
+}
+
 /// A short message of the bus self-test (`sarp selftest`), used before a real job exists and by
 /// the recorder tests.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -668,18 +668,7 @@ mod tests {
         });
         assert!(d.validate().is_err());
 
-        let status = Status {
-            service: "policy".into(),
-            instance: "0".into(),
-            uptime_s: 1.0,
-            received: 0,
-            rejected: 0,
-            published: 0,
-            last_seq: vec![],
-            gaps: 0,
-            duplicates: 0,
-            extra: vec![],
-        };
+        let status = Status::new("policy", "0");
         assert!(status.check_key("sarp/f/status/policy/0").is_ok());
         assert_eq!(
             status
@@ -688,11 +677,7 @@ mod tests {
                 .reason(),
             Reason::KeyMismatch
         );
-        let robot = Status {
-            service: "sim-robot".into(),
-            instance: "r1".into(),
-            ..status.clone()
-        };
+        let robot = Status::new("sim-robot", "r1");
         assert!(robot.check_key("sarp/f/robot/r1/status").is_ok());
         assert!(robot.check_key("sarp/f/robot/r2/status").is_err());
         let mut nan = status;

@@ -2,7 +2,9 @@
 //! with proptest: for each wire type, random bytes, truncations, bit flips, byte overwrites,
 //! insertions, huge length prefixes, trailing bytes and other schema versions, derived from
 //! valid encodings. No input may panic a decoder; a strict prefix of a valid message, a valid
-//! message with trailing bytes and another schema version must be errors.
+//! message with trailing bytes and another schema version must be errors. What decodes also
+//! goes through the content checks (`sarp_wire::validate::check_envelope`), which must not
+//! panic either.
 //!
 //! `SARP_FUZZ_CASES` sets the inputs per decoder: 100,000 by default (what CI runs), e.g.
 //! `SARP_FUZZ_CASES=10000000 cargo test -p sarp-wire --test fuzz_decoders -- --nocapture`
@@ -91,8 +93,15 @@ struct Decoder {
     enveloped: bool,
 }
 
-fn dec<T: WireType>(bytes: &[u8]) -> Result<(), DecodeError> {
-    decode::<T>("sarp/fuzz/key", bytes).map(|_| ())
+/// Decodes as `Envelope<B>`, and runs the content checks on what decodes
+/// (`sarp_wire::validate`: they must not panic either, whatever the numbers and sizes).
+fn dec<B: Validate>(bytes: &[u8]) -> Result<(), DecodeError>
+where
+    Envelope<B>: WireType,
+{
+    decode::<Envelope<B>>("sarp/fuzz/robot/r1/key", bytes).map(|e| {
+        let _ = validate::check_envelope("sarp/fuzz/robot/r1/key", &e);
+    })
 }
 
 fn decoders() -> Vec<Decoder> {
@@ -121,7 +130,7 @@ fn decoders() -> Vec<Decoder> {
                 encode(&env(local("r1", 0))),
                 encode(&env(local("r2", 4))),
             ]),
-            decode: dec::<Envelope<LocalSceneGraph>>,
+            decode: dec::<LocalSceneGraph>,
             enveloped: true,
         },
         Decoder {
@@ -138,7 +147,7 @@ fn decoders() -> Vec<Decoder> {
                 })),
                 encode(&env(GraphDelta::announcement(17))),
             ]),
-            decode: dec::<Envelope<GraphDelta>>,
+            decode: dec::<GraphDelta>,
             enveloped: true,
         },
         Decoder {
@@ -148,7 +157,7 @@ fn decoders() -> Vec<Decoder> {
                 instances: instances(3),
                 relations: relations(),
             }))]),
-            decode: dec::<Envelope<GraphSnapshot>>,
+            decode: dec::<GraphSnapshot>,
             enveloped: true,
         },
         Decoder {
@@ -160,7 +169,7 @@ fn decoders() -> Vec<Decoder> {
                     ..request
                 })),
             ]),
-            decode: dec::<Envelope<LikelihoodRequest>>,
+            decode: dec::<LikelihoodRequest>,
             enveloped: true,
         },
         Decoder {
@@ -173,7 +182,7 @@ fn decoders() -> Vec<Decoder> {
                 converged: true,
                 iterations: 14,
             }))]),
-            decode: dec::<Envelope<LikelihoodReply>>,
+            decode: dec::<LikelihoodReply>,
             enveloped: true,
         },
         Decoder {
@@ -189,7 +198,7 @@ fn decoders() -> Vec<Decoder> {
                 cost: 4.5,
                 local_graph_seq: Some(8),
             }))]),
-            decode: dec::<Envelope<Observation>>,
+            decode: dec::<Observation>,
             enveloped: true,
         },
         Decoder {
@@ -202,7 +211,7 @@ fn decoders() -> Vec<Decoder> {
                 belief: vec![0.1, 0.6, 0.3],
                 biased: true,
             }))]),
-            decode: dec::<Envelope<Command>>,
+            decode: dec::<Command>,
             enveloped: true,
         },
         Decoder {
@@ -221,7 +230,7 @@ fn decoders() -> Vec<Decoder> {
                     reason: "reported".into(),
                 }))),
             ]),
-            decode: dec::<Envelope<TaskEvent>>,
+            decode: dec::<TaskEvent>,
             enveloped: true,
         },
         Decoder {
@@ -238,7 +247,7 @@ fn decoders() -> Vec<Decoder> {
                 duplicates: 0,
                 extra: vec![("graph_version".into(), 98.0)],
             }))]),
-            decode: dec::<Envelope<Status>>,
+            decode: dec::<Status>,
             enveloped: true,
         },
         Decoder {
@@ -247,7 +256,7 @@ fn decoders() -> Vec<Decoder> {
                 index: 5,
                 payload: vec![0xAB; 24],
             }))]),
-            decode: dec::<Envelope<Ping>>,
+            decode: dec::<Ping>,
             enveloped: true,
         },
         Decoder {

@@ -622,19 +622,7 @@ mod tests {
         other.robot_id = "r2".into();
         let bytes = encode(&Envelope::new("r1", 0, 1, other));
         assert_eq!(reason(&mut s, ok, &bytes), Reason::RobotMismatch);
-        let status = Status {
-            service: "policy".into(),
-            instance: "0".into(),
-            uptime_s: 1.0,
-            received: 0,
-            rejected: 0,
-            published: 0,
-            last_seq: vec![],
-            gaps: 0,
-            duplicates: 0,
-            extra: vec![],
-        };
-        let bytes = encode(&Envelope::new("p", 0, 1, status));
+        let bytes = encode(&Envelope::new("p", 0, 1, Status::new("policy", "0")));
         assert_eq!(
             reason(&mut s, "sarp/f/status/inference/0", &bytes),
             Reason::KeyMismatch
@@ -720,18 +708,7 @@ mod tests {
     #[test]
     fn a_robot_process_status_is_alive_by_its_robot_token() {
         let mut s = FleetState::default();
-        let status = |service: &str, instance: &str| Status {
-            service: service.into(),
-            instance: instance.into(),
-            uptime_s: 1.0,
-            received: 0,
-            rejected: 0,
-            published: 0,
-            last_seq: vec![],
-            gaps: 0,
-            duplicates: 0,
-            extra: vec![],
-        };
+        let status = Status::new;
         for (svc, inst) in [("sim-robot", "r1"), ("policy", "0")] {
             let key = format!("sarp/f/status/{svc}/{inst}");
             accept(
