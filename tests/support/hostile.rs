@@ -227,7 +227,9 @@ pub async fn counted(sub: &TypedSubscriber<Status>, sent: &[Hostile]) -> Status 
         let left = deadline.saturating_duration_since(Instant::now());
         let got = tokio::time::timeout(left, sub.recv()).await;
         let Ok(Ok(Ok(r))) = got else {
-            panic!("no status counted every rejection of {sent:?}; the last: {last:#?}")
+            // The reasons only: the inputs themselves run to megabytes.
+            let reasons: Vec<&str> = sent.iter().map(|(r, _)| *r).collect();
+            panic!("no status counted every rejection of {reasons:?}; the last: {last:#?}")
         };
         let s = r.envelope.body;
         if s.rejected >= sent.len() as u64 {
