@@ -289,21 +289,15 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
     let _one = ONE_AT_A_TIME.lock().await;
     build_binaries();
     let spec = planned("router-restart");
-    let router = loopback_endpoint(free_port().unwrap());
-    let dir = tempfile::tempdir().unwrap();
-    let Launched {
-        mut launcher,
-        lines,
-        pids,
-    } = sarp_tests::launch(
-        "deployments/restart.deploy.json5",
-        &[
-            format!("router={router}"),
-            format!("state={}", dir.path().join("state").display()),
-        ],
-        &dir.path().join("logs"),
-        Duration::from_secs(120),
-    );
+    let (
+        Launched {
+            mut launcher,
+            lines,
+            pids,
+        },
+        router,
+        _dir,
+    ) = launch_restart(&[]);
     let hub = client("restart", std::slice::from_ref(&router)).await;
     let policy = hub
         .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
@@ -436,22 +430,16 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
     let _one = ONE_AT_A_TIME.lock().await;
     build_binaries();
     let spec = planned("policy-restart");
-    let router = loopback_endpoint(free_port().unwrap());
-    let dir = tempfile::tempdir().unwrap();
+    let (
+        Launched {
+            mut launcher,
+            lines,
+            pids,
+        },
+        router,
+        dir,
+    ) = launch_restart(&[]);
     let state = dir.path().join("state");
-    let Launched {
-        mut launcher,
-        lines,
-        pids,
-    } = sarp_tests::launch(
-        "deployments/restart.deploy.json5",
-        &[
-            format!("router={router}"),
-            format!("state={}", state.display()),
-        ],
-        &dir.path().join("logs"),
-        Duration::from_secs(120),
-    );
     let hub = client("restart", std::slice::from_ref(&router)).await;
     let statuses = hub
         .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
@@ -493,6 +481,46 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
     );
 }
 
+/// `deployments/restart.deploy.json5` on a free port with its state in a new directory (kept
+/// alive by the returned guard), and `sets` besides; returns the router's endpoint too.
+fn launch_restart(sets: &[String]) -> (Launched, String, tempfile::TempDir) {
+    let router = loopback_endpoint(free_port().unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let mut all = vec![
+        format!("router={router}"),
+        format!("state={}", dir.path().join("state").display()),
+    ];
+    all.extend(sets.iter().cloned());
+    let launched = sarp_tests::launch(
+        "deployments/restart.deploy.json5",
+        &all,
+        &dir.path().join("logs"),
+        Duration::from_secs(120),
+    );
+    (launched, router, dir)
+}
+
+/// The task ended as `reference` (the undisturbed search's JSON) did: the same report after
+/// the same rounds at the same cost.
+fn assert_as_undisturbed(run: &sarp_system::TaskRun, reference: &serde_json::Value) {
+    assert_eq!(
+        run.outcome.reported_location.map(u64::from),
+        reference["reported_location"].as_u64(),
+        "{run:?} vs {reference}"
+    );
+    assert_eq!(
+        u64::from(run.outcome.steps),
+        reference["steps"].as_u64().unwrap(),
+        "{run:?} vs {reference}"
+    );
+    let cost = reference["total_cost"].as_f64().unwrap();
+    assert!(
+        (run.outcome.total_cost - cost).abs() < 1e-9,
+        "cost {} vs {cost}: {run:?}",
+        run.outcome.total_cost
+    );
+}
+
 /// The embedded `sarp search --robots 2 --seed 1 --json`: the undisturbed run of `planned`.
 fn undisturbed_search() -> serde_json::Value {
     let out = std::process::Command::new(bin("sarp", "sarp"))
@@ -515,24 +543,17 @@ async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_end
     build_binaries();
     let reference = undisturbed_search();
     let spec = planned("fusion-restart");
-    let router = loopback_endpoint(free_port().unwrap());
-    let dir = tempfile::tempdir().unwrap();
     // Moves long enough that the restarted fusion (0.5 s back-off, start, restore, link) is
     // back before the robots' next images: then no image is lost and the task is undisturbed.
-    let Launched {
-        mut launcher,
-        lines,
-        pids,
-    } = sarp_tests::launch(
-        "deployments/restart.deploy.json5",
-        &[
-            format!("router={router}"),
-            format!("state={}", dir.path().join("state").display()),
-            "move_ms=6000".to_owned(),
-        ],
-        &dir.path().join("logs"),
-        Duration::from_secs(120),
-    );
+    let (
+        Launched {
+            mut launcher,
+            lines,
+            pids,
+        },
+        router,
+        _dir,
+    ) = launch_restart(&["move_ms=6000".to_owned()]);
     let hub = client("restart", std::slice::from_ref(&router)).await;
     // Every delta in order, and the snapshot asked for as soon as the restarted fusion
     // announces itself (before the robots' next images can change it).
@@ -601,22 +622,7 @@ async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_end
 
     // The task ends as the undisturbed search of the same seed does.
     assert_went_on(&run, "after the graph fusion restart");
-    assert_eq!(
-        run.outcome.reported_location.map(u64::from),
-        reference["reported_location"].as_u64(),
-        "{run:?} vs {reference}"
-    );
-    assert_eq!(
-        u64::from(run.outcome.steps),
-        reference["steps"].as_u64().unwrap(),
-        "{run:?} vs {reference}"
-    );
-    let cost = reference["total_cost"].as_f64().unwrap();
-    assert!(
-        (run.outcome.total_cost - cost).abs() < 1e-9,
-        "cost {} vs {cost}: {run:?}",
-        run.outcome.total_cost
-    );
+    assert_as_undisturbed(&run, &reference);
     hub.close().await;
     assert_eq!(
         launcher.terminate(Duration::from_secs(60)),
@@ -631,21 +637,15 @@ async fn a_task_assigned_while_the_policy_is_down_is_taken_up_by_the_restarted_p
     build_binaries();
     let reference = undisturbed_search();
     let spec = planned("assigned-while-down");
-    let router = loopback_endpoint(free_port().unwrap());
-    let dir = tempfile::tempdir().unwrap();
-    let Launched {
-        mut launcher,
-        lines,
-        pids,
-    } = sarp_tests::launch(
-        "deployments/restart.deploy.json5",
-        &[
-            format!("router={router}"),
-            format!("state={}", dir.path().join("state").display()),
-        ],
-        &dir.path().join("logs"),
-        Duration::from_secs(120),
-    );
+    let (
+        Launched {
+            mut launcher,
+            lines,
+            pids,
+        },
+        router,
+        _dir,
+    ) = launch_restart(&[]);
     let hub = client("restart", std::slice::from_ref(&router)).await;
     let statuses = hub
         .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
@@ -666,22 +666,7 @@ async fn a_task_assigned_while_the_policy_is_down_is_taken_up_by_the_restarted_p
     );
     assert_eq!(run.outcome.reason, "reported", "{run:?}");
     assert!(run.lost.is_empty(), "no robot lost: {run:?}");
-    assert_eq!(
-        run.outcome.reported_location.map(u64::from),
-        reference["reported_location"].as_u64(),
-        "{run:?} vs {reference}"
-    );
-    assert_eq!(
-        u64::from(run.outcome.steps),
-        reference["steps"].as_u64().unwrap(),
-        "{run:?} vs {reference}"
-    );
-    let cost = reference["total_cost"].as_f64().unwrap();
-    assert!(
-        (run.outcome.total_cost - cost).abs() < 1e-9,
-        "cost {} vs {cost}: {run:?}",
-        run.outcome.total_cost
-    );
+    assert_as_undisturbed(&run, &reference);
     // The restarted policy ran the task once.
     let status = status_where(&statuses, "the task's end", |x| {
         x("tasks_ended") == Some(1.0)

@@ -206,7 +206,11 @@ impl Counters {
     /// `check` (what needs its state, e.g. a robot not in the task) and is not stale by its
     /// sequence number; otherwise counts and logs the rejection with its reason
     /// ([`Counters::reject`]) and returns `None`. The sequence record moves only for messages
-    /// that passed every other check, so a refused message cannot lock its sender out.
+    /// that passed the content and key checks, so a message that cannot be true cannot lock
+    /// its sender out; one refused only by the service's state
+    /// ([`sarp_wire::validate::Reason::counts_in_sequence`]: a command of a task that just
+    /// ended) moves it, so that
+    /// the next one is not counted as a gap.
     pub fn admit_with<B: Validate>(
         &self,
         msg: Result<Received<B>, DecodeError>,
@@ -223,7 +227,12 @@ impl Counters {
         };
         let env = &r.envelope;
         if let Err(why) = check_envelope(&r.key, env).and_then(|()| check(&r)) {
-            self.received_raw();
+            if why.reason().counts_in_sequence() {
+                // Sound, and refused only by this service's state: received in its sequence.
+                let _ = self.received_envelope(&env.sender, &r.key, env.seq, env.stamp_ns);
+            } else {
+                self.received_raw();
+            }
             self.reject(&r.key, &why);
             return None;
         }
@@ -443,4 +452,43 @@ pub async fn open_service(
         instance,
         Shutdown::on_signals(),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sarp_wire::{Envelope, TaskEvent, TaskOutcome};
+
+    fn event(seq: u64) -> Result<Received<TaskEvent>, DecodeError> {
+        let body = TaskEvent::Ended(TaskOutcome {
+            task_id: "t1".into(),
+            reported_location: Some(1),
+            total_cost: 1.0,
+            steps: 1,
+            reason: "reported".into(),
+        });
+        Ok(Received {
+            key: "sarp/f/tasks".into(),
+            envelope: Envelope::new("policy.0", seq, 1_000 + seq, body),
+        })
+    }
+
+    #[test]
+    fn a_message_refused_only_by_the_receivers_state_leaves_no_gap() {
+        let c = Counters::default();
+        assert!(c.admit(event(0)).is_some());
+        // Refused because of what the receiver knows (a task it is not in): still received.
+        let refused = c.admit_with(event(1), |_| Err(Rejection::UnknownTask("t1".into())));
+        assert!(refused.is_none());
+        assert!(c.admit(event(2)).is_some());
+        let s = c.status("x", "0", 0.0);
+        assert_eq!((s.gaps, s.duplicates), (0, 0), "{s:?}");
+        assert_eq!((s.received, s.rejected), (3, 1), "{s:?}");
+        // Refused as untrue content: its number does not count, so the next one shows a gap
+        // (and a forged number cannot lock the sender out).
+        let refused = c.admit_with(event(3), |_| Err(Rejection::invalid("body", "made up")));
+        assert!(refused.is_none());
+        assert!(c.admit(event(4)).is_some());
+        assert_eq!(c.status("x", "0", 0.0).gaps, 1);
+    }
 }

@@ -74,6 +74,18 @@ pub enum Reason {
 }
 
 impl Reason {
+    /// Whether a message refused for this reason still counts as received in its sender's
+    /// sequence: it decoded, its content is sound and it names its key's robot, only the
+    /// receiver's state refuses it (a command of a task that just ended, a full queue). Its
+    /// number must move the sequence record, or the next accepted message would look like a
+    /// gap (a message lost on the way) when none was lost.
+    pub fn counts_in_sequence(self) -> bool {
+        matches!(
+            self,
+            Reason::UnknownRobot | Reason::UnknownTask | Reason::StaleStep | Reason::Overloaded
+        )
+    }
+
     /// Every reason, in the order of the documentation's table.
     pub const ALL: [Reason; 12] = [
         Reason::Undecodable,
