@@ -144,16 +144,10 @@ async fn publish_status(
     loop {
         tick.tick().await;
         let status = sarp_wire::Status {
-            service: "recorder".into(),
-            instance: instance.clone(),
             uptime_s: started.elapsed().as_secs_f64(),
             received: counters.received(),
-            rejected: 0,
-            published: 0,
-            last_seq: vec![],
-            gaps: 0,
-            duplicates: 0,
             extra: vec![("written".into(), counters.written() as f64)],
+            ..sarp_wire::Status::new("recorder", instance.clone())
         };
         if let Err(e) = bus.put(&key, status).await {
             tracing::warn!(error = %e, "cannot publish status");
