@@ -212,6 +212,14 @@ impl Deployment {
         }
     }
 
+    /// Where `sarp certs make` put the fleet's certificates (`None` without TLS).
+    fn certs(&self) -> Option<PathBuf> {
+        match &self.auth {
+            Auth::Usrpwd => None,
+            Auth::Tls { root } => Some(root.path().join("deployments/tls/certs")),
+        }
+    }
+
     /// The committed client config of `identity` (`services`, `r1`, ...).
     fn config(&self, identity: &str) -> PathBuf {
         repo_root().join(match (&self.auth, identity) {
@@ -222,13 +230,15 @@ impl Deployment {
     }
 
     /// The arguments of a client with `identity`'s committed config; over TLS the certificate
-    /// paths point into the test's directory (`certs` says whose: `Some((dir, name))`, or
-    /// `None` for no certificate at all).
+    /// paths point into the test's directory, at `identity`'s own certificate.
     fn args(&self, identity: &str, cfg: Vec<String>) -> ZenohArgs {
-        let mut cfg = cfg;
-        if let Auth::Tls { root } = &self.auth {
-            let certs = root.path().join("deployments/tls/certs");
-            cfg.extend(tls_paths(&certs.join("ca.pem"), Some((&certs, identity))));
+        self.args_with_cert(identity, identity, cfg)
+    }
+
+    /// [`Deployment::args`] with `identity`'s config presenting `cert`'s certificate.
+    fn args_with_cert(&self, identity: &str, cert: &str, mut cfg: Vec<String>) -> ZenohArgs {
+        if let Some(certs) = self.certs() {
+            cfg.extend(tls_paths(&certs.join("ca.pem"), Some((&certs, cert))));
         }
         client_args(&self.config(identity), &self.endpoint, cfg)
     }
@@ -403,13 +413,8 @@ async fn stranger_may_do_nothing(dep: &Deployment) {
     let services = dep.login("services").await;
     let svc = services.session();
     let everything = subscribe(svc, "sarp/demo/**").await;
-    let args = dep.args("r1", bounded_connect(STEP));
-    let mut cfg = args.cfg.clone();
-    if let Auth::Tls { root } = &dep.auth {
-        let certs = root.path().join("deployments/tls/certs");
-        cfg.extend(tls_paths(&certs.join("ca.pem"), Some((&certs, "r3"))));
-    }
-    let stranger = step("r3", Bus::open(&ZenohArgs { cfg, ..args }, "r3"))
+    let args = dep.args_with_cert("r1", "r3", bounded_connect(STEP));
+    let stranger = step("r3", Bus::open(&args, "r3"))
         .await
         .unwrap_or_else(|e| panic!("r3: {e}"));
     assert!(

@@ -119,18 +119,7 @@ fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
 #[test]
 fn two_robot_search_through_the_router_with_every_service_a_process() {
     let sarp = bin("sarp", "sarp");
-    // The launcher finds the other binaries next to `sarp`.
-    for (package, name) in [
-        ("recorder", "recorder"),
-        ("perception-relay", "perception-relay"),
-        ("graph-fusion", "graph-fusion"),
-        ("inference", "inference"),
-        ("policy", "policy"),
-        ("fleet-monitor", "fleet-monitor"),
-        ("sim-robot", "sim-robot"),
-    ] {
-        bin(package, name);
-    }
+    sarp_tests::service_binaries();
     let port = sarp_bus::free_port().unwrap();
     let router = format!("tcp/127.0.0.1:{port}");
     let dir = tempfile::tempdir().unwrap();
@@ -181,13 +170,7 @@ fn two_robot_search_through_the_router_with_every_service_a_process() {
         .unwrap();
     let result = json(&task, "sarp task");
     // The same search embedded in one process.
-    let embedded = Command::new(&sarp)
-        .current_dir(repo_root())
-        .env("SARP_DATA_DIR", sarp_tests::data_dir())
-        .args(["search", "--robots", "2", "--seed", "1", "--json"])
-        .output()
-        .unwrap();
-    let reference = json(&embedded, "sarp search");
+    let reference = sarp_tests::embedded_search(&["--robots", "2", "--seed", "1"]);
     for field in [
         "found",
         "reported_location",

@@ -20,25 +20,11 @@
 //! The tests run one at a time (each brings up a whole deployment on a small machine).
 
 use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
-use sarp_tests::{bin, repo_root, signal, unique_fleet, Launched};
+use sarp_tests::{repo_root, signal, unique_fleet, Launched};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn build_binaries() {
-    bin("sarp", "sarp");
-    for (package, name) in [
-        ("perception-relay", "perception-relay"),
-        ("graph-fusion", "graph-fusion"),
-        ("inference", "inference"),
-        ("policy", "policy"),
-        ("fleet-monitor", "fleet-monitor"),
-        ("sim-robot", "sim-robot"),
-    ] {
-        bin(package, name);
-    }
-}
 
 /// The next launcher line that satisfies `ok` within `wait` (the lines before it go to `seen`).
 fn line_where(
@@ -94,7 +80,7 @@ async fn change(sub: &sarp_bus::LivelinessSubscriber, wait: Duration, what: &str
 #[tokio::test(flavor = "multi_thread")]
 async fn a_crashed_process_is_restarted_with_a_back_off_only_under_on_failure() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
+    sarp_tests::service_binaries();
     let fleet = unique_fleet("relaunch");
     let router = loopback_endpoint(free_port().unwrap());
     let dir = tempfile::tempdir().unwrap();
@@ -287,7 +273,7 @@ fn planned(task_id: &str) -> sarp_wire::TaskSpec {
 #[tokio::test(flavor = "multi_thread")]
 async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
+    sarp_tests::service_binaries();
     let spec = planned("router-restart");
     let (
         Launched {
@@ -344,7 +330,7 @@ async fn the_router_killed_mid_task_comes_back_and_every_client_goes_on() {
 #[tokio::test(flavor = "multi_thread")]
 async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
+    sarp_tests::service_binaries();
     // Each router in turn is killed and not restarted: the task must end through the other.
     for (victim, keep) in [
         ("router-a", "restart_a=never"),
@@ -428,7 +414,7 @@ async fn either_of_two_meshed_routers_killed_mid_task_the_fleet_keeps_running() 
 #[tokio::test(flavor = "multi_thread")]
 async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
+    sarp_tests::service_binaries();
     let spec = planned("policy-restart");
     let (
         Launched {
@@ -500,7 +486,7 @@ fn launch_restart(sets: &[String]) -> (Launched, String, tempfile::TempDir) {
     (launched, router, dir)
 }
 
-/// The task ended as `reference` (the undisturbed search's JSON) did: the same report after
+/// The task ended as `reference` (the undisturbed embedded search's JSON, the same seed) did: the same report after
 /// the same rounds at the same cost.
 fn assert_as_undisturbed(run: &sarp_system::TaskRun, reference: &serde_json::Value) {
     assert_eq!(
@@ -521,27 +507,11 @@ fn assert_as_undisturbed(run: &sarp_system::TaskRun, reference: &serde_json::Val
     );
 }
 
-/// The embedded `sarp search --robots 2 --seed 1 --json`: the undisturbed run of `planned`.
-fn undisturbed_search() -> serde_json::Value {
-    let out = std::process::Command::new(bin("sarp", "sarp"))
-        .current_dir(repo_root())
-        .env("SARP_DATA_DIR", sarp_tests::data_dir())
-        .args(["search", "--robots", "2", "--seed", "1", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "sarp search: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("sarp search --json prints JSON")
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_ends_as_undisturbed() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
-    let reference = undisturbed_search();
+    sarp_tests::service_binaries();
+    let reference = sarp_tests::embedded_search(&["--robots", "2", "--seed", "1"]);
     let spec = planned("fusion-restart");
     // Moves long enough that the restarted fusion (0.5 s back-off, start, restore, link) is
     // back before the robots' next images: then no image is lost and the task is undisturbed.
@@ -634,8 +604,8 @@ async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_end
 #[tokio::test(flavor = "multi_thread")]
 async fn a_task_assigned_while_the_policy_is_down_is_taken_up_by_the_restarted_policy() {
     let _one = ONE_AT_A_TIME.lock().await;
-    build_binaries();
-    let reference = undisturbed_search();
+    sarp_tests::service_binaries();
+    let reference = sarp_tests::embedded_search(&["--robots", "2", "--seed", "1"]);
     let spec = planned("assigned-while-down");
     let (
         Launched {

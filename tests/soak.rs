@@ -10,7 +10,6 @@
 //! figures are printed (`-- --nocapture`).
 
 use sarp_bus::{Bus, ZenohArgs};
-use sarp_tests::bin;
 use sarp_wire::envelope::peek_header;
 use sarp_wire::{SeqTracker, Status};
 use std::collections::BTreeMap;
@@ -35,16 +34,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(10)
         .max(2);
-    for (package, name) in [
-        ("perception-relay", "perception-relay"),
-        ("graph-fusion", "graph-fusion"),
-        ("inference", "inference"),
-        ("policy", "policy"),
-        ("fleet-monitor", "fleet-monitor"),
-        ("sim-robot", "sim-robot"),
-    ] {
-        bin(package, name);
-    }
+    sarp_tests::service_binaries();
     let setup = sarp_tests::system_setup();
     let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
     // A count, or `off` (to see the graph grow without forgetting).

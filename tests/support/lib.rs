@@ -237,6 +237,44 @@ pub fn launch(description: &str, sets: &[String], log_dir: &Path, wait: Duration
     }
 }
 
+/// Builds (if needed) every service binary a deployment description runs, next to `sarp`:
+/// the launcher finds them there.
+pub fn service_binaries() {
+    bin("sarp", "sarp");
+    for name in [
+        "recorder",
+        "perception-relay",
+        "graph-fusion",
+        "inference",
+        "policy",
+        "fleet-monitor",
+        "sim-robot",
+    ] {
+        bin(name, name);
+    }
+}
+
+/// `sarp search ARGS --json` with every service embedded, run from the repo root on the
+/// tests' data directory: the reference a deployment's task is compared with.
+pub fn embedded_search(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(bin("sarp", "sarp"))
+        .current_dir(repo_root())
+        .env("SARP_DATA_DIR", data_dir())
+        .arg("search")
+        .args(args)
+        .arg("--json")
+        .output()
+        .expect("sarp search runs");
+    assert!(
+        out.status.success(),
+        "sarp search {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("sarp search {args:?}: {e}: {stdout}"))
+}
+
 /// The data directory the tests read: `SARP_DATA_DIR`, else `../shared/data` beside the repo.
 pub fn data_dir() -> PathBuf {
     std::env::var_os("SARP_DATA_DIR")
