@@ -4,10 +4,13 @@
 //! Checked: every task ends (a report, or the step limit); no message is lost or duplicated (the sequence
 //! numbers seen by this client, by every service's status and by the fleet monitor); and the
 //! services' resident memory stays flat from the first round to the last; the global graph
-//! levels off (graph fusion forgets instances seen once, mostly the detector's false positives,
-//! after `SARP_SOAK_FORGET` images: 240 here, about two rounds, so that 10 rounds show it; the
-//! service's default is 2,000). `SARP_SOAK_ROUNDS` sets the number of rounds (10 in CI); the
-//! figures are printed (`-- --nocapture`).
+//! levels off (graph fusion forgets the detector's false positives: instances that the images
+//! viewing them keep missing, and instances seen once and not again within a window of images;
+//! `SARP_SOAK_VIEW_RANGE` sets the camera range, `off` counts no misses, and
+//! `SARP_SOAK_FORGET` the window, `off` keeps instances seen once; both default to the
+//! service's defaults, 1.5 m and 2,000 images). `SARP_SOAK_ROUNDS` sets the number of rounds
+//! (10 in CI); the figures are printed (`-- --nocapture`). Memory is compared with its value
+//! after round 100 (or a fifth of the rounds, when fewer).
 
 use sarp_bus::{Bus, ZenohArgs};
 use sarp_wire::envelope::peek_header;
@@ -38,7 +41,8 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     let setup = sarp_tests::system_setup();
     let router = format!("tcp/127.0.0.1:{}", sarp_bus::free_port().unwrap());
     // A count, or `off` (to see the graph grow without forgetting).
-    let forget = std::env::var("SARP_SOAK_FORGET").unwrap_or_else(|_| "240".into());
+    let forget = std::env::var("SARP_SOAK_FORGET").unwrap_or_else(|_| "2000".into());
+    let view_range = std::env::var("SARP_SOAK_VIEW_RANGE").unwrap_or_else(|_| "1.5".into());
     let logs = tempfile::tempdir().unwrap();
     let sarp_tests::Launched {
         mut launcher,
@@ -46,7 +50,11 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         lines: _lines,
     } = sarp_tests::launch(
         "deployments/soak.deploy.json5",
-        &[format!("router={router}"), format!("forget={forget}")],
+        &[
+            format!("router={router}"),
+            format!("forget={forget}"),
+            format!("view_range={view_range}"),
+        ],
         logs.path(),
         Duration::from_secs(120),
     );
@@ -133,7 +141,6 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         }
         rss.push(
             pids.iter()
-                .filter(|(n, _)| *n != "router")
                 .map(|(n, p)| (n.clone(), rss_kib(*p).unwrap_or(0)))
                 .collect(),
         );
@@ -151,7 +158,7 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
             .map(|e| e.body)
             .expect("graph fusion answers the snapshot query");
         sizes.push(g.instances.len());
-        if round == 0 || round + 1 == rounds {
+        if round == 0 || round + 1 == rounds || (round + 1) % 100 == 0 {
             // Instances by sightings: 1, 2, 3, 4-7, 8+.
             let mut by_sightings = [0usize; 5];
             for i in &g.instances {
@@ -202,11 +209,15 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
     );
     assert_eq!(summary["lost"], 0, "{summary}");
     assert_eq!(summary["duplicates"], 0, "{summary}");
-    // Flat memory: after a warm-up of a fifth of the rounds (the policy service caches one
-    // solved policy per target and start waypoint, 30 here), to the end of the last round,
-    // no service grows by more than 10% + 4 MiB.
+    // Flat memory: after a warm-up of 100 rounds or a fifth of the rounds when fewer (the
+    // policy service caches one solved policy per target and start waypoint, 30 here), to the
+    // end of the last round, no process grows by more than 10% + 4 MiB.
     println!("soak: instances after each round {sizes:?}");
-    let warm = (rounds / 5).max(1) - 1;
+    let warm = (rounds / 5).clamp(1, 100) - 1;
+    println!(
+        "soak: memory compared with its value after round {}",
+        warm + 1
+    );
     let (first, last) = (&rss[warm], &rss[rss.len() - 1]);
     let mut grew = Vec::new();
     for (name, kib) in last {
@@ -224,26 +235,29 @@ async fn twenty_robots_five_tasks_no_loss_flat_memory() {
         grew.is_empty(),
         "memory grew over {rounds} rounds: {grew:?}"
     );
-    // The graph levels off: once the window has passed (images per round: 5 tasks x 4 robots
-    // x their steps, about 80), the last round's graph is at most half again as large as the
-    // largest of the rounds after the window's first end. Without forgetting it grows by
-    // about 200 instances a round.
+    // The graph levels off (images per round: 5 tasks x 4 robots x their steps, about 80; a
+    // false positive goes after 26 images that view it): the last round's graph is at most
+    // half again as large as the largest of rounds 3 to half the rounds. Without forgetting
+    // it grows by about 200 instances a round.
     let fusion = statuses
         .iter()
         .find(|(k, _)| k.starts_with("graph-fusion/"))
         .map(|(_, s)| s.clone())
         .expect("graph fusion's status");
-    let forgotten = fusion
-        .extra
-        .iter()
-        .find(|(k, _)| k == "forgotten")
-        .map_or(0.0, |(_, v)| *v);
-    println!("soak: graph fusion forgot {forgotten} instances");
-    if rounds >= 6 && forget != "off" {
-        assert!(forgotten > 0.0, "nothing forgotten: {:?}", fusion.extra);
-        // (Not flat: a false positive that lands within the match radius of an earlier one is
-        // seen twice and stays. Measured, rounds 3 to 10: 635 -> 735 instances with a window
-        // of 240, 647 -> 1,602 without forgetting; docs/design.md §9 has the 300-round runs.)
+    let extra = |name: &str| {
+        fusion
+            .extra
+            .iter()
+            .find(|(k, _)| k == name)
+            .map_or(0.0, |(_, v)| *v)
+    };
+    let (forgotten, by_misses) = (extra("forgotten"), extra("forgotten_by_misses"));
+    println!("soak: graph fusion forgot {forgotten} instances, {by_misses} of them by misses");
+    if rounds >= 6 && view_range != "off" {
+        assert!(by_misses > 0.0, "nothing forgotten: {:?}", fusion.extra);
+        // Without misses counted the graph does not level off: a false positive that lands
+        // within the match radius of an earlier one is seen twice and stays (rounds 3 to 10:
+        // 647 -> 1,602 instances without forgetting; docs/design.md §9 has the long runs).
         let settled = *sizes[2..rounds / 2].iter().max().unwrap();
         let last = *sizes.last().unwrap();
         assert!(

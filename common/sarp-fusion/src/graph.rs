@@ -29,6 +29,25 @@
 //! soak grew to 4,778 instances); an object seen twice stays. The clock is the count of images
 //! fused since the graph was built or restored: after a restore (snapshot, store) every
 //! instance seen once gets a whole window from then, since a snapshot carries no clock.
+//!
+//! Forgetting by misses ([`FusionConfig::misses`], [`MissForgetting`]): seen-once forgetting
+//! removes only the first layer of false positives. Over hundreds of visits to the same
+//! waypoints, new false positives land within the match radius of old ones and become
+//! instances seen many times (the 300-round soak without it: 3,121 instances seen 8 times or
+//! more). So each instance also carries an existence score, a sequential log-likelihood ratio
+//! of "a real object" (detected with at least [`MissForgetting::real_hit_rate`] per image that
+//! has it in view) against "a false positive" (matched again only by chance, at most
+//! [`MissForgetting::false_hit_rate`] per image). Every fused image whose camera has the
+//! instance in view (floor-plane distance at most `view_range_m - edge_margin_m` from the
+//! camera: the paper's 360-degree camera) adds `ln(p_real / p_false)` if it matched the
+//! instance and `ln((1 - p_real) / (1 - p_false))` if it did not. The score is capped at
+//! `+evidence` (so an object taken away is forgotten after a bounded number of misses, too)
+//! and the instance is removed when it falls to `-evidence`. With the defaults a false
+//! positive goes after 26 images that view it without matching it; a real object at the lowest
+//! detector rate (YOLO's ScrubBrush, 0.29) that was confirmed once needs about 52 misses in a
+//! row, a chance under 1e-7. The cost per image is the instances in view (a floor-column
+//! index), not the graph's size. The score is the leader's own: it is not on the wire, and
+//! after a restore it starts at `min(evidence, (observations - 1) * ln(p_real / p_false))`.
 
 use crate::error::FusionError;
 use nalgebra::{Point3, Vector3};
@@ -47,6 +66,91 @@ pub const MAX_WORLD_COORDINATE_M: f64 = 1.0e5;
 /// growing from false positives within a long deployment.
 pub const DEFAULT_FORGET_AFTER_IMAGES: u64 = 2000;
 
+/// Forgetting by misses: the detector model behind the existence score (module docs). The
+/// defaults are the simulated detector's: a 360-degree camera seeing 1.5 m in the floor plane
+/// (the paper's), the lowest true-positive rate of the YOLO regime (0.294, rounded down) and
+/// the Ideal regime's false-positive rate per label and image (0.02, an upper bound on the
+/// chance that a false positive is matched again).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissForgetting {
+    /// Floor-plane radius around the camera within which the detector sees every object. A
+    /// camera with a narrower field of view must set a range it covers in every direction, or
+    /// turn this off: an object it cannot see would count misses.
+    pub view_range_m: f64,
+    /// Instances within this distance of the view's edge count neither hits nor misses: their
+    /// fused position is a few centimetres off the object's.
+    pub edge_margin_m: f64,
+    /// The lowest per-image detection rate of a real object in view.
+    pub real_hit_rate: f64,
+    /// The highest rate at which a false positive is matched again by chance.
+    pub false_hit_rate: f64,
+    /// The log-likelihood ratio at which an instance is forgotten (at `-evidence`) and its cap
+    /// (`+evidence`); `ln(1000)` by default.
+    pub evidence: f64,
+}
+
+impl Default for MissForgetting {
+    fn default() -> Self {
+        Self {
+            view_range_m: DEFAULT_VIEW_RANGE_M,
+            edge_margin_m: 0.05,
+            real_hit_rate: 0.25,
+            false_hit_rate: 0.02,
+            evidence: 1000f64.ln(),
+        }
+    }
+}
+
+impl MissForgetting {
+    /// (score change on a hit, on a miss).
+    fn weights(&self) -> (f64, f64) {
+        (
+            (self.real_hit_rate / self.false_hit_rate).ln(),
+            ((1.0 - self.real_hit_rate) / (1.0 - self.false_hit_rate)).ln(),
+        )
+    }
+
+    fn check(&self) -> Result<(), FusionError> {
+        let p = |v: f64| v > 0.0 && v < 1.0;
+        if !(self.view_range_m.is_finite() && self.view_range_m > 0.0) {
+            return Err(FusionError::BadConfig(format!(
+                "misses.view_range_m {} must be positive",
+                self.view_range_m
+            )));
+        }
+        if !(self.edge_margin_m >= 0.0 && self.edge_margin_m < self.view_range_m) {
+            return Err(FusionError::BadConfig(format!(
+                "misses.edge_margin_m {} must be at least 0 and below view_range_m {}",
+                self.edge_margin_m, self.view_range_m
+            )));
+        }
+        if !(p(self.real_hit_rate) && p(self.false_hit_rate))
+            || self.false_hit_rate >= self.real_hit_rate
+        {
+            return Err(FusionError::BadConfig(format!(
+                "misses: false_hit_rate {} and real_hit_rate {} must be in (0, 1), the false one below the real one",
+                self.false_hit_rate, self.real_hit_rate
+            )));
+        }
+        if !(self.evidence.is_finite() && self.evidence > 0.0) {
+            return Err(FusionError::BadConfig(format!(
+                "misses.evidence {} must be positive",
+                self.evidence
+            )));
+        }
+        if self.view_range_m > 100.0 {
+            return Err(FusionError::BadConfig(format!(
+                "misses.view_range_m {} is over 100 m",
+                self.view_range_m
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The simulated camera's range in the floor plane (the paper's 1.5 m).
+pub const DEFAULT_VIEW_RANGE_M: f64 = 1.5;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionConfig {
     pub cell_size_m: f64,
@@ -56,6 +160,9 @@ pub struct FusionConfig {
     /// Forget an instance seen once when this many images were fused after its own without
     /// matching it again; `None` keeps every instance for ever.
     pub forget_after_images: Option<u64>,
+    /// Forget an instance that images viewing it keep missing (module docs); `None` counts no
+    /// misses.
+    pub misses: Option<MissForgetting>,
 }
 
 impl Default for FusionConfig {
@@ -65,6 +172,7 @@ impl Default for FusionConfig {
             match_radius_m: DEFAULT_MATCH_RADIUS_M,
             min_score: 0.0,
             forget_after_images: Some(DEFAULT_FORGET_AFTER_IMAGES),
+            misses: Some(MissForgetting::default()),
         }
     }
 }
@@ -87,6 +195,9 @@ impl FusionConfig {
             return Err(FusionError::BadConfig(
                 "forget_after_images must be at least 1 (or off)".into(),
             ));
+        }
+        if let Some(m) = &self.misses {
+            m.check()?;
         }
         Ok(())
     }
@@ -116,6 +227,8 @@ pub enum Followed {
 }
 
 type Cell = [i64; 3];
+/// A floor column of cells: (x, z).
+type Column = [i64; 2];
 type RelKey = (u64, String, u64);
 
 /// The global scene graph.
@@ -126,6 +239,8 @@ pub struct GlobalGraph {
     next_id: u64,
     instances: BTreeMap<u64, Instance>,
     index: HashMap<(String, Cell), BTreeSet<u64>>,
+    /// Instances by floor column, for the ones a camera has in view.
+    columns: HashMap<Column, BTreeSet<u64>>,
     relations: BTreeMap<RelKey, u32>,
     /// `relations`' keys as (object, predicate, subject): an instance's relations in both
     /// directions without a scan.
@@ -135,7 +250,12 @@ pub struct GlobalGraph {
     /// Instances seen once, with the image that created them, oldest first. Built when the
     /// graph first fuses (a follower keeps none).
     once: Option<VecDeque<(u64, u64)>>,
+    /// Existence scores (module docs), built when the graph first fuses with
+    /// [`FusionConfig::misses`] on (a follower keeps none).
+    existence: Option<HashMap<u64, f64>>,
     forgotten: u64,
+    /// Of `forgotten`, the instances removed by misses.
+    forgotten_by_misses: u64,
 }
 
 impl GlobalGraph {
@@ -147,11 +267,14 @@ impl GlobalGraph {
             next_id: 0,
             instances: BTreeMap::new(),
             index: HashMap::new(),
+            columns: HashMap::new(),
             relations: BTreeMap::new(),
             by_object: BTreeSet::new(),
             images: 0,
             once: None,
+            existence: None,
             forgotten: 0,
+            forgotten_by_misses: 0,
         })
     }
 
@@ -197,6 +320,12 @@ impl GlobalGraph {
         self.forgotten
     }
 
+    /// Of [`Self::forgotten`], the instances removed because images viewing them kept missing
+    /// them.
+    pub fn forgotten_by_misses(&self) -> u64 {
+        self.forgotten_by_misses
+    }
+
     /// Relations in the graph.
     pub fn relation_count(&self) -> usize {
         self.relations.len()
@@ -228,6 +357,11 @@ impl GlobalGraph {
         [c(p.x), c(p.y), c(p.z)]
     }
 
+    fn column(&self, p: &Point3<f64>) -> Column {
+        let c = |v: f64| (v / self.config.cell_size_m).floor() as i64;
+        [c(p.x), c(p.z)]
+    }
+
     fn unindex(&mut self, id: u64) {
         if let Some(old) = self.instances.get(&id) {
             let key = (old.label.clone(), self.cell(&old.position));
@@ -237,6 +371,13 @@ impl GlobalGraph {
                     self.index.remove(&key);
                 }
             }
+            let col = self.column(&old.position);
+            if let Some(set) = self.columns.get_mut(&col) {
+                set.remove(&id);
+                if set.is_empty() {
+                    self.columns.remove(&col);
+                }
+            }
         }
     }
 
@@ -244,6 +385,8 @@ impl GlobalGraph {
         self.unindex(inst.id);
         let key = (inst.label.clone(), self.cell(&inst.position));
         self.index.entry(key).or_default().insert(inst.id);
+        let col = self.column(&inst.position);
+        self.columns.entry(col).or_default().insert(inst.id);
         self.next_id = self.next_id.max(inst.id + 1);
         self.instances.insert(inst.id, inst);
     }
@@ -257,6 +400,9 @@ impl GlobalGraph {
     fn remove_instance(&mut self, id: u64) {
         self.unindex(id);
         self.instances.remove(&id);
+        if let Some(e) = self.existence.as_mut() {
+            e.remove(&id);
+        }
         let as_subject: Vec<RelKey> = self
             .relations
             .range((id, String::new(), 0)..)
@@ -316,6 +462,75 @@ impl GlobalGraph {
         for &id in &removed {
             self.remove_instance(id);
         }
+        self.forgotten += removed.len() as u64;
+        removed
+    }
+
+    /// The instances in view of a camera at `camera` for counting misses: floor-plane distance
+    /// at most `view_range_m - edge_margin_m`, by ascending id.
+    fn in_view(&self, camera: &Point3<f64>, m: &MissForgetting) -> Vec<u64> {
+        let reach_m = m.view_range_m - m.edge_margin_m;
+        let reach = (reach_m / self.config.cell_size_m).ceil() as i64;
+        let c = self.column(camera);
+        let mut ids = Vec::new();
+        for dx in -reach..=reach {
+            for dz in -reach..=reach {
+                let Some(set) = self.columns.get(&[c[0] + dx, c[1] + dz]) else {
+                    continue;
+                };
+                for &id in set {
+                    if let Some(i) = self.instances.get(&id) {
+                        if (i.position.x - camera.x).hypot(i.position.z - camera.z) <= reach_m {
+                            ids.push(id);
+                        }
+                    }
+                }
+            }
+        }
+        ids.sort_unstable();
+        ids
+    }
+
+    /// The existence scores, built from the graph at the first fuse: an instance starts at
+    /// what its sightings after the first say, with no misses counted (a snapshot has none).
+    fn existence_scores(&mut self, m: &MissForgetting) -> &mut HashMap<u64, f64> {
+        let (hit, _) = m.weights();
+        let instances = &self.instances;
+        self.existence.get_or_insert_with(|| {
+            instances
+                .values()
+                .map(|i| {
+                    let s = f64::from(i.observations.saturating_sub(1)) * hit;
+                    (i.id, s.min(m.evidence))
+                })
+                .collect()
+        })
+    }
+
+    /// Scores the instances that were in view of this image (`viewed`, ids from before it)
+    /// and removes those whose score fell to `-evidence`, sorted.
+    fn forget_missed(&mut self, viewed: &[u64], claimed: &BTreeSet<u64>) -> Vec<u64> {
+        let Some(m) = self.config.misses.clone() else {
+            return Vec::new();
+        };
+        let (hit, miss) = m.weights();
+        let scores = self.existence_scores(&m);
+        let mut removed = Vec::new();
+        for &id in viewed {
+            let s = scores.entry(id).or_insert(0.0);
+            *s = if claimed.contains(&id) {
+                (*s + hit).min(m.evidence)
+            } else {
+                *s + miss
+            };
+            if *s <= -m.evidence {
+                removed.push(id);
+            }
+        }
+        for &id in &removed {
+            self.remove_instance(id);
+        }
+        self.forgotten_by_misses += removed.len() as u64;
         self.forgotten += removed.len() as u64;
         removed
     }
@@ -420,6 +635,11 @@ impl GlobalGraph {
             self.once_queue();
         }
         self.images += 1;
+        let camera = Point3::from(g.pose.translation.vector);
+        let viewed = match &self.config.misses {
+            Some(m) => self.in_view(&camera, m),
+            None => Vec::new(),
+        };
         let mut claimed = BTreeSet::new();
         let mut det_inst: Vec<Option<u64>> = Vec::with_capacity(g.detections.len());
         for d in &g.detections {
@@ -468,7 +688,9 @@ impl GlobalGraph {
             let n = self.relations.get(k).map_or(1, |n| n.saturating_add(1));
             self.insert_relation(k.clone(), n);
         }
-        let removed = self.forget();
+        let mut removed = self.forget_missed(&viewed, &claimed);
+        removed.extend(self.forget());
+        removed.sort_unstable();
         if !claimed.is_empty() || !removed.is_empty() {
             self.version += 1;
         }
@@ -537,8 +759,10 @@ impl GlobalGraph {
         for &id in &d.removed {
             self.remove_instance(id);
         }
-        // A follower keeps no forgetting queue; should it ever fuse, it builds one afresh.
+        // A follower keeps no forgetting queue or scores; should it ever fuse, it builds them
+        // afresh.
         self.once = None;
+        self.existence = None;
     }
 
     /// Applies a leader's delta. Deltas must come in order: one whose base is not this graph's

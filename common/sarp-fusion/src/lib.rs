@@ -10,6 +10,6 @@ pub mod graph;
 
 pub use error::FusionError;
 pub use graph::{
-    Applied, Followed, FusionConfig, GlobalGraph, DEFAULT_CELL_SIZE_M, DEFAULT_MATCH_RADIUS_M,
-    MAX_DETECTIONS_PER_IMAGE, MAX_WORLD_COORDINATE_M,
+    Applied, Followed, FusionConfig, GlobalGraph, MissForgetting, DEFAULT_CELL_SIZE_M,
+    DEFAULT_MATCH_RADIUS_M, DEFAULT_VIEW_RANGE_M, MAX_DETECTIONS_PER_IMAGE, MAX_WORLD_COORDINATE_M,
 };

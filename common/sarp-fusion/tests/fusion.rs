@@ -433,9 +433,11 @@ fn a_follower_resyncs_on_a_gap_and_on_a_restarted_leader_at_another_version() {
     assert_eq!(follower.follow(&empty).unwrap(), Followed::AlreadyHad);
 }
 
+/// A graph that forgets only by the seen-once window (no misses counted).
 fn forgetting(window: Option<u64>) -> GlobalGraph {
     GlobalGraph::new(FusionConfig {
         forget_after_images: window,
+        misses: None,
         ..FusionConfig::default()
     })
     .unwrap()
@@ -567,4 +569,242 @@ fn a_restored_graph_gives_every_instance_seen_once_a_whole_window() {
     }
     let d = restored.fuse(&with_ghost("r1", 5, None)).unwrap();
     assert_eq!(d.removed.len(), 1, "four images after the restore: {d:?}");
+}
+
+/// A graph that forgets only by misses, with the default detector model.
+fn by_misses() -> GlobalGraph {
+    GlobalGraph::new(FusionConfig {
+        forget_after_images: None,
+        ..FusionConfig::default()
+    })
+    .unwrap()
+}
+
+/// Images the default model needs to forget an instance from `score` by misses alone.
+fn misses_to_forget(score: f64) -> u64 {
+    let m = MissForgetting::default();
+    let miss = ((1.0 - m.real_hit_rate) / (1.0 - m.false_hit_rate)).ln();
+    ((m.evidence + score) / -miss).ceil() as u64
+}
+
+#[test]
+fn a_false_positive_in_view_that_images_keep_missing_is_forgotten_with_its_relation() {
+    let mut g = by_misses();
+    let mut follower = by_misses();
+    // In view of the camera at the origin (1 m away in the floor plane), a Mug next to a
+    // Table; later images see the Table but not the Mug.
+    let table = ("Table", Point3::new(0.0, 0.8, 0.6));
+    let mug = ("Mug", Point3::new(0.6, 0.9, 0.8));
+    let d = g
+        .fuse(&local(
+            "r1",
+            0,
+            pose(0.0, 0.0, 0.0),
+            &[table, mug],
+            &[(1, "on", 0)],
+        ))
+        .unwrap();
+    follower.apply_delta(&d).unwrap();
+    let mug_id = d.instances.iter().find(|i| i.label == "Mug").unwrap().id;
+    let n = misses_to_forget(0.0);
+    assert_eq!(n, 26, "ln(1000) / -ln(0.75 / 0.98)");
+    for seq in 1..n {
+        let d = g
+            .fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[table], &[]))
+            .unwrap();
+        assert!(d.removed.is_empty(), "image {seq}: {d:?}");
+        follower.apply_delta(&d).unwrap();
+    }
+    let d = g
+        .fuse(&local("r2", n, pose(0.1, 0.0, 1.0), &[table], &[]))
+        .unwrap();
+    assert_eq!(d.removed, vec![mug_id], "the {n}th miss");
+    follower.apply_delta(&d).unwrap();
+    assert_eq!(follower.snapshot(), g.snapshot());
+    assert_eq!((g.forgotten(), g.forgotten_by_misses()), (1, 1));
+    assert_eq!(g.relation_count(), 0);
+    assert_eq!(g.labels(), vec!["Table".to_string()]);
+    // The table, seen in every image, stays.
+    for seq in n + 1..n + 500 {
+        g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[table], &[]))
+            .unwrap();
+    }
+    assert_eq!(g.len(), 1);
+}
+
+#[test]
+fn a_real_object_seen_at_the_lowest_rate_stays_and_one_taken_away_goes() {
+    let mut g = by_misses();
+    let cup = ("Cup", Point3::new(0.5, 0.9, 0.5));
+    // Seen in one image of four (0.25, the model's real hit rate) for 10,000 images.
+    for seq in 0..10_000u64 {
+        let seen: &[(&str, Point3<f64>)] = if seq % 4 == 0 { &[cup] } else { &[] };
+        g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), seen, &[]))
+            .unwrap();
+    }
+    assert_eq!(g.len(), 1, "a real object is kept");
+    // Now taken away. The last hit was image 9,996, at the cap; three misses followed.
+    let m = MissForgetting::default();
+    let miss = ((1.0 - m.real_hit_rate) / (1.0 - m.false_hit_rate)).ln();
+    let n = misses_to_forget(m.evidence + 3.0 * miss);
+    for k in 1..=n {
+        let d = g
+            .fuse(&local("r1", 10_000 + k, pose(0.0, 0.0, 0.0), &[], &[]))
+            .unwrap();
+        assert_eq!(d.removed.len(), usize::from(k == n), "miss {k} of {n}");
+    }
+    assert!(g.is_empty());
+    assert!(n < 60, "a bounded number of misses: {n}");
+}
+
+#[test]
+fn an_instance_beyond_the_view_or_at_its_edge_counts_no_miss() {
+    let m = MissForgetting::default();
+    let edge = m.view_range_m - m.edge_margin_m / 2.0;
+    for at in [
+        Point3::new(edge, 0.9, 0.0),
+        Point3::new(0.0, 0.2, 5.0),
+        Point3::new(-3.0, 0.2, -3.0),
+    ] {
+        let mut g = by_misses();
+        g.fuse(&local("r1", 0, pose(0.0, 0.0, 0.0), &[("Mug", at)], &[]))
+            .unwrap();
+        for seq in 1..200 {
+            g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
+                .unwrap();
+        }
+        assert_eq!(g.len(), 1, "{at}");
+    }
+    // Height does not count: a Mug 1.2 m below the camera, right under it, is in view.
+    let mut g = by_misses();
+    g.fuse(&local(
+        "r1",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &[("Mug", Point3::new(0.0, 0.3, 0.1))],
+        &[],
+    ))
+    .unwrap();
+    for seq in 1..200 {
+        g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
+            .unwrap();
+    }
+    assert!(g.is_empty());
+    // Off: nothing is forgotten by misses.
+    let mut off = GlobalGraph::new(FusionConfig {
+        forget_after_images: None,
+        misses: None,
+        ..FusionConfig::default()
+    })
+    .unwrap();
+    off.fuse(&local(
+        "r1",
+        0,
+        pose(0.0, 0.0, 0.0),
+        &[("Mug", Point3::new(0.0, 0.3, 0.1))],
+        &[],
+    ))
+    .unwrap();
+    for seq in 1..200 {
+        off.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
+            .unwrap();
+    }
+    assert_eq!((off.len(), off.forgotten_by_misses()), (1, 0));
+}
+
+#[test]
+fn a_restored_instance_starts_from_its_sightings() {
+    let mut g = by_misses();
+    let cup = ("Cup", Point3::new(0.5, 0.9, 0.5));
+    let mug = ("Mug", Point3::new(-0.5, 0.9, 0.5));
+    // The cup seen three times, the mug once.
+    for seq in 0..3 {
+        let seen: &[(&str, Point3<f64>)] = if seq == 0 { &[cup, mug] } else { &[cup] };
+        g.fuse(&local("r1", seq, pose(5.0, 5.0, 0.0), seen, &[]))
+            .unwrap();
+    }
+    let mut restored = GlobalGraph::from_snapshot(&g.snapshot(), g.config().clone()).unwrap();
+    let m = MissForgetting::default();
+    let hit = (m.real_hit_rate / m.false_hit_rate).ln();
+    let (mug_after, cup_after) = (
+        misses_to_forget(0.0),
+        misses_to_forget((2.0 * hit).min(m.evidence)),
+    );
+    let mut removed_at = std::collections::BTreeMap::new();
+    for k in 1..=cup_after {
+        let d = restored
+            .fuse(&local("r1", 10 + k, pose(0.0, 0.0, 0.0), &[], &[]))
+            .unwrap();
+        for id in d.removed {
+            removed_at.insert(restored_label(&g, id), k);
+        }
+    }
+    assert_eq!(
+        removed_at,
+        [
+            ("Cup".to_string(), cup_after),
+            ("Mug".to_string(), mug_after)
+        ]
+        .into(),
+    );
+}
+
+fn restored_label(g: &GlobalGraph, id: u64) -> String {
+    g.instance(id).unwrap().label.clone()
+}
+
+#[test]
+fn a_bad_miss_model_is_refused_by_name() {
+    for (m, what) in [
+        (
+            MissForgetting {
+                view_range_m: 0.0,
+                ..MissForgetting::default()
+            },
+            "view_range_m",
+        ),
+        (
+            MissForgetting {
+                view_range_m: f64::NAN,
+                ..MissForgetting::default()
+            },
+            "view_range_m",
+        ),
+        (
+            MissForgetting {
+                edge_margin_m: 2.0,
+                ..MissForgetting::default()
+            },
+            "edge_margin_m",
+        ),
+        (
+            MissForgetting {
+                real_hit_rate: 0.01,
+                ..MissForgetting::default()
+            },
+            "false_hit_rate",
+        ),
+        (
+            MissForgetting {
+                false_hit_rate: 1.0,
+                ..MissForgetting::default()
+            },
+            "false_hit_rate",
+        ),
+        (
+            MissForgetting {
+                evidence: -1.0,
+                ..MissForgetting::default()
+            },
+            "evidence",
+        ),
+    ] {
+        let err = GlobalGraph::new(FusionConfig {
+            misses: Some(m.clone()),
+            ..FusionConfig::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains(what), "{m:?}: {err}");
+    }
 }

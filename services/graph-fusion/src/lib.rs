@@ -7,6 +7,9 @@
 //! Instances seen once and not again within `forget_after_images` fused images (default
 //! 2,000; `null` in the settings or `--forget-after-images off` keeps all) are forgotten: the
 //! delta that removes them lists them in `removed`, and the status counts them (`forgotten`).
+//! So are instances that the images viewing them keep missing (an existence score; see
+//! `sarp_fusion::MissForgetting`; `view_range_m`, `null` or `--view-range-m off` counts no
+//! misses), counted in `forgotten` and, of those, `forgotten_by_misses`.
 //!
 //! Every fused local graph gives one delta, also when nothing changed (`version ==
 //! base_version`): followers ignore it, but it tells the policy that the robot's image has been
@@ -23,7 +26,7 @@
 
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
-use sarp_fusion::{FusionConfig, FusionError, GlobalGraph};
+use sarp_fusion::{FusionConfig, FusionError, GlobalGraph, MissForgetting};
 use sarp_store::{GraphStore, StoreError, StoreOptions};
 use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph, Rejection};
 use std::path::PathBuf;
@@ -54,6 +57,13 @@ pub struct FusionSettings {
     /// Forget an instance seen once after this many more fused images that did not match it
     /// (`null`: keep everything). See `sarp_fusion::FusionConfig::forget_after_images`.
     pub forget_after_images: Option<u64>,
+    /// The camera's floor-plane range for forgetting by misses (`null`: count no misses). See
+    /// `sarp_fusion::MissForgetting` for it and the four below.
+    pub view_range_m: Option<f64>,
+    pub view_edge_margin_m: f64,
+    pub real_hit_rate: f64,
+    pub false_hit_rate: f64,
+    pub miss_evidence: f64,
     /// Where the graph is kept across restarts (`--state-dir` overrides it); `None`: memory only.
     pub state_dir: Option<PathBuf>,
     /// Deltas between two snapshots of the state directory.
@@ -66,11 +76,17 @@ impl Default for FusionSettings {
     fn default() -> Self {
         let c = FusionConfig::default();
         let s = StoreOptions::default();
+        let m = c.misses.clone().unwrap_or_default();
         Self {
             cell_size_m: c.cell_size_m,
             match_radius_m: c.match_radius_m,
             min_score: c.min_score,
             forget_after_images: c.forget_after_images,
+            view_range_m: c.misses.as_ref().map(|m| m.view_range_m),
+            view_edge_margin_m: m.edge_margin_m,
+            real_hit_rate: m.real_hit_rate,
+            false_hit_rate: m.false_hit_rate,
+            miss_evidence: m.evidence,
             state_dir: None,
             snapshot_every: s.snapshot_every,
             fsync: s.fsync,
@@ -85,6 +101,13 @@ impl FusionSettings {
             match_radius_m: self.match_radius_m,
             min_score: self.min_score,
             forget_after_images: self.forget_after_images,
+            misses: self.view_range_m.map(|view_range_m| MissForgetting {
+                view_range_m,
+                edge_margin_m: self.view_edge_margin_m,
+                real_hit_rate: self.real_hit_rate,
+                false_hit_rate: self.false_hit_rate,
+                evidence: self.miss_evidence,
+            }),
         }
     }
 
@@ -201,6 +224,10 @@ pub async fn run(
                         ctx.counters.set_extra("instances", graph.len() as f64);
                         ctx.counters.set_extra("relations", graph.relation_count() as f64);
                         ctx.counters.set_extra("forgotten", graph.forgotten() as f64);
+                        ctx.counters.set_extra(
+                            "forgotten_by_misses",
+                            graph.forgotten_by_misses() as f64,
+                        );
                     }
                     Err(e) => ctx.counters.reject(&received.key, &Rejection::invalid("local graph", e)),
                 }

@@ -18,6 +18,29 @@ struct Args {
     /// `forget_after_images` (default 2000).
     #[arg(long, value_name = "N|off", value_parser = parse_window)]
     forget_after_images: Option<Window>,
+    /// The camera's range in the floor plane (metres): an instance within it that an image
+    /// does not detect counts a miss, and one that images keep missing is forgotten (an
+    /// existence score, `sarp_fusion::MissForgetting`). Default 1.5, the simulated 360-degree
+    /// camera; a camera that does not see that far all round must give less, or `off`.
+    /// Overrides the settings' `view_range_m`.
+    #[arg(long, value_name = "M|off", value_parser = parse_range)]
+    view_range_m: Option<Range>,
+}
+
+/// `--view-range-m`: a positive distance, or `off`.
+#[derive(Debug, Clone, Copy)]
+struct Range(Option<f64>);
+
+fn parse_range(s: &str) -> Result<Range, String> {
+    if s == "off" {
+        return Ok(Range(None));
+    }
+    match s.parse::<f64>() {
+        Ok(m) if m.is_finite() && m > 0.0 => Ok(Range(Some(m))),
+        _ => Err(format!(
+            "{s:?} is not a positive distance in metres or `off`"
+        )),
+    }
 }
 
 /// `--forget-after-images`: a count of at least 1, or `off`.
@@ -44,6 +67,9 @@ async fn main() -> anyhow::Result<()> {
     }
     if let Some(Window(w)) = args.forget_after_images {
         settings.forget_after_images = w;
+    }
+    if let Some(Range(m)) = args.view_range_m {
+        settings.view_range_m = m;
     }
     let ctx = args.service.open("graph-fusion").await?;
     let graph = graph_fusion::run(ctx, settings).await?;

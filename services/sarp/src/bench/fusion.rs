@@ -66,6 +66,7 @@ fn per_image_cost(size: usize, images: usize, per_image: usize) -> anyhow::Resul
     let mut g = GlobalGraph::new(FusionConfig {
         // A graph of exactly `size` instances, each seen once while it grows: keep them all.
         forget_after_images: None,
+        misses: None,
         ..FusionConfig::default()
     })?;
     let all: Vec<(usize, Point3<f64>)> = (0..size).map(|i| (i, grid_position(i, side))).collect();

@@ -21,6 +21,7 @@ fn graph(
     let mut g = GlobalGraph::new(FusionConfig {
         // A graph of exactly `size` instances, each seen once while it grows: keep them all.
         forget_after_images: None,
+        misses: None,
         ..FusionConfig::default()
     })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(size as u64);
