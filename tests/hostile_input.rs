@@ -173,6 +173,77 @@ async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_flood_of_snapshot_queries_is_answered_within_its_budget_and_fusion_goes_on() {
+    let b = Bench::new("hostile-snapshots").await;
+    let ctx = b.service("graph-fusion", "0").await;
+    let rate = 5.0;
+    let fusion = tokio::spawn(graph_fusion::run(
+        ctx,
+        graph_fusion::FusionSettings {
+            snapshot_queries_per_s: rate,
+            ..Default::default()
+        },
+    ));
+    let deltas = b.subscribe::<GraphDelta>(&b.keys.graph_delta()).await;
+    let status = b
+        .subscribe::<Status>(&b.keys.status("graph-fusion", "0"))
+        .await;
+    b.wait_alive(&b.keys.service_alive("graph-fusion", "0"))
+        .await;
+    let asker = b.bus("asker").await;
+    // The first answer, once the asker's session knows the queryable (until then a query
+    // ends with no reply, as a refused one does).
+    let started = std::time::Instant::now();
+    while asker
+        .query_snapshot(Duration::from_secs(5))
+        .await
+        .unwrap()
+        .is_none()
+    {
+        assert!(started.elapsed() < Duration::from_secs(10), "no answer");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let started = std::time::Instant::now();
+    let (mut answered, mut refused) = (1u64, 0u64);
+    for _ in 0..60 {
+        // A refused query ends at once with no reply, not at its timeout.
+        let t = std::time::Instant::now();
+        match asker.query_snapshot(Duration::from_secs(5)).await.unwrap() {
+            Some(_) => answered += 1,
+            None => {
+                refused += 1;
+                assert!(t.elapsed() < Duration::from_secs(4), "{:?}", t.elapsed());
+            }
+        }
+    }
+    let most = rate + rate * started.elapsed().as_secs_f64() + 1.0;
+    assert!(
+        answered >= rate as u64 && answered as f64 <= most,
+        "{answered} answered in {:?} (at most {most})",
+        started.elapsed()
+    );
+    // Fusion still fuses, and its status counts what it refused.
+    b.put(
+        &b.keys.local_graph("r1"),
+        &envelope("relay.0", 0, image("r1", 1, 2)),
+    )
+    .await;
+    let d = next(&deltas).await.body;
+    assert_eq!((d.base_version, d.version), (0, 1));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let s = next(&status).await.body;
+        if extra(&s, "rejected.overloaded") == refused as f64 {
+            assert_eq!(extra(&s, "snapshots_served"), answered as f64);
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "{s:#?}");
+    }
+    b.stop(fusion).await;
+    asker.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn the_perception_relay_rejects_each_hostile_input_with_a_counted_reason() {
     let b = Bench::new("hostile-relay").await;
     let ctx = b.service("perception-relay", "0").await;

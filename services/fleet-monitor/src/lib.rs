@@ -55,6 +55,10 @@ pub struct FleetState {
     pub history: VecDeque<(u64, String, bool)>,
     /// Presence changes seen in all.
     pub presence_changes: u64,
+    /// Tokens that left, in the order they left: the [`DEPARTED_KEPT`] newest are shown.
+    departed: VecDeque<String>,
+    /// New tokens not tracked because [`TOKENS_KEPT`] were: a peer declaring made-up tokens.
+    pub tokens_untracked: u64,
     /// Messages per key class (the key's wire type).
     pub counts: BTreeMap<String, u64>,
     /// Per sender and key: sequence bookkeeping.
@@ -97,6 +101,12 @@ const OBSERVED_KEPT: usize = 10_000;
 pub const ROBOTS_KEPT: usize = 4_096;
 pub const TASKS_KEPT: usize = 1_000;
 pub const STATUSES_KEPT: usize = 4_096;
+/// Liveliness tokens that left and are still shown as gone (the oldest departure is
+/// forgotten first): a peer declaring and undeclaring made-up tokens cannot grow the table.
+pub const DEPARTED_KEPT: usize = 1_024;
+/// Liveliness tokens tracked at once; a new one beyond it is counted (`tokens_untracked`),
+/// not kept. A fleet of a hundred robots and its services holds a few hundred.
+pub const TOKENS_KEPT: usize = 16_384;
 
 /// Counts per [`LATENCY_BUCKETS_MS`] bucket, plus one for everything above the last bound.
 fn histogram(latencies_ms: &[f64]) -> Vec<u64> {
@@ -121,7 +131,22 @@ fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
 
 impl FleetState {
     pub fn on_liveliness(&mut self, key: &str, joined: bool, now: u64) {
+        if !self.alive.contains_key(key) && self.alive.len() >= TOKENS_KEPT {
+            self.tokens_untracked += 1;
+            return;
+        }
         self.alive.insert(key.to_owned(), joined);
+        if !joined {
+            self.departed.push_back(key.to_owned());
+            while self.departed.len() > DEPARTED_KEPT {
+                if let Some(old) = self.departed.pop_front() {
+                    // Gone still (it may have come back since it left: then it stays).
+                    if self.alive.get(&old) == Some(&false) && !self.departed.contains(&old) {
+                        self.alive.remove(&old);
+                    }
+                }
+            }
+        }
         self.history.push_back((now, key.to_owned(), joined));
         self.presence_changes += 1;
         while self.history.len() > HISTORY_WINDOW {
@@ -367,6 +392,7 @@ impl FleetState {
             "alive": alive,
             "left": left,
             "presence_changes": self.presence_changes,
+            "tokens_untracked": self.tokens_untracked,
             "tasks": self.tasks,
             "messages": self.counts,
             "rates_per_s": rates,
@@ -603,6 +629,49 @@ mod tests {
 
     fn accept(s: &mut FleetState, key: &str, bytes: &[u8]) {
         s.on_sample(key, bytes).expect("accepted");
+    }
+
+    #[test]
+    fn made_up_liveliness_tokens_cannot_grow_the_table() {
+        let mut s = FleetState::default();
+        let robot = "sarp/f/robot/r1/alive";
+        s.on_liveliness(robot, true, 0);
+        // A peer declaring and undeclaring made-up tokens: only the newest departures stay.
+        for i in 0..DEPARTED_KEPT * 3 {
+            let key = format!("sarp/f/robot/x{i}/alive");
+            s.on_liveliness(&key, true, 1);
+            s.on_liveliness(&key, false, 2);
+        }
+        assert_eq!(
+            s.alive.len(),
+            DEPARTED_KEPT + 1,
+            "the newest departures and r1"
+        );
+        assert_eq!(
+            s.alive.get(robot),
+            Some(&true),
+            "a live robot is never dropped"
+        );
+        let newest = format!("sarp/f/robot/x{}/alive", DEPARTED_KEPT * 3 - 1);
+        assert_eq!(s.alive.get(&newest), Some(&false), "shown as gone");
+        assert!(!s.alive.contains_key("sarp/f/robot/x0/alive"));
+        // A robot that left and came back is shown alive.
+        s.on_liveliness(robot, false, 3);
+        s.on_liveliness(robot, true, 4);
+        assert_eq!(s.alive.get(robot), Some(&true));
+        // Made-up tokens that stay declared: at most TOKENS_KEPT, the rest counted.
+        let room = TOKENS_KEPT - s.alive.len();
+        for i in 0..TOKENS_KEPT + 5 {
+            s.on_liveliness(&format!("sarp/f/service/y/{i}/alive"), true, 5);
+        }
+        assert_eq!(s.alive.len(), TOKENS_KEPT);
+        let untracked = (TOKENS_KEPT + 5 - room) as u64;
+        assert_eq!(s.tokens_untracked, untracked);
+        assert_eq!(s.history.len(), HISTORY_WINDOW);
+        assert_eq!(s.summary(1.0)["tokens_untracked"], untracked);
+        // Its own tokens still change.
+        s.on_liveliness(robot, false, 6);
+        assert_eq!(s.alive.get(robot), Some(&false));
     }
 
     #[test]

@@ -31,6 +31,44 @@ use sarp_store::{GraphStore, StoreError, StoreOptions};
 use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph, Rejection};
 use std::path::PathBuf;
 
+/// Snapshot queries answered per second by default (and as a burst): a follower asks once
+/// when it starts or misses a delta, `sarp graph show` once; a peer asking in a loop would
+/// otherwise keep fusion encoding its whole graph instead of fusing.
+pub const DEFAULT_SNAPSHOT_QUERIES_PER_S: f64 = 20.0;
+
+/// A token bucket for snapshot queries: `rate` a second, at most `rate` at once. Time is the
+/// caller's (seconds), so it is tested without a clock.
+#[derive(Debug, Clone)]
+pub struct QueryBudget {
+    rate: f64,
+    tokens: f64,
+    last_s: Option<f64>,
+}
+
+impl QueryBudget {
+    pub fn new(rate: f64) -> Self {
+        Self {
+            rate,
+            tokens: rate,
+            last_s: None,
+        }
+    }
+
+    /// Whether a query at time `now_s` may be answered (and spends a token if so).
+    pub fn take(&mut self, now_s: f64) -> bool {
+        if let Some(last) = self.last_s {
+            self.tokens = (self.tokens + (now_s - last).max(0.0) * self.rate).min(self.rate);
+        }
+        self.last_s = Some(now_s);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// How long a restored fusion waits for a delta subscriber before it announces its version.
 const ANNOUNCE_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
@@ -70,6 +108,9 @@ pub struct FusionSettings {
     pub snapshot_every: u64,
     /// Sync each stored delta to the disk (survives a power cut; `kill -9` needs no sync).
     pub fsync: bool,
+    /// Snapshot queries answered per second (and at once); a query over it gets no answer
+    /// and is counted (`rejected.overloaded`).
+    pub snapshot_queries_per_s: f64,
 }
 
 impl Default for FusionSettings {
@@ -90,6 +131,7 @@ impl Default for FusionSettings {
             state_dir: None,
             snapshot_every: s.snapshot_every,
             fsync: s.fsync,
+            snapshot_queries_per_s: DEFAULT_SNAPSHOT_QUERIES_PER_S,
         }
     }
 }
@@ -174,6 +216,16 @@ pub async fn run(
     let snapshots = bus
         .queryable::<GraphSnapshot>(&keys.graph_snapshot())
         .await?;
+    if !(settings.snapshot_queries_per_s.is_finite() && settings.snapshot_queries_per_s >= 1.0) {
+        return Err(FusionServiceError::Settings(FusionError::BadConfig(
+            format!(
+                "snapshot_queries_per_s {} must be at least 1",
+                settings.snapshot_queries_per_s
+            ),
+        )));
+    }
+    let mut budget = QueryBudget::new(settings.snapshot_queries_per_s);
+    let clock = std::time::Instant::now();
     let presence = ctx.announce().await?;
     if store.is_some() {
         // Followers at another version re-sync by snapshot (the queryable is up already). A
@@ -234,6 +286,14 @@ pub async fn run(
             }
             query = snapshots.recv() => {
                 let Ok(query) = query else { break };
+                if !budget.take(clock.elapsed().as_secs_f64()) {
+                    // Dropped unanswered: the querier gets no reply at once, not a timeout.
+                    ctx.counters.reject(
+                        snapshots.key(),
+                        &Rejection::Overloaded("the snapshot query budget"),
+                    );
+                    continue;
+                }
                 // The selector's parameters are not read: any query gets the whole graph.
                 match snapshots.reply(&query, graph.snapshot()).await {
                     Ok(_) => ctx.counters.add_extra("snapshots_served", 1.0),
@@ -247,5 +307,25 @@ pub async fn run(
     match failure {
         Some(e) => Err(e),
         None => Ok(graph),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::QueryBudget;
+
+    #[test]
+    fn the_snapshot_budget_answers_a_burst_then_its_rate() {
+        let mut b = QueryBudget::new(20.0);
+        // A burst of 20 at once, then nothing until tokens come back.
+        assert_eq!((0..30).filter(|_| b.take(0.0)).count(), 20);
+        assert!(!b.take(0.01));
+        // 20 a second: 0.5 s gives 10 more (the first was owed 0.2 of a token).
+        assert_eq!((0..30).filter(|_| b.take(0.51)).count(), 10);
+        // A long pause refills to the burst, no more.
+        assert_eq!((0..100).filter(|_| b.take(100.0)).count(), 20);
+        // A clock that steps back gives nothing, takes nothing.
+        assert!(!b.take(50.0));
+        assert_eq!((0..5).filter(|_| b.take(50.1)).count(), 2);
     }
 }
