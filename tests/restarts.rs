@@ -650,3 +650,59 @@ async fn a_task_assigned_while_the_policy_is_down_is_taken_up_by_the_restarted_p
         "{seen:#?}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn an_assignment_of_an_ended_task_is_answered_with_its_end_again() {
+    // What a driver that missed a task's end (it went while the router was down: puts are not
+    // queued) does: it assigns the task again, and the policy says how it ended, once more;
+    // the robots do not start it again.
+    let _one = ONE_AT_A_TIME.lock().await;
+    sarp_tests::service_binaries();
+    let spec = planned("ended-then-assigned");
+    let (Launched { mut launcher, .. }, router, _dir) = launch_restart(&[]);
+    let hub = client("restart", std::slice::from_ref(&router)).await;
+    let policy = hub
+        .subscribe::<sarp_wire::Status>(&hub.keys().status("policy", "0"))
+        .await
+        .unwrap();
+    let first = sarp_system::drive_task(&hub, &spec, Duration::from_secs(60), |_| {}, || None)
+        .await
+        .expect("the task ends");
+    assert_eq!(first.outcome.reason, "reported", "{first:?}");
+    let t0 = Instant::now();
+    let again = sarp_system::drive_task(&hub, &spec, Duration::from_secs(20), |_| {}, || None)
+        .await
+        .expect("the repeated assignment is answered with the end");
+    assert_eq!(again.outcome, first.outcome);
+    assert!(again.rows.is_empty(), "nothing ran again: {again:?}");
+    assert!(
+        t0.elapsed() < sarp_system::TASK_QUIET,
+        "answered at once, not after a re-send: {:?}",
+        t0.elapsed()
+    );
+    let s = status_where(&policy, "the end sent again", |x| {
+        x("ends_resent") == Some(1.0)
+    })
+    .await;
+    assert_eq!(
+        s.extra
+            .iter()
+            .find(|(n, _)| n == "tasks_ended")
+            .map(|(_, v)| *v),
+        Some(1.0),
+        "{s:?}"
+    );
+    // The robots saw the end and left the assignment alone.
+    for robot in ["r1", "r2"] {
+        let sub = hub
+            .subscribe::<sarp_wire::Status>(&hub.keys().robot_status(robot))
+            .await
+            .unwrap();
+        status_where(&sub, "the repeated assignment ignored", |x| {
+            x("assignments_of_ended_tasks") == Some(1.0)
+        })
+        .await;
+    }
+    hub.close().await;
+    assert_eq!(launcher.terminate(Duration::from_secs(60)), Some(0));
+}

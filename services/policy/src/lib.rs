@@ -128,8 +128,9 @@ pub enum PolicyError {
     },
 }
 
-/// How many ended task ids the policy remembers (to drop their late observations), and how
-/// many not-yet-assigned tasks it buffers observations for.
+/// How many ended tasks the policy remembers (to drop their late observations, and to answer a
+/// repeated assignment with the task's end again), and how many not-yet-assigned tasks it
+/// buffers observations for.
 const ENDED_TASKS_KEPT: usize = 1_000;
 const EARLY_TASKS_KEPT: usize = 64;
 /// How many observations of one not-yet-assigned task it keeps (a task's robots' step-0
@@ -273,10 +274,13 @@ pub async fn run(
         );
     }
     // Observations of a task whose assignment has not arrived yet, and the tasks that ended
-    // (their late observations are dropped): both bounded, the policy runs for months.
+    // with their outcomes (their late observations are dropped; a repeated assignment is
+    // answered with the end again): both bounded, the policy runs for months.
     let mut early: HashMap<String, Vec<Observation>> = HashMap::new();
     let mut early_order: VecDeque<String> = VecDeque::new();
-    let mut ended: VecDeque<String> = VecDeque::new();
+    let mut ended: VecDeque<TaskOutcome> = VecDeque::new();
+    let has_ended =
+        |ended: &VecDeque<TaskOutcome>, task: &str| ended.iter().any(|o| o.task_id == task);
     // Robots of running tasks whose token went, and when they count as lost.
     let mut missing: HashMap<String, tokio::time::Instant> = HashMap::new();
     let grace = std::time::Duration::from_millis(settings.robot_lost_grace_ms);
@@ -291,7 +295,7 @@ pub async fn run(
                 match r.envelope.body {
                     // An assignment comes again while its sender has seen no command of the
                     // task (`sarp_system::drive_task`): one task, started once.
-                    TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) && !ended.contains(&spec.task_id) => {
+                    TaskEvent::Assigned(spec) if !running.contains_key(&spec.task_id) && !has_ended(&ended, &spec.task_id) => {
                         let (tx, rx) = mpsc::unbounded_channel();
                         for o in early.remove(&spec.task_id).unwrap_or_default() {
                             let _ = tx.send(TaskInput::Observation(o));
@@ -301,13 +305,24 @@ pub async fn run(
                         let known = fused_rx.borrow().version;
                         spawn_task(&ctx, &maps, &settings, method, spec, rx, fused_rx.clone(), known, None);
                     }
-                    TaskEvent::Assigned(_) => ctx.counters.add_extra("assignments_repeated", 1.0),
+                    TaskEvent::Assigned(spec) => {
+                        ctx.counters.add_extra("assignments_repeated", 1.0);
+                        // Whoever assigns it again has not heard of its end: that end went
+                        // while the router was down (puts are not queued). Say it again.
+                        if let Some(o) = ended.iter().find(|o| o.task_id == spec.task_id) {
+                            tracing::info!(task = o.task_id, "a repeated assignment of an ended task: its end sent again");
+                            if let Err(e) = bus.put(&keys.tasks(), TaskEvent::Ended(o.clone())).await {
+                                tracing::warn!("cannot publish the end of a task again: {e}");
+                            }
+                            ctx.counters.add_extra("ends_resent", 1.0);
+                        }
+                    }
                     TaskEvent::RobotLost { .. } => {}
                     TaskEvent::Ended(o) => {
                         running.remove(&o.task_id);
                         early.remove(&o.task_id);
-                        if !ended.contains(&o.task_id) {
-                            ended.push_back(o.task_id);
+                        if !has_ended(&ended, &o.task_id) {
+                            ended.push_back(o);
                             if ended.len() > ENDED_TASKS_KEPT {
                                 ended.pop_front();
                             }
@@ -331,7 +346,7 @@ pub async fn run(
                 let o = r.envelope.body;
                 if let Some((_, tx)) = running.get(&o.task_id) {
                     let _ = tx.send(TaskInput::Observation(o));
-                } else if ended.contains(&o.task_id) {
+                } else if has_ended(&ended, &o.task_id) {
                     ctx.counters.add_extra("late_observations", 1.0);
                 } else {
                     if !early.contains_key(&o.task_id) {

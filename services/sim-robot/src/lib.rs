@@ -31,6 +31,9 @@ use sarp_wire::{
 use sarp_world::{BuildingName, DetectorModel, Scene, SearchMap, World};
 use std::sync::Arc;
 
+/// How many ended task ids a robot remembers (an assignment of one is ignored).
+const ENDED_TASKS_KEPT: usize = 64;
+
 /// Where the simulated robot is.
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -163,6 +166,9 @@ async fn run_on<M: SearchMap>(
     let mut last_step = 0u32;
     // What it last said, for a command that comes again (see below).
     let mut last_observation: Option<Observation> = None;
+    // The tasks it saw end (bounded): an assignment of one that comes again (its sender missed
+    // the end, which went while the router was down) is not a task to start again.
+    let mut ended: std::collections::VecDeque<String> = Default::default();
     loop {
         tokio::select! {
             msg = tasks.recv() => {
@@ -171,6 +177,10 @@ async fn run_on<M: SearchMap>(
                 match r.envelope.body {
                     TaskEvent::Assigned(spec) => {
                         let Some(index) = spec.robots.iter().position(|r| *r == id) else { continue };
+                        if ended.contains(&spec.task_id) {
+                            ctx.counters.add_extra("assignments_of_ended_tasks", 1.0);
+                            continue;
+                        }
                         if current.as_ref().is_some_and(|(s, _)| s.task_id == spec.task_id) {
                             // The assignment sent again: no policy decided on the task yet (it
                             // was down when the first one came). Before any command, say again
@@ -201,6 +211,12 @@ async fn run_on<M: SearchMap>(
                         current = Some((spec, robot));
                     }
                     TaskEvent::Ended(outcome) => {
+                        if !ended.contains(&outcome.task_id) {
+                            ended.push_back(outcome.task_id.clone());
+                            if ended.len() > ENDED_TASKS_KEPT {
+                                ended.pop_front();
+                            }
+                        }
                         if current.as_ref().is_some_and(|(s, _)| s.task_id == outcome.task_id) {
                             current = None;
                             last_observation = None;

@@ -216,6 +216,10 @@ struct Running {
 
 /// How long start-up may take: every service and robot up, subscribers matched.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long [`drive_task`] hears nothing of a task before it sends the assignment again (the
+/// policy sends a late command again every 2 s, and waits at most 3 s for fusion and 5 s for
+/// inference in a round, so a running task is heard more often).
+pub const TASK_QUIET: Duration = Duration::from_secs(10);
 
 /// How long the end may take: every service stopped and its last messages delivered.
 pub const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(5);
@@ -386,10 +390,13 @@ pub async fn drive_task(
     hub.wait_for_subscribers(&keys.tasks(), READY_TIMEOUT.min(timeout))
         .await?;
     // A policy that comes up after the assignment went out (it was down, restarting) never
-    // heard of the task: while no command of the task has been seen, the assignment is sent
-    // again whenever a policy's token appears. The policy starts a task once, and a robot
-    // answers a repeated assignment with its first observation again; an undisturbed task
-    // sends it once.
+    // heard of the task, and the end of a task published while the router was down never
+    // comes: the assignment is sent again whenever a policy's token appears (a policy, or
+    // this client, reconnected), and when nothing of the task has been heard for
+    // `TASK_QUIET` (a running task's policy sends a late command again every 2 s). The policy
+    // starts a task once and answers a repeated assignment of a task that ended with its end
+    // again; a robot answers a repeated assignment before any command with its first
+    // observation again. An undisturbed task sends it once.
     let policies = hub
         .subscribe_liveliness(&keys.service_alive("policy", "*"), false)
         .await?;
@@ -425,6 +432,7 @@ pub async fn drive_task(
         rows.push(row);
     };
     let deadline = tokio::time::Instant::now() + timeout;
+    let mut heard = tokio::time::Instant::now();
     let outcome: TaskOutcome = loop {
         tokio::select! {
             biased;
@@ -432,6 +440,7 @@ pub async fn drive_task(
                 if let Ok(r) = o? {
                     let o = r.envelope.body;
                     if o.task_id == task_id {
+                        heard = tokio::time::Instant::now();
                         seen.entry((o.robot_id.clone(), o.step)).or_insert((r.envelope.stamp_ns, o.waypoint, o.observation));
                     }
                 }
@@ -440,8 +449,11 @@ pub async fn drive_task(
                 if let Ok(r) = c? {
                     // A command sent again (its observation was late) is one decision: one row.
                     let c = r.envelope.body;
-                    if c.task_id == task_id && commanded.insert((c.robot_id.clone(), c.step)) {
-                        pending.push((c, r.envelope.stamp_ns));
+                    if c.task_id == task_id {
+                        heard = tokio::time::Instant::now();
+                        if commanded.insert((c.robot_id.clone(), c.step)) {
+                            pending.push((c, r.envelope.stamp_ns));
+                        }
                     }
                 }
             }
@@ -455,10 +467,14 @@ pub async fn drive_task(
                     }
                 }
             }
-            p = policies.recv(), if commanded.is_empty() => {
+            p = policies.recv() => {
                 if p?.alive {
                     hub.put(&keys.tasks(), TaskEvent::Assigned(spec.clone())).await?;
                 }
+            }
+            _ = tokio::time::sleep_until(heard + TASK_QUIET) => {
+                heard = tokio::time::Instant::now();
+                hub.put(&keys.tasks(), TaskEvent::Assigned(spec.clone())).await?;
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {timeout:?}"),
         }
