@@ -65,6 +65,7 @@ fn deployment_descriptions_and_systemd_units_are_valid() {
     for d in [
         "deployments/demo.deploy.json5",
         "deployments/soak.deploy.json5",
+        "deployments/chaos.deploy.json5",
     ] {
         let all = run(&["launch".into(), d.into(), "--dry-run".into()]);
         assert!(
