@@ -119,20 +119,35 @@ fn tiny_dataset() -> Arc<sarp_context::ContextData> {
     Arc::new(sarp_context::ContextData::Views(d))
 }
 
-#[tokio::test(flavor = "multi_thread")]
-async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
-    let b = Bench::new("hostile-fusion").await;
+type Fusion = tokio::task::JoinHandle<
+    Result<sarp_fusion::GlobalGraph, graph_fusion::FusionServiceError>,
+>;
+
+/// Graph fusion running on `b` with `settings`, once it is up, with subscriptions to its
+/// deltas and its status.
+async fn start_fusion(
+    b: &Bench,
+    settings: graph_fusion::FusionSettings,
+) -> (
+    Fusion,
+    sarp_bus::TypedSubscriber<GraphDelta>,
+    sarp_bus::TypedSubscriber<Status>,
+) {
     let ctx = b.service("graph-fusion", "0").await;
-    let fusion = tokio::spawn(graph_fusion::run(
-        ctx,
-        graph_fusion::FusionSettings::default(),
-    ));
+    let fusion = tokio::spawn(graph_fusion::run(ctx, settings));
     let deltas = b.subscribe::<GraphDelta>(&b.keys.graph_delta()).await;
     let status = b
         .subscribe::<Status>(&b.keys.status("graph-fusion", "0"))
         .await;
     b.wait_alive(&b.keys.service_alive("graph-fusion", "0"))
         .await;
+    (fusion, deltas, status)
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
+    let b = Bench::new("hostile-fusion").await;
+    let (fusion, deltas, status) = start_fusion(&b, Default::default()).await;
     let key = b.keys.local_graph("r1");
     let relay = |seq, body| envelope("relay.0", seq, body);
     let mut nan = image("r1", 2, 2);
@@ -175,21 +190,12 @@ async fn graph_fusion_rejects_each_hostile_input_with_a_counted_reason() {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_flood_of_snapshot_queries_is_answered_within_its_budget_and_fusion_goes_on() {
     let b = Bench::new("hostile-snapshots").await;
-    let ctx = b.service("graph-fusion", "0").await;
     let rate = 5.0;
-    let fusion = tokio::spawn(graph_fusion::run(
-        ctx,
-        graph_fusion::FusionSettings {
-            snapshot_queries_per_s: rate,
-            ..Default::default()
-        },
-    ));
-    let deltas = b.subscribe::<GraphDelta>(&b.keys.graph_delta()).await;
-    let status = b
-        .subscribe::<Status>(&b.keys.status("graph-fusion", "0"))
-        .await;
-    b.wait_alive(&b.keys.service_alive("graph-fusion", "0"))
-        .await;
+    let settings = graph_fusion::FusionSettings {
+        snapshot_queries_per_s: rate,
+        ..Default::default()
+    };
+    let (fusion, deltas, status) = start_fusion(&b, settings).await;
     let asker = b.bus("asker").await;
     // The first answer, once the asker's session knows the queryable (until then a query
     // ends with no reply, as a refused one does).

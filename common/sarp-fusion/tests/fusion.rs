@@ -657,6 +657,17 @@ fn a_real_object_seen_at_the_lowest_rate_stays_and_one_taken_away_goes() {
     assert!(n < 60, "a bounded number of misses: {n}");
 }
 
+/// `g` after an image from the origin showing a Mug at `at`, then 199 images showing nothing.
+fn mug_then_nothing(mut g: GlobalGraph, at: Point3<f64>) -> GlobalGraph {
+    g.fuse(&local("r1", 0, pose(0.0, 0.0, 0.0), &[("Mug", at)], &[]))
+        .unwrap();
+    for seq in 1..200 {
+        g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
+            .unwrap();
+    }
+    g
+}
+
 #[test]
 fn an_instance_beyond_the_view_or_at_its_edge_counts_no_miss() {
     let m = MissForgetting::default();
@@ -666,49 +677,19 @@ fn an_instance_beyond_the_view_or_at_its_edge_counts_no_miss() {
         Point3::new(0.0, 0.2, 5.0),
         Point3::new(-3.0, 0.2, -3.0),
     ] {
-        let mut g = by_misses();
-        g.fuse(&local("r1", 0, pose(0.0, 0.0, 0.0), &[("Mug", at)], &[]))
-            .unwrap();
-        for seq in 1..200 {
-            g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
-                .unwrap();
-        }
-        assert_eq!(g.len(), 1, "{at}");
+        assert_eq!(mug_then_nothing(by_misses(), at).len(), 1, "{at}");
     }
     // Height does not count: a Mug 1.2 m below the camera, right under it, is in view.
-    let mut g = by_misses();
-    g.fuse(&local(
-        "r1",
-        0,
-        pose(0.0, 0.0, 0.0),
-        &[("Mug", Point3::new(0.0, 0.3, 0.1))],
-        &[],
-    ))
-    .unwrap();
-    for seq in 1..200 {
-        g.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
-            .unwrap();
-    }
-    assert!(g.is_empty());
+    let under = Point3::new(0.0, 0.3, 0.1);
+    assert!(mug_then_nothing(by_misses(), under).is_empty());
     // Off: nothing is forgotten by misses.
-    let mut off = GlobalGraph::new(FusionConfig {
+    let off = GlobalGraph::new(FusionConfig {
         forget_after_images: None,
         misses: None,
         ..FusionConfig::default()
     })
     .unwrap();
-    off.fuse(&local(
-        "r1",
-        0,
-        pose(0.0, 0.0, 0.0),
-        &[("Mug", Point3::new(0.0, 0.3, 0.1))],
-        &[],
-    ))
-    .unwrap();
-    for seq in 1..200 {
-        off.fuse(&local("r1", seq, pose(0.0, 0.0, 0.0), &[], &[]))
-            .unwrap();
-    }
+    let off = mug_then_nothing(off, under);
     assert_eq!((off.len(), off.forgotten_by_misses()), (1, 0));
 }
 

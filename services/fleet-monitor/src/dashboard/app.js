@@ -160,9 +160,11 @@ function drawMap(s) {
     parts.push('<line class="edge" x1="' + f(a[0]) + '" y1="' + f(-a[1]) + '" x2="' + f(b[0]) + '" y2="' + f(-b[1]) + '"/>');
   }
   const belief = task.belief || [];
+  const radius = [];
   map.waypoints.forEach(([x, z], i) => {
     const p = belief.length === map.waypoints.length ? belief[i] : 0;
     const r = 0.06 + 0.3 * Math.sqrt(Math.max(0, p));
+    radius[i] = r;
     parts.push('<circle class="waypoint" data-waypoint="' + i + '" cx="' + f(x) + '" cy="' + f(-z) + '" r="' + f(r) + '" fill="' + beliefColor(p) + '"><title>w' + i + ": b' " + p.toFixed(3) + "</title></circle>");
     parts.push('<text x="' + f(x) + '" y="' + f(-z + r + 0.16) + '">w' + i + "</text>");
   });
@@ -173,7 +175,8 @@ function drawMap(s) {
     const w = map.waypoints[r.waypoint];
     if (!w) continue;
     const k = here[r.waypoint] = (here[r.waypoint] || 0) + 1;
-    const x = w[0] + 0.22 * (k - 1), z = -w[1] - 0.25;
+    // Above its waypoint's circle (whose size is the belief there), robots side by side.
+    const x = w[0] + 0.22 * (k - 1), z = -w[1] - radius[r.waypoint] - 0.12;
     parts.push('<g class="robot" data-robot="' + esc(id) + '"><path d="M' + f(x) + " " + f(z - 0.12) + " l0.1 0.2 l-0.2 0 z\"/><text x=\"" + f(x) + '" y="' + f(z - 0.16) + '">' + esc(id) + "</text></g>");
   }
   parts.push("</svg>");
