@@ -119,9 +119,8 @@ fn tiny_dataset() -> Arc<sarp_context::ContextData> {
     Arc::new(sarp_context::ContextData::Views(d))
 }
 
-type Fusion = tokio::task::JoinHandle<
-    Result<sarp_fusion::GlobalGraph, graph_fusion::FusionServiceError>,
->;
+type Fusion =
+    tokio::task::JoinHandle<Result<sarp_fusion::GlobalGraph, graph_fusion::FusionServiceError>>;
 
 /// Graph fusion running on `b` with `settings`, once it is up, with subscriptions to its
 /// deltas and its status.

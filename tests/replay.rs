@@ -301,7 +301,7 @@ async fn replay_into_fresh_services(name: &str) {
             .map(|_| ())
             .map_err(|e| e.to_string())
     }));
-    let data = setup.dataset.clone();
+    let data = setup.datasets.clone();
     tasks.push(tokio::spawn(async move {
         inference::run(inference, data, inference::InferenceSettings::default())
             .await

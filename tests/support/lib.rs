@@ -311,7 +311,10 @@ pub fn system_setup() -> std::sync::Arc<sarp_system::SystemSetup> {
             std::sync::Arc::new(sarp_system::SystemSetup {
                 world: s.world.clone(),
                 planner: s.planner.clone(),
-                dataset: s.context_data.clone(),
+                datasets: inference::Datasets {
+                    bias: s.context_data.clone(),
+                    prior: s.prior_data.clone(),
+                },
                 detector: s.detector.clone(),
                 model: s.config.model(),
             })

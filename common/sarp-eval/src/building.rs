@@ -309,8 +309,7 @@ pub fn building_agent_spec(
             let locations: Vec<Vec<String>> = (0..n)
                 .map(|l| graph.labels_near(&house.map.position(l), VISIBILITY_M))
                 .collect();
-            let lambda0 =
-                sarp_context::context_prior(&*setup.context_data, &spec.target, &locations);
+            let lambda0 = sarp_context::context_prior(&*setup.prior_data, &spec.target, &locations);
             (
                 AgentSpec::SarpWithPrior {
                     prior: context_prior_belief(&lambda0, mix),

@@ -92,6 +92,8 @@ pub enum EvalError {
     },
     #[error("--prior-mix {0} must be in [0, 1]")]
     PriorMix(f64),
+    #[error("the {0} dataset was named but not given to Setup::from_parts")]
+    MissingDataset(&'static str),
     #[error("no method to run")]
     NoMethods,
 }

@@ -24,6 +24,10 @@ pub use sarp_agent::{
 /// The default mixing weight of the context prior with a uniform belief.
 pub const DEFAULT_PRIOR_MIX: f64 = 0.1;
 
+/// Where the context prior's counts come from by default: `D` from the training floor plans'
+/// views (chosen on the training houses, `docs/results.md`, "Context across rooms").
+pub const DEFAULT_PRIOR_DATASET: DatasetSource = DatasetSource::Views;
+
 /// The evaluation keeps every policy it solves (Table I needs about 500).
 const EVAL_POLICY_CACHE_CAP: usize = 1 << 16;
 
@@ -45,8 +49,12 @@ pub struct SetupConfig {
     pub p_move: f64,
     /// The Markov network and potentials behind `lambda`.
     pub context: sarp_context::ContextOptions,
-    /// Where CALC phi's counts come from.
+    /// Where CALC phi's counts for the bias on detection (`lambda`) come from.
     pub dataset: DatasetSource,
+    /// Where the context prior's (`lambda0`) counts come from. Its own option because the two
+    /// do different work: the bias ranks waypoints within a room, the prior ranks the rooms
+    /// of a building, and each dataset was chosen on the training floor plans for its job.
+    pub prior_dataset: DatasetSource,
     /// How a search ends (the paper's `terminate` here, or `report_j` anywhere).
     pub termination: Termination,
     /// What looking again where the robot stands costs (the paper: 10).
@@ -63,7 +71,7 @@ impl SetupConfig {
     /// Sets one named option from its command-line spelling (`sarp eval` and the examples
     /// share this list): `network` (paper|star), `potentials` (conditional|joint|literal),
     /// `termination` (here|anywhere), `look-cost` C, `detector` (ideal|yolo), `fp-relations`
-    /// (true|false), `dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false),
+    /// (true|false), `dataset` (views|vg), `prior-dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false),
     /// `coordination` (sequential|none).
     pub fn set(&mut self, name: &str, value: &str) -> Result<(), EvalError> {
         let bad = |message: String| EvalError::Option {
@@ -83,6 +91,7 @@ impl SetupConfig {
             }
             "fp-relations" => self.detector.fp_relations = flag(value)?,
             "dataset" => self.dataset = value.parse().map_err(bad)?,
+            "prior-dataset" => self.prior_dataset = value.parse().map_err(bad)?,
             "prior-mix" => self.prior_mix = number(value)?,
             "skip-unknown-types" => self.skip_unknown_types = flag(value)?,
             "coordination" => self.coordination = value.parse().map_err(bad)?,
@@ -97,7 +106,7 @@ impl SetupConfig {
     }
 
     /// The options [`SetupConfig::set`] knows.
-    pub const OPTIONS: [&'static str; 10] = [
+    pub const OPTIONS: [&'static str; 11] = [
         "network",
         "potentials",
         "termination",
@@ -105,6 +114,7 @@ impl SetupConfig {
         "detector",
         "fp-relations",
         "dataset",
+        "prior-dataset",
         "prior-mix",
         "skip-unknown-types",
         "coordination",
@@ -119,6 +129,7 @@ impl SetupConfig {
             detector: DetectorModel::default(),
             context: sarp_context::ContextOptions::default(),
             dataset: DatasetSource::Views,
+            prior_dataset: DatasetSource::Views,
             termination: model.termination,
             look_cost: model.look_cost,
             ..Self::default()
@@ -139,6 +150,7 @@ impl Default for SetupConfig {
             p_move: 0.95,
             context: sarp_context::ContextOptions::paper(),
             dataset: DatasetSource::Vg,
+            prior_dataset: DEFAULT_PRIOR_DATASET,
             termination: ModelConfig::default().termination,
             look_cost: ModelConfig::default().look_cost,
             prior_mix: DEFAULT_PRIOR_MIX,
@@ -158,8 +170,11 @@ pub struct Setup {
     /// Model parameters, the detector rates measured on the training floor plans and the
     /// policy cache, as the policy service has them.
     pub planner: Arc<Planner>,
-    /// The counts CALC phi reads: Visual Genome's, or `D` from the training views.
+    /// The counts CALC phi reads for the bias: Visual Genome's, or `D` from the training views.
     pub context_data: Arc<ContextData>,
+    /// The counts the context prior reads (`SetupConfig::prior_dataset`); the same `Arc` as
+    /// `context_data` when both name one source.
+    pub prior_data: Arc<ContextData>,
     /// Objects dropped from the placements file (`skip_unknown_types`), per type.
     pub skipped_types: BTreeMap<String, usize>,
 }
@@ -210,28 +225,30 @@ impl Setup {
             None => World::load(&dir)?,
         };
         let rules = CorppRules::load(&dir.path().join(OBJECT_TYPES_FILE))?;
-        let counts =
-            match config.dataset {
-                DatasetSource::Views => None,
-                DatasetSource::Vg => Some(ContextData::vg_from_dir(dir.path()).map_err(
-                    |source| EvalError::Vg {
-                        path: dir.path().join(sarp_context::VG_FILE),
-                        source,
-                    },
-                )?),
-            };
-        let mut setup = Self::from_parts(world, rules, config, counts)?;
+        let vg = if config.dataset == DatasetSource::Vg || config.prior_dataset == DatasetSource::Vg
+        {
+            Some(
+                ContextData::vg_from_dir(dir.path()).map_err(|source| EvalError::Vg {
+                    path: dir.path().join(sarp_context::VG_FILE),
+                    source,
+                })?,
+            )
+        } else {
+            None
+        };
+        let mut setup = Self::from_parts(world, rules, config, vg)?;
         setup.skipped_types = skipped;
         Ok(setup)
     }
 
-    /// Builds from an already loaded world (tests, tools that load once). `counts`: the counts
-    /// CALC phi reads; `None` builds `D` from the training floor plans' views.
+    /// Builds from an already loaded world (tests, tools that load once). `vg`: Visual
+    /// Genome's counts, needed when `dataset` or `prior_dataset` is `vg`; `D` from the
+    /// training floor plans' views is built here when either is `views`.
     pub fn from_parts(
         world: World,
         rules: CorppRules,
         config: SetupConfig,
-        counts: Option<ContextData>,
+        vg: Option<ContextData>,
     ) -> Result<Self, EvalError> {
         config.model().validate()?;
         if !(0.0..=1.0).contains(&config.prior_mix) {
@@ -239,10 +256,22 @@ impl Setup {
         }
         let training = config.training();
         let rates = sarp_sim::training_rates(&world, &training)?;
-        let context_data = match counts {
-            Some(c) => c,
-            None => ContextData::Views(sarp_sim::training_dataset(&world, &training)?),
+        let views = if config.dataset == DatasetSource::Views
+            || config.prior_dataset == DatasetSource::Views
+        {
+            Some(Arc::new(ContextData::Views(sarp_sim::training_dataset(
+                &world, &training,
+            )?)))
+        } else {
+            None
         };
+        let vg = vg.map(Arc::new);
+        let pick = |source: DatasetSource| match source {
+            DatasetSource::Views => views.clone().ok_or(EvalError::MissingDataset("views")),
+            DatasetSource::Vg => vg.clone().ok_or(EvalError::MissingDataset("vg")),
+        };
+        let context_data = pick(config.dataset)?;
+        let prior_data = pick(config.prior_dataset)?;
         let planner = Planner::new(
             DetectorRates::new(rates),
             config.model(),
@@ -251,7 +280,8 @@ impl Setup {
         Ok(Self {
             world: Arc::new(world),
             detector: config.detector.clone(),
-            context_data: Arc::new(context_data),
+            context_data,
+            prior_data,
             rules,
             config,
             planner: Arc::new(planner),

@@ -196,7 +196,7 @@ pub fn run_team_trial_with(
         let locations: Vec<Vec<String>> = (0..n)
             .map(|l| graph.labels_near(&tw.waypoints.positions[l], VISIBILITY_M))
             .collect();
-        let lambda0 = sarp_context::context_prior(&*setup.context_data, &spec.target, &locations);
+        let lambda0 = sarp_context::context_prior(&*setup.prior_data, &spec.target, &locations);
         agent = AgentSpec::SarpWithPrior {
             prior: context_prior_belief(&lambda0, setup.config.prior_mix),
         };

@@ -1,7 +1,8 @@
 //! Inference: the context model of SARP as a service.
 //!
-//! It holds the scene-graph dataset `D` (built from the training floor plans, or read from a
-//! JSONL file), follows the global scene graph (a snapshot at start, so a late joiner catches
+//! It holds the scene-graph datasets ([`Datasets`]: one `D` for the bias on detection, one for
+//! the context prior; built from the training floor plans, read from a JSONL file, or Visual
+//! Genome's counts), follows the global scene graph (a snapshot at start, so a late joiner catches
 //! up, then every delta; a delta that does not follow its version means some were missed, and
 //! it re-queries the snapshot; so does graph fusion's announcement of another version after a
 //! restart, also of an older one), and answers [`LikelihoodRequest`]s with `lambda(l) = pr(Q = 1 |
@@ -28,6 +29,27 @@ use sarp_wire::{
 pub const MAX_PENDING_REQUESTS: usize = 1_024;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+/// The counts inference reads, one per question: the bias on detection (`lambda`, Algorithm
+/// 1) ranks the waypoints of a room from the relations the target took part in; the context
+/// prior (`lambda0`) ranks the rooms of a building from the labels already known. Each dataset
+/// was chosen on the training floor plans for its job (`docs/results.md`): Visual Genome's
+/// counts for the bias, the training views for the prior.
+#[derive(Debug, Clone)]
+pub struct Datasets {
+    pub bias: Arc<ContextData>,
+    pub prior: Arc<ContextData>,
+}
+
+/// One dataset for both questions (tests, a single `--dataset FILE`).
+impl From<Arc<ContextData>> for Datasets {
+    fn from(d: Arc<ContextData>) -> Self {
+        Self {
+            bias: d.clone(),
+            prior: d,
+        }
+    }
+}
 
 /// Settings of the inference service (`--service-config`).
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -70,7 +92,7 @@ impl Default for InferenceSettings {
 /// same graph gives the same vector to the last bit.
 pub fn answer(
     graph: &GlobalGraph,
-    dataset: &ContextData,
+    datasets: &Datasets,
     req: &LikelihoodRequest,
     options: &ContextOptions,
 ) -> Result<LikelihoodReply, InferenceError> {
@@ -82,7 +104,7 @@ pub fn answer(
     let (values, converged, iterations) = match req.kind {
         LikelihoodKind::Bias => {
             let lambda = context_lambda(
-                dataset,
+                &*datasets.bias,
                 &req.target,
                 &graph.labels(),
                 &graph.triplets(),
@@ -92,7 +114,11 @@ pub fn answer(
             (lambda.values, lambda.converged, lambda.iterations)
         }
         // The context prior is a closed-form naive-Bayes posterior: no BP iterations.
-        LikelihoodKind::Prior => (context_prior(dataset, &req.target, &locations), true, 0),
+        LikelihoodKind::Prior => (
+            context_prior(&*datasets.prior, &req.target, &locations),
+            true,
+            0,
+        ),
     };
     Ok(LikelihoodReply {
         task_id: req.task_id.clone(),
@@ -168,9 +194,10 @@ pub enum InferenceServiceError {
 /// Runs inference until the shutdown fires.
 pub async fn run(
     ctx: ServiceContext,
-    dataset: Arc<ContextData>,
+    datasets: impl Into<Datasets>,
     settings: InferenceSettings,
 ) -> Result<(), InferenceServiceError> {
+    let datasets: Datasets = datasets.into();
     let context = settings
         .context()
         .map_err(InferenceServiceError::Settings)?;
@@ -200,8 +227,10 @@ pub async fn run(
     let mut pending: Vec<(LikelihoodRequest, Instant)> = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     tracing::info!(
-        dataset = dataset.source().as_str(),
-        images = dataset.total_images(),
+        dataset = datasets.bias.source().as_str(),
+        images = datasets.bias.total_images(),
+        prior_dataset = datasets.prior.source().as_str(),
+        prior_images = datasets.prior.total_images(),
         network = context.topology.as_str(),
         potentials = context.potentials.as_str(),
         "inference up"
@@ -284,7 +313,7 @@ pub async fn run(
                     "answering on an older graph after the timeout"
                 );
             }
-            match answer(&follower.graph, &dataset, &req, &context) {
+            match answer(&follower.graph, &datasets, &req, &context) {
                 Ok(reply) => match bus.put(&keys.likelihood_replies(), reply).await {
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
@@ -300,4 +329,101 @@ pub async fn run(
     // The last status goes out before the token goes.
     presence.close().await;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Point3};
+    use sarp_wire::{Detection, LocalSceneGraph};
+
+    /// A views dataset in which `target` is seen with `with` in every image that has it.
+    fn dataset(target: &str, with: &str, other: &str) -> Arc<ContextData> {
+        let mut d = sarp_context::SceneGraphDataset::new();
+        for i in 0..40 {
+            let labels: Vec<String> = if i % 4 == 0 {
+                vec![target.into(), with.into()]
+            } else if i % 2 == 0 {
+                vec![other.into()]
+            } else {
+                vec![with.into(), other.into()]
+            };
+            d.push_image(&labels, &[]).unwrap();
+        }
+        Arc::new(ContextData::Views(d))
+    }
+
+    /// A graph holding a Sink at (0, 0, 0) and a Toilet at (10, 0, 0).
+    fn graph() -> GlobalGraph {
+        let pose = Isometry3::translation(0.0, 1.5, 0.0);
+        let det = |label: &str, p: Point3<f64>| Detection {
+            label: label.into(),
+            score: 0.9,
+            bbox_xyxy: [0.0; 4],
+            centroid_camera: pose.inverse_transform_point(&p),
+        };
+        let mut g = GlobalGraph::new(FusionConfig::default()).unwrap();
+        g.fuse(&LocalSceneGraph {
+            robot_id: "r".into(),
+            seq: 0,
+            stamp_ns: 0,
+            pose,
+            detections: vec![
+                det("Sink", Point3::new(0.0, 0.9, 0.0)),
+                det("Toilet", Point3::new(10.0, 0.9, 0.0)),
+            ],
+            relations: vec![],
+        })
+        .unwrap();
+        g
+    }
+
+    fn request(kind: LikelihoodKind) -> LikelihoodRequest {
+        LikelihoodRequest {
+            task_id: "t".into(),
+            kind,
+            request_id: 1,
+            target: "Apple".into(),
+            min_graph_version: 0,
+            waypoints: vec![Point3::new(0.0, 0.0, 0.0), Point3::new(10.0, 0.0, 0.0)],
+            radius_m: 1.5,
+        }
+    }
+
+    /// The prior reads the prior's dataset and the bias the bias's: with an Apple that goes
+    /// with Sinks in one and with Toilets in the other, the prior's heavier waypoint is the
+    /// one its own dataset points to, whatever the bias's dataset says.
+    #[test]
+    fn the_prior_and_the_bias_each_read_their_own_dataset() {
+        let datasets = Datasets {
+            bias: dataset("Apple", "Toilet", "Sink"),
+            prior: dataset("Apple", "Sink", "Toilet"),
+        };
+        let g = graph();
+        let options = ContextOptions::paper();
+        let prior = answer(&g, &datasets, &request(LikelihoodKind::Prior), &options).unwrap();
+        assert_eq!(
+            prior.lambda,
+            context_prior(
+                &*datasets.prior,
+                "Apple",
+                &[vec!["Sink".into()], vec!["Toilet".into()]]
+            )
+        );
+        assert!(prior.lambda[0] > prior.lambda[1], "{:?}", prior.lambda);
+        let swapped = Datasets {
+            bias: datasets.prior.clone(),
+            prior: datasets.bias.clone(),
+        };
+        let other = answer(&g, &swapped, &request(LikelihoodKind::Prior), &options).unwrap();
+        assert!(other.lambda[1] > other.lambda[0], "{:?}", other.lambda);
+        // The bias is unchanged by the prior's dataset.
+        let bias = answer(&g, &datasets, &request(LikelihoodKind::Bias), &options).unwrap();
+        let same_bias = Datasets {
+            bias: datasets.bias.clone(),
+            prior: datasets.bias.clone(),
+        };
+        let bias2 = answer(&g, &same_bias, &request(LikelihoodKind::Bias), &options).unwrap();
+        assert_eq!(bias.lambda, bias2.lambda);
+    }
 }

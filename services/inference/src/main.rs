@@ -15,8 +15,14 @@ struct Args {
     /// paper's dataset) or `views` (local views of the training floor plans).
     #[arg(long, default_value = "vg")]
     context_dataset: sarp_context::DatasetSource,
+    /// Where the context prior's counts come from (`lambda0`, a task's start belief in a
+    /// building the fleet knows): `views` (the default, chosen on the training houses: it
+    /// ranks the target's room first far more often) or `vg`.
+    #[arg(long, default_value = "views")]
+    prior_dataset: sarp_context::DatasetSource,
     /// Read the views dataset `D` from this JSONL file instead of building it from the
-    /// training floor plans (implies `--context-dataset views`).
+    /// training floor plans (implies `--context-dataset views`; the prior reads it too
+    /// unless `--prior-dataset vg`).
     #[arg(long, value_name = "FILE")]
     dataset: Option<PathBuf>,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
@@ -34,13 +40,52 @@ async fn main() -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--service-config: {e}"))?;
     // A mistake in the arguments is reported before anything is loaded.
     args.service.zenoh.to_config()?;
-    let dataset = match (&args.dataset, args.context_dataset) {
-        (Some(path), _) => sarp_context::ContextData::Views(
+    let bias_source = if args.dataset.is_some() {
+        sarp_context::DatasetSource::Views
+    } else {
+        args.context_dataset
+    };
+    let mut views: Option<Arc<sarp_context::ContextData>> = None;
+    let mut vg: Option<Arc<sarp_context::ContextData>> = None;
+    let mut load = |source| -> anyhow::Result<Arc<sarp_context::ContextData>> {
+        let slot = match source {
+            sarp_context::DatasetSource::Views => &mut views,
+            sarp_context::DatasetSource::Vg => &mut vg,
+        };
+        if let Some(d) = slot {
+            return Ok(d.clone());
+        }
+        let d = Arc::new(load_dataset(
+            source,
+            args.dataset.as_deref(),
+            args.data_dir.clone(),
+        )?);
+        *slot = Some(d.clone());
+        Ok(d)
+    };
+    let datasets = inference::Datasets {
+        bias: load(bias_source)?,
+        prior: load(args.prior_dataset)?,
+    };
+    let ctx = args.service.open("inference").await?;
+    inference::run(ctx, datasets, settings).await?;
+    Ok(())
+}
+
+/// One dataset: the views file if given (for `views`), else built or loaded from the data
+/// directory.
+fn load_dataset(
+    source: sarp_context::DatasetSource,
+    file: Option<&std::path::Path>,
+    data_dir: Option<PathBuf>,
+) -> anyhow::Result<sarp_context::ContextData> {
+    Ok(match (file, source) {
+        (Some(path), sarp_context::DatasetSource::Views) => sarp_context::ContextData::Views(
             sarp_context::SceneGraphDataset::load_jsonl(path)
                 .with_context(|| format!("loading the dataset {}", path.display()))?,
         ),
-        (None, sarp_context::DatasetSource::Vg) => {
-            let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+        (_, sarp_context::DatasetSource::Vg) => {
+            let dir = sarp_world::DataDir::resolve(data_dir)?;
             sarp_context::ContextData::vg_from_dir(dir.path()).with_context(|| {
                 format!(
                     "loading {}",
@@ -49,15 +94,12 @@ async fn main() -> anyhow::Result<()> {
             })?
         }
         (None, sarp_context::DatasetSource::Views) => {
-            let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
+            let dir = sarp_world::DataDir::resolve(data_dir)?;
             let world = sarp_world::World::load(&dir).context("loading the floor plans")?;
             sarp_context::ContextData::Views(
                 sarp_sim::training_dataset(&world, &sarp_sim::default_training())
                     .context("building D from the training floor plans")?,
             )
         }
-    };
-    let ctx = args.service.open("inference").await?;
-    inference::run(ctx, Arc::new(dataset), settings).await?;
-    Ok(())
+    })
 }

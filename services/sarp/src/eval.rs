@@ -168,6 +168,10 @@ pub struct ModelArgs {
     /// Where CALC phi's counts come from: vg (Visual Genome, the paper's) or views.
     #[arg(long, value_name = "vg|views")]
     pub dataset: Option<String>,
+    /// Where the context prior's counts come from (default views: chosen on the training
+    /// houses, where it ranks the rooms far better than vg; the bias keeps --dataset).
+    #[arg(long, value_name = "vg|views")]
+    pub prior_dataset: Option<String>,
     /// The context prior's mixing weight with a uniform belief.
     #[arg(long, value_name = "E")]
     pub prior_mix: Option<String>,
@@ -197,6 +201,7 @@ impl ModelArgs {
             ("look-cost", self.look_cost.as_deref()),
             ("detector", self.detector.as_deref()),
             ("dataset", self.dataset.as_deref()),
+            ("prior-dataset", self.prior_dataset.as_deref()),
             ("prior-mix", self.prior_mix.as_deref()),
             ("coordination", self.coordination.as_deref()),
             ("fp-relations", self.fp_relations.then_some("true")),

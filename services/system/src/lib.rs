@@ -121,13 +121,14 @@ pub struct SearchReport {
 }
 
 /// What the embedded services share, each taking only its part: the world (robots, relay,
-/// policy's maps), the planner (policy: measured rates, policy cache), `D` (inference), and
+/// policy's maps), the planner (policy: measured rates, policy cache), the datasets `D`
+/// (inference: Visual Genome's counts for the bias, the training views for the prior), and
 /// the simulated detector (robots).
 #[derive(Debug, Clone)]
 pub struct SystemSetup {
     pub world: Arc<World>,
     pub planner: Arc<Planner>,
-    pub dataset: Arc<ContextData>,
+    pub datasets: inference::Datasets,
     pub detector: DetectorModel,
     pub model: ModelConfig,
 }
@@ -140,6 +141,10 @@ pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
     let training = sarp_sim::default_training();
     let rates = sarp_sim::training_rates(&world, &training)
         .context("measuring the detector rates on the training floor plans")?;
+    let prior = ContextData::Views(
+        sarp_sim::training_dataset(&world, &training)
+            .context("building D from the training floor plans' views")?,
+    );
     let dataset = ContextData::vg_from_dir(dir.path()).with_context(|| {
         format!(
             "loading {}",
@@ -151,7 +156,10 @@ pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
     Ok(SystemSetup {
         world: Arc::new(world),
         planner: Arc::new(planner),
-        dataset: Arc::new(dataset),
+        datasets: inference::Datasets {
+            bias: Arc::new(dataset),
+            prior: Arc::new(prior),
+        },
         detector: training.model,
         model,
     })
@@ -589,7 +597,7 @@ pub async fn run_search(
             }),
         });
         let ctx = open(&connect(), "inference", "0", &shutdown).await?;
-        let dataset = setup.dataset.clone();
+        let dataset = setup.datasets.clone();
         running.push(Running {
             name: "inference".into(),
             counters: ctx.counters.clone(),

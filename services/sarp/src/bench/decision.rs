@@ -99,7 +99,7 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
                 cost: 0.0,
             }];
             let lambda = if task.needs_lambda(&obs) {
-                Some(inference::answer(&graph, &setup.dataset, &req, &context)?.lambda)
+                Some(inference::answer(&graph, &setup.datasets, &req, &context)?.lambda)
             } else {
                 None
             };

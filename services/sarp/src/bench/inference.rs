@@ -95,7 +95,7 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         let mut ms = Vec::new();
         for _ in 0..calls {
             let t = Instant::now();
-            let reply = inference::answer(&g, &setup.dataset, &req, &options)?;
+            let reply = inference::answer(&g, &setup.datasets, &req, &options)?;
             ms.push(t.elapsed().as_secs_f64() * 1e3);
             anyhow::ensure!(
                 reply.lambda.len() == waypoints.len(),
