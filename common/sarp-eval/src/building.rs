@@ -440,6 +440,50 @@ pub struct BuildingRow {
     pub prior_room_top: Option<f64>,
     /// Why trials failed.
     pub failures: Failures,
+    /// What the reports rested on.
+    pub reports: ReportEvidence,
+}
+
+/// How much evidence a method's reports rested on: the detections of the target at the
+/// reported location before the report. A belief that is already sure of the room reports
+/// on the first detection there (the room's POMDP does, and the building's belief agrees),
+/// so a prior that finds the right room also inherits the one-room search's rate of reports
+/// at a false detection; a diffuse belief looks again first.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ReportEvidence {
+    /// Reports after exactly one detection at the reported location, and how many were wrong.
+    pub after_one: usize,
+    pub after_one_wrong: usize,
+    /// Reports after two or more, and how many were wrong.
+    pub after_more: usize,
+    pub after_more_wrong: usize,
+}
+
+impl ReportEvidence {
+    /// Counts over trials; reports without any detection there are left to [`Failures`].
+    pub fn of(outcomes: &[&TrialOutcome]) -> Self {
+        let mut e = Self::default();
+        for o in outcomes {
+            let Some(l) = o.reported else { continue };
+            let seen = o
+                .steps
+                .iter()
+                .filter(|s| !s.report && s.to == l && s.detected == Some(true))
+                .count();
+            match seen {
+                0 => {}
+                1 => {
+                    e.after_one += 1;
+                    e.after_one_wrong += usize::from(!o.success);
+                }
+                _ => {
+                    e.after_more += 1;
+                    e.after_more_wrong += usize::from(!o.success);
+                }
+            }
+        }
+        e
+    }
 }
 
 /// The result of `sarp eval building`.
@@ -592,6 +636,7 @@ pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResul
                 prior_room_top: (!hits.is_empty())
                     .then(|| hits.iter().filter(|&&h| h).count() as f64 / hits.len() as f64),
                 failures: failures(&list),
+                reports: ReportEvidence::of(&list),
             }
         })
         .collect();
@@ -620,7 +665,7 @@ pub fn building_text(r: &BuildingResult) -> String {
         r.houses, r.rooms, r.locations_mean, r.trials_per_house, r.seed
     );
     s += &format!(
-        "{:<12} {:<12} {:>8} {:>18} {:>8} {:>18} {:>7} {:>22} {:>9} {:>15}\n",
+        "{:<12} {:<12} {:>8} {:>18} {:>8} {:>18} {:>7} {:>22} {:>9} {:>15} {:>17}\n",
         "method",
         "planning",
         "cost",
@@ -630,7 +675,8 @@ pub fn building_text(r: &BuildingResult) -> String {
         "rounds",
         "cost ratio vs uniform",
         "room top",
-        "fail: lim/det/0"
+        "fail: lim/det/0",
+        "1 det/2+ (wrong)"
     );
     for row in &r.rows {
         let ratio = row.vs_uniform.as_ref().map_or("-".to_string(), |p| {
@@ -641,7 +687,7 @@ pub fn building_text(r: &BuildingResult) -> String {
             )
         });
         s += &format!(
-            "{:<12} {:<12} {:>8.1} {:>18} {:>8.3} {:>18} {:>7.2} {:>22} {:>9} {:>15}\n",
+            "{:<12} {:<12} {:>8.1} {:>18} {:>8.3} {:>18} {:>7.2} {:>22} {:>9} {:>15} {:>17}\n",
             row.method.as_str(),
             row.planning.as_str(),
             row.summary.cost_mean,
@@ -657,9 +703,17 @@ pub fn building_text(r: &BuildingResult) -> String {
                 row.failures.wrong_after_detection,
                 row.failures.never_detected
             ),
+            format!(
+                "{} ({})/{} ({})",
+                row.reports.after_one,
+                row.reports.after_one_wrong,
+                row.reports.after_more,
+                row.reports.after_more_wrong
+            ),
         );
     }
     s += "fail: trials that failed by reaching the step limit / reporting wrongly after a detection / reporting wrongly without one\n";
+    s += "1 det/2+: reports after one detection of the target where reported / after two or more (wrong ones in brackets)\n";
     s += &format!(
         "offline solves: {:.2} s for the rooms' policies",
         r.solve_seconds_hierarchical

@@ -30,11 +30,11 @@ pub const MAX_PENDING_REQUESTS: usize = 1_024;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// The counts inference reads, one per question: the bias on detection (`lambda`, Algorithm
-/// 1) ranks the waypoints of a room from the relations the target took part in; the context
-/// prior (`lambda0`) ranks the rooms of a building from the labels already known. Each dataset
-/// was chosen on the training floor plans for its job (`docs/results.md`): Visual Genome's
-/// counts for the bias, the training views for the prior.
+/// The counts inference reads, one per question: the bias on detection (`lambda`, from
+/// Algorithm 1) ranks the waypoints of a room from the relations the target took part in;
+/// the context prior (`lambda0`) ranks the rooms of a building from the labels already
+/// known. Each dataset was chosen on the training floor plans for its job
+/// (`docs/results.md`): Visual Genome's counts for the bias, the training views for the prior.
 #[derive(Debug, Clone)]
 pub struct Datasets {
     pub bias: Arc<ContextData>,
