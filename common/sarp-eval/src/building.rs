@@ -931,3 +931,55 @@ pub fn team_csv(r: &TeamResult) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trial::Step;
+
+    fn go(to: usize, detected: bool) -> Step {
+        Step {
+            robot: 0,
+            report: false,
+            waypoint: to,
+            from: to,
+            to,
+            cost: 1.0,
+            distance_m: 0.0,
+            detected: Some(detected),
+        }
+    }
+
+    fn trial(steps: Vec<Step>, reported: Option<usize>, success: bool) -> TrialOutcome {
+        TrialOutcome {
+            method: Method::Uniform,
+            steps,
+            cost: 0.0,
+            distance_m: 0.0,
+            reported,
+            success,
+            hit_step_limit: reported.is_none(),
+            biases: vec![],
+        }
+    }
+
+    /// Only detections where the report was made count, and a report without one is left to
+    /// the failure breakdown.
+    #[test]
+    fn report_evidence_counts_the_detections_where_the_report_was_made() {
+        let once_wrong = trial(vec![go(1, true), go(2, true)], Some(2), false);
+        let twice_right = trial(vec![go(2, true), go(1, false), go(2, true)], Some(2), true);
+        let blind = trial(vec![go(3, false)], Some(3), false);
+        let unreported = trial(vec![go(1, true)], None, false);
+        let e = ReportEvidence::of(&[&once_wrong, &twice_right, &blind, &unreported]);
+        assert_eq!(
+            e,
+            ReportEvidence {
+                after_one: 1,
+                after_one_wrong: 1,
+                after_more: 1,
+                after_more_wrong: 0,
+            }
+        );
+    }
+}
