@@ -703,6 +703,50 @@ async fn an_assignment_of_an_ended_task_is_answered_with_its_end_again() {
         })
         .await;
     }
+    // A command of the ended task that comes after its end (the two travel on different
+    // keys) is counted, not rejected as a command of an unknown task.
+    let sub = hub
+        .subscribe::<sarp_wire::Status>(&hub.keys().robot_status("r1"))
+        .await
+        .unwrap();
+    let before = status_where(&sub, "a status", |_| true).await;
+    let late = sarp_wire::Command {
+        task_id: spec.task_id.clone(),
+        robot_id: "r1".into(),
+        step: 99,
+        action: sarp_wire::Action::Go(0),
+        belief: vec![1.0],
+        biased: false,
+    };
+    // The first put on a new publisher can go before Zenoh matches it with the robot's
+    // subscriber: send it again, as the policy would, until the robot counts it.
+    let mut after = None;
+    for _ in 0..10 {
+        hub.put(&hub.keys().command("r1"), late.clone())
+            .await
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while let Ok(Ok(Ok(m))) = tokio::time::timeout(
+            deadline.saturating_duration_since(Instant::now()),
+            sub.recv(),
+        )
+        .await
+        {
+            let s = m.envelope.body;
+            if s.extra
+                .iter()
+                .any(|(n, v)| n == "commands_of_ended_tasks" && *v >= 1.0)
+            {
+                after = Some(s);
+                break;
+            }
+        }
+        if after.is_some() {
+            break;
+        }
+    }
+    let after = after.expect("the robot counted the late command");
+    assert_eq!(after.rejected, before.rejected, "{after:?}");
     hub.close().await;
     assert_eq!(launcher.terminate(Duration::from_secs(60)), Some(0));
 }

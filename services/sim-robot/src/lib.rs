@@ -230,10 +230,15 @@ async fn run_on<M: SearchMap>(
                 // Decoding, content, another robot's command on its key, a stale seq: `admit`;
                 // then what needs the robot's state: a command of another task (or of none),
                 // of a step it has moved past, or to a waypoint outside its map.
+                // A command of a task it saw end is no fault of anyone's: the end and the
+                // task's last command travel on different keys, and the end may come first.
                 let current_task = current.as_ref().map(|(s, _)| s.task_id.as_str());
                 let Some(r) = ctx.counters.admit_with(msg, |r| {
                     let cmd = &r.envelope.body;
                     if current_task != Some(cmd.task_id.as_str()) {
+                        if ended.contains(&cmd.task_id) {
+                            return Ok(());
+                        }
                         return Err(Rejection::UnknownTask(cmd.task_id.clone()));
                     }
                     if cmd.step < last_step {
@@ -245,6 +250,10 @@ async fn run_on<M: SearchMap>(
                     }
                 }) else { continue };
                 let cmd = r.envelope.body;
+                if current_task != Some(cmd.task_id.as_str()) {
+                    ctx.counters.add_extra("commands_of_ended_tasks", 1.0);
+                    continue;
+                }
                 let Some((spec, robot)) = current.as_mut() else { continue };
                 if cmd.step == last_step {
                     // The command it already executed, sent again: the policy did not get the
