@@ -266,12 +266,13 @@ fn load(
     placements: Option<PathBuf>,
     model: &ModelArgs,
 ) -> Result<Setup> {
-    eprintln!("loading the world and measuring the detector on the training floor plans...");
+    // A bad option is named before anything is loaded.
     let config = model.apply(SetupConfig {
         data_dir: data_dir.clone(),
         placements,
         ..SetupConfig::default()
     })?;
+    eprintln!("loading the world and measuring the detector on the training floor plans...");
     let setup = Setup::load(config).context("loading the evaluation setup")?;
     let skipped: usize = setup.skipped_types.values().sum();
     if skipped > 0 {

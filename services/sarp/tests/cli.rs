@@ -35,6 +35,25 @@ fn missing_and_malformed_files_are_named() {
     assert!(err.contains("garbage.mcap"), "{err}");
 }
 
+/// A bad model option is named at once, before the world is loaded (which takes seconds and
+/// needs the data directory).
+#[test]
+fn a_bad_model_option_is_named_before_anything_loads() {
+    for (flag, value) in [("--prior-dataset", "bogus"), ("--dataset", "nope")] {
+        let (code, err) = sarp(&[
+            "eval",
+            "building",
+            "--data-dir",
+            "/nonexistent/data",
+            flag,
+            value,
+        ]);
+        assert_eq!(code, 1, "{err}");
+        assert!(err.contains(flag) && err.contains(value), "{err}");
+        assert!(!err.contains("loading the world"), "{err}");
+    }
+}
+
 #[test]
 fn usage_errors_exit_2() {
     let (code, _) = sarp(&["no-such-command"]);
