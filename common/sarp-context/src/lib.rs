@@ -35,6 +35,6 @@ pub use lambda::{context_lambda, context_prior, ContextOptions, Lambda};
 pub use likelihood::{likelihoods, likelihoods_with, LikelihoodReport};
 pub use marginals::{marginals_report, MarginalsReport};
 pub use network::{Edge, MarkovNetwork, Topology, Q_NODE, Q_PRIME_NODE};
-pub use source::{ContextData, DatasetSource, VG_FILE};
+pub use source::{ContextData, DatasetSource, DEFAULT_PRIOR_DATASET, VG_FILE};
 pub use uai::{read_evidence, read_uai, write_evidence, write_uai, UaiError};
 pub use vg::{TotalImages, VgCooccurrence, VgTable};

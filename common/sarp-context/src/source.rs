@@ -46,6 +46,13 @@ impl std::fmt::Display for DatasetSource {
     }
 }
 
+/// Where the context prior's counts come from by default: `D` from the training floor plans'
+/// views, chosen on the training houses because it ranks the rooms of a building far better
+/// than Visual Genome's counts, which stay the bias's default (`docs/results.md`, "The
+/// context prior's dataset"). The evaluation, the inference service and the embedded system
+/// all take it from here.
+pub const DEFAULT_PRIOR_DATASET: DatasetSource = DatasetSource::Views;
+
 /// The counts behind CALC phi, from either source.
 #[derive(Debug, Clone)]
 pub enum ContextData {

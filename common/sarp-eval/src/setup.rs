@@ -5,7 +5,7 @@
 use crate::corpp::{CorppRules, OBJECT_TYPES_FILE};
 use crate::error::EvalError;
 use sarp_agent::{DetectorRates, ModelConfig, Planner};
-use sarp_context::{ContextData, DatasetSource};
+use sarp_context::{ContextData, DatasetSource, DEFAULT_PRIOR_DATASET};
 use sarp_pomdp::target_search::TargetSearchParams;
 use sarp_pomdp::target_search::Termination;
 use sarp_world::placements::{PlacementOptions, UnknownTypes};
@@ -23,10 +23,6 @@ pub use sarp_agent::{
 
 /// The default mixing weight of the context prior with a uniform belief.
 pub const DEFAULT_PRIOR_MIX: f64 = 0.1;
-
-/// Where the context prior's counts come from by default: `D` from the training floor plans'
-/// views (chosen on the training houses, `docs/results.md`, "Context across rooms").
-pub const DEFAULT_PRIOR_DATASET: DatasetSource = DatasetSource::Views;
 
 /// The evaluation keeps every policy it solves (Table I needs about 500).
 const EVAL_POLICY_CACHE_CAP: usize = 1 << 16;
@@ -191,6 +187,11 @@ impl SetupConfig {
         }
     }
 
+    /// Whether the bias or the prior counts from `source` (so that it must be loaded).
+    fn uses(&self, source: DatasetSource) -> bool {
+        self.dataset == source || self.prior_dataset == source
+    }
+
     /// The training images' configuration (detector rates and `D`).
     pub fn training(&self) -> DatasetConfig {
         DatasetConfig {
@@ -225,8 +226,7 @@ impl Setup {
             None => World::load(&dir)?,
         };
         let rules = CorppRules::load(&dir.path().join(OBJECT_TYPES_FILE))?;
-        let vg = if config.dataset == DatasetSource::Vg || config.prior_dataset == DatasetSource::Vg
-        {
+        let vg = if config.uses(DatasetSource::Vg) {
             Some(
                 ContextData::vg_from_dir(dir.path()).map_err(|source| EvalError::Vg {
                     path: dir.path().join(sarp_context::VG_FILE),
@@ -256,9 +256,7 @@ impl Setup {
         }
         let training = config.training();
         let rates = sarp_sim::training_rates(&world, &training)?;
-        let views = if config.dataset == DatasetSource::Views
-            || config.prior_dataset == DatasetSource::Views
-        {
+        let views = if config.uses(DatasetSource::Views) {
             Some(Arc::new(ContextData::Views(sarp_sim::training_dataset(
                 &world, &training,
             )?)))

@@ -18,7 +18,7 @@ struct Args {
     /// Where the context prior's counts come from (`lambda0`, a task's start belief in a
     /// building the fleet knows): `views` (the default, chosen on the training houses: it
     /// ranks the target's room first far more often) or `vg`.
-    #[arg(long, default_value = "views")]
+    #[arg(long, default_value_t = sarp_context::DEFAULT_PRIOR_DATASET)]
     prior_dataset: sarp_context::DatasetSource,
     /// Read the views dataset `D` from this JSONL file instead of building it from the
     /// training floor plans (implies `--context-dataset views`; the prior reads it too
@@ -45,28 +45,15 @@ async fn main() -> anyhow::Result<()> {
     } else {
         args.context_dataset
     };
-    let mut views: Option<Arc<sarp_context::ContextData>> = None;
-    let mut vg: Option<Arc<sarp_context::ContextData>> = None;
-    let mut load = |source| -> anyhow::Result<Arc<sarp_context::ContextData>> {
-        let slot = match source {
-            sarp_context::DatasetSource::Views => &mut views,
-            sarp_context::DatasetSource::Vg => &mut vg,
-        };
-        if let Some(d) = slot {
-            return Ok(d.clone());
-        }
-        let d = Arc::new(load_dataset(
-            source,
-            args.dataset.as_deref(),
-            args.data_dir.clone(),
-        )?);
-        *slot = Some(d.clone());
-        Ok(d)
+    let load = |source| load_dataset(source, args.dataset.as_deref(), args.data_dir.clone());
+    let bias = Arc::new(load(bias_source)?);
+    // One source for both questions is loaded once.
+    let prior = if args.prior_dataset == bias_source {
+        bias.clone()
+    } else {
+        Arc::new(load(args.prior_dataset)?)
     };
-    let datasets = inference::Datasets {
-        bias: load(bias_source)?,
-        prior: load(args.prior_dataset)?,
-    };
+    let datasets = inference::Datasets { bias, prior };
     let ctx = args.service.open("inference").await?;
     inference::run(ctx, datasets, settings).await?;
     Ok(())

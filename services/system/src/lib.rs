@@ -141,25 +141,25 @@ pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
     let training = sarp_sim::default_training();
     let rates = sarp_sim::training_rates(&world, &training)
         .context("measuring the detector rates on the training floor plans")?;
-    let prior = ContextData::Views(
-        sarp_sim::training_dataset(&world, &training)
-            .context("building D from the training floor plans' views")?,
-    );
-    let dataset = ContextData::vg_from_dir(dir.path()).with_context(|| {
+    let bias = Arc::new(ContextData::vg_from_dir(dir.path()).with_context(|| {
         format!(
             "loading {}",
             dir.path().join(sarp_context::VG_FILE).display()
         )
-    })?;
+    })?);
+    let prior = match sarp_context::DEFAULT_PRIOR_DATASET {
+        sarp_context::DatasetSource::Vg => bias.clone(),
+        sarp_context::DatasetSource::Views => Arc::new(ContextData::Views(
+            sarp_sim::training_dataset(&world, &training)
+                .context("building D from the training floor plans' views")?,
+        )),
+    };
     let model = ModelConfig::default();
     let planner = Planner::new(DetectorRates::new(rates), model, DEFAULT_POLICY_CACHE_CAP)?;
     Ok(SystemSetup {
         world: Arc::new(world),
         planner: Arc::new(planner),
-        datasets: inference::Datasets {
-            bias: Arc::new(dataset),
-            prior: Arc::new(prior),
-        },
+        datasets: inference::Datasets { bias, prior },
         detector: training.model,
         model,
     })
