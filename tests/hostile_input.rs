@@ -366,6 +366,8 @@ async fn inference_rejects_hostile_deltas_and_requests_with_counted_reasons() {
         min_graph_version: 1,
         waypoints,
         radius_m,
+        images: vec![],
+        images_wait_ms: 0,
     };
     let at = vec![Point3::new(1.0, 0.5, 1.0)];
     let policy = |seq, body| envelope("policy.0", seq, body);

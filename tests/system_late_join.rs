@@ -159,6 +159,8 @@ async fn late_inference_answers_like_the_early_one() {
             Point3::new(6.0, 0.0, 0.0),
         ],
         radius_m: 1.5,
+        images: vec![],
+        images_wait_ms: 0,
     };
     client
         .put(&keys.likelihood_requests(), req.clone())

@@ -252,20 +252,26 @@ impl Counters {
         self.published.fetch_add(1, Ordering::Relaxed);
     }
     /// Sets a named extra figure of the status.
+    /// Services set theirs on every message: a figure already there is updated without
+    /// allocating its name again.
     pub fn set_extra(&self, name: &str, value: f64) {
-        self.extra
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(name.to_owned(), value);
+        let mut extra = self.extra.lock().unwrap_or_else(|p| p.into_inner());
+        match extra.get_mut(name) {
+            Some(v) => *v = value,
+            None => {
+                extra.insert(name.to_owned(), value);
+            }
+        }
     }
     /// Adds to a named extra figure of the status.
     pub fn add_extra(&self, name: &str, value: f64) {
-        *self
-            .extra
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .entry(name.to_owned())
-            .or_insert(0.0) += value;
+        let mut extra = self.extra.lock().unwrap_or_else(|p| p.into_inner());
+        match extra.get_mut(name) {
+            Some(v) => *v += value,
+            None => {
+                extra.insert(name.to_owned(), value);
+            }
+        }
     }
 
     /// The status at this moment.

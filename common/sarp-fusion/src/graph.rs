@@ -238,7 +238,8 @@ pub struct GlobalGraph {
     version: u64,
     next_id: u64,
     instances: BTreeMap<u64, Instance>,
-    index: HashMap<(String, Cell), BTreeSet<u64>>,
+    /// Instances by label, then cell: a detection hashes its label once, then only cells.
+    index: HashMap<String, HashMap<Cell, BTreeSet<u64>>>,
     /// Instances by floor column, for the ones a camera has in view.
     columns: HashMap<Column, BTreeSet<u64>>,
     relations: BTreeMap<RelKey, u32>,
@@ -364,29 +365,82 @@ impl GlobalGraph {
 
     fn unindex(&mut self, id: u64) {
         if let Some(old) = self.instances.get(&id) {
-            let key = (old.label.clone(), self.cell(&old.position));
-            if let Some(set) = self.index.get_mut(&key) {
+            let (label, position) = (old.label.clone(), old.position);
+            self.unindex_at(id, &label, &position);
+        }
+    }
+
+    /// Removes `id` from the index entries of `label` at `position`.
+    fn unindex_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
+        let cell = self.cell(position);
+        if let Some(by_cell) = self.index.get_mut(label) {
+            if let Some(set) = by_cell.get_mut(&cell) {
                 set.remove(&id);
                 if set.is_empty() {
-                    self.index.remove(&key);
+                    by_cell.remove(&cell);
                 }
             }
-            let col = self.column(&old.position);
-            if let Some(set) = self.columns.get_mut(&col) {
-                set.remove(&id);
-                if set.is_empty() {
-                    self.columns.remove(&col);
-                }
+            if by_cell.is_empty() {
+                self.index.remove(label);
+            }
+        }
+        let col = self.column(position);
+        if let Some(set) = self.columns.get_mut(&col) {
+            set.remove(&id);
+            if set.is_empty() {
+                self.columns.remove(&col);
             }
         }
     }
 
+    /// Adds `id` to the index entries of `label` at `position`.
+    fn index_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
+        let cell = self.cell(position);
+        match self.index.get_mut(label) {
+            Some(by_cell) => by_cell.entry(cell).or_default().insert(id),
+            None => self
+                .index
+                .entry(label.to_owned())
+                .or_default()
+                .entry(cell)
+                .or_default()
+                .insert(id),
+        };
+        // A column is a cell's (x, z).
+        let col = self.column(position);
+        self.columns.entry(col).or_default().insert(id);
+    }
+
+    /// A re-sighting of instance `id` by `robot` at `w`: the running mean moves, the robot
+    /// joins `seen_by`. In place; the index changes only if the instance left its cell (the
+    /// mean moves by centimetres: it rarely does).
+    fn resight(&mut self, id: u64, w: &Point3<f64>, robot: &str) -> Option<u32> {
+        let inst = self.instances.get_mut(&id)?;
+        let from = inst.position;
+        inst.observations = inst.observations.saturating_add(1);
+        let step: Vector3<f64> = (w - inst.position) / f64::from(inst.observations);
+        inst.position += step;
+        if let Err(pos) = inst.seen_by.binary_search_by(|r| r.as_str().cmp(robot)) {
+            inst.seen_by.insert(pos, robot.to_owned());
+        }
+        let (to, observations) = (inst.position, inst.observations);
+        if self.cell(&from) != self.cell(&to) {
+            let label = self.instances[&id].label.clone();
+            self.unindex_at(id, &label, &from);
+            self.index_at(id, &label, &to);
+        }
+        Some(observations)
+    }
+
+    /// Stores an instance's new state, replacing its old one.
     fn put(&mut self, inst: Instance) {
-        self.unindex(inst.id);
-        let key = (inst.label.clone(), self.cell(&inst.position));
-        self.index.entry(key).or_default().insert(inst.id);
-        let col = self.column(&inst.position);
-        self.columns.entry(col).or_default().insert(inst.id);
+        let unmoved = self.instances.get(&inst.id).is_some_and(|old| {
+            old.label == inst.label && self.cell(&old.position) == self.cell(&inst.position)
+        });
+        if !unmoved {
+            self.unindex(inst.id);
+            self.index_at(inst.id, &inst.label, &inst.position);
+        }
         self.next_id = self.next_id.max(inst.id + 1);
         self.instances.insert(inst.id, inst);
     }
@@ -540,12 +594,11 @@ impl GlobalGraph {
         let reach = (self.config.match_radius_m / self.config.cell_size_m).ceil() as i64;
         let c = self.cell(p);
         let mut best: Option<(f64, u64)> = None;
-        let mut key = (label.to_string(), c);
+        let by_cell = self.index.get(label)?;
         for dx in -reach..=reach {
             for dy in -reach..=reach {
                 for dz in -reach..=reach {
-                    key.1 = [c[0] + dx, c[1] + dy, c[2] + dz];
-                    let Some(ids) = self.index.get(&key) else {
+                    let Some(ids) = by_cell.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
                         continue;
                     };
                     for &id in ids {
@@ -648,32 +701,29 @@ impl GlobalGraph {
                 continue;
             }
             let w = g.pose * d.centroid_camera;
-            let inst = match self.find_match(&d.label, &w, &claimed) {
-                Some(id) => {
-                    let mut inst = self.instances[&id].clone();
-                    inst.observations = inst.observations.saturating_add(1);
-                    let step: Vector3<f64> = (w - inst.position) / f64::from(inst.observations);
-                    inst.position += step;
-                    if let Err(pos) = inst.seen_by.binary_search(&g.robot_id) {
-                        inst.seen_by.insert(pos, g.robot_id.clone());
-                    }
-                    inst
+            let matched = self
+                .find_match(&d.label, &w, &claimed)
+                .and_then(|id| Some((id, self.resight(id, &w, &g.robot_id)?)));
+            let (id, observations) = match matched {
+                Some(m) => m,
+                None => {
+                    let id = self.next_id;
+                    self.put(Instance {
+                        id,
+                        label: d.label.clone(),
+                        position: w,
+                        observations: 1,
+                        seen_by: vec![g.robot_id.clone()],
+                    });
+                    (id, 1)
                 }
-                None => Instance {
-                    id: self.next_id,
-                    label: d.label.clone(),
-                    position: w,
-                    observations: 1,
-                    seen_by: vec![g.robot_id.clone()],
-                },
             };
-            claimed.insert(inst.id);
-            det_inst.push(Some(inst.id));
-            if forgetting && inst.observations == 1 {
+            claimed.insert(id);
+            det_inst.push(Some(id));
+            if forgetting && observations == 1 {
                 let images = self.images;
-                self.once_queue().push_back((images, inst.id));
+                self.once_queue().push_back((images, id));
             }
-            self.put(inst);
         }
         let mut rel_keys: BTreeSet<RelKey> = BTreeSet::new();
         for r in &g.relations {

@@ -3,12 +3,15 @@
 //! for followers.
 //!
 //! * [`graph`] holds [`GlobalGraph`]: fusion by instance hashing, deltas, snapshots, queries.
+//! * [`fused`] holds [`FusedImages`]: which robots' images a follower's graph holds.
 //! * [`error`] holds [`FusionError`].
 
 pub mod error;
+pub mod fused;
 pub mod graph;
 
 pub use error::FusionError;
+pub use fused::{FusedImages, FUSED_ROBOTS_KEPT};
 pub use graph::{
     Applied, Followed, FusionConfig, GlobalGraph, MissForgetting, DEFAULT_CELL_SIZE_M,
     DEFAULT_MATCH_RADIUS_M, DEFAULT_VIEW_RANGE_M, MAX_DETECTIONS_PER_IMAGE, MAX_WORLD_COORDINATE_M,

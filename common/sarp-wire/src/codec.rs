@@ -289,6 +289,23 @@ mod tests {
         assert_eq!(got.body, GraphDelta::from(v2));
         assert!(got.body.removed.is_empty());
         assert_eq!((got.schema_version, got.seq), (2, 7));
+        // Versions 2 and 3 of a likelihood request named no images.
+        let v3 = crate::LikelihoodRequestV3 {
+            task_id: "t".into(),
+            kind: crate::LikelihoodKind::Bias,
+            request_id: 3,
+            target: "Apple".into(),
+            min_graph_version: 5,
+            waypoints: vec![nalgebra::Point3::new(1.0, 0.0, 2.0)],
+            radius_m: 1.5,
+        };
+        for version in [2, 3] {
+            let mut old = Envelope::new("policy.0", 2, 3, v3.clone());
+            old.schema_version = version;
+            let got = decode::<Envelope<crate::LikelihoodRequest>>("k", &encode(&old)).unwrap();
+            assert_eq!(got.body, crate::LikelihoodRequest::from(v3.clone()));
+            assert!(got.body.images.is_empty() && got.body.images_wait_ms == 0);
+        }
         // A type whose layout did not change reads as today's.
         let mut ping = Envelope::new(
             "t",

@@ -7,11 +7,12 @@ use std::collections::BTreeMap;
 /// misreading bytes (bincode is not self-describing). Version 2 (2026-12-15): a
 /// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`). Version 3
 /// (2026-12-20): a [`GraphDelta`](crate::GraphDelta) carries the instances it forgets
-/// (`removed`).
-pub const SCHEMA_VERSION: u16 = 3;
+/// (`removed`). Version 4 (2026-12-21): a [`LikelihoodRequest`](crate::LikelihoodRequest)
+/// names the images its answer must include (`images`, `images_wait_ms`).
+pub const SCHEMA_VERSION: u16 = 4;
 
 /// The oldest version this build still reads (the committed recordings and state directories
-/// of version 2): [`crate::WireType::decode_older`] reads the types whose layout changed since.
+/// of versions 2 and 3): [`crate::WireType::decode_older`] reads the types whose layout changed since.
 /// Senders always write [`SCHEMA_VERSION`].
 pub const OLDEST_READABLE_SCHEMA_VERSION: u16 = 2;
 

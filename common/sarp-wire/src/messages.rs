@@ -166,6 +166,51 @@ pub struct LikelihoodRequest {
     pub waypoints: Vec<Point3<f64>>,
     /// An instance is evidence at a waypoint when within this distance (metres).
     pub radius_m: f64,
+    /// Images the answer must include: inference answers once the deltas it applied name each
+    /// one (or a later image of its robot), or after `images_wait_ms` on the graph it has. A
+    /// policy sends its request as soon as a round's observations are in, with the round's
+    /// images here, instead of waiting for fusion's delta itself and asking after it: the
+    /// delta then reaches inference and the policy at once, a hop less on every detection.
+    /// Empty: only `min_graph_version` counts. Schema version 4 added it.
+    pub images: Vec<ImageRef>,
+    /// How long inference waits for `images` (ms), from when the request arrives.
+    pub images_wait_ms: u32,
+}
+
+/// One robot's image: its local graph's `seq`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ImageRef {
+    pub robot_id: String,
+    pub seq: u64,
+}
+
+/// [`LikelihoodRequest`] as wire schema versions 2 and 3 laid it out (no `images`): the reader
+/// of the recordings written before version 4.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LikelihoodRequestV3 {
+    pub task_id: String,
+    pub kind: LikelihoodKind,
+    pub request_id: u64,
+    pub target: String,
+    pub min_graph_version: u64,
+    pub waypoints: Vec<Point3<f64>>,
+    pub radius_m: f64,
+}
+
+impl From<LikelihoodRequestV3> for LikelihoodRequest {
+    fn from(r: LikelihoodRequestV3) -> Self {
+        Self {
+            task_id: r.task_id,
+            kind: r.kind,
+            request_id: r.request_id,
+            target: r.target,
+            min_graph_version: r.min_graph_version,
+            waypoints: r.waypoints,
+            radius_m: r.radius_m,
+            images: Vec::new(),
+            images_wait_ms: 0,
+        }
+    }
 }
 
 /// What a [`LikelihoodRequest`] asks for.
@@ -352,10 +397,35 @@ impl WireType for crate::Envelope<GraphDelta> {
     }
 }
 
+/// Versions 2 and 3 of the request had no `images`: read them with their own layout.
+impl WireType for crate::Envelope<LikelihoodRequest> {
+    const TYPE_NAME: &'static str = "sarp.LikelihoodRequest";
+
+    fn decode_older(
+        version: u16,
+        key: &str,
+        bytes: &[u8],
+    ) -> Option<Result<Self, crate::DecodeError>> {
+        (version <= 3).then(|| {
+            crate::codec::decode_body_as::<crate::Envelope<LikelihoodRequestV3>>(
+                key,
+                Self::TYPE_NAME,
+                bytes,
+            )
+            .map(|e| crate::Envelope {
+                schema_version: e.schema_version,
+                sender: e.sender,
+                seq: e.seq,
+                stamp_ns: e.stamp_ns,
+                body: e.body.into(),
+            })
+        })
+    }
+}
+
 wire_type! {
     crate::Envelope<LocalSceneGraph> => "sarp.LocalSceneGraph",
     crate::Envelope<GraphSnapshot> => "sarp.GraphSnapshot",
-    crate::Envelope<LikelihoodRequest> => "sarp.LikelihoodRequest",
     crate::Envelope<LikelihoodReply> => "sarp.LikelihoodReply",
     crate::Envelope<Observation> => "sarp.Observation",
     crate::Envelope<Command> => "sarp.Command",

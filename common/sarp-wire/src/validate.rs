@@ -446,6 +446,11 @@ impl Validate for LikelihoodRequest {
                 format!("{} is not in (0, {MAX_RADIUS_M}]", self.radius_m),
             ));
         }
+        // A round has one image per robot of the task.
+        at_most("images", self.images.len(), MAX_TASK_ROBOTS)?;
+        for (i, image) in self.images.iter().enumerate() {
+            id(&format!("images[{i}].robot_id"), &image.robot_id)?;
+        }
         Ok(())
     }
 }
@@ -623,6 +628,8 @@ mod tests {
             min_graph_version: 0,
             waypoints,
             radius_m,
+            images: vec![],
+            images_wait_ms: 0,
         };
         assert!(req(vec![Point3::new(1.0, 0.0, 2.0)], 1.5)
             .validate()

@@ -122,6 +122,11 @@ fn decoders() -> Vec<Decoder> {
         min_graph_version: 12,
         waypoints: vec![Point3::new(0.0, 0.0, 1.0), Point3::new(2.0, 0.0, 1.0)],
         radius_m: 1.5,
+        images: vec![ImageRef {
+            robot_id: "r1".into(),
+            seq: 4,
+        }],
+        images_wait_ms: 3000,
     };
     vec![
         Decoder {

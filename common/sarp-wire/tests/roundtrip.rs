@@ -135,10 +135,12 @@ proptest! {
     fn likelihoods(task_id in s(), rid in any::<u64>(), target in s(), v in any::<u64>(),
             wps in prop::collection::vec(point(), 0..6), radius_m in 0.0f64..5.0,
             lambda in prop::collection::vec(0.0f64..1.0, 0..6), converged in any::<bool>(), iterations in any::<u32>(),
-            prior in any::<bool>()) {
+            prior in any::<bool>(), images in prop::collection::vec((s(), any::<u64>()), 0..4),
+            images_wait_ms in any::<u32>()) {
         let kind = if prior { LikelihoodKind::Prior } else { LikelihoodKind::Bias };
         both(&Envelope::new("p", 0, 0, LikelihoodRequest { task_id: task_id.clone(), kind, request_id: rid, target,
-            min_graph_version: v, waypoints: wps, radius_m }));
+            min_graph_version: v, waypoints: wps, radius_m,
+            images: images.into_iter().map(|(robot_id, seq)| ImageRef { robot_id, seq }).collect(), images_wait_ms }));
         both(&Envelope::new("i", 0, 0, LikelihoodReply { task_id, request_id: rid, graph_version: v, lambda,
             converged, iterations }));
     }

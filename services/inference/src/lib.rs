@@ -6,8 +6,11 @@
 //! up, then every delta; a delta that does not follow its version means some were missed, and
 //! it re-queries the snapshot; so does graph fusion's announcement of another version after a
 //! restart, also of an older one), and answers [`LikelihoodRequest`]s with `lambda(l) = pr(Q = 1 |
-//! labels near waypoint l)` once its graph is at least at the requested version. Requests that
-//! come early wait in a queue; after a timeout they are answered on the graph it has, and the
+//! labels near waypoint l)` once its graph is at least at the requested version and holds the
+//! images the request names (each delta names the image that caused it; a policy asks as soon
+//! as a round's observations are in, so its request waits here for fusion's delta rather than
+//! the policy waiting for it first). Requests that come early wait in a queue; after their
+//! image wait, or at the latest after a timeout, they are answered on the graph it has, and the
 //! reply says which version that was.
 //!
 //! The Markov network is built afresh for each request from the graph's labels and relations
@@ -19,7 +22,7 @@ use sarp_bus::BusError;
 use sarp_context::{
     context_lambda, context_prior, ContextData, ContextOptions, CooccurrenceCounts, InferenceError,
 };
-use sarp_fusion::{Followed, FusionConfig, FusionError, GlobalGraph};
+use sarp_fusion::{Followed, FusedImages, FusionConfig, FusionError, GlobalGraph};
 use sarp_wire::{
     GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Rejection, Validate,
 };
@@ -133,6 +136,9 @@ pub fn answer(
 /// A graph that follows fusion's deltas and re-syncs by snapshot.
 pub struct Follower {
     pub graph: GlobalGraph,
+    /// The images whose deltas the graph holds (a snapshot names none: after a re-sync a
+    /// request waits for the images of later deltas, or its image wait).
+    pub images: FusedImages,
     pub resyncs: u64,
 }
 
@@ -140,13 +146,33 @@ impl Follower {
     pub fn new() -> Result<Self, FusionError> {
         Ok(Self {
             graph: GlobalGraph::new(FusionConfig::default())?,
+            images: FusedImages::default(),
             resyncs: 0,
         })
     }
 
     /// Applies a delta, or says that a snapshot is needed (`sarp_fusion::GlobalGraph::follow`).
     pub fn apply(&mut self, d: &GraphDelta) -> Result<Followed, FusionError> {
-        self.graph.follow(d)
+        let followed = self.graph.follow(d)?;
+        self.note(d);
+        Ok(followed)
+    }
+
+    /// Notes `d`'s image as fused if the graph is now at least at `d`'s version.
+    fn note(&mut self, d: &GraphDelta) {
+        if self.graph.version() >= d.version {
+            self.images.record_delta(d);
+        }
+    }
+
+    /// Whether a request can be answered now: the graph is at its version and holds its
+    /// images.
+    pub fn ready_for(&self, req: &LikelihoodRequest) -> bool {
+        req.min_graph_version <= self.graph.version()
+            && req
+                .images
+                .iter()
+                .all(|i| self.images.holds(&i.robot_id, i.seq))
     }
 
     /// Replaces the graph by the leader's snapshot: a newer one, or with `older_ok` (the leader
@@ -178,6 +204,15 @@ impl Follower {
         }
         Ok(false)
     }
+}
+
+/// A request waiting for its graph.
+struct Pending {
+    req: LikelihoodRequest,
+    /// Until when it waits for its images.
+    images_by: Instant,
+    /// Until when it waits at all.
+    deadline: Instant,
 }
 
 /// Why the inference service stopped.
@@ -224,7 +259,7 @@ pub async fn run(
             "joined the graph by snapshot"
         );
     }
-    let mut pending: Vec<(LikelihoodRequest, Instant)> = Vec::new();
+    let mut pending: Vec<Pending> = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     tracing::info!(
         dataset = datasets.bias.source().as_str(),
@@ -256,7 +291,10 @@ pub async fn run(
                     Ok(Followed::Resync { .. }) => {
                         tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
                         follower.resync(&ctx, snapshot_timeout, false).await?;
-                        let _ = follower.apply(&env.body);
+                        if follower.apply(&env.body).is_err() {
+                            // The snapshot may hold the delta already.
+                            follower.note(&env.body);
+                        }
                     }
                     Err(e) => ctx.counters.reject(&r.key, &Rejection::invalid("graph delta", e)),
                 }
@@ -270,7 +308,13 @@ pub async fn run(
                 let Some(r) = ctx.counters.admit_with(msg, |_| {
                     if full { Err(Rejection::Overloaded("the request queue")) } else { Ok(()) }
                 }) else { continue };
-                pending.push((r.envelope.body, Instant::now() + request_timeout));
+                let now = Instant::now();
+                let images_wait = Duration::from_millis(u64::from(r.envelope.body.images_wait_ms));
+                pending.push(Pending {
+                    images_by: now + images_wait.min(request_timeout),
+                    deadline: now + request_timeout,
+                    req: r.envelope.body,
+                });
             }
             _ = tick.tick() => {}
             _ = ctx.shutdown.wait() => break,
@@ -291,7 +335,7 @@ pub async fn run(
         // or deltas; ask again, at most twice a second.
         if pending
             .iter()
-            .any(|(r, _)| r.min_graph_version > follower.graph.version())
+            .any(|p| p.req.min_graph_version > follower.graph.version())
             && last_resync.elapsed() > Duration::from_millis(500)
         {
             last_resync = Instant::now();
@@ -299,11 +343,21 @@ pub async fn run(
         }
         let now = Instant::now();
         let version = follower.graph.version();
-        let (ready, waiting): (Vec<_>, Vec<_>) = pending
-            .drain(..)
-            .partition(|(req, deadline)| req.min_graph_version <= version || *deadline <= now);
+        let (ready, waiting): (Vec<_>, Vec<_>) = pending.drain(..).partition(|p| {
+            follower.ready_for(&p.req)
+                || (p.req.min_graph_version <= version && p.images_by <= now)
+                || p.deadline <= now
+        });
         pending = waiting;
-        for (req, _) in ready {
+        for Pending { req, .. } in ready {
+            if !req.images.is_empty() && !follower.ready_for(&req) {
+                ctx.counters.add_extra("answered_without_images", 1.0);
+                tracing::warn!(
+                    task = req.task_id,
+                    request = req.request_id,
+                    "fusion did not report the request's images in time: answering on the graph there is"
+                );
+            }
             if req.min_graph_version > version {
                 ctx.counters.add_extra("answered_late", 1.0);
                 tracing::warn!(
@@ -387,7 +441,49 @@ mod tests {
             min_graph_version: 0,
             waypoints: vec![Point3::new(0.0, 0.0, 0.0), Point3::new(10.0, 0.0, 0.0)],
             radius_m: 1.5,
+            images: vec![],
+            images_wait_ms: 0,
         }
+    }
+
+    /// A request naming an image waits until the follower applied that image's delta (or a
+    /// later image of its robot), not merely until its graph version.
+    #[test]
+    fn a_request_is_ready_once_its_images_are_fused() {
+        let mut leader = GlobalGraph::new(FusionConfig::default()).unwrap();
+        let image = |robot: &str, seq| LocalSceneGraph {
+            robot_id: robot.into(),
+            seq,
+            stamp_ns: 0,
+            pose: Isometry3::identity(),
+            detections: vec![],
+            relations: vec![],
+        };
+        let mut follower = Follower::new().unwrap();
+        let mut req = request(LikelihoodKind::Bias);
+        req.images = vec![sarp_wire::ImageRef {
+            robot_id: "r1".into(),
+            seq: 4,
+        }];
+        assert!(!follower.ready_for(&req));
+        // An image with nothing in it changes no version, and is still fused.
+        follower
+            .apply(&leader.fuse(&image("r2", 4)).unwrap())
+            .unwrap();
+        assert!(!follower.ready_for(&req), "another robot's image");
+        follower
+            .apply(&leader.fuse(&image("r1", 3)).unwrap())
+            .unwrap();
+        assert!(!follower.ready_for(&req), "an earlier image of the robot");
+        follower
+            .apply(&leader.fuse(&image("r1", 5)).unwrap())
+            .unwrap();
+        assert!(
+            follower.ready_for(&req),
+            "a later image holds the earlier ones"
+        );
+        req.min_graph_version = follower.graph.version() + 1;
+        assert!(!follower.ready_for(&req), "and the version still counts");
     }
 
     /// The prior reads the prior's dataset and the bias the bias's: with an Apple that goes

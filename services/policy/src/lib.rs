@@ -4,10 +4,10 @@
 //! (see `sarp_agent::task` for the round semantics); this crate only waits for messages.
 //!
 //! A round waits for every active robot's observation of that round. When the agent wants
-//! `lambda`, the service waits until fusion has fused the round's images (the graph deltas name
-//! each image's robot and seq), asks inference at that graph version and passes the reply to
-//! the step; without a reply in time the step runs with no bias (`lambda = 1`), and the
-//! `likelihood_timeouts` counter says so. A robot whose liveliness token disappears for longer
+//! `lambda`, the service asks inference at once, naming the round's images; inference answers
+//! once fusion's deltas say it has fused them (each delta names its image's robot and seq), and
+//! the service passes the reply to the step; without a reply in time the step runs with no bias
+//! (`lambda = 1`), and the `likelihood_timeouts` counter says so. A robot whose liveliness token disappears for longer
 //! than `robot_lost_grace_ms` (a router restart takes every token away for a moment), or that
 //! stays silent past a timeout, is announced with `TaskEvent::RobotLost`; the task goes on
 //! with the others. While a round waits for a robot's observation, the robot's command is sent
@@ -48,7 +48,8 @@ pub struct PolicySettings {
     pub max_rounds: Option<u32>,
     /// How long to wait for a robot's observation before it counts as lost (ms).
     pub observation_timeout_ms: u64,
-    /// How long to wait for fusion to fuse a round's images (ms).
+    /// How long inference is asked to wait for fusion to fuse a round's images (ms), before it
+    /// answers on the graph it has.
     pub fusion_timeout_ms: u64,
     /// How long to wait for inference's `lambda` (ms); without it the bias is skipped.
     pub likelihood_timeout_ms: u64,

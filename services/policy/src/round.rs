@@ -6,9 +6,10 @@ use nalgebra::Point3;
 use sarp_agent::{RobotObservation, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
+use sarp_fusion::FusedImages;
 use sarp_wire::{
-    Action, Command, GraphDelta, LikelihoodKind, LikelihoodReply, LikelihoodRequest, Observation,
-    Rejection, TargetObservation, TaskEvent, TaskSpec,
+    Action, Command, GraphDelta, ImageRef, LikelihoodKind, LikelihoodReply, LikelihoodRequest,
+    Observation, Rejection, TargetObservation, TaskEvent, TaskSpec,
 };
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -21,18 +22,13 @@ pub(crate) enum TaskInput {
     Lost(String),
 }
 
-/// What the policy knows about fusion's progress: the graph version, and per robot the last
-/// fused image's seq.
+/// What the policy knows about fusion's progress: the graph version, and which robots'
+/// images are in.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Fused {
     pub version: u64,
-    pub per_robot: BTreeMap<String, u64>,
+    pub images: FusedImages,
 }
-
-/// How many robots' last fused images [`Fused`] remembers; beyond it the robot of the smallest
-/// id is forgotten (its round then waits `fusion_timeout_ms` at most): deltas naming made-up
-/// robots cannot grow it.
-pub(crate) const FUSED_ROBOTS_KEPT: usize = 4_096;
 
 impl Fused {
     pub fn record(&mut self, d: &GraphDelta) {
@@ -43,23 +39,14 @@ impl Fused {
             return;
         }
         self.version = self.version.max(d.version);
-        if self.per_robot.len() >= FUSED_ROBOTS_KEPT
-            && !self.per_robot.contains_key(&d.source_robot)
-        {
-            self.per_robot.pop_first();
-        }
-        let e = self
-            .per_robot
-            .entry(d.source_robot.clone())
-            .or_insert(d.source_seq);
-        *e = (*e).max(d.source_seq);
+        self.images.record_delta(d);
     }
 }
 
 /// One round's observations in the agent's form, plus the images fusion must have fused.
 pub(crate) struct Round {
     pub observations: Vec<RobotObservation>,
-    images: Vec<(String, u64)>,
+    images: Vec<ImageRef>,
 }
 
 async fn lose(
@@ -203,8 +190,11 @@ pub(crate) async fn collect_round(
                 continue;
             }
         }
-        if let Some(s) = o.local_graph_seq {
-            images.push((o.robot_id.clone(), s));
+        if let Some(seq) = o.local_graph_seq {
+            images.push(ImageRef {
+                robot_id: o.robot_id.clone(),
+                seq,
+            });
         }
     }
     Ok(Some(Round {
@@ -213,7 +203,10 @@ pub(crate) async fn collect_round(
     }))
 }
 
-/// Asks inference for `lambda` once fusion has the round's images. `Ok(None)`: shutdown;
+/// Asks inference for `lambda` on a graph that holds the round's images. The request goes at
+/// once, naming the images: inference waits for fusion's delta of each (at most
+/// `fusion_timeout_ms`, then it answers on the graph it has), so the delta reaches inference
+/// and this service at the same time rather than one after the other. `Ok(None)`: shutdown;
 /// `Ok(Some(None))`: no usable answer in time (the round goes on without bias).
 #[allow(clippy::too_many_arguments)]
 pub(crate) async fn fetch_lambda(
@@ -228,32 +221,18 @@ pub(crate) async fn fetch_lambda(
     waypoints: &[Point3<f64>],
 ) -> Result<Option<Option<Vec<f64>>>, BusError> {
     let step = task.round();
-    let waited = tokio::time::timeout(
-        Duration::from_millis(settings.fusion_timeout_ms),
-        fused.wait_for(|f| {
-            round
-                .images
-                .iter()
-                .all(|(r, s)| f.per_robot.get(r).is_some_and(|x| x >= s))
-        }),
-    )
-    .await
-    .is_ok();
-    if !waited {
-        tracing::warn!(
-            task = spec.task_id,
-            step,
-            "fusion did not report the round's images in time"
-        );
-    }
     let version = fused.borrow().version;
     let mut lost = Vec::new();
     let answer = ask_inference(
         ctx,
         settings,
         spec,
-        (LikelihoodKind::Bias, u64::from(step)),
-        version,
+        Ask {
+            kind: LikelihoodKind::Bias,
+            request_id: u64::from(step),
+            min_graph_version: version,
+            images: round.images.clone(),
+        },
         inbox,
         buffered,
         &mut lost,
@@ -268,23 +247,37 @@ pub(crate) async fn fetch_lambda(
     Ok(answer)
 }
 
-/// Asks inference for `lambda` (`kind` Bias, request id = the round) or the context prior
-/// `lambda0` (`kind` Prior, request 0: before the task's first decision) on a graph at least at
-/// `version`, and waits for the answer. `Ok(None)`: shutdown; `Ok(Some(None))`: no usable answer
-/// in time (no bias this round; a uniform start). Observations that arrive meanwhile wait in
-/// `buffered`, robots lost meanwhile in `lost`.
+/// What a task asks inference: `kind` Bias with request id = the round and the round's images,
+/// or the context prior `lambda0` (`kind` Prior, request 0, no images: before the task's first
+/// decision), on a graph at least at `min_graph_version`.
+pub(crate) struct Ask {
+    pub kind: LikelihoodKind,
+    pub request_id: u64,
+    pub min_graph_version: u64,
+    pub images: Vec<ImageRef>,
+}
+
+/// Asks inference ([`Ask`]) and waits for the answer: `likelihood_timeout_ms`, plus
+/// `fusion_timeout_ms` when inference is to wait for images. `Ok(None)`: shutdown;
+/// `Ok(Some(None))`: no usable answer in time (no bias this round; a uniform start).
+/// Observations that arrive meanwhile wait in `buffered`, robots lost meanwhile in `lost`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) async fn ask_inference(
     ctx: &ServiceContext,
     settings: &PolicySettings,
     spec: &TaskSpec,
-    (kind, request_id): (LikelihoodKind, u64),
-    version: u64,
+    ask: Ask,
     inbox: &mut mpsc::UnboundedReceiver<TaskInput>,
     buffered: &mut Vec<Observation>,
     lost: &mut Vec<String>,
     waypoints: &[Point3<f64>],
 ) -> Result<Option<Option<Vec<f64>>>, BusError> {
+    let Ask {
+        kind,
+        request_id,
+        min_graph_version,
+        images,
+    } = ask;
     let (what, without) = match kind {
         LikelihoodKind::Bias => ("lambda", "no bias this round"),
         LikelihoodKind::Prior => ("context prior", "uniform start"),
@@ -294,16 +287,22 @@ pub(crate) async fn ask_inference(
         kind,
         request_id,
         target: spec.target.clone(),
-        min_graph_version: version,
+        min_graph_version,
         waypoints: waypoints.to_vec(),
         radius_m: sarp_world::VISIBILITY_M,
+        images_wait_ms: if images.is_empty() {
+            0
+        } else {
+            u32::try_from(settings.fusion_timeout_ms).unwrap_or(u32::MAX)
+        },
+        images,
     };
+    let wait_ms = settings.likelihood_timeout_ms + u64::from(req.images_wait_ms);
     ctx.bus
         .put(&ctx.bus.keys().likelihood_requests(), req)
         .await?;
     ctx.counters.published();
-    let deadline =
-        tokio::time::Instant::now() + Duration::from_millis(settings.likelihood_timeout_ms);
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(wait_ms);
     loop {
         let input = tokio::select! {
             i = inbox.recv() => i,
@@ -367,26 +366,11 @@ mod tests {
         f.record(&delta(1, 2, "r2", 0));
         f.record(&delta(2, 2, "r1", 1));
         assert_eq!(f.version, 2);
-        assert_eq!(f.per_robot["r1"], 1);
+        assert!(f.images.holds("r1", 1) && !f.images.holds("r1", 2));
         // Fusion restarted with less than we saw: its version is the one to ask inference for.
         f.record(&GraphDelta::announcement(1));
         assert_eq!(f.version, 1);
-        assert!(
-            !f.per_robot.contains_key(""),
-            "an announcement names no robot"
-        );
-        assert_eq!(f.per_robot["r1"], 1, "images fused before stay fused");
-    }
-
-    #[test]
-    fn fused_remembers_a_bounded_number_of_robots() {
-        let mut f = Fused::default();
-        for i in 0..FUSED_ROBOTS_KEPT + 5 {
-            f.record(&delta(i as u64, i as u64 + 1, &format!("r{i:05}"), 0));
-        }
-        assert_eq!(f.per_robot.len(), FUSED_ROBOTS_KEPT);
-        assert!(f
-            .per_robot
-            .contains_key(&format!("r{:05}", FUSED_ROBOTS_KEPT + 4)));
+        assert_eq!(f.images.robots(), 2, "an announcement names no robot");
+        assert!(f.images.holds("r1", 1), "images fused before stay fused");
     }
 }

@@ -2,7 +2,7 @@
 //! its commands. Every decision is `sarp_agent::Task`'s.
 
 use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
-use crate::round::{ask_inference, collect_round, fetch_lambda, Fused, TaskInput};
+use crate::round::{ask_inference, collect_round, fetch_lambda, Ask, Fused, TaskInput};
 use crate::{Maps, PolicyError, PolicySettings};
 use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
@@ -133,8 +133,12 @@ pub(crate) async fn run_task(
                     ctx,
                     settings,
                     &spec,
-                    (LikelihoodKind::Prior, 0),
-                    version,
+                    Ask {
+                        kind: LikelihoodKind::Prior,
+                        request_id: 0,
+                        min_graph_version: version,
+                        images: Vec::new(),
+                    },
                     &mut inbox,
                     &mut buffered,
                     &mut lost,

@@ -76,6 +76,8 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
         min_graph_version: 0,
         waypoints: waypoints.positions.clone(),
         radius_m: sarp_world::VISIBILITY_M,
+        images: vec![],
+        images_wait_ms: 0,
     };
     let context = sarp_context::ContextOptions::default();
     let mut ms = Vec::new();

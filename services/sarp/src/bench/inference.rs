@@ -86,6 +86,8 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         min_graph_version: 0,
         waypoints: waypoints.positions.clone(),
         radius_m: sarp_world::VISIBILITY_M,
+        images: vec![],
+        images_wait_ms: 0,
     };
     let options = sarp_context::ContextOptions::default();
     let calls = ctx.pick(3, 20);

@@ -1,5 +1,8 @@
 //! `relay`: raw perception in (JSON and bincode) to local scene graphs out, against raw Zenoh
-//! pub/sub of the same payloads between the same two sessions.
+//! pub/sub of the same payloads between the same two sessions, and against a bare forwarder
+//! (a session that takes each sample and puts its bytes on again, decoding nothing): the relay's
+//! path crosses Zenoh twice, robot to relay and relay to sink, and the forwarder is what two
+//! crossings cost with no work between them.
 
 use super::net::{Counter, Net, WAIT};
 use super::{BenchName, Ctx, Figure};
@@ -117,10 +120,20 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let locals = Counter::on(&sink, &keys.local_graph_any()).await?;
     let raw_key = format!("{}/bench/raw", keys.root());
     let raw_sink = Counter::on(&sink, &raw_key).await?;
+    let fwd_in = format!("{}/bench/forward/in", keys.root());
+    let fwd_out = format!("{}/bench/forward/out", keys.root());
+    let forwarded = Counter::on(&sink, &fwd_out).await?;
+    let forwarder_bus = net.client("forwarder").await?;
+    let forwarder = tokio::spawn(forward(
+        forwarder_bus.session().clone(),
+        fwd_in.clone(),
+        fwd_out,
+    ));
     robot
         .wait_for_subscribers(&keys.perception_raw("r1"), WAIT)
         .await?;
     robot.wait_for_subscribers(&raw_key, WAIT).await?;
+    robot.wait_for_subscribers(&fwd_in, WAIT).await?;
     tokio::time::sleep(Duration::from_millis(200)).await;
 
     let mut delivered = 0;
@@ -142,6 +155,11 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         let base = raw_sink.count();
         blast(&robot, &raw_key, payload, encoding, warm, &raw_sink, base).await?;
         raw_sink.wait_for(base + warm, "raw Zenoh warm-up").await?;
+        let base = forwarded.count();
+        blast(&robot, &fwd_in, payload, encoding, warm, &forwarded, base).await?;
+        forwarded
+            .wait_for(base + warm, "bare forwarder warm-up")
+            .await?;
 
         let t = Instant::now();
         blast(
@@ -163,6 +181,12 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         blast(&robot, &raw_key, payload, encoding, n, &raw_sink, base).await?;
         raw_sink.wait_for(base + n, "raw Zenoh").await?;
         let raw_rate = n as f64 / t.elapsed().as_secs_f64();
+
+        let base = forwarded.count();
+        let t = Instant::now();
+        blast(&robot, &fwd_in, payload, encoding, n, &forwarded, base).await?;
+        forwarded.wait_for(base + n, "bare forwarder").await?;
+        let forward_rate = n as f64 / t.elapsed().as_secs_f64();
 
         // The relay's own code alone, on this thread: what of the path is not Zenoh's.
         let labels = setup.world.layouts().labels();
@@ -208,7 +232,22 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         .ratio_at_least(0.5);
         let fast = f.value >= 20_000.0;
         ctx.push(f.target(">= 20000 graphs/s", fast));
+        ctx.push(
+            Figure::new(
+                BenchName::Relay,
+                format!("{name} in, {} B, against two crossings", payload.len()),
+                relay_rate,
+                "graphs/s",
+            )
+            .ceiling(
+                forward_rate,
+                "bare forwarder: the same two Zenoh crossings, no decoding",
+            )
+            .samples(n),
+        );
     }
+    forwarder.abort();
+    forwarder_bus.close().await;
     let status = relay_counters.status("perception-relay", "0", 0.0);
     anyhow::ensure!(
         status.rejected == 0,
@@ -223,5 +262,32 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         b.close().await;
     }
     net.close().await;
+    Ok(())
+}
+
+/// Takes every sample on `from` and puts its payload and encoding on `to` as they came, as the
+/// relay takes and puts (a queued subscriber, a declared publisher, blocking congestion
+/// control), with nothing in between.
+async fn forward(session: zenoh::Session, from: String, to: String) -> anyhow::Result<()> {
+    let z = |e: zenoh::Error| anyhow::anyhow!("bare forwarder: {e}");
+    let sub = session
+        .declare_subscriber(from)
+        .with(zenoh::handlers::FifoChannel::new(
+            sarp_bus::bus::SUBSCRIBER_QUEUE,
+        ))
+        .await
+        .map_err(z)?;
+    let publisher = session
+        .declare_publisher(to)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(z)?;
+    while let Ok(sample) = sub.recv_async().await {
+        publisher
+            .put(sample.payload().clone())
+            .encoding(sample.encoding().clone())
+            .await
+            .map_err(z)?;
+    }
     Ok(())
 }
