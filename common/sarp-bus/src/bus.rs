@@ -584,9 +584,20 @@ where
             .map_err(|_| BusError::Closed {
                 key: self.key.clone(),
             })?;
+        Ok(Self::decoded(&sample))
+    }
+
+    /// A message already received, if any: a service that has several to act on takes them
+    /// all before it acts (inference answers the requests a burst of deltas made ready at once).
+    pub fn try_recv(&self) -> Option<Result<Received<B>, DecodeError>> {
+        let sample = self.subscriber.try_recv().ok().flatten()?;
+        Some(Self::decoded(&sample))
+    }
+
+    fn decoded(sample: &Sample) -> Result<Received<B>, DecodeError> {
         let key = sample.key_expr().as_str().to_owned();
         let bytes = sample.payload().to_bytes();
-        Ok(decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope }))
+        decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope })
     }
 
     pub fn key(&self) -> &str {

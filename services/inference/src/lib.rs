@@ -11,7 +11,9 @@
 //! as a round's observations are in, so its request waits here for fusion's delta rather than
 //! the policy waiting for it first). Requests that come early wait in a queue; after their
 //! image wait, or at the latest after a timeout, they are answered on the graph it has, and the
-//! reply says which version that was.
+//! reply says which version that was. Before it answers, the service takes every delta and
+//! request already queued, so the requests a burst of deltas made ready (several tasks' rounds
+//! at once) are answered together, on as many threads as there are cores ([`answer_all`]).
 //!
 //! The Markov network is built afresh for each request from the graph's labels and relations
 //! (CALC phi on `D`) by `sarp_context::context_lambda`, so two services with equal graphs, and
@@ -206,6 +208,132 @@ impl Follower {
     }
 }
 
+/// At most this many queued messages are taken after one before the ready requests are
+/// answered (a flood cannot hold the answers back for long).
+const DRAIN_AT_ONCE: usize = 256;
+
+/// Answers of `reqs` on one graph, in order, computed on up to as many threads as the machine
+/// has cores (each answer is a pure function of the graph and its request: the threads change
+/// when an answer is ready, not what it is).
+pub fn answer_all(
+    graph: &GlobalGraph,
+    datasets: &Datasets,
+    reqs: &[LikelihoodRequest],
+    options: &ContextOptions,
+) -> Vec<Result<LikelihoodReply, InferenceError>> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(reqs.len());
+    if threads <= 1 {
+        return reqs
+            .iter()
+            .map(|r| answer(graph, datasets, r, options))
+            .collect();
+    }
+    let per_thread = reqs.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        let chunks: Vec<_> = reqs
+            .chunks(per_thread)
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|r| answer(graph, datasets, r, options))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        chunks
+            .into_iter()
+            .flat_map(|h| match h.join() {
+                Ok(answers) => answers,
+                Err(panic) => std::panic::resume_unwind(panic),
+            })
+            .collect()
+    })
+}
+
+/// Applies one delta from fusion, re-syncing by snapshot on a gap or a restarted leader.
+async fn on_delta(
+    ctx: &ServiceContext,
+    follower: &mut Follower,
+    announced: &mut Option<bool>,
+    snapshot_timeout: Duration,
+    msg: Result<sarp_bus::Received<GraphDelta>, sarp_wire::DecodeError>,
+) -> Result<(), BusError> {
+    let Some(r) = ctx.counters.admit(msg) else {
+        return Ok(());
+    };
+    let env = r.envelope;
+    match follower.apply(&env.body) {
+        Ok(Followed::Applied) => *announced = None,
+        Ok(Followed::AlreadyHad) => {}
+        Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
+            tracing::warn!(
+                have = follower.graph.version(),
+                leader = env.body.version,
+                leader_behind,
+                "graph fusion restarted at another version, re-querying the snapshot"
+            );
+            ctx.counters.add_extra("leader_restarts", 1.0);
+            // A restarted fusion's queryable may not be routed yet when its announcement
+            // arrives: an empty answer is asked again by the service loop.
+            if !follower
+                .resync(ctx, snapshot_timeout, leader_behind)
+                .await?
+            {
+                *announced = Some(leader_behind);
+            }
+        }
+        Ok(Followed::Resync { .. }) => {
+            tracing::warn!(
+                have = follower.graph.version(),
+                base = env.body.base_version,
+                "delta gap, re-querying the snapshot"
+            );
+            follower.resync(ctx, snapshot_timeout, false).await?;
+            if follower.apply(&env.body).is_err() {
+                // The snapshot may hold the delta already.
+                follower.note(&env.body);
+            }
+        }
+        Err(e) => ctx
+            .counters
+            .reject(&r.key, &Rejection::invalid("graph delta", e)),
+    }
+    ctx.counters
+        .set_extra("graph_version", follower.graph.version() as f64);
+    ctx.counters.set_extra("resyncs", follower.resyncs as f64);
+    Ok(())
+}
+
+/// Queues one request until its graph is there.
+fn on_request(
+    ctx: &ServiceContext,
+    pending: &mut Vec<Pending>,
+    request_timeout: Duration,
+    msg: Result<sarp_bus::Received<LikelihoodRequest>, sarp_wire::DecodeError>,
+) {
+    // A flood of requests cannot grow the queue: beyond its bound they are refused.
+    let full = pending.len() >= MAX_PENDING_REQUESTS;
+    let Some(r) = ctx.counters.admit_with(msg, |_| {
+        if full {
+            Err(Rejection::Overloaded("the request queue"))
+        } else {
+            Ok(())
+        }
+    }) else {
+        return;
+    };
+    let now = Instant::now();
+    let images_wait = Duration::from_millis(u64::from(r.envelope.body.images_wait_ms));
+    pending.push(Pending {
+        images_by: now + images_wait.min(request_timeout),
+        deadline: now + request_timeout,
+        req: r.envelope.body,
+    });
+}
+
 /// A request waiting for its graph.
 struct Pending {
     req: LikelihoodRequest,
@@ -274,50 +402,29 @@ pub async fn run(
         tokio::select! {
             msg = deltas.recv() => {
                 let Ok(msg) = msg else { break };
-                let Some(r) = ctx.counters.admit(msg) else { continue };
-                let env = r.envelope;
-                match follower.apply(&env.body) {
-                    Ok(Followed::Applied) => announced = None,
-                    Ok(Followed::AlreadyHad) => {}
-                    Ok(Followed::Resync { leader_behind }) if env.body.is_announcement() => {
-                        tracing::warn!(have = follower.graph.version(), leader = env.body.version, leader_behind, "graph fusion restarted at another version, re-querying the snapshot");
-                        ctx.counters.add_extra("leader_restarts", 1.0);
-                        // A restarted fusion's queryable may not be routed yet when its
-                        // announcement arrives: an empty answer is asked again below.
-                        if !follower.resync(&ctx, snapshot_timeout, leader_behind).await? {
-                            announced = Some(leader_behind);
-                        }
-                    }
-                    Ok(Followed::Resync { .. }) => {
-                        tracing::warn!(have = follower.graph.version(), base = env.body.base_version, "delta gap, re-querying the snapshot");
-                        follower.resync(&ctx, snapshot_timeout, false).await?;
-                        if follower.apply(&env.body).is_err() {
-                            // The snapshot may hold the delta already.
-                            follower.note(&env.body);
-                        }
-                    }
-                    Err(e) => ctx.counters.reject(&r.key, &Rejection::invalid("graph delta", e)),
-                }
-                ctx.counters.set_extra("graph_version", follower.graph.version() as f64);
-                ctx.counters.set_extra("resyncs", follower.resyncs as f64);
+                on_delta(&ctx, &mut follower, &mut announced, snapshot_timeout, msg).await?;
             }
             msg = requests.recv() => {
                 let Ok(msg) = msg else { break };
-                // A flood of requests cannot grow the queue: beyond its bound they are refused.
-                let full = pending.len() >= MAX_PENDING_REQUESTS;
-                let Some(r) = ctx.counters.admit_with(msg, |_| {
-                    if full { Err(Rejection::Overloaded("the request queue")) } else { Ok(()) }
-                }) else { continue };
-                let now = Instant::now();
-                let images_wait = Duration::from_millis(u64::from(r.envelope.body.images_wait_ms));
-                pending.push(Pending {
-                    images_by: now + images_wait.min(request_timeout),
-                    deadline: now + request_timeout,
-                    req: r.envelope.body,
-                });
+                on_request(&ctx, &mut pending, request_timeout, msg);
             }
             _ = tick.tick() => {}
             _ = ctx.shutdown.wait() => break,
+        }
+        // Whatever else came meanwhile, before answering: the requests that a burst of deltas
+        // (several tasks' rounds at once) made ready are then answered together.
+        for _ in 0..DRAIN_AT_ONCE {
+            let delta = deltas.try_recv();
+            let request = requests.try_recv();
+            if delta.is_none() && request.is_none() {
+                break;
+            }
+            if let Some(msg) = delta {
+                on_delta(&ctx, &mut follower, &mut announced, snapshot_timeout, msg).await?;
+            }
+            if let Some(msg) = request {
+                on_request(&ctx, &mut pending, request_timeout, msg);
+            }
         }
         // An announced restart whose snapshot did not come: ask again, at most twice a second.
         if let Some(older_ok) = announced {
@@ -349,8 +456,9 @@ pub async fn run(
                 || p.deadline <= now
         });
         pending = waiting;
-        for Pending { req, .. } in ready {
-            if !req.images.is_empty() && !follower.ready_for(&req) {
+        let ready: Vec<LikelihoodRequest> = ready.into_iter().map(|p| p.req).collect();
+        for req in &ready {
+            if !req.images.is_empty() && !follower.ready_for(req) {
                 ctx.counters.add_extra("answered_without_images", 1.0);
                 tracing::warn!(
                     task = req.task_id,
@@ -367,7 +475,13 @@ pub async fn run(
                     "answering on an older graph after the timeout"
                 );
             }
-            match answer(&follower.graph, &datasets, &req, &context) {
+        }
+        for (req, answered) in
+            ready
+                .iter()
+                .zip(answer_all(&follower.graph, &datasets, &ready, &context))
+        {
+            match answered {
                 Ok(reply) => match bus.put(&keys.likelihood_replies(), reply).await {
                     Ok(_) => ctx.counters.published(),
                     Err(e) => tracing::warn!("cannot publish a reply: {e}"),
@@ -444,6 +558,35 @@ mod tests {
             images: vec![],
             images_wait_ms: 0,
         }
+    }
+
+    /// Answered together on several threads, requests get the answers they get one by one,
+    /// in their order.
+    #[test]
+    fn answers_together_are_the_answers_one_by_one_in_order() {
+        let datasets = Datasets {
+            bias: dataset("Apple", "Toilet", "Sink"),
+            prior: dataset("Apple", "Sink", "Toilet"),
+        };
+        let g = graph();
+        let options = ContextOptions::paper();
+        let reqs: Vec<LikelihoodRequest> = (0..7)
+            .map(|i| LikelihoodRequest {
+                request_id: i,
+                ..request(if i % 2 == 0 {
+                    LikelihoodKind::Bias
+                } else {
+                    LikelihoodKind::Prior
+                })
+            })
+            .collect();
+        let together = answer_all(&g, &datasets, &reqs, &options);
+        assert_eq!(together.len(), reqs.len());
+        for (req, got) in reqs.iter().zip(together) {
+            let alone = answer(&g, &datasets, req, &options).unwrap();
+            assert_eq!(got.unwrap(), alone);
+        }
+        assert!(answer_all(&g, &datasets, &[], &options).is_empty());
     }
 
     /// A request naming an image waits until the follower applied that image's delta (or a
