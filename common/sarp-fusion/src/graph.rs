@@ -1,11 +1,12 @@
 //! Fusion of local scene graphs into one global graph with object-instance hashing.
 //!
 //! A detection's camera-frame centroid is moved to the world with the image's pose
-//! (`pose * centroid`). Instances are indexed by (label, cell), a cell being the world position
-//! divided by [`FusionConfig::cell_size_m`] and floored on each axis. A detection matches the
-//! nearest instance of its label within [`FusionConfig::match_radius_m`] found in its own cell
-//! or the neighbouring ones (as many rings as the radius needs, so a detection just across a
-//! cell boundary still finds its instance); an instance matches at most one detection per image,
+//! (`pose * centroid`). Instances are indexed by (label, column), a column being the world
+//! position's floor coordinates (x, z) divided by [`FusionConfig::cell_size_m`] and floored. A
+//! detection matches the nearest instance of its label within [`FusionConfig::match_radius_m`]
+//! (a 3-D distance) found in its own column or the neighbouring ones (as many rings as the
+//! radius needs, so a detection just across a boundary still finds its instance); an instance
+//! matches at most one detection per image,
 //! since one image cannot show one object twice. With no match it becomes a new instance.
 //!
 //! Defaults: cell 0.5 m and match radius 0.5 m, about the camera's position error (depth noise
@@ -226,7 +227,6 @@ pub enum Followed {
     Resync { leader_behind: bool },
 }
 
-type Cell = [i64; 3];
 /// A floor column of cells: (x, z).
 type Column = [i64; 2];
 type RelKey = (u64, String, u64);
@@ -238,8 +238,10 @@ pub struct GlobalGraph {
     version: u64,
     next_id: u64,
     instances: BTreeMap<u64, Instance>,
-    /// Instances by label, then cell: a detection hashes its label once, then only cells.
-    index: HashMap<String, HashMap<Cell, BTreeSet<u64>>>,
+    /// Instances by label, then floor column: a detection hashes its label once, then the 3 x 3
+    /// columns around it (not 27 cells: on a large graph each probe is a cache miss), and
+    /// measures the 3-D distance to what they hold.
+    index: HashMap<String, HashMap<Column, BTreeSet<u64>>>,
     /// Instances by floor column, for the ones a camera has in view.
     columns: HashMap<Column, BTreeSet<u64>>,
     relations: BTreeMap<RelKey, u32>,
@@ -353,11 +355,6 @@ impl GlobalGraph {
             })
     }
 
-    fn cell(&self, p: &Point3<f64>) -> Cell {
-        let c = |v: f64| (v / self.config.cell_size_m).floor() as i64;
-        [c(p.x), c(p.y), c(p.z)]
-    }
-
     fn column(&self, p: &Point3<f64>) -> Column {
         let c = |v: f64| (v / self.config.cell_size_m).floor() as i64;
         [c(p.x), c(p.z)]
@@ -372,7 +369,7 @@ impl GlobalGraph {
 
     /// Removes `id` from the index entries of `label` at `position`.
     fn unindex_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
-        let cell = self.cell(position);
+        let cell = self.column(position);
         if let Some(by_cell) = self.index.get_mut(label) {
             if let Some(set) = by_cell.get_mut(&cell) {
                 set.remove(&id);
@@ -395,7 +392,7 @@ impl GlobalGraph {
 
     /// Adds `id` to the index entries of `label` at `position`.
     fn index_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
-        let cell = self.cell(position);
+        let cell = self.column(position);
         match self.index.get_mut(label) {
             Some(by_cell) => by_cell.entry(cell).or_default().insert(id),
             None => self
@@ -406,13 +403,11 @@ impl GlobalGraph {
                 .or_default()
                 .insert(id),
         };
-        // A column is a cell's (x, z).
-        let col = self.column(position);
-        self.columns.entry(col).or_default().insert(id);
+        self.columns.entry(cell).or_default().insert(id);
     }
 
     /// A re-sighting of instance `id` by `robot` at `w`: the running mean moves, the robot
-    /// joins `seen_by`. In place; the index changes only if the instance left its cell (the
+    /// joins `seen_by`. In place; the index changes only if the instance left its column (the
     /// mean moves by centimetres: it rarely does).
     fn resight(&mut self, id: u64, w: &Point3<f64>, robot: &str) -> Option<u32> {
         let inst = self.instances.get_mut(&id)?;
@@ -424,7 +419,7 @@ impl GlobalGraph {
             inst.seen_by.insert(pos, robot.to_owned());
         }
         let (to, observations) = (inst.position, inst.observations);
-        if self.cell(&from) != self.cell(&to) {
+        if self.column(&from) != self.column(&to) {
             let label = self.instances[&id].label.clone();
             self.unindex_at(id, &label, &from);
             self.index_at(id, &label, &to);
@@ -435,7 +430,7 @@ impl GlobalGraph {
     /// Stores an instance's new state, replacing its old one.
     fn put(&mut self, inst: Instance) {
         let unmoved = self.instances.get(&inst.id).is_some_and(|old| {
-            old.label == inst.label && self.cell(&old.position) == self.cell(&inst.position)
+            old.label == inst.label && self.column(&old.position) == self.column(&inst.position)
         });
         if !unmoved {
             self.unindex(inst.id);
@@ -589,31 +584,31 @@ impl GlobalGraph {
         removed
     }
 
-    /// The nearest unclaimed instance of `label` within the match radius of `p`.
+    /// The nearest unclaimed instance of `label` within the match radius of `p`: every
+    /// instance within the radius stands in one of the columns probed, and the distance is
+    /// measured in 3-D.
     fn find_match(&self, label: &str, p: &Point3<f64>, claimed: &BTreeSet<u64>) -> Option<u64> {
         let reach = (self.config.match_radius_m / self.config.cell_size_m).ceil() as i64;
-        let c = self.cell(p);
+        let c = self.column(p);
         let mut best: Option<(f64, u64)> = None;
-        let by_cell = self.index.get(label)?;
+        let by_column = self.index.get(label)?;
         for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    let Some(ids) = by_cell.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+            for dz in -reach..=reach {
+                let Some(ids) = by_column.get(&[c[0] + dx, c[1] + dz]) else {
+                    continue;
+                };
+                for &id in ids {
+                    if claimed.contains(&id) {
+                        continue;
+                    }
+                    let Some(inst) = self.instances.get(&id) else {
                         continue;
                     };
-                    for &id in ids {
-                        if claimed.contains(&id) {
-                            continue;
-                        }
-                        let Some(inst) = self.instances.get(&id) else {
-                            continue;
-                        };
-                        let d = (inst.position - p).norm();
-                        if d <= self.config.match_radius_m
-                            && best.is_none_or(|(bd, bid)| d < bd || (d == bd && id < bid))
-                        {
-                            best = Some((d, id));
-                        }
+                    let d = (inst.position - p).norm();
+                    if d <= self.config.match_radius_m
+                        && best.is_none_or(|(bd, bid)| d < bd || (d == bd && id < bid))
+                    {
+                        best = Some((d, id));
                     }
                 }
             }
