@@ -369,19 +369,18 @@ impl GlobalGraph {
 
     /// Removes `id` from the index entries of `label` at `position`.
     fn unindex_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
-        let cell = self.column(position);
-        if let Some(by_cell) = self.index.get_mut(label) {
-            if let Some(set) = by_cell.get_mut(&cell) {
+        let col = self.column(position);
+        if let Some(by_column) = self.index.get_mut(label) {
+            if let Some(set) = by_column.get_mut(&col) {
                 set.remove(&id);
                 if set.is_empty() {
-                    by_cell.remove(&cell);
+                    by_column.remove(&col);
                 }
             }
-            if by_cell.is_empty() {
+            if by_column.is_empty() {
                 self.index.remove(label);
             }
         }
-        let col = self.column(position);
         if let Some(set) = self.columns.get_mut(&col) {
             set.remove(&id);
             if set.is_empty() {
@@ -392,18 +391,18 @@ impl GlobalGraph {
 
     /// Adds `id` to the index entries of `label` at `position`.
     fn index_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
-        let cell = self.column(position);
+        let col = self.column(position);
         match self.index.get_mut(label) {
-            Some(by_cell) => by_cell.entry(cell).or_default().insert(id),
+            Some(by_column) => by_column.entry(col).or_default().insert(id),
             None => self
                 .index
                 .entry(label.to_owned())
                 .or_default()
-                .entry(cell)
+                .entry(col)
                 .or_default()
                 .insert(id),
         };
-        self.columns.entry(cell).or_default().insert(id);
+        self.columns.entry(col).or_default().insert(id);
     }
 
     /// A re-sighting of instance `id` by `robot` at `w`: the running mean moves, the robot

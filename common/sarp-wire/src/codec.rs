@@ -180,6 +180,26 @@ fn check_size_and_version(
     }
 }
 
+/// Decodes an envelope whose body has an older layout `Old` and converts the body to today's
+/// `New`, keeping the header as it came (the older schema version included): what every
+/// [`WireType::decode_older`] does once it knows the version's layout.
+pub fn decode_older_as<Old, New>(
+    key: &str,
+    type_name: &str,
+    bytes: &[u8],
+) -> Result<crate::Envelope<New>, DecodeError>
+where
+    Old: serde::de::DeserializeOwned + Into<New>,
+{
+    decode_body_as::<crate::Envelope<Old>>(key, type_name, bytes).map(|e| crate::Envelope {
+        schema_version: e.schema_version,
+        sender: e.sender,
+        seq: e.seq,
+        stamp_ns: e.stamp_ns,
+        body: e.body.into(),
+    })
+}
+
 /// Decodes `bytes` as `T` with no version logic: the size cap and trailing bytes only. For the
 /// readers of older layouts ([`WireType::decode_older`]).
 pub fn decode_body_as<T: serde::de::DeserializeOwned>(

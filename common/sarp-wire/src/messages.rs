@@ -380,20 +380,8 @@ impl WireType for crate::Envelope<GraphDelta> {
         key: &str,
         bytes: &[u8],
     ) -> Option<Result<Self, crate::DecodeError>> {
-        (version == 2).then(|| {
-            crate::codec::decode_body_as::<crate::Envelope<GraphDeltaV2>>(
-                key,
-                Self::TYPE_NAME,
-                bytes,
-            )
-            .map(|e| crate::Envelope {
-                schema_version: e.schema_version,
-                sender: e.sender,
-                seq: e.seq,
-                stamp_ns: e.stamp_ns,
-                body: e.body.into(),
-            })
-        })
+        (version == 2)
+            .then(|| crate::codec::decode_older_as::<GraphDeltaV2, _>(key, Self::TYPE_NAME, bytes))
     }
 }
 
@@ -407,18 +395,7 @@ impl WireType for crate::Envelope<LikelihoodRequest> {
         bytes: &[u8],
     ) -> Option<Result<Self, crate::DecodeError>> {
         (version <= 3).then(|| {
-            crate::codec::decode_body_as::<crate::Envelope<LikelihoodRequestV3>>(
-                key,
-                Self::TYPE_NAME,
-                bytes,
-            )
-            .map(|e| crate::Envelope {
-                schema_version: e.schema_version,
-                sender: e.sender,
-                seq: e.seq,
-                stamp_ns: e.stamp_ns,
-                body: e.body.into(),
-            })
+            crate::codec::decode_older_as::<LikelihoodRequestV3, _>(key, Self::TYPE_NAME, bytes)
         })
     }
 }

@@ -221,14 +221,20 @@ pub fn answer_all(
     reqs: &[LikelihoodRequest],
     options: &ContextOptions,
 ) -> Vec<Result<LikelihoodReply, InferenceError>> {
+    let one_by_one = || {
+        reqs.iter()
+            .map(|r| answer(graph, datasets, r, options))
+            .collect()
+    };
+    // Asked only when there is more than one: on Linux it reads the cgroup's CPU quota.
+    if reqs.len() <= 1 {
+        return one_by_one();
+    }
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(reqs.len());
     if threads <= 1 {
-        return reqs
-            .iter()
-            .map(|r| answer(graph, datasets, r, options))
-            .collect();
+        return one_by_one();
     }
     let per_thread = reqs.len().div_ceil(threads);
     std::thread::scope(|scope| {
@@ -343,6 +349,16 @@ struct Pending {
     deadline: Instant,
 }
 
+impl Pending {
+    /// Whether to answer it now: its graph is there; or its image wait is over and the graph
+    /// is at its version; or its time is up.
+    fn due(&self, follower: &Follower, now: Instant) -> bool {
+        follower.ready_for(&self.req)
+            || (self.req.min_graph_version <= follower.graph.version() && self.images_by <= now)
+            || self.deadline <= now
+    }
+}
+
 /// Why the inference service stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum InferenceServiceError {
@@ -450,11 +466,8 @@ pub async fn run(
         }
         let now = Instant::now();
         let version = follower.graph.version();
-        let (ready, waiting): (Vec<_>, Vec<_>) = pending.drain(..).partition(|p| {
-            follower.ready_for(&p.req)
-                || (p.req.min_graph_version <= version && p.images_by <= now)
-                || p.deadline <= now
-        });
+        let (ready, waiting): (Vec<_>, Vec<_>) =
+            pending.drain(..).partition(|p| p.due(&follower, now));
         pending = waiting;
         let ready: Vec<LikelihoodRequest> = ready.into_iter().map(|p| p.req).collect();
         for req in &ready {
@@ -560,14 +573,19 @@ mod tests {
         }
     }
 
+    /// Datasets in which an Apple goes with Toilets for the bias and with Sinks for the prior.
+    fn split_datasets() -> Datasets {
+        Datasets {
+            bias: dataset("Apple", "Toilet", "Sink"),
+            prior: dataset("Apple", "Sink", "Toilet"),
+        }
+    }
+
     /// Answered together on several threads, requests get the answers they get one by one,
     /// in their order.
     #[test]
     fn answers_together_are_the_answers_one_by_one_in_order() {
-        let datasets = Datasets {
-            bias: dataset("Apple", "Toilet", "Sink"),
-            prior: dataset("Apple", "Sink", "Toilet"),
-        };
+        let datasets = split_datasets();
         let g = graph();
         let options = ContextOptions::paper();
         let reqs: Vec<LikelihoodRequest> = (0..7)
@@ -634,10 +652,7 @@ mod tests {
     /// one its own dataset points to, whatever the bias's dataset says.
     #[test]
     fn the_prior_and_the_bias_each_read_their_own_dataset() {
-        let datasets = Datasets {
-            bias: dataset("Apple", "Toilet", "Sink"),
-            prior: dataset("Apple", "Sink", "Toilet"),
-        };
+        let datasets = split_datasets();
         let g = graph();
         let options = ContextOptions::paper();
         let prior = answer(&g, &datasets, &request(LikelihoodKind::Prior), &options).unwrap();

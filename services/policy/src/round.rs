@@ -6,7 +6,6 @@ use nalgebra::Point3;
 use sarp_agent::{RobotObservation, Task};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::BusError;
-use sarp_fusion::FusedImages;
 use sarp_wire::{
     Action, Command, GraphDelta, ImageRef, LikelihoodKind, LikelihoodReply, LikelihoodRequest,
     Observation, Rejection, TargetObservation, TaskEvent, TaskSpec,
@@ -22,12 +21,11 @@ pub(crate) enum TaskInput {
     Lost(String),
 }
 
-/// What the policy knows about fusion's progress: the graph version, and which robots'
-/// images are in.
+/// What the policy knows about fusion's progress: the graph version (which images it holds is
+/// inference's to know: a request names them).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Fused {
     pub version: u64,
-    pub images: FusedImages,
 }
 
 impl Fused {
@@ -39,7 +37,6 @@ impl Fused {
             return;
         }
         self.version = self.version.max(d.version);
-        self.images.record_delta(d);
     }
 }
 
@@ -216,7 +213,7 @@ pub(crate) async fn fetch_lambda(
     task: &mut Task,
     round: &Round,
     inbox: &mut mpsc::UnboundedReceiver<TaskInput>,
-    fused: &mut watch::Receiver<Fused>,
+    fused: &watch::Receiver<Fused>,
     buffered: &mut Vec<Observation>,
     waypoints: &[Point3<f64>],
 ) -> Result<Option<Option<Vec<f64>>>, BusError> {
@@ -366,11 +363,8 @@ mod tests {
         f.record(&delta(1, 2, "r2", 0));
         f.record(&delta(2, 2, "r1", 1));
         assert_eq!(f.version, 2);
-        assert!(f.images.holds("r1", 1) && !f.images.holds("r1", 2));
         // Fusion restarted with less than we saw: its version is the one to ask inference for.
         f.record(&GraphDelta::announcement(1));
         assert_eq!(f.version, 1);
-        assert_eq!(f.images.robots(), 2, "an announcement names no robot");
-        assert!(f.images.holds("r1", 1), "images fused before stay fused");
     }
 }

@@ -76,7 +76,7 @@ pub(crate) async fn run_task(
     method: Method,
     spec: TaskSpec,
     mut inbox: mpsc::UnboundedReceiver<TaskInput>,
-    mut fused: watch::Receiver<Fused>,
+    fused: watch::Receiver<Fused>,
     known_version: u64,
     resume: Option<(PathBuf, Resumed)>,
 ) -> Result<Option<TaskOutcome>, PolicyError> {
@@ -248,7 +248,7 @@ pub(crate) async fn run_task(
                 &mut task,
                 &round,
                 &mut inbox,
-                &mut fused,
+                &fused,
                 &mut buffered,
                 &positions,
             )
