@@ -9,9 +9,11 @@
 //! matches at most one detection per image,
 //! since one image cannot show one object twice. With no match it becomes a new instance.
 //!
-//! Defaults: cell 0.5 m and match radius 0.5 m, about the camera's position error (depth noise
-//! and pose error of a few decimetres) while staying below the usual spacing of two objects of
-//! one type (two mugs on a counter are rarely closer).
+//! Defaults: match radius 0.5 m, about the camera's position error (depth noise and pose error
+//! of a few decimetres) while staying below the usual spacing of two objects of one type (two
+//! mugs on a counter are rarely closer); cell 1.0 m, twice the radius, so that a detection
+//! probes the 2 x 2 columns its radius overlaps (on a large graph each probe is a cache miss).
+//! The cell size changes only the cost: any cell finds the same match.
 //!
 //! An instance keeps its observation count, the running mean of its matched positions and the
 //! sorted robots that saw it. Relations between detections become relations between their
@@ -51,11 +53,12 @@
 //! after a restore it starts at `min(evidence, (observations - 1) * ln(p_real / p_false))`.
 
 use crate::error::FusionError;
-use nalgebra::{Point3, Vector3};
+use crate::tables::{FastMap, IdList, Instances, RelKey, Slot};
+use nalgebra::Point3;
 use sarp_wire::{GraphDelta, GraphSnapshot, Instance, InstanceRelation, LocalSceneGraph};
-use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use std::collections::{BTreeSet, VecDeque};
 
-pub const DEFAULT_CELL_SIZE_M: f64 = 0.5;
+pub const DEFAULT_CELL_SIZE_M: f64 = 1.0;
 pub const DEFAULT_MATCH_RADIUS_M: f64 = 0.5;
 /// Most detections (and relations) one image may hold: a real detector gives tens; an image
 /// with more is refused rather than grow the graph by thousands of instances at once.
@@ -229,7 +232,6 @@ pub enum Followed {
 
 /// A floor column of cells: (x, z).
 type Column = [i64; 2];
-type RelKey = (u64, String, u64);
 
 /// The global scene graph.
 #[derive(Debug, Clone)]
@@ -237,17 +239,13 @@ pub struct GlobalGraph {
     config: FusionConfig,
     version: u64,
     next_id: u64,
-    instances: BTreeMap<u64, Instance>,
-    /// Instances by label, then floor column: a detection hashes its label once, then the 3 x 3
-    /// columns around it (not 27 cells: on a large graph each probe is a cache miss), and
-    /// measures the 3-D distance to what they hold.
-    index: HashMap<String, HashMap<Column, BTreeSet<u64>>>,
+    instances: Instances,
+    /// Instances by interned label, then floor column: a detection probes the columns its
+    /// match radius overlaps ([`Self::columns_within`]) and measures the 3-D distance to what
+    /// they hold.
+    index: Vec<FastMap<Column, IdList>>,
     /// Instances by floor column, for the ones a camera has in view.
-    columns: HashMap<Column, BTreeSet<u64>>,
-    relations: BTreeMap<RelKey, u32>,
-    /// `relations`' keys as (object, predicate, subject): an instance's relations in both
-    /// directions without a scan.
-    by_object: BTreeSet<(u64, String, u64)>,
+    columns: FastMap<Column, IdList>,
     /// Images fused since the graph was built or restored: forgetting's clock.
     images: u64,
     /// Instances seen once, with the image that created them, oldest first. Built when the
@@ -255,7 +253,7 @@ pub struct GlobalGraph {
     once: Option<VecDeque<(u64, u64)>>,
     /// Existence scores (module docs), built when the graph first fuses with
     /// [`FusionConfig::misses`] on (a follower keeps none).
-    existence: Option<HashMap<u64, f64>>,
+    existence: Option<FastMap<u64, f64>>,
     forgotten: u64,
     /// Of `forgotten`, the instances removed by misses.
     forgotten_by_misses: u64,
@@ -268,11 +266,9 @@ impl GlobalGraph {
             config,
             version: 0,
             next_id: 0,
-            instances: BTreeMap::new(),
-            index: HashMap::new(),
-            columns: HashMap::new(),
-            relations: BTreeMap::new(),
-            by_object: BTreeSet::new(),
+            instances: Instances::default(),
+            index: Vec::new(),
+            columns: FastMap::default(),
             images: 0,
             once: None,
             existence: None,
@@ -315,7 +311,7 @@ impl GlobalGraph {
     }
 
     pub fn is_empty(&self) -> bool {
-        self.instances.is_empty()
+        self.instances.len() == 0
     }
 
     /// Instances this graph removed by forgetting (as a leader, since it was built).
@@ -331,58 +327,65 @@ impl GlobalGraph {
 
     /// Relations in the graph.
     pub fn relation_count(&self) -> usize {
-        self.relations.len()
+        self.instances.relation_count()
     }
 
-    /// Instances by ascending id.
-    pub fn instances(&self) -> impl Iterator<Item = &Instance> {
-        self.instances.values()
+    /// Instances by ascending id (built for the caller: the graph keeps them interned).
+    pub fn instances(&self) -> impl Iterator<Item = Instance> + '_ {
+        self.instances
+            .iter()
+            .map(|(id, slot)| self.instances.wire(id, slot))
     }
 
-    pub fn instance(&self, id: u64) -> Option<&Instance> {
-        self.instances.get(&id)
+    pub fn instance(&self, id: u64) -> Option<Instance> {
+        let slot = self.instances.get(id)?;
+        Some(self.instances.wire(id, slot))
     }
 
     /// Relations by (subject, predicate, object).
     pub fn relations(&self) -> impl Iterator<Item = InstanceRelation> + '_ {
-        self.relations
-            .iter()
-            .map(|((s, p, o), &n)| InstanceRelation {
-                subject: *s,
-                predicate: p.clone(),
-                object: *o,
-                observations: n,
-            })
+        self.instances
+            .relations_sorted()
+            .into_iter()
+            .map(|(k, n)| self.instances.wire_relation(k, n))
     }
 
     fn column(&self, p: &Point3<f64>) -> Column {
-        let c = |v: f64| (v / self.config.cell_size_m).floor() as i64;
+        let c = |v: f64| floor(v / self.config.cell_size_m);
         [c(p.x), c(p.z)]
     }
 
+    /// The first and last columns (x, z) of the floor square of half-side `radius_m` around
+    /// `p`: every point within `radius_m` of `p` stands in one of them. With cells twice the
+    /// radius that is 2 x 2 columns (3 x 3 with cells of the radius): each probe is a cache
+    /// miss on a large graph. A hair wider than the radius, so rounding cannot drop a point
+    /// exactly on it.
+    fn columns_within(&self, p: &Point3<f64>, radius_m: f64) -> (Column, Column) {
+        let r = radius_m * (1.0 + 1e-9) + 1e-9;
+        let c = |v: f64| floor(v / self.config.cell_size_m);
+        ([c(p.x - r), c(p.z - r)], [c(p.x + r), c(p.z + r)])
+    }
+
     fn unindex(&mut self, id: u64) {
-        if let Some(old) = self.instances.get(&id) {
-            let (label, position) = (old.label.clone(), old.position);
-            self.unindex_at(id, &label, &position);
+        if let Some(old) = self.instances.get(id) {
+            let (label, position) = (old.label, old.position);
+            self.unindex_at(id, label, &position);
         }
     }
 
     /// Removes `id` from the index entries of `label` at `position`.
-    fn unindex_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
+    fn unindex_at(&mut self, id: u64, label: u32, position: &Point3<f64>) {
         let col = self.column(position);
-        if let Some(by_column) = self.index.get_mut(label) {
+        if let Some(by_column) = self.index.get_mut(label as usize) {
             if let Some(set) = by_column.get_mut(&col) {
-                set.remove(&id);
+                set.remove(id);
                 if set.is_empty() {
                     by_column.remove(&col);
                 }
             }
-            if by_column.is_empty() {
-                self.index.remove(label);
-            }
         }
         if let Some(set) = self.columns.get_mut(&col) {
-            set.remove(&id);
+            set.remove(id);
             if set.is_empty() {
                 self.columns.remove(&col);
             }
@@ -390,86 +393,49 @@ impl GlobalGraph {
     }
 
     /// Adds `id` to the index entries of `label` at `position`.
-    fn index_at(&mut self, id: u64, label: &str, position: &Point3<f64>) {
+    fn index_at(&mut self, id: u64, label: u32, position: &Point3<f64>) {
         let col = self.column(position);
-        match self.index.get_mut(label) {
-            Some(by_column) => by_column.entry(col).or_default().insert(id),
-            None => self
-                .index
-                .entry(label.to_owned())
-                .or_default()
-                .entry(col)
-                .or_default()
-                .insert(id),
-        };
+        let label = label as usize;
+        if self.index.len() <= label {
+            self.index.resize_with(label + 1, FastMap::default);
+        }
+        self.index[label].entry(col).or_default().insert(id);
         self.columns.entry(col).or_default().insert(id);
     }
 
     /// A re-sighting of instance `id` by `robot` at `w`: the running mean moves, the robot
     /// joins `seen_by`. In place; the index changes only if the instance left its column (the
     /// mean moves by centimetres: it rarely does).
-    fn resight(&mut self, id: u64, w: &Point3<f64>, robot: &str) -> Option<u32> {
-        let inst = self.instances.get_mut(&id)?;
-        let from = inst.position;
-        inst.observations = inst.observations.saturating_add(1);
-        let step: Vector3<f64> = (w - inst.position) / f64::from(inst.observations);
-        inst.position += step;
-        if let Err(pos) = inst.seen_by.binary_search_by(|r| r.as_str().cmp(robot)) {
-            inst.seen_by.insert(pos, robot.to_owned());
-        }
-        let (to, observations) = (inst.position, inst.observations);
+    fn resight(&mut self, id: u64, w: &Point3<f64>, robot: u32) -> Option<u32> {
+        let (from, observations) = self.instances.resight(id, w, robot)?;
+        let slot = self.instances.get(id)?;
+        let (to, label) = (slot.position, slot.label);
         if self.column(&from) != self.column(&to) {
-            let label = self.instances[&id].label.clone();
-            self.unindex_at(id, &label, &from);
-            self.index_at(id, &label, &to);
+            self.unindex_at(id, label, &from);
+            self.index_at(id, label, &to);
         }
         Some(observations)
     }
 
     /// Stores an instance's new state, replacing its old one.
-    fn put(&mut self, inst: Instance) {
-        let unmoved = self.instances.get(&inst.id).is_some_and(|old| {
-            old.label == inst.label && self.column(&old.position) == self.column(&inst.position)
+    fn put(&mut self, id: u64, slot: Slot) {
+        let unmoved = self.instances.get(id).is_some_and(|old| {
+            old.label == slot.label && self.column(&old.position) == self.column(&slot.position)
         });
         if !unmoved {
-            self.unindex(inst.id);
-            self.index_at(inst.id, &inst.label, &inst.position);
+            self.unindex(id);
+            self.index_at(id, slot.label, &slot.position);
         }
-        self.next_id = self.next_id.max(inst.id + 1);
-        self.instances.insert(inst.id, inst);
-    }
-
-    fn insert_relation(&mut self, k: RelKey, observations: u32) {
-        self.by_object.insert((k.2, k.1.clone(), k.0));
-        self.relations.insert(k, observations);
+        self.next_id = self.next_id.max(id + 1);
+        self.instances.insert(id, slot);
     }
 
     /// Removes an instance and every relation it takes part in.
     fn remove_instance(&mut self, id: u64) {
         self.unindex(id);
-        self.instances.remove(&id);
+        self.instances.remove(id);
         if let Some(e) = self.existence.as_mut() {
             e.remove(&id);
-        }
-        let as_subject: Vec<RelKey> = self
-            .relations
-            .range((id, String::new(), 0)..)
-            .take_while(|(k, _)| k.0 == id)
-            .map(|(k, _)| k.clone())
-            .collect();
-        for k in as_subject {
-            self.by_object.remove(&(k.2, k.1.clone(), k.0));
-            self.relations.remove(&k);
-        }
-        let as_object: Vec<(u64, String, u64)> = self
-            .by_object
-            .range((id, String::new(), 0)..)
-            .take_while(|k| k.0 == id)
-            .cloned()
-            .collect();
-        for k in as_object {
-            self.relations.remove(&(k.2, k.1.clone(), k.0));
-            self.by_object.remove(&k);
         }
     }
 
@@ -480,9 +446,9 @@ impl GlobalGraph {
         let instances = &self.instances;
         self.once.get_or_insert_with(|| {
             instances
-                .values()
-                .filter(|i| i.observations == 1)
-                .map(|i| (images, i.id))
+                .iter()
+                .filter(|(_, i)| i.observations == 1)
+                .map(|(id, _)| (images, id))
                 .collect()
         })
     }
@@ -504,7 +470,7 @@ impl GlobalGraph {
         }
         let mut removed: Vec<u64> = due
             .into_iter()
-            .filter(|id| self.instances.get(id).is_some_and(|i| i.observations == 1))
+            .filter(|&id| self.instances.get(id).is_some_and(|i| i.observations == 1))
             .collect();
         removed.sort_unstable();
         for &id in &removed {
@@ -518,16 +484,15 @@ impl GlobalGraph {
     /// at most `view_range_m - edge_margin_m`, by ascending id.
     fn in_view(&self, camera: &Point3<f64>, m: &MissForgetting) -> Vec<u64> {
         let reach_m = m.view_range_m - m.edge_margin_m;
-        let reach = (reach_m / self.config.cell_size_m).ceil() as i64;
-        let c = self.column(camera);
+        let (lo, hi) = self.columns_within(camera, reach_m);
         let mut ids = Vec::new();
-        for dx in -reach..=reach {
-            for dz in -reach..=reach {
-                let Some(set) = self.columns.get(&[c[0] + dx, c[1] + dz]) else {
+        for x in lo[0]..=hi[0] {
+            for z in lo[1]..=hi[1] {
+                let Some(set) = self.columns.get(&[x, z]) else {
                     continue;
                 };
-                for &id in set {
-                    if let Some(i) = self.instances.get(&id) {
+                for &id in set.iter() {
+                    if let Some(i) = self.instances.get(id) {
                         if (i.position.x - camera.x).hypot(i.position.z - camera.z) <= reach_m {
                             ids.push(id);
                         }
@@ -541,15 +506,15 @@ impl GlobalGraph {
 
     /// The existence scores, built from the graph at the first fuse: an instance starts at
     /// what its sightings after the first say, with no misses counted (a snapshot has none).
-    fn existence_scores(&mut self, m: &MissForgetting) -> &mut HashMap<u64, f64> {
+    fn existence_scores(&mut self, m: &MissForgetting) -> &mut FastMap<u64, f64> {
         let (hit, _) = m.weights();
         let instances = &self.instances;
         self.existence.get_or_insert_with(|| {
             instances
-                .values()
-                .map(|i| {
+                .iter()
+                .map(|(id, i)| {
                     let s = f64::from(i.observations.saturating_sub(1)) * hit;
-                    (i.id, s.min(m.evidence))
+                    (id, s.min(m.evidence))
                 })
                 .collect()
         })
@@ -586,21 +551,20 @@ impl GlobalGraph {
     /// The nearest unclaimed instance of `label` within the match radius of `p`: every
     /// instance within the radius stands in one of the columns probed, and the distance is
     /// measured in 3-D.
-    fn find_match(&self, label: &str, p: &Point3<f64>, claimed: &BTreeSet<u64>) -> Option<u64> {
-        let reach = (self.config.match_radius_m / self.config.cell_size_m).ceil() as i64;
-        let c = self.column(p);
+    fn find_match(&self, label: u32, p: &Point3<f64>, claimed: &BTreeSet<u64>) -> Option<u64> {
+        let (lo, hi) = self.columns_within(p, self.config.match_radius_m);
         let mut best: Option<(f64, u64)> = None;
-        let by_column = self.index.get(label)?;
-        for dx in -reach..=reach {
-            for dz in -reach..=reach {
-                let Some(ids) = by_column.get(&[c[0] + dx, c[1] + dz]) else {
+        let by_column = self.index.get(label as usize)?;
+        for x in lo[0]..=hi[0] {
+            for z in lo[1]..=hi[1] {
+                let Some(ids) = by_column.get(&[x, z]) else {
                     continue;
                 };
-                for &id in ids {
+                for &id in ids.iter() {
                     if claimed.contains(&id) {
                         continue;
                     }
-                    let Some(inst) = self.instances.get(&id) else {
+                    let Some(inst) = self.instances.get(id) else {
                         continue;
                     };
                     let d = (inst.position - p).norm();
@@ -689,26 +653,23 @@ impl GlobalGraph {
         };
         let mut claimed = BTreeSet::new();
         let mut det_inst: Vec<Option<u64>> = Vec::with_capacity(g.detections.len());
+        let robot = self.instances.robots.intern(&g.robot_id);
         for d in &g.detections {
             if d.score < self.config.min_score {
                 det_inst.push(None);
                 continue;
             }
             let w = g.pose * d.centroid_camera;
+            let label = self.instances.labels.intern(&d.label);
             let matched = self
-                .find_match(&d.label, &w, &claimed)
-                .and_then(|id| Some((id, self.resight(id, &w, &g.robot_id)?)));
+                .find_match(label, &w, &claimed)
+                .and_then(|id| Some((id, self.resight(id, &w, robot)?)));
             let (id, observations) = match matched {
                 Some(m) => m,
                 None => {
                     let id = self.next_id;
-                    self.put(Instance {
-                        id,
-                        label: d.label.clone(),
-                        position: w,
-                        observations: 1,
-                        seen_by: vec![g.robot_id.clone()],
-                    });
+                    let slot = Slot::new(label, w, 1, std::iter::once(robot).collect());
+                    self.put(id, slot);
                     (id, 1)
                 }
             };
@@ -719,18 +680,22 @@ impl GlobalGraph {
                 self.once_queue().push_back((images, id));
             }
         }
-        let mut rel_keys: BTreeSet<RelKey> = BTreeSet::new();
+        let mut rel_keys: Vec<RelKey> = Vec::with_capacity(g.relations.len());
         for r in &g.relations {
             if let (Some(s), Some(o)) = (det_inst[r.subject as usize], det_inst[r.object as usize])
             {
                 if s != o {
-                    rel_keys.insert((s, r.predicate.clone(), o));
+                    rel_keys.push((s, self.instances.predicates.intern(&r.predicate), o));
                 }
             }
         }
-        for k in &rel_keys {
-            let n = self.relations.get(k).map_or(1, |n| n.saturating_add(1));
-            self.insert_relation(k.clone(), n);
+        // Counted once per image, listed in the delta by (subject, predicate, object).
+        rel_keys.sort_unstable_by(|a, b| self.instances.cmp_relations(a, b));
+        rel_keys.dedup();
+        let mut rel_counts = Vec::with_capacity(rel_keys.len());
+        for &k in &rel_keys {
+            // Both ends were matched in this image: they are in the graph.
+            rel_counts.push(self.instances.count_relation(k).unwrap_or(1));
         }
         let mut removed = self.forget_missed(&viewed, &claimed);
         removed.extend(self.forget());
@@ -745,19 +710,12 @@ impl GlobalGraph {
             source_seq: g.seq,
             instances: claimed
                 .iter()
-                .map(|id| self.instances[id].clone())
+                .filter_map(|&id| Some(self.instances.wire(id, self.instances.get(id)?)))
                 .collect(),
             relations: rel_keys
                 .into_iter()
-                .map(|k| {
-                    let observations = self.relations[&k];
-                    InstanceRelation {
-                        subject: k.0,
-                        predicate: k.1,
-                        object: k.2,
-                        observations,
-                    }
-                })
+                .zip(rel_counts)
+                .map(|(k, n)| self.instances.wire_relation(k, n))
                 .collect(),
             removed,
         })
@@ -777,7 +735,7 @@ impl GlobalGraph {
         let in_delta: BTreeSet<u64> = d.instances.iter().map(|i| i.id).collect();
         for r in &d.relations {
             for id in [r.subject, r.object] {
-                if !in_delta.contains(&id) && !self.instances.contains_key(&id) {
+                if !in_delta.contains(&id) && !self.instances.contains(id) {
                     return Err(bad(format!(
                         "relation {} {} {} names unknown instance {id}",
                         r.subject, r.predicate, r.object
@@ -786,7 +744,7 @@ impl GlobalGraph {
             }
         }
         for &id in &d.removed {
-            if !in_delta.contains(&id) && !self.instances.contains_key(&id) {
+            if !in_delta.contains(&id) && !self.instances.contains(id) {
                 return Err(bad(format!("removes unknown instance {id}")));
             }
         }
@@ -795,10 +753,16 @@ impl GlobalGraph {
 
     fn write_delta(&mut self, d: &GraphDelta) {
         for i in &d.instances {
-            self.put(i.clone());
+            let slot = self.instances.slot(i);
+            self.put(i.id, slot);
         }
         for r in &d.relations {
-            self.insert_relation((r.subject, r.predicate.clone(), r.object), r.observations);
+            let k = (
+                r.subject,
+                self.instances.predicates.intern(&r.predicate),
+                r.object,
+            );
+            self.instances.set_relation(k, r.observations);
         }
         for &id in &d.removed {
             self.remove_instance(id);
@@ -854,7 +818,7 @@ impl GlobalGraph {
     pub fn snapshot(&self) -> GraphSnapshot {
         GraphSnapshot {
             version: self.version,
-            instances: self.instances.values().cloned().collect(),
+            instances: self.instances().collect(),
             relations: self.relations().collect(),
         }
     }
@@ -866,41 +830,96 @@ impl GlobalGraph {
         &'a self,
         p: &'a Point3<f64>,
         radius_m: f64,
-    ) -> impl Iterator<Item = &'a Instance> + 'a {
+    ) -> impl Iterator<Item = Instance> + 'a {
         self.instances
-            .values()
-            .filter(move |i| (i.position.x - p.x).hypot(i.position.z - p.z) <= radius_m)
+            .iter()
+            .filter(move |(_, i)| near(&i.position, p, radius_m))
+            .map(|(id, i)| self.instances.wire(id, i))
     }
 
     /// The distinct labels of [`Self::instances_near`], sorted: the evidence at a waypoint.
     pub fn labels_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<String> {
-        let set: BTreeSet<&str> = self
-            .instances_near(p, radius_m)
-            .map(|i| i.label.as_str())
-            .collect();
-        set.into_iter().map(str::to_string).collect()
+        self.label_names(
+            self.instances
+                .unordered()
+                .filter(|i| near(&i.position, p, radius_m)),
+        )
     }
 
     /// Every distinct labels (all instances), sorted.
     pub fn labels(&self) -> Vec<String> {
-        let set: BTreeSet<&str> = self.instances.values().map(|i| i.label.as_str()).collect();
+        self.label_names(self.instances.unordered())
+    }
+
+    /// The distinct labels of `slots`, sorted by text.
+    fn label_names<'a>(&'a self, slots: impl Iterator<Item = &'a Slot>) -> Vec<String> {
+        let ids: BTreeSet<u32> = slots.map(|i| i.label).collect();
+        let set: BTreeSet<&str> = ids
+            .into_iter()
+            .map(|l| self.instances.labels.name(l))
+            .collect();
         set.into_iter().map(str::to_string).collect()
     }
 
     /// The distinct (subject label, predicate, object label) triplets of the graph's relations,
     /// sorted: the edges of the Markov network.
     pub fn triplets(&self) -> Vec<(String, String, String)> {
-        let set: BTreeSet<(String, String, String)> = self
-            .relations
-            .keys()
-            .filter_map(|(s, p, o)| {
+        let ids: BTreeSet<(u32, u32, u32)> = self
+            .instances
+            .relations_unordered()
+            .filter_map(|((s, p, o), _)| {
                 Some((
-                    self.instances.get(s)?.label.clone(),
-                    p.clone(),
-                    self.instances.get(o)?.label.clone(),
+                    self.instances.get(s)?.label,
+                    p,
+                    self.instances.get(o)?.label,
                 ))
             })
             .collect();
-        set.into_iter().collect()
+        let names = &self.instances.labels;
+        let set: BTreeSet<(&str, &str, &str)> = ids
+            .into_iter()
+            .map(|(s, p, o)| {
+                (
+                    names.name(s),
+                    self.instances.predicates.name(p),
+                    names.name(o),
+                )
+            })
+            .collect();
+        set.into_iter()
+            .map(|(s, p, o)| (s.to_owned(), p.to_owned(), o.to_owned()))
+            .collect()
+    }
+}
+
+/// `v.floor() as i64` without the call to libm that baseline x86-64 makes of `floor` (a
+/// column is computed several times per detection).
+fn floor(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// Floor-plane (x, z) distance at most `radius_m`.
+fn near(a: &Point3<f64>, b: &Point3<f64>, radius_m: f64) -> bool {
+    (a.x - b.x).hypot(a.z - b.z) <= radius_m
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn floor_is_f64_floor() {
+        for v in [
+            0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999, -2.999, 1e15, -1e15, 4.5e18, -9.3e18, 1e300,
+            -1e300,
+        ] {
+            assert_eq!(super::floor(v), v.floor() as i64, "{v}");
+        }
+        assert_eq!(super::floor(f64::NAN), 0);
+        assert_eq!(super::floor(f64::INFINITY), i64::MAX);
+        assert_eq!(super::floor(f64::NEG_INFINITY), i64::MIN);
     }
 }

@@ -9,6 +9,7 @@
 pub mod error;
 pub mod fused;
 pub mod graph;
+mod tables;
 
 pub use error::FusionError;
 pub use fused::{FusedImages, FUSED_ROBOTS_KEPT};

@@ -389,6 +389,40 @@ proptest! {
         let n_det: usize = images.iter().map(|i| i.3.len()).sum();
         prop_assert_eq!(total as usize, n_det);
     }
+
+    /// The cell size is the index's, not the matching's: whatever it is, the same images give
+    /// the same deltas (matches, ids, relations, forgetting by window and by misses), with the
+    /// match radius standing anywhere against the cells.
+    #[test]
+    fn the_cell_size_changes_nothing_but_the_cost(images in prop::collection::vec(
+        (0usize..3, -1.0f64..3.0, -1.0f64..3.0, prop::collection::vec((0usize..2, -1.5f64..1.5, 0.0f64..1.0, -1.5f64..1.5), 0..8)), 1..30)) {
+        let labels = ["Apple", "Mug"];
+        let with_cell = |cell_size_m: f64| {
+            GlobalGraph::new(FusionConfig {
+                cell_size_m,
+                forget_after_images: Some(6),
+                misses: Some(MissForgetting { real_hit_rate: 0.5, false_hit_rate: 0.2, evidence: 2.0, ..MissForgetting::default() }),
+                ..FusionConfig::default()
+            })
+            .unwrap()
+        };
+        let mut graphs: Vec<GlobalGraph> = [0.2, 0.5, 1.0, 1.7].into_iter().map(with_cell).collect();
+        for (seq, (r, x, z, dets)) in images.iter().enumerate() {
+            let p = pose(*x, *z, *x);
+            let objs: Vec<(&str, Point3<f64>)> = dets.iter().map(|(l, dx, y, dz)| (labels[*l], Point3::new(x + dx, *y, z + dz))).collect();
+            let rels: Vec<(u32, &str, u32)> = (1..objs.len() as u32).map(|i| (i - 1, ["on", "near"][i as usize % 2], i)).collect();
+            let image = local(["a", "b", "c"][*r], seq as u64, p, &objs, &rels);
+            let deltas: Vec<GraphDelta> = graphs.iter_mut().map(|g| g.fuse(&image).unwrap()).collect();
+            for d in &deltas[1..] {
+                prop_assert_eq!(d, &deltas[0]);
+            }
+        }
+        let first = graphs[0].snapshot();
+        for g in &graphs[1..] {
+            prop_assert_eq!(g.snapshot(), first.clone());
+            prop_assert_eq!(g.triplets(), graphs[0].triplets());
+        }
+    }
 }
 
 #[test]
