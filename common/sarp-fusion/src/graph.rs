@@ -483,9 +483,26 @@ impl GlobalGraph {
     /// The instances in view of a camera at `camera` for counting misses: floor-plane distance
     /// at most `view_range_m - edge_margin_m`, by ascending id.
     fn in_view(&self, camera: &Point3<f64>, m: &MissForgetting) -> Vec<u64> {
-        let reach_m = m.view_range_m - m.edge_margin_m;
-        let (lo, hi) = self.columns_within(camera, reach_m);
+        self.ids_near(camera, m.view_range_m - m.edge_margin_m)
+    }
+
+    /// The instances whose floor-plane distance to `p` is at most `radius_m`, by ascending
+    /// id: from the columns the radius overlaps, or from every instance when those columns
+    /// outnumber the graph's occupied ones (a radius of kilometres).
+    fn ids_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<u64> {
+        let (lo, hi) = self.columns_within(p, radius_m);
+        let span = |a: i64, b: i64| (i128::from(b) - i128::from(a) + 1).max(0);
+        let probes = span(lo[0], hi[0]) * span(lo[1], hi[1]);
         let mut ids = Vec::new();
+        if probes > self.columns.len() as i128 {
+            ids.extend(
+                self.instances
+                    .iter()
+                    .filter(|(_, i)| near(&i.position, p, radius_m))
+                    .map(|(id, _)| id),
+            );
+            return ids;
+        }
         for x in lo[0]..=hi[0] {
             for z in lo[1]..=hi[1] {
                 let Some(set) = self.columns.get(&[x, z]) else {
@@ -493,7 +510,7 @@ impl GlobalGraph {
                 };
                 for &id in set.iter() {
                     if let Some(i) = self.instances.get(id) {
-                        if (i.position.x - camera.x).hypot(i.position.z - camera.z) <= reach_m {
+                        if near(&i.position, p, radius_m) {
                             ids.push(id);
                         }
                     }
@@ -831,19 +848,16 @@ impl GlobalGraph {
         p: &'a Point3<f64>,
         radius_m: f64,
     ) -> impl Iterator<Item = Instance> + 'a {
-        self.instances
-            .iter()
-            .filter(move |(_, i)| near(&i.position, p, radius_m))
-            .map(|(id, i)| self.instances.wire(id, i))
+        self.ids_near(p, radius_m)
+            .into_iter()
+            .filter_map(|id| Some(self.instances.wire(id, self.instances.get(id)?)))
     }
 
     /// The distinct labels of [`Self::instances_near`], sorted: the evidence at a waypoint.
+    /// Its cost is the instances near `p`, not the graph's size.
     pub fn labels_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<String> {
-        self.label_names(
-            self.instances
-                .unordered()
-                .filter(|i| near(&i.position, p, radius_m)),
-        )
+        let ids = self.ids_near(p, radius_m);
+        self.label_names(ids.iter().filter_map(|&id| self.instances.get(id)))
     }
 
     /// Every distinct labels (all instances), sorted.
@@ -903,9 +917,19 @@ fn floor(v: f64) -> i64 {
     }
 }
 
-/// Floor-plane (x, z) distance at most `radius_m`.
+/// Floor-plane (x, z) distance at most `radius_m`, as `hypot(dx, dz) <= radius_m` decides it;
+/// `hypot` (libm's, careful and slow) only for the points near the circle's edge.
 fn near(a: &Point3<f64>, b: &Point3<f64>, radius_m: f64) -> bool {
-    (a.x - b.x).hypot(a.z - b.z) <= radius_m
+    let (dx, dz) = ((a.x - b.x).abs(), (a.z - b.z).abs());
+    if dx > radius_m || dz > radius_m {
+        // hypot(dx, dz) >= max(dx, dz) > radius_m.
+        return false;
+    }
+    if dx + dz <= radius_m * (1.0 - 1e-12) {
+        // hypot(dx, dz) <= dx + dz, with room for rounding.
+        return true;
+    }
+    dx.hypot(dz) <= radius_m
 }
 
 #[cfg(test)]

@@ -417,6 +417,26 @@ proptest! {
                 prop_assert_eq!(d, &deltas[0]);
             }
         }
+        // The index answers "what is near p" as a scan of every instance would.
+        let snap = graphs[0].snapshot();
+        for (k, (_, x, z, _)) in images.iter().enumerate() {
+            let p = Point3::new(*x, 0.0, *z);
+            let radius = [0.0, 0.3, 1.0, 1.5, 2.2, 1e9][k % 6];
+            let scan: Vec<u64> = snap
+                .instances
+                .iter()
+                .filter(|i| (i.position.x - p.x).hypot(i.position.z - p.z) <= radius)
+                .map(|i| i.id)
+                .collect();
+            for g in &graphs {
+                let ids: Vec<u64> = g.instances_near(&p, radius).map(|i| i.id).collect();
+                prop_assert_eq!(&ids, &scan);
+                let mut labels: Vec<String> = snap.instances.iter().filter(|i| scan.contains(&i.id)).map(|i| i.label.clone()).collect();
+                labels.sort();
+                labels.dedup();
+                prop_assert_eq!(g.labels_near(&p, radius), labels);
+            }
+        }
         let first = graphs[0].snapshot();
         for g in &graphs[1..] {
             prop_assert_eq!(g.snapshot(), first.clone());
