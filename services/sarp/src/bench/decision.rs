@@ -28,8 +28,10 @@ pub fn start_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item = f6
         .filter_map(|r| r.latency_ms)
 }
 
-/// `runs` searches (1 robot, FloorPlan1, seeds 1, 2, 3, ...) after a warm-up; the decision
-/// latencies of them, and the latencies of their first commands.
+/// `runs` searches (1 robot, FloorPlan1, seeds 1, 2, ..., `runs`) after a warm-up; the
+/// decision latencies of them, and the latencies of their first commands. Distinct seeds: a
+/// p99 needs hundreds of decisions of different rounds (ten searches of three seeds gave 74,
+/// whose p99 was their second largest).
 async fn searches(
     setup: &Arc<SystemSetup>,
     zenoh: ZenohArgs,
@@ -47,7 +49,7 @@ async fn searches(
     let (mut ms, mut starts) = (Vec::new(), Vec::new());
     for i in 0..runs {
         cfg.zenoh.fleet = format!("{fleet}-{i}");
-        cfg.seed = 1 + i % 3;
+        cfg.seed = 1 + i;
         last = run_search(&cfg, setup.clone(), |_| {}).await?;
         ms.extend(decision_latencies(&last.rows));
         starts.extend(start_latencies(&last.rows));
@@ -151,7 +153,7 @@ fn latency_figures(
 
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let setup = ctx.setup()?;
-    let runs: u64 = ctx.pick(2, 10);
+    let runs: u64 = ctx.pick(2, 30);
     let fleet = super::net::fleet("decision");
 
     let (mut embedded, mut embedded_starts, report) = searches(
