@@ -16,6 +16,7 @@
 
 pub mod journal;
 mod round;
+pub mod solve;
 mod task;
 
 use round::{Fused, TaskInput};
@@ -121,11 +122,11 @@ pub enum PolicyError {
     Method(String),
     #[error("unknown coordination {0:?}: expected sequential or none")]
     Coordination(String),
-    #[error("task {task}: the solver thread failed: {source}")]
+    #[error("task {task}: {source}")]
     Solver {
         task: String,
         #[source]
-        source: tokio::task::JoinError,
+        source: solve::SolveThreadError,
     },
 }
 

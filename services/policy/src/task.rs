@@ -96,7 +96,7 @@ pub(crate) async fn run_task(
             spec.scene.clone(),
             starts[0],
         );
-        tokio::task::spawn_blocking(move || TaskMap::plan(&world, &planner, &scene, q, start))
+        crate::solve::in_background(move || TaskMap::plan(&world, &planner, &scene, q, start))
             .await
             .map_err(|source| PolicyError::Solver {
                 task: spec.task_id.clone(),
