@@ -107,6 +107,8 @@ pub struct Bus {
     /// held across the put: concurrent puts on one key (several tasks in one service) must
     /// leave in sequence order, or receivers would count reorderings as gaps and duplicates.
     seqs: Mutex<HashMap<String, Arc<tokio::sync::Mutex<KeySlot>>>>,
+    /// Made by [`Bus::share`]: the session's other services are in this process.
+    shared: bool,
 }
 
 /// What [`Bus::put`] keeps per key. A declared publisher, not `Session::put`: Zenoh then
@@ -142,6 +144,23 @@ impl Bus {
             keys,
             sender: sender.to_owned(),
             seqs: Mutex::new(HashMap::new()),
+            shared: false,
+        })
+    }
+
+    /// A handle for another sender on this bus's session, with its own sequence numbers. One
+    /// process running several services gives them one session, as Zenoh advises: a message
+    /// between two of them is then handed over in the process, with no link crossed (the
+    /// embedded search's services, `sarp_system::run_search`). Its subscriptions, publishers
+    /// and tokens go when it is dropped; the session closes with its last handle.
+    pub fn share(&self, sender: &str) -> Result<Self, BusError> {
+        Keys::check_id("sender", sender)?;
+        Ok(Self {
+            session: self.session.clone(),
+            keys: self.keys.clone(),
+            sender: sender.to_owned(),
+            seqs: Mutex::new(HashMap::new()),
+            shared: true,
         })
     }
 
@@ -249,8 +268,13 @@ impl Bus {
     }
 
     /// Waits until the session has a link to at least one peer or router, or `timeout` passes.
-    /// A put right after opening may otherwise go nowhere.
+    /// A put right after opening may otherwise go nowhere. A shared handle ([`Bus::share`])
+    /// does not wait: the services it talks to are in this process, and the session it shares
+    /// may be the hub, whose clients are neither peers nor routers.
     pub async fn wait_for_link(&self, timeout: Duration) -> bool {
+        if self.shared {
+            return true;
+        }
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
             let info = self.session.info();

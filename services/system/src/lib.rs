@@ -532,7 +532,13 @@ pub async fn run_search(
         config.seed,
     )?;
     let robots = planned.spec.robots.clone();
-    let (hub_args, client_args) = if via_router(&config.zenoh) {
+    // Embedded, the base station's services (relay, fusion, inference, policy) share the
+    // hub's session, as services in one process should: a message between two of them is
+    // handed over in the process, and a robot's observation crosses one link to reach them
+    // (each of the four hops of a detection round crossed two, client to hub to client).
+    // Through a router every session is a client, as in a deployment.
+    let share_hub = !via_router(&config.zenoh);
+    let (hub_args, client_args) = if !share_hub {
         // Every session a client of the given router(s), as in a deployment.
         let mut a = config.zenoh.clone();
         a.no_multicast_scouting = true;
@@ -579,15 +585,27 @@ pub async fn run_search(
         let bus = Bus::open(args, &format!("{name}.{instance}")).await?;
         Ok(ServiceContext::new(bus, name, instance, shutdown.clone()))
     }
+    // A base-station service's context: on the hub's session when shared, else its own.
+    let base = |name: &'static str| {
+        let (hub, args, shutdown) = (&hub, connect(), shutdown.clone());
+        async move {
+            if share_hub {
+                let bus = hub.share(&format!("{name}.0"))?;
+                Ok::<_, anyhow::Error>(ServiceContext::new(bus, name, "0", shutdown))
+            } else {
+                open(&args, name, "0", &shutdown).await
+            }
+        }
+    };
     {
-        let ctx = open(&connect(), "perception-relay", "0", &shutdown).await?;
+        let ctx = base("perception-relay").await?;
         let labels = setup.world.layouts().labels();
         running.push(Running {
             name: "perception-relay".into(),
             counters: ctx.counters.clone(),
             handle: tokio::spawn(async move { Ok(perception_relay::run(ctx, labels).await?) }),
         });
-        let ctx = open(&connect(), "graph-fusion", "0", &shutdown).await?;
+        let ctx = base("graph-fusion").await?;
         running.push(Running {
             name: "graph-fusion".into(),
             counters: ctx.counters.clone(),
@@ -596,7 +614,7 @@ pub async fn run_search(
                 Ok(())
             }),
         });
-        let ctx = open(&connect(), "inference", "0", &shutdown).await?;
+        let ctx = base("inference").await?;
         let dataset = setup.datasets.clone();
         running.push(Running {
             name: "inference".into(),
@@ -605,7 +623,7 @@ pub async fn run_search(
                 Ok(inference::run(ctx, dataset, inference::InferenceSettings::default()).await?)
             }),
         });
-        let ctx = open(&connect(), "policy", "0", &shutdown).await?;
+        let ctx = base("policy").await?;
         let maps = policy::Maps {
             world: setup.world.clone(),
             planner: setup.planner.clone(),
@@ -714,7 +732,10 @@ pub async fn run_search(
     };
     if config.inject_malformed {
         let key = keys.perception_raw(&robots[0]);
-        hub.wait_for_subscribers(&key, READY_TIMEOUT).await?;
+        // A shared session's relay subscribed before its token, which was waited for above.
+        if !share_hub {
+            hub.wait_for_subscribers(&key, READY_TIMEOUT).await?;
+        }
         for (what, encoding, bytes) in MALFORMED_INPUTS {
             tracing::info!(key, what, "fault injection: malformed perception input");
             hub.put_raw(
