@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod base_station;
 mod bench;
 mod bp;
 mod building_cmd;
@@ -32,6 +33,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the base station (perception relay, graph fusion, inference, policy) in this
+    /// process on one Zenoh session, instead of four processes.
+    BaseStation(base_station::BaseStationArgs),
     /// Measure the hot paths (relay, fusion, recorder, decision, inference, soak), each next
     /// to its ceiling measured in the same run.
     Bench(bench::BenchArgs),
@@ -74,6 +78,7 @@ fn main() -> std::process::ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::BaseStation(a) => base_station::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Bp(a) => bp::run(a),
         Command::Building(a) => building_cmd::run(a),

@@ -224,6 +224,9 @@ struct Running {
 
 /// How long start-up may take: every service and robot up, subscribers matched.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long [`drive_task`] waits after a task's end for the observations its last commands
+/// were decided on.
+pub const END_GRACE: Duration = Duration::from_millis(500);
 /// How long [`drive_task`] hears nothing of a task before it sends the assignment again (the
 /// policy sends a late command again every 2 s, and waits at most 3 s for fusion and 5 s for
 /// inference in a round, so a running task is heard more often).
@@ -502,8 +505,32 @@ pub async fn drive_task(
             bail!("{failed} stopped during the search");
         }
     };
-    // The policy published every command before the end; an observation still missing for
-    // one (a robot lost) leaves its row without a position.
+    // The policy published every command before the end, but the observation a last command
+    // was decided on may come after it: the policy can hear it first and end the task before
+    // it reaches us (in the embedded search it shares the hub's session, where its end is
+    // handed over at once). Wait a little for those; one still missing (a robot lost) leaves
+    // its row without a position.
+    let grace = tokio::time::Instant::now() + END_GRACE;
+    let missing = |pending: &[(Command, u64)], seen: &BTreeMap<_, _>| {
+        pending
+            .iter()
+            .any(|(c, _)| !seen.contains_key(&(c.robot_id.clone(), c.step.saturating_sub(1))))
+    };
+    while missing(&pending, &seen) {
+        let Ok(o) = tokio::time::timeout_at(grace, observations.recv()).await else {
+            break;
+        };
+        if let Ok(r) = o? {
+            let o = r.envelope.body;
+            if o.task_id == task_id {
+                seen.entry((o.robot_id.clone(), o.step)).or_insert((
+                    r.envelope.stamp_ns,
+                    o.waypoint,
+                    o.observation,
+                ));
+            }
+        }
+    }
     for (c, stamp) in std::mem::take(&mut pending) {
         let before = seen
             .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
@@ -516,6 +543,131 @@ pub async fn drive_task(
         rows,
         lost,
     })
+}
+
+/// What each of the base station's services is started with (their `--service-config`
+/// settings when they run as processes of their own).
+#[derive(Debug, Clone, Default)]
+pub struct BaseStationSettings {
+    pub fusion: graph_fusion::FusionSettings,
+    pub inference: inference::InferenceSettings,
+    pub policy: policy::PolicySettings,
+}
+
+/// The base station's four services' contexts, in the order they start.
+struct BaseContexts {
+    relay: ServiceContext,
+    fusion: ServiceContext,
+    inference: ServiceContext,
+    policy: ServiceContext,
+}
+
+/// Starts the perception relay, graph fusion, inference and the policy on their contexts, in
+/// that order (each declares its token after its subscriptions; those started later find the
+/// earlier ones' queryables up).
+fn spawn_base_station(
+    c: BaseContexts,
+    setup: &SystemSetup,
+    settings: BaseStationSettings,
+) -> Vec<Running> {
+    let BaseStationSettings {
+        fusion,
+        inference: inference_settings,
+        policy: policy_settings,
+    } = settings;
+    let labels = setup.world.layouts().labels();
+    let datasets = setup.datasets.clone();
+    let maps = policy::Maps {
+        world: setup.world.clone(),
+        planner: setup.planner.clone(),
+    };
+    let entry = |ctx: &ServiceContext| (ctx.service.clone(), ctx.counters.clone());
+    let entries = [
+        entry(&c.relay),
+        entry(&c.fusion),
+        entry(&c.inference),
+        entry(&c.policy),
+    ];
+    let (relay, fuse, infer, decide) = (c.relay, c.fusion, c.inference, c.policy);
+    let handles: [tokio::task::JoinHandle<anyhow::Result<()>>; 4] = [
+        tokio::spawn(async move { Ok(perception_relay::run(relay, labels).await?) }),
+        tokio::spawn(async move {
+            graph_fusion::run(fuse, fusion).await?;
+            Ok(())
+        }),
+        tokio::spawn(async move { Ok(inference::run(infer, datasets, inference_settings).await?) }),
+        tokio::spawn(async move { Ok(policy::run(decide, maps, policy_settings).await?) }),
+    ];
+    entries
+        .into_iter()
+        .zip(handles)
+        .map(|((name, counters), handle)| Running {
+            name,
+            counters,
+            handle,
+        })
+        .collect()
+}
+
+/// Runs the base station (perception relay, graph fusion, inference, policy) in this process
+/// on one Zenoh session opened from `zenoh` (`sarp base-station`): the deployment's
+/// alternative to four processes of their own. Between them a message is handed over in the
+/// process; from a robot it crosses the links to this session once (through a router: robot
+/// to router to here). Runs until `stop` fires (the command line's: SIGINT or SIGTERM), or
+/// until a service stops, whose error it returns (the others are stopped first).
+pub async fn run_base_station(
+    zenoh: &ZenohArgs,
+    setup: Arc<SystemSetup>,
+    settings: BaseStationSettings,
+    stop: Shutdown,
+) -> anyhow::Result<()> {
+    let bus = Bus::open(zenoh, "base-station").await?;
+    let (trigger, shutdown) = Shutdown::new();
+    {
+        let trigger = trigger.clone();
+        tokio::spawn(async move {
+            stop.wait().await;
+            trigger.trigger();
+        });
+    }
+    let context = |name: &str| -> anyhow::Result<ServiceContext> {
+        let handle = bus.share(&format!("{name}.0"))?;
+        Ok(ServiceContext::new(handle, name, "0", shutdown.clone()))
+    };
+    let contexts = BaseContexts {
+        relay: context("perception-relay")?,
+        fusion: context("graph-fusion")?,
+        inference: context("inference")?,
+        policy: context("policy")?,
+    };
+    let running = spawn_base_station(contexts, &setup, settings);
+    tracing::info!("base station started: perception-relay, graph-fusion, inference, policy");
+    let stopped = tokio::select! {
+        _ = shutdown.wait() => None,
+        name = first_stopped(&running) => Some(name),
+    };
+    if let Some(name) = &stopped {
+        tracing::error!("{name} stopped: stopping the base station");
+    }
+    trigger.trigger();
+    let mut failure = None;
+    for r in running {
+        let result = match tokio::time::timeout(SHUTDOWN_TIMEOUT, r.handle).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(e)) => Err(anyhow::anyhow!("panicked: {e}")),
+            Err(_) => Err(anyhow::anyhow!("did not stop in time")),
+        };
+        if let Err(e) = result {
+            tracing::warn!("{}: {e:#}", r.name);
+            failure.get_or_insert(e.context(r.name));
+        }
+    }
+    bus.close().await;
+    match (failure, stopped) {
+        (Some(e), _) => Err(e),
+        (None, Some(name)) => bail!("{name} stopped"),
+        (None, None) => Ok(()),
+    }
 }
 
 /// Runs one search with every service embedded. `on_row` sees each decision as it is made.
@@ -598,42 +750,17 @@ pub async fn run_search(
         }
     };
     {
-        let ctx = base("perception-relay").await?;
-        let labels = setup.world.layouts().labels();
-        running.push(Running {
-            name: "perception-relay".into(),
-            counters: ctx.counters.clone(),
-            handle: tokio::spawn(async move { Ok(perception_relay::run(ctx, labels).await?) }),
-        });
-        let ctx = base("graph-fusion").await?;
-        running.push(Running {
-            name: "graph-fusion".into(),
-            counters: ctx.counters.clone(),
-            handle: tokio::spawn(async move {
-                graph_fusion::run(ctx, graph_fusion::FusionSettings::default()).await?;
-                Ok(())
-            }),
-        });
-        let ctx = base("inference").await?;
-        let dataset = setup.datasets.clone();
-        running.push(Running {
-            name: "inference".into(),
-            counters: ctx.counters.clone(),
-            handle: tokio::spawn(async move {
-                Ok(inference::run(ctx, dataset, inference::InferenceSettings::default()).await?)
-            }),
-        });
-        let ctx = base("policy").await?;
-        let maps = policy::Maps {
-            world: setup.world.clone(),
-            planner: setup.planner.clone(),
+        let contexts = BaseContexts {
+            relay: base("perception-relay").await?,
+            fusion: base("graph-fusion").await?,
+            inference: base("inference").await?,
+            policy: base("policy").await?,
         };
-        let p = config.policy.clone();
-        running.push(Running {
-            name: "policy".into(),
-            counters: ctx.counters.clone(),
-            handle: tokio::spawn(async move { Ok(policy::run(ctx, maps, p).await?) }),
-        });
+        let settings = BaseStationSettings {
+            policy: config.policy.clone(),
+            ..Default::default()
+        };
+        running.extend(spawn_base_station(contexts, &setup, settings));
         for r in &robots {
             // Each robot can be stopped on its own (fault injection), and stops with the rest.
             let (robot_trigger, robot_shutdown) = Shutdown::new();
