@@ -5,7 +5,9 @@
 
 use sarp_bus::service::{ServiceContext, Shutdown};
 use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
-use sarp_system::{drive_task, plan_task, run_base_station, run_search, SearchConfig};
+use sarp_system::{
+    drive_task, plan_task, run_base_station, run_search, sim_robot_of, SearchConfig,
+};
 use sarp_tests::unique_fleet;
 use std::time::Duration;
 
@@ -50,18 +52,7 @@ async fn a_base_station_behind_a_router_decides_as_the_embedded_search_does() {
             .await
             .expect("a robot's session opens");
         let ctx = ServiceContext::for_robot(bus, "sim-robot", r, robots_stop.clone());
-        let settings = sim_robot::SimRobotSettings {
-            robot_id: r.clone(),
-            floor_plan: planned.spec.scene.clone(),
-            placement: planned.placement,
-            placements: planned.placements.clone(),
-            move_ms: 0,
-        };
-        let sim = sim_robot::SimWorld {
-            world: setup.world.clone(),
-            detector: setup.detector.clone(),
-            model: setup.model,
-        };
+        let (sim, settings) = sim_robot_of(&setup, &planned, r);
         robots.push(tokio::spawn(sim_robot::run(ctx, sim, settings)));
     }
 

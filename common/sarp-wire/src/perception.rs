@@ -8,7 +8,7 @@
 use crate::messages::{Detection, LocalSceneGraph, Relation};
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashSet};
 
 /// How far from 1 a quaternion's norm may be before it is rejected rather than renormalised.
 /// Single-precision producers round to about 1e-7; 1e-3 catches real mistakes (xyzw vs wxyz
@@ -54,25 +54,31 @@ pub struct RawPerception {
 }
 
 /// The vocabulary of object labels perception may use (AI2-THOR object types). Loaded from the
-/// data directory by the services; tests build small ones.
+/// data directory by the services; tests build small ones. Every object of every image is
+/// looked up here, so membership is a hash probe (foldhash); iteration is in label order.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct LabelSet(BTreeSet<String>);
+pub struct LabelSet {
+    sorted: BTreeSet<String>,
+    index: HashSet<String, foldhash::fast::FixedState>,
+}
 
 impl LabelSet {
     pub fn new<I: IntoIterator<Item = S>, S: Into<String>>(labels: I) -> Self {
-        Self(labels.into_iter().map(Into::into).collect())
+        let sorted: BTreeSet<String> = labels.into_iter().map(Into::into).collect();
+        let index = sorted.iter().cloned().collect();
+        Self { sorted, index }
     }
     pub fn contains(&self, label: &str) -> bool {
-        self.0.contains(label)
+        self.index.contains(label)
     }
     pub fn len(&self) -> usize {
-        self.0.len()
+        self.sorted.len()
     }
     pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
+        self.sorted.is_empty()
     }
     pub fn iter(&self) -> impl Iterator<Item = &str> {
-        self.0.iter().map(String::as_str)
+        self.sorted.iter().map(String::as_str)
     }
 }
 
@@ -130,6 +136,12 @@ impl RawPerception {
     /// Checks every field and converts to the internal message. The quaternion is renormalised
     /// when within [`QUATERNION_NORM_TOLERANCE`] of unit norm.
     pub fn validate(&self, labels: &LabelSet) -> Result<LocalSceneGraph, PerceptionError> {
+        self.clone().into_local(labels)
+    }
+
+    /// [`validate`](Self::validate), moving the labels and predicates into the internal message
+    /// instead of copying them: the relay's path, one image after another.
+    pub fn into_local(self, labels: &LabelSet) -> Result<LocalSceneGraph, PerceptionError> {
         if !is_valid_id(&self.robot_id) {
             return Err(bad(
                 "robot_id",
@@ -171,7 +183,8 @@ impl RawPerception {
             UnitQuaternion::from_quaternion(q),
         );
         let mut detections = Vec::with_capacity(self.objects.len());
-        for (i, o) in self.objects.iter().enumerate() {
+        let n = self.objects.len() as i64;
+        for (i, o) in self.objects.into_iter().enumerate() {
             let f = |name: &str| format!("objects[{i}].{name}");
             if !labels.contains(&o.label) {
                 return Err(bad(
@@ -190,15 +203,14 @@ impl RawPerception {
             finite(|| f("centroid_camera"), &o.centroid_camera)?;
             let [cx, cy, cz] = o.centroid_camera;
             detections.push(Detection {
-                label: o.label.clone(),
+                label: o.label,
                 score: o.score as f32,
                 bbox_xyxy: [x0 as f32, y0 as f32, x1 as f32, y1 as f32],
                 centroid_camera: Point3::new(cx, cy, cz),
             });
         }
-        let n = self.objects.len() as i64;
         let mut relations = Vec::with_capacity(self.relations.len());
-        for (i, r) in self.relations.iter().enumerate() {
+        for (i, r) in self.relations.into_iter().enumerate() {
             let f = |name: &str| format!("relations[{i}].{name}");
             for (name, idx) in [("subject", r.subject), ("object", r.object)] {
                 if !(0..n).contains(&idx) {
@@ -222,13 +234,13 @@ impl RawPerception {
             }
             relations.push(Relation {
                 subject: r.subject as u32,
-                predicate: r.predicate.clone(),
+                predicate: r.predicate,
                 object: r.object as u32,
                 score: r.score as f32,
             });
         }
         Ok(LocalSceneGraph {
-            robot_id: self.robot_id.clone(),
+            robot_id: self.robot_id,
             seq: self.seq,
             stamp_ns: self.stamp_ns,
             pose,
@@ -313,6 +325,18 @@ mod tests {
         assert_eq!(g.pose.translation.vector.z, 2.0);
         let back = RawPerception::from_local(&g).validate(&labels()).unwrap();
         assert_eq!(back, g);
+        // The relay's by-value path gives the same message.
+        assert_eq!(raw.into_local(&labels()).unwrap(), g);
+    }
+
+    #[test]
+    fn a_label_set_is_a_set_in_label_order() {
+        let set = LabelSet::new(["Toaster", "Apple", "Toaster", "Mug"]);
+        assert_eq!(set.len(), 3);
+        assert_eq!(set.iter().collect::<Vec<_>>(), ["Apple", "Mug", "Toaster"]);
+        assert!(set.contains("Mug") && !set.contains("mug") && !set.contains(""));
+        assert_eq!(set, LabelSet::new(["Mug", "Toaster", "Apple"]));
+        assert!(LabelSet::default().is_empty());
     }
 
     #[test]

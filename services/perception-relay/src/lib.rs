@@ -32,7 +32,7 @@ pub fn convert(
         decode_as::<RawPerception>(key, RawPerception::TYPE_NAME, bytes)?
     };
     let graph = raw
-        .validate(labels)
+        .into_local(labels)
         .map_err(|e| Rejection::invalid("raw perception", e))?;
     if graph.robot_id != key_robot {
         return Err(Rejection::RobotMismatch {

@@ -91,6 +91,12 @@ pub struct StepRow {
     /// Observation to this command (ms, by envelope stamps: one clock in one process), when
     /// the observation it was decided on is known.
     pub latency_ms: Option<f64>,
+    /// The stamp of the observation it was decided on (ns since the Unix epoch), when known. A
+    /// team's round waits for every robot's observation: the latest of a step's `observed_ns`
+    /// is when the base station could start deciding that round.
+    pub observed_ns: Option<u64>,
+    /// The command's envelope stamp (ns since the Unix epoch).
+    pub commanded_ns: u64,
 }
 
 /// The result of a search.
@@ -318,6 +324,29 @@ pub fn plan_task(
     )?)
 }
 
+/// Robot `robot` of a planned task as a simulated robot: `sim_robot::run(ctx, sim, settings)`
+/// with the task's own scene (a building's bus name as [`plan_task`] writes it) and placement,
+/// so that the robots of `sarp search` and of a test against a deployment see one world.
+pub fn sim_robot_of(
+    setup: &SystemSetup,
+    planned: &PlannedTask,
+    robot: &str,
+) -> (sim_robot::SimWorld, sim_robot::SimRobotSettings) {
+    let settings = sim_robot::SimRobotSettings {
+        robot_id: robot.to_owned(),
+        floor_plan: planned.spec.scene.clone(),
+        placement: planned.placement,
+        placements: planned.placements.clone(),
+        move_ms: 0,
+    };
+    let sim = sim_robot::SimWorld {
+        world: setup.world.clone(),
+        detector: setup.detector.clone(),
+        model: setup.model,
+    };
+    (sim, settings)
+}
+
 /// The bus name of the building in `file` (`building:<rooms>:<seed>`), once checked that the
 /// services can rebuild it: `Building::make` with the file's room count and seed gives the
 /// file's building exactly (a hand-edited building cannot be sent on the bus yet).
@@ -438,6 +467,8 @@ pub async fn drive_task(
             belief: c.belief.clone(),
             action: action_str(&c.action),
             latency_ms,
+            observed_ns: before.map(|(t, _, _)| t),
+            commanded_ns: stamp,
         };
         on_row(&row);
         rows.push(row);
@@ -449,10 +480,8 @@ pub async fn drive_task(
             biased;
             o = observations.recv() => {
                 if let Ok(r) = o? {
-                    let o = r.envelope.body;
-                    if o.task_id == task_id {
+                    if record_observation(&mut seen, &task_id, r) {
                         heard = tokio::time::Instant::now();
-                        seen.entry((o.robot_id.clone(), o.step)).or_insert((r.envelope.stamp_ns, o.waypoint, o.observation));
                     }
                 }
             }
@@ -521,14 +550,7 @@ pub async fn drive_task(
             break;
         };
         if let Ok(r) = o? {
-            let o = r.envelope.body;
-            if o.task_id == task_id {
-                seen.entry((o.robot_id.clone(), o.step)).or_insert((
-                    r.envelope.stamp_ns,
-                    o.waypoint,
-                    o.observation,
-                ));
-            }
+            record_observation(&mut seen, &task_id, r);
         }
     }
     for (c, stamp) in std::mem::take(&mut pending) {
@@ -543,6 +565,22 @@ pub async fn drive_task(
         rows,
         lost,
     })
+}
+
+/// Keeps the first observation of each (robot, step) of task `task_id`, by its stamp, waypoint
+/// and outcome; whether the observation was of that task.
+fn record_observation(
+    seen: &mut BTreeMap<(String, u32), (u64, u32, TargetObservation)>,
+    task_id: &str,
+    r: sarp_bus::bus::Received<Observation>,
+) -> bool {
+    let o = r.envelope.body;
+    if o.task_id != task_id {
+        return false;
+    }
+    seen.entry((o.robot_id, o.step))
+        .or_insert((r.envelope.stamp_ns, o.waypoint, o.observation));
+    true
 }
 
 /// What each of the base station's services is started with (their `--service-config`
@@ -774,19 +812,7 @@ pub async fn run_search(
             robot_triggers.insert(r.clone(), robot_trigger);
             let bus = Bus::open(&connect(), &format!("sim-robot.{r}")).await?;
             let ctx = ServiceContext::for_robot(bus, "sim-robot", r, robot_shutdown.clone());
-            let settings = sim_robot::SimRobotSettings {
-                robot_id: r.clone(),
-                // The task's own scene: a building's name as `plan_task` writes it.
-                floor_plan: planned.spec.scene.clone(),
-                placement: planned.placement,
-                placements: planned.placements.clone(),
-                move_ms: 0,
-            };
-            let sim = sim_robot::SimWorld {
-                world: setup.world.clone(),
-                detector: setup.detector.clone(),
-                model: setup.model,
-            };
+            let (sim, settings) = sim_robot_of(&setup, &planned, r);
             running.push(Running {
                 name: format!("sim-robot/{r}"),
                 counters: ctx.counters.clone(),

@@ -21,6 +21,26 @@ pub fn decision_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item =
         .filter_map(|r| r.latency_ms)
 }
 
+/// The latencies of a task's decisions (as [`decision_latencies`]) counted from the round's
+/// last observation: a team's round waits for every robot, so a robot that observed early
+/// waits for its teammates; this is what the base station took once it could decide.
+pub fn round_latencies(rows: &[sarp_system::StepRow]) -> Vec<f64> {
+    let mut last = std::collections::BTreeMap::<u32, u64>::new();
+    for r in rows.iter().filter(|r| r.step >= 2) {
+        if let Some(t) = r.observed_ns {
+            let e = last.entry(r.step).or_insert(t);
+            *e = (*e).max(t);
+        }
+    }
+    rows.iter()
+        .filter(|r| r.step >= 2 && r.observed_ns.is_some())
+        .filter_map(|r| {
+            let t = last.get(&r.step)?;
+            Some(r.commanded_ns.saturating_sub(*t) as f64 / 1e6)
+        })
+        .collect()
+}
+
 /// The latencies of a task's first commands (one per robot).
 pub fn start_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item = f64> + '_ {
     rows.iter()
@@ -230,4 +250,45 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         Some(5.0),
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(
+        step: u32,
+        robot: &str,
+        observed_ms: Option<u64>,
+        commanded_ms: u64,
+    ) -> sarp_system::StepRow {
+        sarp_system::StepRow {
+            step,
+            robot: robot.into(),
+            at: 0,
+            observation: "-".into(),
+            biased: false,
+            belief: vec![],
+            action: "go 1".into(),
+            latency_ms: observed_ms.map(|o| (commanded_ms - o) as f64),
+            observed_ns: observed_ms.map(|o| o * 1_000_000),
+            commanded_ns: commanded_ms * 1_000_000,
+        }
+    }
+
+    #[test]
+    fn a_round_counts_from_its_last_observation_and_starts_are_left_out() {
+        let rows = [
+            row(1, "a", Some(0), 100),
+            row(2, "a", Some(110), 120),
+            row(2, "b", Some(114), 121),
+            row(3, "a", Some(130), 131),
+            row(3, "b", None, 132),
+        ];
+        let per_robot: Vec<f64> = decision_latencies(&rows).collect();
+        assert_eq!(per_robot, vec![10.0, 7.0, 1.0]);
+        // Step 2 waited for b's observation at 114; step 3's unknown observation is no row.
+        assert_eq!(round_latencies(&rows), vec![6.0, 7.0, 1.0]);
+        assert_eq!(start_latencies(&rows).collect::<Vec<_>>(), vec![100.0]);
+    }
 }

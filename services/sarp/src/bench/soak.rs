@@ -58,6 +58,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             .await?,
         );
         let mut ms = Vec::new();
+        let mut from_round = Vec::new();
         let mut tasks = 0;
         let t0 = Instant::now();
         for round in 0..rounds {
@@ -79,6 +80,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
                     run.lost
                 );
                 ms.extend(super::decision::decision_latencies(&run.rows));
+                from_round.extend(super::decision::round_latencies(&run.rows));
                 tasks += 1;
             }
             let exited = deployed.exited();
@@ -89,11 +91,11 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         if let Ok(hub) = std::sync::Arc::try_unwrap(hub) {
             hub.close().await;
         }
-        anyhow::Ok((ms, rtt, tasks, seconds))
+        anyhow::Ok((ms, from_round, rtt, tasks, seconds))
     }
     .await;
     let clean = deployed.down().await;
-    let (mut ms, mut rtt, tasks, seconds) = result?;
+    let (mut ms, mut from_round, mut rtt, tasks, seconds) = result?;
     if !clean {
         tracing::warn!(
             "some soak processes did not stop cleanly (logs in {})",
@@ -117,6 +119,21 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             f = f.target("p99 <= 10 ms", met);
         }
         ctx.push(f);
+    }
+    // The same decisions from their round's last observation: what of the figure above is the
+    // wait for a robot's teammates, and what the base station's.
+    let m = from_round.len() as u64;
+    for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        ctx.push(
+            Figure::new(
+                BenchName::Soak,
+                format!("the same from the round's last observation, {what}"),
+                quantile(&mut from_round, p),
+                "ms",
+            )
+            .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
+            .samples(m),
+        );
     }
     let _ = std::fs::remove_dir_all(&logs);
     Ok(())
