@@ -261,8 +261,7 @@ impl Bus {
             .await
             .map_err(zerr(format!("subscribing to {key}")))?;
         Ok(TypedSubscriber {
-            subscriber,
-            key: key.to_owned(),
+            queue: SampleQueue::new(subscriber, key),
             _body: PhantomData,
         })
     }
@@ -339,10 +338,7 @@ impl Bus {
             .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
             .await
             .map_err(zerr(format!("subscribing to liveliness {pattern}")))?;
-        Ok(LivelinessSubscriber {
-            subscriber,
-            key: pattern.to_owned(),
-        })
+        Ok(LivelinessSubscriber(SampleQueue::new(subscriber, pattern)))
     }
 
     /// [`Bus::subscribe_liveliness`] with a callback run on Zenoh's thread for each change
@@ -373,10 +369,7 @@ impl Bus {
             .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
             .await
             .map_err(zerr(format!("subscribing to {key}")))?;
-        Ok(RawSubscriber {
-            subscriber,
-            key: key.to_owned(),
-        })
+        Ok(RawSubscriber(SampleQueue::new(subscriber, key)))
     }
 
     /// [`Bus::subscribe_raw`] with a callback run on Zenoh's thread for each sample (it must
@@ -587,10 +580,40 @@ where
     }
 }
 
-/// A subscriber that decodes every sample into `B`.
-pub struct TypedSubscriber<B> {
+/// What every queued subscriber of this module holds: Zenoh's subscriber with its bounded
+/// queue, and the key expression it was declared on (named when the queue closes).
+struct SampleQueue {
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
     key: String,
+}
+
+impl SampleQueue {
+    fn new(subscriber: Subscriber<FifoChannelHandler<Sample>>, key: &str) -> Self {
+        Self {
+            subscriber,
+            key: key.to_owned(),
+        }
+    }
+
+    /// The next sample; `Err` once the subscriber is closed.
+    async fn recv(&self) -> Result<Sample, BusError> {
+        self.subscriber
+            .recv_async()
+            .await
+            .map_err(|_| BusError::Closed {
+                key: self.key.clone(),
+            })
+    }
+
+    /// A sample already in the queue, if any.
+    fn try_recv(&self) -> Option<Sample> {
+        self.subscriber.try_recv().ok().flatten()
+    }
+}
+
+/// A subscriber that decodes every sample into `B`.
+pub struct TypedSubscriber<B> {
+    queue: SampleQueue,
     _body: PhantomData<fn() -> B>,
 }
 
@@ -601,21 +624,13 @@ where
     /// The next message. `Ok(Err(_))` is a payload that did not decode (the caller logs and
     /// counts it and goes on); `Err(_)` means the subscriber is closed.
     pub async fn recv(&self) -> Result<Result<Received<B>, DecodeError>, BusError> {
-        let sample = self
-            .subscriber
-            .recv_async()
-            .await
-            .map_err(|_| BusError::Closed {
-                key: self.key.clone(),
-            })?;
-        Ok(Self::decoded(&sample))
+        Ok(Self::decoded(&self.queue.recv().await?))
     }
 
     /// A message already received, if any: a service that has several to act on takes them
     /// all before it acts (inference answers the requests a burst of deltas made ready at once).
     pub fn try_recv(&self) -> Option<Result<Received<B>, DecodeError>> {
-        let sample = self.subscriber.try_recv().ok().flatten()?;
-        Some(Self::decoded(&sample))
+        Some(Self::decoded(&self.queue.try_recv()?))
     }
 
     fn decoded(sample: &Sample) -> Result<Received<B>, DecodeError> {
@@ -625,7 +640,7 @@ where
     }
 
     pub fn key(&self) -> &str {
-        &self.key
+        &self.queue.key
     }
 }
 
@@ -675,35 +690,21 @@ impl LivelinessChange {
 }
 
 /// Liveliness changes on a pattern ([`Bus::subscribe_liveliness`]).
-pub struct LivelinessSubscriber {
-    subscriber: Subscriber<FifoChannelHandler<Sample>>,
-    key: String,
-}
+pub struct LivelinessSubscriber(SampleQueue);
 
 impl LivelinessSubscriber {
     /// The next change; `Err` once the subscriber is closed.
     pub async fn recv(&self) -> Result<LivelinessChange, BusError> {
-        let sample = self
-            .subscriber
-            .recv_async()
-            .await
-            .map_err(|_| BusError::Closed {
-                key: self.key.clone(),
-            })?;
-        Ok(LivelinessChange::of(&sample))
+        Ok(LivelinessChange::of(&self.0.recv().await?))
     }
 
     /// A change already received, if any.
     pub fn try_recv(&self) -> Option<LivelinessChange> {
-        self.subscriber
-            .try_recv()
-            .ok()
-            .flatten()
-            .map(|s| LivelinessChange::of(&s))
+        self.0.try_recv().map(|s| LivelinessChange::of(&s))
     }
 
     pub fn key(&self) -> &str {
-        &self.key
+        &self.0.key
     }
 }
 
@@ -726,35 +727,21 @@ impl RawSample {
 }
 
 /// Undecoded samples on a key expression ([`Bus::subscribe_raw`]).
-pub struct RawSubscriber {
-    subscriber: Subscriber<FifoChannelHandler<Sample>>,
-    key: String,
-}
+pub struct RawSubscriber(SampleQueue);
 
 impl RawSubscriber {
     /// The next sample; `Err` once the subscriber is closed.
     pub async fn recv(&self) -> Result<RawSample, BusError> {
-        let sample = self
-            .subscriber
-            .recv_async()
-            .await
-            .map_err(|_| BusError::Closed {
-                key: self.key.clone(),
-            })?;
-        Ok(RawSample::of(&sample))
+        Ok(RawSample::of(&self.0.recv().await?))
     }
 
     /// A sample already received, if any (draining the queue at shutdown).
     pub fn try_recv(&self) -> Option<RawSample> {
-        self.subscriber
-            .try_recv()
-            .ok()
-            .flatten()
-            .map(|s| RawSample::of(&s))
+        self.0.try_recv().map(|s| RawSample::of(&s))
     }
 
     pub fn key(&self) -> &str {
-        &self.key
+        &self.0.key
     }
 }
 
