@@ -290,6 +290,24 @@ async fn first_stopped(running: &[Running]) -> String {
     }
 }
 
+/// Waits up to [`SHUTDOWN_TIMEOUT`] for each process (whose shutdown was triggered) to end,
+/// logs each that ended badly, and returns the first such failure, named after its process.
+async fn join_all(running: Vec<Running>) -> Option<anyhow::Error> {
+    let mut failure = None;
+    for r in running {
+        let result = match tokio::time::timeout(SHUTDOWN_TIMEOUT, r.handle).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(e)) => Err(anyhow::anyhow!("panicked: {e}")),
+            Err(_) => Err(anyhow::anyhow!("did not stop in time")),
+        };
+        if let Err(e) = result {
+            tracing::warn!("{}: {e:#}", r.name);
+            failure.get_or_insert(e.context(r.name));
+        }
+    }
+    failure
+}
+
 pub use sarp_sim::{PlannedTask, MALFORMED_INPUTS};
 
 /// The task `sarp search --seed S` runs, whether the robots are embedded or separate processes
@@ -518,17 +536,12 @@ pub async fn drive_task(
             }
             _ = tokio::time::sleep_until(deadline) => bail!("the search did not end within {timeout:?}"),
         }
-        pending.retain(|(c, stamp)| {
-            match seen
-                .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
-                .copied()
-            {
-                Some(before) => {
-                    emit(c, *stamp, Some(before));
-                    false
-                }
-                None => true,
+        pending.retain(|(c, stamp)| match seen.get(&decided_on(c)).copied() {
+            Some(before) => {
+                emit(c, *stamp, Some(before));
+                false
             }
+            None => true,
         });
         if let Some(failed) = failed() {
             bail!("{failed} stopped during the search");
@@ -543,7 +556,7 @@ pub async fn drive_task(
     let missing = |pending: &[(Command, u64)], seen: &BTreeMap<_, _>| {
         pending
             .iter()
-            .any(|(c, _)| !seen.contains_key(&(c.robot_id.clone(), c.step.saturating_sub(1))))
+            .any(|(c, _)| !seen.contains_key(&decided_on(c)))
     };
     while missing(&pending, &seen) {
         let Ok(o) = tokio::time::timeout_at(grace, observations.recv()).await else {
@@ -554,9 +567,7 @@ pub async fn drive_task(
         }
     }
     for (c, stamp) in std::mem::take(&mut pending) {
-        let before = seen
-            .get(&(c.robot_id.clone(), c.step.saturating_sub(1)))
-            .copied();
+        let before = seen.get(&decided_on(&c)).copied();
         emit(&c, stamp, before);
     }
 
@@ -565,6 +576,11 @@ pub async fn drive_task(
         rows,
         lost,
     })
+}
+
+/// The (robot, step) of the observation command `c` was decided on.
+fn decided_on(c: &Command) -> (String, u32) {
+    (c.robot_id.clone(), c.step.saturating_sub(1))
 }
 
 /// Keeps the first observation of each (robot, step) of task `task_id`, by its stamp, waypoint
@@ -688,18 +704,7 @@ pub async fn run_base_station(
         tracing::error!("{name} stopped: stopping the base station");
     }
     trigger.trigger();
-    let mut failure = None;
-    for r in running {
-        let result = match tokio::time::timeout(SHUTDOWN_TIMEOUT, r.handle).await {
-            Ok(Ok(result)) => result,
-            Ok(Err(e)) => Err(anyhow::anyhow!("panicked: {e}")),
-            Err(_) => Err(anyhow::anyhow!("did not stop in time")),
-        };
-        if let Err(e) = result {
-            tracing::warn!("{}: {e:#}", r.name);
-            failure.get_or_insert(e.context(r.name));
-        }
-    }
+    let failure = join_all(running).await;
     bus.close().await;
     match (failure, stopped) {
         (Some(e), _) => Err(e),
@@ -952,14 +957,8 @@ pub async fn run_search(
         statuses.insert(r.name.clone(), r.counters.status(&r.name, "0", 0.0));
     }
     trigger.trigger();
-    for r in running {
-        match tokio::time::timeout(Duration::from_secs(5), r.handle).await {
-            Ok(Ok(Ok(()))) => {}
-            Ok(Ok(Err(e))) => tracing::warn!("{} ended with an error: {e:#}", r.name),
-            Ok(Err(e)) => tracing::warn!("{} panicked: {e}", r.name),
-            Err(_) => tracing::warn!("{} did not stop in time", r.name),
-        }
-    }
+    // The search's outcome is the task's; a service that ended badly is logged.
+    join_all(running).await;
     // The monitor's summary counts everything the others sent, their last status included.
     monitor_sees
         .wait_gone(&services_alive, SHUTDOWN_TIMEOUT, "the fleet monitor")

@@ -25,19 +25,17 @@ pub fn decision_latencies(rows: &[sarp_system::StepRow]) -> impl Iterator<Item =
 /// last observation: a team's round waits for every robot, so a robot that observed early
 /// waits for its teammates; this is what the base station took once it could decide.
 pub fn round_latencies(rows: &[sarp_system::StepRow]) -> Vec<f64> {
+    let decided = || rows.iter().filter(|r| r.step >= 2);
     let mut last = std::collections::BTreeMap::<u32, u64>::new();
-    for r in rows.iter().filter(|r| r.step >= 2) {
+    for r in decided() {
         if let Some(t) = r.observed_ns {
             let e = last.entry(r.step).or_insert(t);
             *e = (*e).max(t);
         }
     }
-    rows.iter()
-        .filter(|r| r.step >= 2 && r.observed_ns.is_some())
-        .filter_map(|r| {
-            let t = last.get(&r.step)?;
-            Some(r.commanded_ns.saturating_sub(*t) as f64 / 1e6)
-        })
+    decided()
+        .filter(|r| r.observed_ns.is_some())
+        .map(|r| r.commanded_ns.saturating_sub(last[&r.step]) as f64 / 1e6)
         .collect()
 }
 
