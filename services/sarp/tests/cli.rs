@@ -427,6 +427,15 @@ fn bench_reports_every_figure_with_its_ceiling_and_refuses_unknown_benches() {
         err.contains("nosuch") && err.contains("relay") && err.contains("soak"),
         "{err}"
     );
+    // The soak's 20 robots hold 1 to 5 tasks of 4: anything else is refused by name.
+    for bad in ["0", "6"] {
+        let (code, err) = sarp(&["bench", "--only", "soak", "--soak-tasks", bad]);
+        assert_eq!(code, 2, "{err}");
+        assert!(
+            err.contains("--soak-tasks") && err.contains("1..=5"),
+            "{err}"
+        );
+    }
 }
 
 /// `sarp certs make` issues into a directory, extends it with the CA it finds there, and

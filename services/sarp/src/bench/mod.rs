@@ -40,6 +40,10 @@ pub struct BenchArgs {
     /// The soak deployment (launched with `sarp launch`; run from the repository root).
     #[arg(long, default_value = "deployments/soak.deploy.json5")]
     soak_deployment: PathBuf,
+    /// Concurrent tasks of 4 robots in the soak (its 20 robots hold at most 5). Its p99
+    /// target (10 ms) is checked at 5; fewer show how latency grows with the base station's load.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=5))]
+    soak_tasks: u8,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
@@ -165,6 +169,7 @@ pub struct Ctx {
     setup: Option<Arc<sarp_system::SystemSetup>>,
     pub figures: Vec<Figure>,
     pub soak_deployment: PathBuf,
+    pub soak_tasks: usize,
 }
 
 impl Ctx {
@@ -218,6 +223,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         setup: None,
         figures: Vec::new(),
         soak_deployment: args.soak_deployment.clone(),
+        soak_tasks: usize::from(args.soak_tasks),
     };
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

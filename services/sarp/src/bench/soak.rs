@@ -1,5 +1,5 @@
 //! `soak`: the 20-robot soak (`deployments/soak.deploy.json5`: a router, every service its own
-//! process, 20 simulated robots), 5 concurrent tasks of 4 robots per round; the
+//! process, 20 simulated robots), 5 concurrent tasks of 4 robots per round (`--soak-tasks`); the
 //! observation-to-command latency of every decision, against the raw Zenoh round trip through
 //! the same router.
 //!
@@ -9,7 +9,6 @@ use super::{quantile, BenchName, Ctx, Figure};
 use anyhow::Context;
 use std::time::{Duration, Instant};
 
-const TASKS: usize = 5;
 const ROBOTS_PER_TASK: usize = 4;
 
 /// Raw round trips through the router: two client sessions, one echoing.
@@ -32,6 +31,7 @@ async fn routed_round_trips(router: &str, n: u64) -> anyhow::Result<Vec<f64>> {
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let setup = ctx.setup()?;
     let rounds = ctx.pick(2, 10);
+    let tasks_per_round = ctx.soak_tasks;
     let description = ctx.soak_deployment.clone();
     anyhow::ensure!(
         description.is_file(),
@@ -63,7 +63,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         let t0 = Instant::now();
         for round in 0..rounds {
             let mut set = tokio::task::JoinSet::new();
-            for spec in sarp_system::soak_tasks(&setup, round, TASKS, ROBOTS_PER_TASK)? {
+            for spec in sarp_system::soak_tasks(&setup, round, tasks_per_round, ROBOTS_PER_TASK)? {
                 let hub = hub.clone();
                 set.spawn(async move {
                     sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)
@@ -104,7 +104,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     }
     anyhow::ensure!(!ms.is_empty(), "the soak made no decisions");
     let n = ms.len() as u64;
-    let case = format!("{rounds} rounds x {TASKS} tasks x {ROBOTS_PER_TASK} robots ({tasks} tasks in {seconds:.0} s)");
+    let case = format!("{rounds} rounds x {tasks_per_round} tasks x {ROBOTS_PER_TASK} robots ({tasks} tasks in {seconds:.0} s)");
     for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
         let mut f = Figure::new(
             BenchName::Soak,
@@ -114,7 +114,9 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         )
         .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
         .samples(n);
-        if what == "p99" {
+        // The target is at 5 concurrent tasks; at fewer the figure is a point on the
+        // load curve, not the target.
+        if what == "p99" && tasks_per_round == 5 {
             let met = f.value <= 10.0;
             f = f.target("p99 <= 10 ms", met);
         }
