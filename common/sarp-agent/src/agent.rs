@@ -159,14 +159,17 @@ pub trait Agent: Send {
 
     /// Robot `robot`'s next action from waypoint `at`, chosen on `acting`: the task's `b'`, or
     /// with team coordination `b'` after the robots before it have (hypothetically) looked
-    /// where they are going and missed (see `crate::task`).
+    /// where they are going and missed (see `crate::task`). By default the solved policy acts
+    /// on it, as every POMDP agent does; a fixed tour overrides it.
     fn decide(
         &mut self,
         plan: &dyn Plan,
-        robot: usize,
+        _robot: usize,
         at: usize,
         acting: &[f64],
-    ) -> Result<SearchAction, AgentError>;
+    ) -> Result<SearchAction, AgentError> {
+        plan.act(acting, at)
+    }
 
     /// The task's belief (`b` and the `b'` actions are chosen on).
     fn belief(&self) -> &Belief;
@@ -281,15 +284,6 @@ impl Agent for PomdpAgent {
         };
         self.belief.update_with(plan, j, at, detected, bias)
     }
-    fn decide(
-        &mut self,
-        plan: &dyn Plan,
-        _robot: usize,
-        at: usize,
-        acting: &[f64],
-    ) -> Result<SearchAction, AgentError> {
-        plan.act(acting, at)
-    }
     fn belief(&self) -> &Belief {
         &self.belief
     }
@@ -316,15 +310,6 @@ impl Agent for PriorAgent {
         _lambda: Option<&[f64]>,
     ) -> Result<(), AgentError> {
         self.belief.update_with(plan, j, at, detected, Bias::None)
-    }
-    fn decide(
-        &mut self,
-        plan: &dyn Plan,
-        _robot: usize,
-        at: usize,
-        acting: &[f64],
-    ) -> Result<SearchAction, AgentError> {
-        plan.act(acting, at)
     }
     fn belief(&self) -> &Belief {
         &self.belief
