@@ -243,14 +243,16 @@ impl<'g> LoopyBp<'g> {
         damping: f64,
         inc: &mut Vec<f64>,
         out: &mut Vec<f64>,
+        loc: &mut Vec<usize>,
     ) -> Result<f64, InferenceError> {
         let graph = self.graph;
         let cards = graph.cards();
         let factor = &graph.factors()[f];
         let (e0, e1) = (self.edge_start[f], self.edge_start[f + 1]);
         let arity = e1 - e0;
-        // Local offsets of each scope position in `inc` / `out`.
-        let mut loc = Vec::with_capacity(arity + 1);
+        // Local offsets of each scope position in `inc` / `out` (the caller's buffer: this
+        // runs once per factor and sweep).
+        loc.clear();
         let mut total = 0;
         for &v in &factor.vars {
             loc.push(total);
@@ -360,7 +362,7 @@ impl<'g> LoopyBp<'g> {
         let mut damping = 0.0;
         let mut previous = f64::INFINITY;
         let nf = self.graph.factors().len();
-        let (mut inc, mut out) = (Vec::new(), Vec::new());
+        let (mut inc, mut out, mut loc) = (Vec::new(), Vec::new(), Vec::new());
         let mut iterations = 0;
         let mut residual = f64::INFINITY;
         let mut converged = false;
@@ -370,7 +372,8 @@ impl<'g> LoopyBp<'g> {
             self.rebuild_products();
             for i in 0..nf {
                 let f = if iterations % 2 == 1 { i } else { nf - 1 - i };
-                residual = residual.max(self.update_factor(f, &ev, damping, &mut inc, &mut out)?);
+                residual = residual
+                    .max(self.update_factor(f, &ev, damping, &mut inc, &mut out, &mut loc)?);
             }
             if residual < opts.tolerance {
                 converged = true;
