@@ -15,7 +15,6 @@
 //! The count-only interface [`CooccurrenceCounts`] is what CALC phi needs; both this index and the
 //! Visual Genome co-occurrence matrix ([`crate::vg::VgCooccurrence`]) implement it.
 
-use std::collections::HashMap;
 use std::io::{BufRead, Write};
 use std::path::Path;
 
@@ -84,7 +83,7 @@ pub struct Query {
 
 #[derive(Debug, Clone, Default)]
 struct Interner {
-    ids: HashMap<String, u32>,
+    ids: crate::FastMap<String, u32>,
     names: Vec<String>,
 }
 
@@ -109,7 +108,7 @@ pub struct SceneGraphDataset {
     labels: Interner,
     predicates: Interner,
     label_images: Vec<RoaringBitmap>,
-    triplet_images: HashMap<(u32, u32, u32), RoaringBitmap>,
+    triplet_images: crate::FastMap<(u32, u32, u32), RoaringBitmap>,
     images: u32,
 }
 

@@ -68,12 +68,9 @@ pub fn context_lambda(
     locations: &[Vec<String>],
     options: &ContextOptions,
 ) -> Result<Lambda, InferenceError> {
-    let mut labels = labels.to_vec();
-    labels.sort();
-    labels.dedup();
-    let mut triplets = triplets.to_vec();
-    triplets.sort();
-    triplets.dedup();
+    // The global graph hands both over sorted and distinct: copied only when they are not.
+    let labels = sorted_distinct(labels);
+    let triplets = sorted_distinct(triplets);
     let mut network = MarkovNetwork::with_options(
         target,
         dataset,
@@ -107,6 +104,17 @@ pub fn context_lambda(
         converged: rep.converged.iter().all(|c| *c),
         iterations: rep.iterations,
     })
+}
+
+/// `items` sorted and without repeats, borrowed when it already is.
+fn sorted_distinct<T: Ord + Clone>(items: &[T]) -> std::borrow::Cow<'_, [T]> {
+    if items.windows(2).all(|w| w[0] < w[1]) {
+        return std::borrow::Cow::Borrowed(items);
+    }
+    let mut v = items.to_vec();
+    v.sort();
+    v.dedup();
+    std::borrow::Cow::Owned(v)
 }
 
 /// The context prior `lambda0(l)` (`docs/design.md` §5, beyond the paper): `Q`'s posterior

@@ -21,6 +21,14 @@ pub mod synthetic;
 pub mod uai;
 pub mod vg;
 
+/// Hash maps and sets keyed by labels, node ids and evidence sets: foldhash, not SipHash. A
+/// bias request builds a network and looks labels up thousands of times, and SipHash's cost
+/// was about a tenth of it (`sarp bench --only inference`). Nothing here reads a map's order;
+/// the seed is fixed, so timings repeat process to process. The keys are the dataset's and the
+/// fleet's own labels (validated against the vocabulary), not a stranger's.
+pub(crate) type FastMap<K, V> = std::collections::HashMap<K, V, foldhash::fast::FixedState>;
+pub(crate) type FastSet<K> = std::collections::HashSet<K, foldhash::fast::FixedState>;
+
 pub use bp::{bp_marginals, BpOptions, BpResult, LoopyBp};
 pub use calc_phi::{
     CalcPhi, EdgeCounts, PairPotential, Potentials, Relation, DEFAULT_PSEUDO_COUNT,

@@ -11,7 +11,7 @@
 //! label, because the POMDP's observation model already accounts for detecting `Q` and clamping
 //! it would make every such location's likelihood 1.
 
-use std::collections::HashMap;
+use crate::FastMap;
 
 use crate::bp::{BpOptions, LoopyBp};
 use crate::factor_graph::InferenceError;
@@ -56,7 +56,7 @@ pub fn likelihoods_with(
     let prior_q = prior.marginals[Q_NODE][1];
     let prior_log_q = bp.log_marginal(Q_NODE)[1];
     let mut iterations = prior.iterations;
-    let mut cache: HashMap<Vec<usize>, (f64, f64, bool)> = HashMap::new();
+    let mut cache: FastMap<Vec<usize>, (f64, f64, bool)> = FastMap::default();
     let mut values = Vec::with_capacity(locations.len());
     let mut log_values = Vec::with_capacity(locations.len());
     let mut converged = Vec::with_capacity(locations.len());

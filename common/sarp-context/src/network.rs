@@ -37,7 +37,8 @@
 //! graph computes potentials only for the nodes and edges that are new; existing edges keep the
 //! potential they were given.
 
-use std::collections::{HashMap, HashSet, VecDeque};
+use crate::{FastMap, FastSet};
+use std::collections::VecDeque;
 
 use crate::calc_phi::{CalcPhi, EdgeCounts, PairPotential, Potentials, Relation};
 use crate::dataset::{CooccurrenceCounts, Triplet};
@@ -112,11 +113,11 @@ pub struct MarkovNetwork {
     potentials: Potentials,
     /// Node names; `names[0]` is the target, `names[1]` is `"<target>'"`.
     names: Vec<String>,
-    index: HashMap<String, usize>,
+    index: FastMap<String, usize>,
     /// `#images containing the node's label` (conditional potentials only, else empty).
     label_counts: Vec<u64>,
     edges: Vec<Edge>,
-    edge_keys: HashSet<(usize, Relation, usize)>,
+    edge_keys: FastSet<(usize, Relation, usize)>,
 }
 
 impl MarkovNetwork {
@@ -135,7 +136,7 @@ impl MarkovNetwork {
         potentials: Potentials,
     ) -> Self {
         let counts = CalcPhi::counts_for(potentials, data, target, &Relation::CoOccurrence, target);
-        let mut index = HashMap::new();
+        let mut index = FastMap::default();
         index.insert(target.to_owned(), Q_NODE);
         let mut net = Self {
             target: target.to_owned(),
@@ -146,7 +147,7 @@ impl MarkovNetwork {
             index,
             label_counts: Vec::new(),
             edges: Vec::new(),
-            edge_keys: HashSet::new(),
+            edge_keys: FastSet::default(),
         };
         if potentials == Potentials::Conditional {
             let n = data.label_count(target);

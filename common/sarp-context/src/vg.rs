@@ -85,7 +85,7 @@ struct RawTable {
 /// The VG co-occurrence matrix of one class table.
 #[derive(Debug, Clone)]
 pub struct VgCooccurrence {
-    index: HashMap<String, usize>,
+    index: crate::FastMap<String, usize>,
     types: Vec<String>,
     counts: Vec<Vec<u64>>,
     total: u64,
@@ -129,7 +129,7 @@ impl VgCooccurrence {
                 message: format!("row {i} has {} entries, expected {n}", row.len()),
             });
         }
-        let mut index = HashMap::new();
+        let mut index = crate::FastMap::default();
         for (i, t) in raw.ai2thor_types.iter().enumerate() {
             if index.insert(t.clone(), i).is_some() {
                 return Err(VgError::Shape {

@@ -867,18 +867,23 @@ impl GlobalGraph {
 
     /// The distinct labels of `slots`, sorted by text.
     fn label_names<'a>(&'a self, slots: impl Iterator<Item = &'a Slot>) -> Vec<String> {
-        let ids: BTreeSet<u32> = slots.map(|i| i.label).collect();
-        let set: BTreeSet<&str> = ids
+        // Sorted vectors, not trees: a bias request asks this for every waypoint.
+        let mut ids: Vec<u32> = slots.map(|i| i.label).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        // Distinct ids are distinct names (interned), so sorting the names leaves no repeats.
+        let mut names: Vec<&str> = ids
             .into_iter()
             .map(|l| self.instances.labels.name(l))
             .collect();
-        set.into_iter().map(str::to_string).collect()
+        names.sort_unstable();
+        names.into_iter().map(str::to_string).collect()
     }
 
     /// The distinct (subject label, predicate, object label) triplets of the graph's relations,
     /// sorted: the edges of the Markov network.
     pub fn triplets(&self) -> Vec<(String, String, String)> {
-        let ids: BTreeSet<(u32, u32, u32)> = self
+        let mut ids: Vec<(u32, u32, u32)> = self
             .instances
             .relations_unordered()
             .filter_map(|((s, p, o), _)| {
@@ -889,8 +894,11 @@ impl GlobalGraph {
                 ))
             })
             .collect();
+        ids.sort_unstable();
+        ids.dedup();
         let names = &self.instances.labels;
-        let set: BTreeSet<(&str, &str, &str)> = ids
+        // Distinct ids are distinct names (interned), so sorting the names leaves no repeats.
+        let mut set: Vec<(&str, &str, &str)> = ids
             .into_iter()
             .map(|(s, p, o)| {
                 (
@@ -900,6 +908,7 @@ impl GlobalGraph {
                 )
             })
             .collect();
+        set.sort_unstable();
         set.into_iter()
             .map(|(s, p, o)| (s.to_owned(), p.to_owned(), o.to_owned()))
             .collect()
