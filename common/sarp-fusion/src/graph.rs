@@ -867,17 +867,13 @@ impl GlobalGraph {
 
     /// The distinct labels of `slots`, sorted by text.
     fn label_names<'a>(&'a self, slots: impl Iterator<Item = &'a Slot>) -> Vec<String> {
-        // Sorted vectors, not trees: a bias request asks this for every waypoint.
+        // A sorted vector, not trees: a bias request asks this for every waypoint. Interned
+        // names are distinct, so ids sorted by name have their repeats side by side.
+        let names = &self.instances.labels;
         let mut ids: Vec<u32> = slots.map(|i| i.label).collect();
-        ids.sort_unstable();
+        ids.sort_unstable_by(|&a, &b| names.cmp(a, b));
         ids.dedup();
-        // Distinct ids are distinct names (interned), so sorting the names leaves no repeats.
-        let mut names: Vec<&str> = ids
-            .into_iter()
-            .map(|l| self.instances.labels.name(l))
-            .collect();
-        names.sort_unstable();
-        names.into_iter().map(str::to_string).collect()
+        ids.into_iter().map(|l| names.name(l).to_owned()).collect()
     }
 
     /// The distinct (subject label, predicate, object label) triplets of the graph's relations,
@@ -894,23 +890,23 @@ impl GlobalGraph {
                 ))
             })
             .collect();
-        ids.sort_unstable();
+        // Sorted by name, as `label_names`: repeats end up side by side.
+        let (names, predicates) = (&self.instances.labels, &self.instances.predicates);
+        ids.sort_unstable_by(|a, b| {
+            names
+                .cmp(a.0, b.0)
+                .then_with(|| predicates.cmp(a.1, b.1))
+                .then_with(|| names.cmp(a.2, b.2))
+        });
         ids.dedup();
-        let names = &self.instances.labels;
-        // Distinct ids are distinct names (interned), so sorting the names leaves no repeats.
-        let mut set: Vec<(&str, &str, &str)> = ids
-            .into_iter()
+        ids.into_iter()
             .map(|(s, p, o)| {
                 (
-                    names.name(s),
-                    self.instances.predicates.name(p),
-                    names.name(o),
+                    names.name(s).to_owned(),
+                    predicates.name(p).to_owned(),
+                    names.name(o).to_owned(),
                 )
             })
-            .collect();
-        set.sort_unstable();
-        set.into_iter()
-            .map(|(s, p, o)| (s.to_owned(), p.to_owned(), o.to_owned()))
             .collect()
     }
 }

@@ -42,7 +42,8 @@ pub struct BenchArgs {
     soak_deployment: PathBuf,
     /// Concurrent tasks of 4 robots in the soak (its 20 robots hold at most 5). Its p99
     /// target (10 ms) is checked at 5; fewer show how latency grows with the base station's load.
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..=5))]
+    #[arg(long, default_value_t = soak::MAX_TASKS,
+          value_parser = clap::value_parser!(u8).range(1..=i64::from(soak::MAX_TASKS)))]
     soak_tasks: u8,
 }
 

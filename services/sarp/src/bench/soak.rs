@@ -10,6 +10,8 @@ use anyhow::Context;
 use std::time::{Duration, Instant};
 
 const ROBOTS_PER_TASK: usize = 4;
+/// The most concurrent tasks the soak's 20 robots hold, and the load its p99 target is set at.
+pub const MAX_TASKS: u8 = 5;
 
 /// Raw round trips through the router: two client sessions, one echoing.
 async fn routed_round_trips(router: &str, n: u64) -> anyhow::Result<Vec<f64>> {
@@ -114,9 +116,8 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         )
         .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
         .samples(n);
-        // The target is at 5 concurrent tasks; at fewer the figure is a point on the
-        // load curve, not the target.
-        if what == "p99" && tasks_per_round == 5 {
+        // At fewer tasks the figure is a point on the load curve, not the target.
+        if what == "p99" && tasks_per_round == usize::from(MAX_TASKS) {
             let met = f.value <= 10.0;
             f = f.target("p99 <= 10 ms", met);
         }
