@@ -311,8 +311,14 @@ async fn replay_into_fresh_services(name: &str) {
         world: setup.world.clone(),
         planner: setup.planner.clone(),
     };
+    // The recordings were made before the robots' first images counted (2026-12-15,
+    // `recordings/README.md`): the fresh policy decides as the recorded one did.
+    let settings = policy::PolicySettings {
+        first_look: sarp_agent::FirstLook::Skip.as_str().into(),
+        ..Default::default()
+    };
     tasks.push(tokio::spawn(async move {
-        policy::run(policy, maps, policy::PolicySettings::default())
+        policy::run(policy, maps, settings)
             .await
             .map_err(|e| e.to_string())
     }));

@@ -154,12 +154,15 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
             );
             rounds[k] += report.steps;
             if robots == 1 {
-                // One robot on the bus is the library's SARP trial with the same seed.
+                // One robot on the bus is the library's SARP trial with the same seed, run as
+                // `sarp search` runs it (its first image counts, unlike Table I's loop).
                 let eval = sarp_tests::eval_setup();
                 let draw = sarp_sim::TrialDraw::default();
                 let spec =
                     sarp_sim::sample_trial(&eval.world, "FloorPlan1", draw, seed, 0).unwrap();
-                let lib = sarp_eval::run_trial(&eval, &spec, sarp_eval::Method::Sarp).unwrap();
+                let lib =
+                    sarp_eval::run_team_trial(&eval, &spec, sarp_eval::Method::Sarp, &[spec.start])
+                        .unwrap();
                 assert_eq!(
                     report.reported_location,
                     lib.reported.map(|j| j as u32),

@@ -24,6 +24,14 @@
 //! look at the same place while the belief points elsewhere too. [`Coordination::None`]
 //! (every robot on the same `b'`) is the baseline.
 //!
+//! # The first look
+//!
+//! Round 0 is every robot's first image where it starts. The paper's POMDP loop acts before it
+//! observes, so with [`FirstLook::Skip`] (what Table I and H-2 reproduce) round 0 only places
+//! the robots. With [`FirstLook::Use`] (the default) each robot's first image is a look at its
+//! start like any other: Bayes on `b`, and on a detection the context bias, before anyone
+//! decides. A team of K robots so starts with K looks, not none.
+//!
 //! # The step limit
 //!
 //! A task that has not reported after [`step_limit`] rounds ends unreported: it failed, with
@@ -69,6 +77,37 @@ impl std::str::FromStr for Coordination {
             .into_iter()
             .find(|c| c.as_str() == s)
             .ok_or_else(|| format!("unknown coordination {s:?}; expected none or sequential"))
+    }
+}
+
+/// Whether the robots' first images (round 0, where they start) update the belief.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum FirstLook {
+    /// The paper's loop: act, then observe; round 0 only places the robots.
+    Skip,
+    /// Every image counts, the first one too.
+    #[default]
+    Use,
+}
+
+impl FirstLook {
+    pub const ALL: [FirstLook; 2] = [FirstLook::Skip, FirstLook::Use];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FirstLook::Skip => "skip",
+            FirstLook::Use => "use",
+        }
+    }
+}
+
+impl std::str::FromStr for FirstLook {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| format!("unknown first look {s:?}; expected use or skip"))
     }
 }
 
@@ -188,6 +227,7 @@ pub struct Task {
     cost: f64,
     ended: bool,
     coordination: Coordination,
+    first_look: FirstLook,
 }
 
 impl Task {
@@ -223,6 +263,7 @@ impl Task {
             cost: 0.0,
             ended: false,
             coordination: Coordination::default(),
+            first_look: FirstLook::default(),
         })
     }
 
@@ -234,6 +275,21 @@ impl Task {
 
     pub fn coordination(&self) -> Coordination {
         self.coordination
+    }
+
+    /// Sets whether round 0's images update the belief (default [`FirstLook::Use`]).
+    pub fn with_first_look(mut self, first_look: FirstLook) -> Self {
+        self.first_look = first_look;
+        self
+    }
+
+    pub fn first_look(&self) -> FirstLook {
+        self.first_look
+    }
+
+    /// Whether the observations of the round [`Task::step`] takes next update the belief.
+    fn observes(&self) -> bool {
+        self.round > 0 || self.first_look == FirstLook::Use
     }
 
     pub fn method(&self) -> Method {
@@ -298,7 +354,7 @@ impl Task {
     /// detected the target and the agent uses context). The caller then computes `lambda` on
     /// the global graph with this round's images fused, and passes it to [`Task::step`].
     pub fn needs_lambda(&self, observations: &[RobotObservation]) -> bool {
-        self.round > 0
+        self.observes()
             && self.agent.wants_context()
             && observations
                 .iter()
@@ -336,11 +392,14 @@ impl Task {
         order.dedup_by_key(|o| o.robot);
         order.sort_by_key(|o| o.detected);
         let mut biased = false;
-        if self.round > 0 {
+        if self.observes() {
             let context = self.agent.wants_context();
             for o in &order {
                 self.cost += o.cost;
-                let Some(j) = o.action else { continue };
+                // Round 0's image is a look at the start (see the module doc).
+                let Some(j) = o.action.or((self.round == 0).then_some(o.waypoint)) else {
+                    continue;
+                };
                 let l = if o.detected { lambda } else { None };
                 biased |= o.detected && context && l.is_some();
                 self.agent

@@ -1,6 +1,6 @@
 //! The task's round step on a three-waypoint corridor (0 - 1 - 2), solved with a small budget:
 //! detections and context bias, carried bias, lost robots, the step limit, the order within a
-//! round, and the end by a report.
+//! round, the first look, and the end by a report.
 
 use sarp_agent::{
     build_agent, solve_model, AgentSpec, EndReason, RobotObservation, SolveBudget, Solved, Task,
@@ -48,7 +48,7 @@ fn task(spec: AgentSpec, starts: &[usize], max_rounds: Option<u32>) -> Task {
 fn a_detection_biases_b_prime_by_lambda_and_leaves_b_bayes_only() {
     let mut t = task(AgentSpec::Sarp { carry_bias: false }, &[0], None);
     let first = [obs(0, None, 0, false)];
-    assert!(!t.needs_lambda(&first), "round 0 is only the first image");
+    assert!(!t.needs_lambda(&first), "a miss asks for no context");
     let out = t.step(&first, None).unwrap();
     assert_eq!(out.commands.len(), 1);
     assert!(out.end.is_none());
@@ -364,4 +364,36 @@ fn coordinated_robots_never_pick_the_same_waypoint_while_another_holds_a_tenth()
         "without coordination robots at one waypoint must agree"
     );
     assert_eq!(same_with, 0, "coordinated robots picked the same waypoint");
+}
+
+/// A team starts with one look per robot: with the first look in use, round 0's images update
+/// the belief like any later look (a miss lowers the start's mass, a detection raises it and
+/// asks for context); skipped, as the paper's loop and Table I have it, round 0 only places
+/// the robots.
+#[test]
+fn the_first_look_updates_the_belief_unless_skipped() {
+    use sarp_agent::FirstLook;
+    let first = [obs(0, None, 0, false), obs(1, None, 2, true)];
+    let mut used = task(AgentSpec::Sarp { carry_bias: false }, &[0, 2], None);
+    assert_eq!(used.first_look(), FirstLook::Use, "the default");
+    assert!(used.needs_lambda(&first));
+    let lambda = [0.5, 0.5, 1.0];
+    let out = used.step(&first, Some(&lambda)).unwrap();
+    assert!(out.biased);
+    let b = used.belief().base();
+    assert!(b[0] < b[1] && b[1] < b[2], "{b:?}");
+    assert_eq!(used.cost(), 0.0, "a first image costs nothing");
+
+    let mut skipped =
+        task(AgentSpec::Sarp { carry_bias: false }, &[0, 2], None).with_first_look(FirstLook::Skip);
+    assert!(!skipped.needs_lambda(&first));
+    let out = skipped.step(&first, None).unwrap();
+    assert!(!out.biased);
+    let b = skipped.belief().base();
+    assert!(b.iter().all(|&x| (x - 1.0 / 3.0).abs() < 1e-12), "{b:?}");
+    assert_eq!("skip".parse::<FirstLook>(), Ok(FirstLook::Skip));
+    assert!("never"
+        .parse::<FirstLook>()
+        .unwrap_err()
+        .contains("use or skip"));
 }

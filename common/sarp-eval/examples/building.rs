@@ -23,8 +23,19 @@ fn main() -> std::process::ExitCode {
 
 fn run() -> Result<(), String> {
     let a = common::Args::parse(&[
-        "rooms", "houses", "trials", "seed", "methods", "flat", "split", "robots", "method",
-        "data-dir", "set", "trace",
+        "rooms",
+        "houses",
+        "trials",
+        "seed",
+        "methods",
+        "flat",
+        "split",
+        "robots",
+        "method",
+        "data-dir",
+        "set",
+        "trace",
+        "coordination",
     ])?;
     let split = match a.flags.get("split").map(String::as_str) {
         None | Some("eval") => Split::Eval,
@@ -67,14 +78,27 @@ fn run() -> Result<(), String> {
         } else {
             sarp_eval::building::Planning::Hierarchical
         };
+        // With --robots K (one count), the trial's K robots start as `sarp eval team` puts
+        // them; --coordination none|sequential (default sequential).
+        let k: usize = match a.flags.get("robots") {
+            None => 1,
+            Some(k) => k
+                .parse()
+                .map_err(|_| format!("--trace: --robots {k:?} is not one robot count"))?,
+        };
+        let starts = sarp_eval::building::team_starts(spec.start, k, house.len());
+        let coordination = match a.flags.get("coordination") {
+            None => sarp_agent::Coordination::Sequential,
+            Some(c) => c.parse()?,
+        };
         let o = sarp_eval::building::run_building_trial(
             &setup,
             &house,
             &table,
             spec,
             method,
-            &[spec.start],
-            sarp_agent::Coordination::Sequential,
+            &starts,
+            coordination,
             planning,
         )
         .map_err(|e| e.to_string())?;
@@ -100,7 +124,13 @@ fn run() -> Result<(), String> {
         for st in &o.outcome.steps {
             println!("{st:?}");
         }
-        println!("success {} cost {}", o.outcome.success, o.outcome.cost);
+        println!(
+            "starts {starts:?}\nfirst sight {:?}\nrounds {} success {} cost {}",
+            o.outcome.first_sight,
+            o.outcome.rounds(),
+            o.outcome.success,
+            o.outcome.cost
+        );
         return Ok(());
     }
     if let Some(robots) = a.flags.get("robots") {

@@ -372,6 +372,7 @@ pub fn run_building_trial(
         plan,
         graph,
         coordination,
+        first_look: setup.config.first_look.unwrap_or_default(),
     };
     let outcome = run_episode(&ep, &*house.map, agent, None)?;
     Ok(BuildingOutcome {
@@ -770,6 +771,13 @@ pub struct TeamRow {
     pub rounds_ratio: Option<f64>,
     /// Cost over one robot's.
     pub cost_ratio: Option<f64>,
+    /// Where the rounds go ([`crate::trial::FirstSight`]): the mean round in which a robot
+    /// first stood where the target is (over trials where one did), ...
+    pub first_visit_mean: Option<f64>,
+    /// ... the mean round of the first true detection (over trials with one), ...
+    pub first_detection_mean: Option<f64>,
+    /// ... and the mean rounds from it to the end of the task (the same trials).
+    pub after_detection_mean: Option<f64>,
 }
 
 /// The result of `sarp eval team`.
@@ -834,6 +842,18 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
         let rounds: Vec<f64> = outs.iter().map(|o| o.rounds() as f64).collect();
         let cost: Vec<f64> = outs.iter().map(|o| o.cost).collect();
         let found = outs.iter().filter(|o| o.success).count();
+        let visits: Vec<f64> = outs
+            .iter()
+            .filter_map(|o| o.first_sight.visit.map(f64::from))
+            .collect();
+        let (detections, after): (Vec<f64>, Vec<f64>) = outs
+            .iter()
+            .filter_map(|o| {
+                let d = o.first_sight.detection?;
+                Some((f64::from(d), o.rounds() as f64 - f64::from(d)))
+            })
+            .unzip();
+        let mean_of = |v: &[f64]| (!v.is_empty()).then(|| mean(v));
         rows.push(TeamRow {
             robots: k,
             coordination: c.as_str(),
@@ -846,6 +866,9 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
             success_ci: crate::stats::wilson_ci(found, outs.len()),
             rounds_ratio: (one_rounds > 0.0).then(|| mean(&rounds) / one_rounds),
             cost_ratio: (one_cost > 0.0).then(|| mean(&cost) / one_cost),
+            first_visit_mean: mean_of(&visits),
+            first_detection_mean: mean_of(&detections),
+            after_detection_mean: mean_of(&after),
         });
     }
     Ok(TeamResult {
@@ -872,7 +895,7 @@ pub fn team_text(r: &TeamResult) -> String {
         r.seed
     );
     s += &format!(
-        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>10} {:>10}\n",
+        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>10} {:>10} {:>7} {:>7} {:>7}\n",
         "K",
         "coordination",
         "rounds",
@@ -882,11 +905,15 @@ pub fn team_text(r: &TeamResult) -> String {
         "success",
         "success 95% CI",
         "rounds/K=1",
-        "cost/K=1"
+        "cost/K=1",
+        "visit",
+        "detect",
+        "to end"
     );
+    let opt = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
     for row in &r.rows {
         s += &format!(
-            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>10} {:>10}\n",
+            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>10} {:>10} {:>7} {:>7} {:>7}\n",
             row.robots,
             row.coordination,
             row.rounds_mean,
@@ -897,8 +924,14 @@ pub fn team_text(r: &TeamResult) -> String {
             ci(&row.success_ci),
             row.rounds_ratio.map_or("-".into(), |x| format!("{x:.3}")),
             row.cost_ratio.map_or("-".into(), |x| format!("{x:.3}")),
+            opt(row.first_visit_mean),
+            opt(row.first_detection_mean),
+            opt(row.after_detection_mean),
         );
     }
+    s += "visit, detect: the mean round in which a robot first stood where the target is, and first \
+          detected it there (0: at the starts); to end: the mean rounds from that detection to the \
+          task's end\n";
     s += &format!("{:.1} s\n", r.seconds);
     s
 }
@@ -909,12 +942,13 @@ pub fn team_csv(r: &TeamResult) -> String {
         i.as_ref()
             .map_or(",".to_string(), |i| format!("{:.4},{:.4}", i.lo, i.hi))
     };
+    let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
     let mut s = String::from(
-        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,cost_ratio\n",
+        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,cost_ratio,first_visit_mean,first_detection_mean,after_detection_mean\n",
     );
     for row in &r.rows {
         s += &format!(
-            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{}\n",
+            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{},{},{},{}\n",
             row.robots,
             row.coordination,
             row.trials,
@@ -927,6 +961,9 @@ pub fn team_csv(r: &TeamResult) -> String {
             row.rounds_ratio
                 .map_or(String::new(), |x| format!("{x:.4}")),
             row.cost_ratio.map_or(String::new(), |x| format!("{x:.4}")),
+            opt(row.first_visit_mean),
+            opt(row.first_detection_mean),
+            opt(row.after_detection_mean),
         );
     }
     s
@@ -960,6 +997,7 @@ mod tests {
             success,
             hit_step_limit: reported.is_none(),
             biases: vec![],
+            first_sight: Default::default(),
         }
     }
 

@@ -458,6 +458,10 @@ pub fn run_h2(
                     plan: single,
                     graph: None,
                     coordination: sarp_agent::Coordination::None,
+                    first_look: setup
+                        .config
+                        .first_look
+                        .unwrap_or(sarp_agent::FirstLook::Skip),
                 };
                 let uniform = run_joint(&ep, &joint, &map, extras)?;
                 let sarp = run_episode(&ep, &map, AgentSpec::Sarp { carry_bias: false }, None)?;

@@ -61,6 +61,13 @@ pub struct SetupConfig {
     pub skip_unknown_types: bool,
     /// How the robots of a team trial share the decision.
     pub coordination: sarp_agent::Coordination,
+    /// Whether the robots' first images update the belief. `None`: each experiment's own
+    /// default, the paper's loop ([`FirstLook::Skip`]) for Table I and H-2, every image
+    /// ([`FirstLook::Use`]) for teams and buildings, as `sarp search` runs them.
+    ///
+    /// [`FirstLook::Skip`]: sarp_agent::FirstLook::Skip
+    /// [`FirstLook::Use`]: sarp_agent::FirstLook::Use
+    pub first_look: Option<sarp_agent::FirstLook>,
 }
 
 impl SetupConfig {
@@ -68,7 +75,7 @@ impl SetupConfig {
     /// share this list): `network` (paper|star), `potentials` (conditional|joint|literal),
     /// `termination` (here|anywhere), `look-cost` C, `detector` (ideal|yolo), `fp-relations`
     /// (true|false), `dataset` (views|vg), `prior-dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false),
-    /// `coordination` (sequential|none).
+    /// `coordination` (sequential|none), `first-look` (use|skip).
     pub fn set(&mut self, name: &str, value: &str) -> Result<(), EvalError> {
         let bad = |message: String| EvalError::Option {
             name: name.to_string(),
@@ -91,6 +98,7 @@ impl SetupConfig {
             "prior-mix" => self.prior_mix = number(value)?,
             "skip-unknown-types" => self.skip_unknown_types = flag(value)?,
             "coordination" => self.coordination = value.parse().map_err(bad)?,
+            "first-look" => self.first_look = Some(value.parse().map_err(bad)?),
             _ => {
                 return Err(bad(format!(
                     "unknown option; known: {}",
@@ -102,7 +110,7 @@ impl SetupConfig {
     }
 
     /// The options [`SetupConfig::set`] knows.
-    pub const OPTIONS: [&'static str; 11] = [
+    pub const OPTIONS: [&'static str; 12] = [
         "network",
         "potentials",
         "termination",
@@ -114,6 +122,7 @@ impl SetupConfig {
         "prior-mix",
         "skip-unknown-types",
         "coordination",
+        "first-look",
     ];
 
     /// The set-up before the paper's network, termination, detector and dataset were adopted:
@@ -152,6 +161,7 @@ impl Default for SetupConfig {
             prior_mix: DEFAULT_PRIOR_MIX,
             skip_unknown_types: false,
             coordination: sarp_agent::Coordination::default(),
+            first_look: None,
         }
     }
 }

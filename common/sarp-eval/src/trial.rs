@@ -80,6 +80,31 @@ pub struct TrialOutcome {
     /// detection site, and whether the detection there was a true one.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub biases: Vec<BiasRecord>,
+    /// When the robots first had the target in view: where a team's time to find goes.
+    pub first_sight: FirstSight,
+}
+
+/// The rounds (0: where the robots start; k: the outcome of round k's actions, as
+/// [`TrialOutcome::rounds`] counts them) in which a robot first stood where the target is,
+/// and in which one first detected it there. A task's rounds split into reaching the target
+/// (`visit`), the detector's misses there (`detection - visit`) and confirming and reporting
+/// (`rounds - detection`): more robots shorten the first, not the other two.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FirstSight {
+    pub visit: Option<u32>,
+    pub detection: Option<u32>,
+}
+
+impl FirstSight {
+    /// Records that in `round` a robot stood at `at` and did (or did not) detect the target.
+    pub fn see(&mut self, round: u32, at: usize, detected: bool, truth: &[usize]) {
+        if truth.contains(&at) {
+            self.visit.get_or_insert(round);
+            if detected {
+                self.detection.get_or_insert(round);
+            }
+        }
+    }
 }
 
 impl TrialOutcome {
@@ -139,18 +164,33 @@ pub fn agent_spec<M: SearchMap>(
     })
 }
 
-/// Runs one method on one trial of Table I (one robot).
+/// Runs one method on one trial of Table I (one robot), by the paper's loop: unless the
+/// set-up says otherwise, the first image does not update the belief ([`FirstLook::Skip`]).
+///
+/// [`FirstLook::Skip`]: sarp_agent::FirstLook::Skip
 pub fn run_trial(
     setup: &Setup,
     spec: &TrialSpec,
     method: Method,
 ) -> Result<TrialOutcome, EvalError> {
-    run_team_trial(setup, spec, method, &[spec.start])
+    let first_look = setup
+        .config
+        .first_look
+        .unwrap_or(sarp_agent::FirstLook::Skip);
+    run_trial_with(
+        setup,
+        spec,
+        method,
+        &[spec.start],
+        setup.config.coordination,
+        first_look,
+    )
 }
 
 /// Runs one method on a trial with one robot per start (the first robot's seed is the
-/// trial's, the others' derived from it, as `sim-robot` does). The policy is solved for the
-/// first start.
+/// trial's, the others' derived from it, as `sim-robot` does), as `sarp search` runs it:
+/// unless the set-up says otherwise, every image counts, the first one too. The policy is
+/// solved for the first start.
 pub fn run_team_trial(
     setup: &Setup,
     spec: &TrialSpec,
@@ -168,6 +208,18 @@ pub fn run_team_trial_with(
     method: Method,
     starts: &[usize],
     coordination: sarp_agent::Coordination,
+) -> Result<TrialOutcome, EvalError> {
+    let first_look = setup.config.first_look.unwrap_or_default();
+    run_trial_with(setup, spec, method, starts, coordination, first_look)
+}
+
+fn run_trial_with(
+    setup: &Setup,
+    spec: &TrialSpec,
+    method: Method,
+    starts: &[usize],
+    coordination: sarp_agent::Coordination,
+    first_look: sarp_agent::FirstLook,
 ) -> Result<TrialOutcome, EvalError> {
     let tw = trial_world(&setup.world, spec)?;
     let n = tw.waypoints.len();
@@ -212,6 +264,7 @@ pub fn run_team_trial_with(
         plan: solved,
         graph: warm,
         coordination,
+        first_look,
     };
     run_episode(&episode, tw.waypoints, agent, None)
 }
@@ -234,6 +287,8 @@ pub struct Episode<'a> {
     pub graph: Option<GlobalGraph>,
     /// How the robots share the decision.
     pub coordination: sarp_agent::Coordination,
+    /// Whether the robots' first images update the belief.
+    pub first_look: sarp_agent::FirstLook,
 }
 
 /// Seed stream of the survey behind the context prior (a room's or a house's).
@@ -339,7 +394,8 @@ pub fn run_episode<M: SearchMap>(
         &ep.starts,
         max_rounds,
     )?
-    .with_coordination(ep.coordination);
+    .with_coordination(ep.coordination)
+    .with_first_look(ep.first_look);
     let context = task.uses_context();
     let mut perception = Perception {
         graph: match &ep.graph {
@@ -348,16 +404,19 @@ pub fn run_episode<M: SearchMap>(
         },
     };
     let mut observations = Vec::with_capacity(robots.len());
+    let mut sight = FirstSight::default();
     for (i, r) in robots.iter_mut().enumerate() {
         let g = r.look();
         if context {
             perception.graph.fuse(&g)?;
         }
+        let detected = r.detected(&g);
+        sight.see(0, r.at(), detected, ep.truth);
         observations.push(RobotObservation {
             robot: i,
             action: None,
             waypoint: r.at(),
-            detected: r.detected(&g),
+            detected,
             cost: 0.0,
         });
     }
@@ -366,10 +425,7 @@ pub fn run_episode<M: SearchMap>(
     let reported = loop {
         let lambda = if task.needs_lambda(&observations) {
             let l = perception.lambda(ep.setup, ep.target, map)?;
-            for o in observations
-                .iter()
-                .filter(|o| o.detected && o.action.is_some())
-            {
+            for o in observations.iter().filter(|o| o.detected) {
                 let others: Vec<f64> = (0..n).filter(|&i| i != o.waypoint).map(|i| l[i]).collect();
                 let mean = others.iter().sum::<f64>() / others.len().max(1) as f64;
                 biases.push(BiasRecord {
@@ -416,6 +472,7 @@ pub fn run_episode<M: SearchMap>(
                 perception.graph.fuse(&g)?;
             }
             let detected = robot.detected(&g);
+            sight.see(task.round(), robot.at(), detected, ep.truth);
             steps.push(Step {
                 robot: r,
                 report: false,
@@ -437,6 +494,7 @@ pub fn run_episode<M: SearchMap>(
     };
     let mut outcome = finish(method, steps, reported, ep.truth);
     outcome.biases = biases;
+    outcome.first_sight = sight;
     Ok(outcome)
 }
 
@@ -455,5 +513,6 @@ pub(crate) fn finish(
         steps,
         reported,
         biases: Vec::new(),
+        first_sight: FirstSight::default(),
     }
 }

@@ -45,6 +45,7 @@ fn outcome(method: Method, cost: f64, success: bool) -> TrialOutcome {
         success,
         hit_step_limit: false,
         biases: Vec::new(),
+        first_sight: Default::default(),
     }
 }
 

@@ -45,6 +45,9 @@ pub struct PolicySettings {
     /// How the robots of a task share the decision: `sequential` (each on the belief after the
     /// earlier robots' looks) or `none` (all on the same belief).
     pub coordination: String,
+    /// Whether each robot's first image, where it starts, updates the belief: `use`, or `skip`
+    /// (the paper's loop acts before it observes; Table I runs it so).
+    pub first_look: String,
     /// Rounds before the task is given up; `None`: the agent's step limit (4 N + 10).
     pub max_rounds: Option<u32>,
     /// How long to wait for a robot's observation before it counts as lost (ms).
@@ -73,6 +76,7 @@ impl Default for PolicySettings {
             prior_mix: 0.1,
             carry_bias: false,
             coordination: "sequential".into(),
+            first_look: "use".into(),
             max_rounds: None,
             observation_timeout_ms: 20_000,
             fusion_timeout_ms: 3_000,
@@ -90,6 +94,13 @@ impl PolicySettings {
         self.coordination
             .parse()
             .map_err(|_| PolicyError::Coordination(self.coordination.clone()))
+    }
+
+    /// The first look these settings name.
+    pub fn first_look(&self) -> Result<sarp_agent::FirstLook, PolicyError> {
+        self.first_look
+            .parse()
+            .map_err(|_| PolicyError::FirstLook(self.first_look.clone()))
     }
 
     /// The method these settings select.
@@ -122,6 +133,8 @@ pub enum PolicyError {
     Method(String),
     #[error("unknown coordination {0:?}: expected sequential or none")]
     Coordination(String),
+    #[error("unknown first_look {0:?}: expected use or skip")]
+    FirstLook(String),
     #[error("task {task}: {source}")]
     Solver {
         task: String,
@@ -230,6 +243,7 @@ pub async fn run(
 ) -> Result<(), PolicyError> {
     let method = settings.method()?;
     settings.coordination()?;
+    settings.first_look()?;
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;

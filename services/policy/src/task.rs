@@ -168,7 +168,8 @@ pub(crate) async fn run_task(
         }
     };
     let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
-        .with_coordination(settings.coordination()?);
+        .with_coordination(settings.coordination()?)
+        .with_first_look(settings.first_look()?);
     for r in lost {
         if let Some(i) = spec.robots.iter().position(|x| *x == r) {
             task.lose(i);

@@ -41,6 +41,7 @@ pub fn run(args: &BaseStationArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--inference-config: {e}"))?;
     settings.policy.method().context("--policy-config")?;
     settings.policy.coordination().context("--policy-config")?;
+    settings.policy.first_look().context("--policy-config")?;
     args.zenoh.to_config()?;
     let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
     crate::runtime()?.block_on(async {

@@ -181,6 +181,11 @@ pub struct ModelArgs {
     /// How the robots of a team share the decision.
     #[arg(long, value_name = "sequential|none")]
     pub coordination: Option<String>,
+    /// Whether the robots' first images (where they start) update the belief. Default: skip
+    /// in Table I and H-2 (the paper's loop acts before it observes), use in teams and
+    /// buildings (as `sarp search` runs them).
+    #[arg(long, value_name = "use|skip")]
+    pub first_look: Option<String>,
 }
 
 impl ModelArgs {
@@ -204,6 +209,7 @@ impl ModelArgs {
             ("prior-dataset", self.prior_dataset.as_deref()),
             ("prior-mix", self.prior_mix.as_deref()),
             ("coordination", self.coordination.as_deref()),
+            ("first-look", self.first_look.as_deref()),
             ("fp-relations", self.fp_relations.then_some("true")),
             (
                 "skip-unknown-types",

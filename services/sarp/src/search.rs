@@ -48,6 +48,10 @@ pub struct SearchArgs {
     /// robots' looks, so they spread out) or none (all on the same belief).
     #[arg(long, default_value = "sequential")]
     coordination: sarp_agent::Coordination,
+    /// Whether each robot's first image, where it starts, updates the belief (use), or only
+    /// the images after the first action do (skip: the paper's loop, as Table I runs it).
+    #[arg(long, default_value = "use")]
+    first_look: sarp_agent::FirstLook,
     /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written); the same
     /// as `--method sarp_carry_bias`.
     #[arg(long)]
@@ -136,6 +140,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
     config.policy.method = args.method.as_str().to_owned();
     config.policy.carry_bias = args.carry_bias;
     config.policy.coordination = args.coordination.as_str().to_owned();
+    config.policy.first_look = args.first_look.as_str().to_owned();
     if let Some(d) = &args.drop_robot {
         let (robot, step) = d
             .split_once(':')
