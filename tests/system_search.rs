@@ -189,7 +189,10 @@ async fn two_robots_sharing_a_belief_need_fewer_rounds_than_one() {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_lost_robot_is_announced_and_the_other_finishes() {
     let setup = setup();
-    let mut cfg = config(2, 4, &unique_fleet("lost"));
+    // Seed 7's search goes on for many rounds after the drop, so r2 is always lost before it
+    // ends (the stop races r2's answer to its step-2 command; a search that could end at
+    // step 3 would sometimes end before r2 is missed).
+    let mut cfg = config(2, 7, &unique_fleet("lost"));
     cfg.drop_robot = Some(("r2".into(), 2));
     // A short lease, so the lost robot's liveliness token goes soon even if its session lingers.
     cfg.zenoh.cfg = vec!["transport/link/tx/lease:2000".into()];

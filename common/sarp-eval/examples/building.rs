@@ -89,7 +89,7 @@ fn run() -> Result<(), String> {
         let starts = sarp_eval::building::team_starts(spec.start, k, house.len());
         let coordination = match a.flags.get("coordination") {
             None => sarp_agent::Coordination::Sequential,
-            Some(c) => c.parse()?,
+            Some(c) => c.parse().map_err(|e| format!("--coordination: {e}"))?,
         };
         let o = sarp_eval::building::run_building_trial(
             &setup,

@@ -377,6 +377,17 @@ pub fn run_h2(
     config: &H2Config,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<H2Result, EvalError> {
+    if setup.config.first_look == Some(sarp_agent::FirstLook::Use) {
+        // The joint model's baseline acts before it observes, as the paper's loop does; a
+        // first look for SARP alone would not compare like with like.
+        return Err(EvalError::Option {
+            name: "first-look".into(),
+            value: "use".into(),
+            message: "H-2 reproduces the paper's loop, whose joint baseline has no first look; \
+                      use skip (its default)"
+                .into(),
+        });
+    }
     let arena = find_arena(setup, config)?;
     let full = setup.world.waypoints(&arena.floor_plan)?;
     let map = SubMap::new(full, arena.members.clone());
@@ -458,10 +469,8 @@ pub fn run_h2(
                     plan: single,
                     graph: None,
                     coordination: sarp_agent::Coordination::None,
-                    first_look: setup
-                        .config
-                        .first_look
-                        .unwrap_or(sarp_agent::FirstLook::Skip),
+                    // The paper's loop (`use` is refused above).
+                    first_look: sarp_agent::FirstLook::Skip,
                 };
                 let uniform = run_joint(&ep, &joint, &map, extras)?;
                 let sarp = run_episode(&ep, &map, AgentSpec::Sarp { carry_bias: false }, None)?;

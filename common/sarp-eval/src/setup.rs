@@ -62,8 +62,9 @@ pub struct SetupConfig {
     /// How the robots of a team trial share the decision.
     pub coordination: sarp_agent::Coordination,
     /// Whether the robots' first images update the belief. `None`: each experiment's own
-    /// default, the paper's loop ([`FirstLook::Skip`]) for Table I and H-2, every image
-    /// ([`FirstLook::Use`]) for teams and buildings, as `sarp search` runs them.
+    /// default, the paper's loop ([`FirstLook::Skip`]) for Table I and H-2 (which refuses
+    /// `Use`: its joint baseline has no first look), every image ([`FirstLook::Use`]) for
+    /// teams and buildings, as `sarp search` runs them.
     ///
     /// [`FirstLook::Skip`]: sarp_agent::FirstLook::Skip
     /// [`FirstLook::Use`]: sarp_agent::FirstLook::Use

@@ -84,11 +84,12 @@ pub struct TrialOutcome {
     pub first_sight: FirstSight,
 }
 
-/// The rounds (0: where the robots start; k: the outcome of round k's actions, as
-/// [`TrialOutcome::rounds`] counts them) in which a robot first stood where the target is,
-/// and in which one first detected it there. A task's rounds split into reaching the target
-/// (`visit`), the detector's misses there (`detection - visit`) and confirming and reporting
-/// (`rounds - detection`): more robots shorten the first, not the other two.
+/// The rounds in which a robot first stood where the target is, and in which one first
+/// detected it there: 0 for the robots' first images where they start (recorded even when the
+/// task skips the first look), k for what a robot saw after its k-th action (as
+/// [`TrialOutcome::rounds`] counts actions). A task's rounds split roughly into reaching the
+/// target (`visit`), the detector's misses there (`detection - visit`) and confirming and
+/// reporting (`rounds - detection`): more robots shorten the first, not the other two.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct FirstSight {
     pub visit: Option<u32>,

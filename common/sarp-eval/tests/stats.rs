@@ -395,3 +395,28 @@ fn without_the_uniform_pomdp_there_is_nothing_to_pair() {
     assert!(!t.to_text().contains("paired against"));
     assert_eq!(t.failures().len(), 2);
 }
+
+/// Where a team's rounds go: the first round a robot stood at a location of the target, and
+/// the first round one detected it there; later sightings and other locations do not move them.
+#[test]
+fn first_sight_keeps_the_first_visit_and_the_first_true_detection() {
+    use sarp_eval::trial::FirstSight;
+    let truth = [4, 7];
+    let mut s = FirstSight::default();
+    s.see(0, 1, true, &truth);
+    assert_eq!(
+        s,
+        FirstSight::default(),
+        "a detection elsewhere is no sighting"
+    );
+    s.see(1, 4, false, &truth);
+    s.see(2, 7, true, &truth);
+    s.see(3, 4, true, &truth);
+    assert_eq!(
+        s,
+        FirstSight {
+            visit: Some(1),
+            detection: Some(2)
+        }
+    );
+}

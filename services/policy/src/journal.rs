@@ -39,11 +39,39 @@ pub enum JournalError {
     },
 }
 
-/// The first line: the task, and the context prior it started from (`sarp_prior`).
+/// The first line: the task, the context prior it started from (`sarp_prior`), and how its
+/// rounds were decided, so that a resumed task steps them again as they were decided whatever
+/// the restarted policy's settings say.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     pub spec: TaskSpec,
     pub prior: Option<Vec<f64>>,
+    /// `sequential` or `none` (journals from before 2026-12-21 hold none: `sequential`, the
+    /// only default there has been).
+    #[serde(default = "sequential")]
+    pub coordination: String,
+    /// `use` or `skip` (journals from before 2026-12-21 hold none: `skip`, how round 0 was
+    /// decided then).
+    #[serde(default = "skip")]
+    pub first_look: String,
+}
+
+impl Header {
+    /// Refuses a header whose `coordination` or `first_look` no agent knows.
+    fn check(&self) -> Result<(), String> {
+        self.coordination
+            .parse::<sarp_agent::Coordination>()
+            .map(|_| ())?;
+        self.first_look.parse::<sarp_agent::FirstLook>().map(|_| ())
+    }
+}
+
+fn sequential() -> String {
+    sarp_agent::Coordination::Sequential.as_str().into()
+}
+
+fn skip() -> String {
+    sarp_agent::FirstLook::Skip.as_str().into()
 }
 
 /// One robot's observation as the agent took it (`sarp_agent::RobotObservation`).
@@ -214,8 +242,12 @@ pub fn read(path: &Path) -> Result<Resumed, JournalError> {
             Err("no newline".to_owned())
         } else if header.is_none() {
             serde_json::from_slice::<Header>(line)
-                .map(|h| header = Some(h))
                 .map_err(|e| e.to_string())
+                .and_then(|h| {
+                    h.check()?;
+                    header = Some(h);
+                    Ok(())
+                })
         } else {
             serde_json::from_slice::<RoundRecord>(line)
                 .map(|r| rounds.push(r))
@@ -278,6 +310,8 @@ mod tests {
         let header = Header {
             spec: spec("a/b 1"),
             prior: Some(vec![0.2, 0.8]),
+            coordination: "none".into(),
+            first_look: "use".into(),
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         for k in 0..3 {
@@ -298,12 +332,38 @@ mod tests {
         assert!(list(&dir.path().join("none")).unwrap().is_empty());
     }
 
+    /// A journal from before the header said how its rounds were decided resumes as they were
+    /// decided then (sequential coordination, no first look); one that names a rule no agent
+    /// knows is refused, not resumed another way.
+    #[test]
+    fn a_header_says_how_the_rounds_were_decided() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.task.jsonl");
+        let old = serde_json::json!({ "spec": spec("old"), "prior": null });
+        std::fs::write(&path, format!("{old}\n")).unwrap();
+        let back = read(&path).unwrap();
+        assert_eq!(back.header.coordination, "sequential");
+        assert_eq!(back.header.first_look, "skip");
+        let bad = serde_json::json!({
+            "spec": spec("bad"), "prior": null, "coordination": "none", "first_look": "twice"
+        });
+        std::fs::write(
+            &path,
+            format!("{bad}\n{}\n", serde_json::to_string(&round(0)).unwrap()),
+        )
+        .unwrap();
+        let e = read(&path).unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("twice"), "{e}");
+    }
+
     #[test]
     fn a_torn_last_line_is_cut_and_a_bad_middle_line_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         let header = Header {
             spec: spec("t"),
             prior: None,
+            coordination: sequential(),
+            first_look: skip(),
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         j.round(&round(0)).unwrap();

@@ -45,8 +45,8 @@ pub struct PolicySettings {
     /// How the robots of a task share the decision: `sequential` (each on the belief after the
     /// earlier robots' looks) or `none` (all on the same belief).
     pub coordination: String,
-    /// Whether each robot's first image, where it starts, updates the belief: `use`, or `skip`
-    /// (the paper's loop acts before it observes; Table I runs it so).
+    /// Whether each robot's first image, where it starts, updates the belief: `use` (the
+    /// default), or `skip` (the paper's loop acts before it observes; Table I runs it so).
     pub first_look: String,
     /// Rounds before the task is given up; `None`: the agent's step limit (4 N + 10).
     pub max_rounds: Option<u32>,
@@ -135,6 +135,8 @@ pub enum PolicyError {
     Coordination(String),
     #[error("unknown first_look {0:?}: expected use or skip")]
     FirstLook(String),
+    #[error("task {task}: its journal: {message}")]
+    Journal { task: String, message: String },
     #[error("task {task}: {source}")]
     Solver {
         task: String,

@@ -244,9 +244,14 @@ pub(crate) async fn fetch_lambda(
     Ok(answer)
 }
 
+/// The request id of a task's context prior: apart from the bias requests, whose id is their
+/// round's step (round 0's too, when the first look is used), so that a late prior reply is
+/// never taken for a round's `lambda`.
+pub(crate) const PRIOR_REQUEST_ID: u64 = u64::MAX;
+
 /// What a task asks inference: `kind` Bias with request id = the round and the round's images,
-/// or the context prior `lambda0` (`kind` Prior, request 0, no images: before the task's first
-/// decision), on a graph at least at `min_graph_version`.
+/// or the context prior `lambda0` (`kind` Prior, request [`PRIOR_REQUEST_ID`], no images:
+/// before the task's first decision), on a graph at least at `min_graph_version`.
 pub(crate) struct Ask {
     pub kind: LikelihoodKind,
     pub request_id: u64,

@@ -2,7 +2,9 @@
 //! its commands. Every decision is `sarp_agent::Task`'s.
 
 use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
-use crate::round::{ask_inference, collect_round, fetch_lambda, Ask, Fused, TaskInput};
+use crate::round::{
+    ask_inference, collect_round, fetch_lambda, Ask, Fused, TaskInput, PRIOR_REQUEST_ID,
+};
 use crate::{Maps, PolicyError, PolicySettings};
 use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
@@ -135,7 +137,8 @@ pub(crate) async fn run_task(
                     &spec,
                     Ask {
                         kind: LikelihoodKind::Prior,
-                        request_id: 0,
+                        // Apart from every round's bias request (its step, round 0 too).
+                        request_id: PRIOR_REQUEST_ID,
                         min_graph_version: version,
                         images: Vec::new(),
                     },
@@ -167,9 +170,29 @@ pub(crate) async fn run_task(
             return Err(PolicyError::Method(method.as_str().into()))
         }
     };
+    // A resumed task is decided as its journal says it was; a new one as the settings say.
+    let (coordination, first_look) = match &resume {
+        Some((_, r)) => {
+            let bad = |what: &str, value: &str| PolicyError::Journal {
+                task: spec.task_id.clone(),
+                message: format!("its header's {what} {value:?} is not known"),
+            };
+            (
+                r.header
+                    .coordination
+                    .parse()
+                    .map_err(|_| bad("coordination", &r.header.coordination))?,
+                r.header
+                    .first_look
+                    .parse()
+                    .map_err(|_| bad("first_look", &r.header.first_look))?,
+            )
+        }
+        None => (settings.coordination()?, settings.first_look()?),
+    };
     let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
-        .with_coordination(settings.coordination()?)
-        .with_first_look(settings.first_look()?);
+        .with_coordination(coordination)
+        .with_first_look(first_look);
     for r in lost {
         if let Some(i) = spec.robots.iter().position(|x| *x == r) {
             task.lose(i);
@@ -221,6 +244,8 @@ pub(crate) async fn run_task(
             let header = Header {
                 spec: spec.clone(),
                 prior: prior_used,
+                coordination: coordination.as_str().into(),
+                first_look: first_look.as_str().into(),
             };
             journaled(ctx, &spec, Journal::create(dir, &header))
         }

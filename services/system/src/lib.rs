@@ -476,10 +476,12 @@ pub async fn drive_task(
             step: c.step,
             robot: c.robot_id.clone(),
             at,
-            observation: if c.step <= 1 {
-                "-".into()
-            } else {
+            // Step 1's is the robot's first image where it starts (the policy uses it unless
+            // its `first_look` is `skip`).
+            observation: if before.is_some() {
                 obs_str(z).into()
+            } else {
+                "-".into()
             },
             biased: c.biased,
             belief: c.belief.clone(),
