@@ -49,8 +49,11 @@ pub fn step_limit(n: usize) -> usize {
     4 * n + 10
 }
 
-/// How the robots of one task share the decision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// How the robots of one task share the decision (serialised as its `as_str` spelling).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Coordination {
     /// Every robot decides on the same `b'`.
     None,
@@ -80,8 +83,12 @@ impl std::str::FromStr for Coordination {
     }
 }
 
-/// Whether the robots' first images (round 0, where they start) update the belief.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Whether the robots' first images (round 0, where they start) update the belief
+/// (serialised as its `as_str` spelling).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum FirstLook {
     /// The paper's loop: act, then observe; round 0 only places the robots.
     Skip,

@@ -14,7 +14,7 @@
 //! is cut and reported. JSON lines, because the journal is small, read once, and a person may
 //! want to read it.
 
-use sarp_agent::RobotObservation;
+use sarp_agent::{Coordination, FirstLook, RobotObservation};
 use sarp_wire::TaskSpec;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -46,32 +46,17 @@ pub enum JournalError {
 pub struct Header {
     pub spec: TaskSpec,
     pub prior: Option<Vec<f64>>,
-    /// `sequential` or `none` (journals from before 2026-12-21 hold none: `sequential`, the
-    /// only default there has been).
-    #[serde(default = "sequential")]
-    pub coordination: String,
-    /// `use` or `skip` (journals from before 2026-12-21 hold none: `skip`, how round 0 was
-    /// decided then).
+    /// Journals from before 2026-12-21 hold none: `sequential`, the only default there has
+    /// been. A value no agent knows makes the header unreadable.
+    #[serde(default)]
+    pub coordination: Coordination,
+    /// Journals from before 2026-12-21 hold none: `skip`, how round 0 was decided then.
     #[serde(default = "skip")]
-    pub first_look: String,
+    pub first_look: FirstLook,
 }
 
-impl Header {
-    /// Refuses a header whose `coordination` or `first_look` no agent knows.
-    fn check(&self) -> Result<(), String> {
-        self.coordination
-            .parse::<sarp_agent::Coordination>()
-            .map(|_| ())?;
-        self.first_look.parse::<sarp_agent::FirstLook>().map(|_| ())
-    }
-}
-
-fn sequential() -> String {
-    sarp_agent::Coordination::Sequential.as_str().into()
-}
-
-fn skip() -> String {
-    sarp_agent::FirstLook::Skip.as_str().into()
+fn skip() -> FirstLook {
+    FirstLook::Skip
 }
 
 /// One robot's observation as the agent took it (`sarp_agent::RobotObservation`).
@@ -242,12 +227,8 @@ pub fn read(path: &Path) -> Result<Resumed, JournalError> {
             Err("no newline".to_owned())
         } else if header.is_none() {
             serde_json::from_slice::<Header>(line)
+                .map(|h| header = Some(h))
                 .map_err(|e| e.to_string())
-                .and_then(|h| {
-                    h.check()?;
-                    header = Some(h);
-                    Ok(())
-                })
         } else {
             serde_json::from_slice::<RoundRecord>(line)
                 .map(|r| rounds.push(r))
@@ -310,8 +291,8 @@ mod tests {
         let header = Header {
             spec: spec("a/b 1"),
             prior: Some(vec![0.2, 0.8]),
-            coordination: "none".into(),
-            first_look: "use".into(),
+            coordination: Coordination::None,
+            first_look: FirstLook::Use,
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         for k in 0..3 {
@@ -342,8 +323,8 @@ mod tests {
         let old = serde_json::json!({ "spec": spec("old"), "prior": null });
         std::fs::write(&path, format!("{old}\n")).unwrap();
         let back = read(&path).unwrap();
-        assert_eq!(back.header.coordination, "sequential");
-        assert_eq!(back.header.first_look, "skip");
+        assert_eq!(back.header.coordination, Coordination::Sequential);
+        assert_eq!(back.header.first_look, FirstLook::Skip);
         let bad = serde_json::json!({
             "spec": spec("bad"), "prior": null, "coordination": "none", "first_look": "twice"
         });
@@ -362,8 +343,8 @@ mod tests {
         let header = Header {
             spec: spec("t"),
             prior: None,
-            coordination: sequential(),
-            first_look: skip(),
+            coordination: Coordination::Sequential,
+            first_look: FirstLook::Skip,
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         j.round(&round(0)).unwrap();

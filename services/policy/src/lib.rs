@@ -135,8 +135,6 @@ pub enum PolicyError {
     Coordination(String),
     #[error("unknown first_look {0:?}: expected use or skip")]
     FirstLook(String),
-    #[error("task {task}: its journal: {message}")]
-    Journal { task: String, message: String },
     #[error("task {task}: {source}")]
     Solver {
         task: String,

@@ -172,22 +172,7 @@ pub(crate) async fn run_task(
     };
     // A resumed task is decided as its journal says it was; a new one as the settings say.
     let (coordination, first_look) = match &resume {
-        Some((_, r)) => {
-            let bad = |what: &str, value: &str| PolicyError::Journal {
-                task: spec.task_id.clone(),
-                message: format!("its header's {what} {value:?} is not known"),
-            };
-            (
-                r.header
-                    .coordination
-                    .parse()
-                    .map_err(|_| bad("coordination", &r.header.coordination))?,
-                r.header
-                    .first_look
-                    .parse()
-                    .map_err(|_| bad("first_look", &r.header.first_look))?,
-            )
-        }
+        Some((_, r)) => (r.header.coordination, r.header.first_look),
         None => (settings.coordination()?, settings.first_look()?),
     };
     let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
@@ -244,8 +229,8 @@ pub(crate) async fn run_task(
             let header = Header {
                 spec: spec.clone(),
                 prior: prior_used,
-                coordination: coordination.as_str().into(),
-                first_look: first_look.as_str().into(),
+                coordination,
+                first_look,
             };
             journaled(ctx, &spec, Journal::create(dir, &header))
         }
