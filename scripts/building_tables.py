@@ -19,9 +19,10 @@ def building(path):
 def team(path):
     d = json.load(open(path))
     o = lambda x: "-" if x is None else f"{x:.2f}"
-    out = ["| K | coordination | rounds [95% CI] | rounds / one robot's | total cost [95% CI] | cost / one robot's | success [95% CI] | first visit | first true detection | detection to end |", "|---|---|---|---|---|---|---|---|---|---|"]
+    rt = lambda x, c, k: f"{x:.3f}" if k == 1 or not c else f"{x:.3f} {ci(c, '.3f')}"
+    out = ["| K | coordination | rounds [95% CI] | rounds / one robot's [95% CI] | total cost [95% CI] | cost / one robot's [95% CI] | success [95% CI] | first visit | first true detection | detection to end |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in d['rows']:
-        out.append(f"| {r['robots']} | {r['coordination'] if r['robots'] > 1 else '-'} | {r['rounds_mean']:.2f} {ci(r['rounds_ci'], '.2f')} | {r['rounds_ratio']:.3f} | {r['cost_mean']:.1f} {ci(r['cost_ci'], '.1f')} | {r['cost_ratio']:.3f} | {r['success_rate']:.3f} {ci(r['success_ci'], '.3f')} | {o(r.get('first_visit_mean'))} | {o(r.get('first_detection_mean'))} | {o(r.get('after_detection_mean'))} |")
+        out.append(f"| {r['robots']} | {r['coordination'] if r['robots'] > 1 else '-'} | {r['rounds_mean']:.2f} {ci(r['rounds_ci'], '.2f')} | {rt(r['rounds_ratio'], r.get('rounds_ratio_ci'), r['robots'])} | {r['cost_mean']:.1f} {ci(r['cost_ci'], '.1f')} | {rt(r['cost_ratio'], r.get('cost_ratio_ci'), r['robots'])} | {r['success_rate']:.3f} {ci(r['success_ci'], '.3f')} | {o(r.get('first_visit_mean'))} | {o(r.get('first_detection_mean'))} | {o(r.get('after_detection_mean'))} |")
     out.append("")
     out.append(f"{d['method']}, {d['houses']} houses of {d['rooms']} rooms ({d['locations_mean']:.1f} locations on average) x {d['trials_per_house']} trials, seed {d['seed']}; {d['seconds']:.1f} s.")
     return "\n".join(out)

@@ -40,6 +40,6 @@ pub use model::{
 pub use plan::Plan;
 pub use route::predefined_route;
 pub use task::{
-    after_a_miss, spread, step_limit, Coordination, Decision, EndReason, FirstLook,
-    RobotObservation, StepOutcome, Task, TaskEnd,
+    after_a_miss, spread, step_limit, turn_worth, Coordination, Decision, EndReason, FirstLook,
+    RobotObservation, StepOutcome, Task, TaskEnd, TurnOrder,
 };

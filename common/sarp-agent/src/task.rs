@@ -9,8 +9,9 @@
 //! and applies them in a fixed order: robots whose detector saw nothing first, then those that
 //! detected the target, each in task order. Bayes updates commute, and Algorithm 1 sets `b'`
 //! from the last update, so a detection's context bias is never overwritten by a later miss of
-//! the same round. Then it decides every active robot's next action in task order; the first
-//! robot whose action reports ends the task.
+//! the same round. Then it decides every active robot's next action (in task order, or with
+//! sequential coordination the most promising robot first); the first robot whose action
+//! reports ends the task.
 //!
 //! # Team coordination
 //!
@@ -18,7 +19,15 @@
 //! choose in turn, each on the belief as it will be after the robots before it have looked
 //! where they are going and missed: the mass at each earlier robot's destination is scaled by
 //! `1 - TPR` and the belief renormalised before the next robot chooses (`docs/design.md` §8).
-//! Robots so spread out instead of piling on one waypoint. When a robot's policy still picks a
+//! Robots so spread out instead of piling on one waypoint. The turns go to the most promising
+//! robot first: every robot still to choose proposes its action on the belief as planned so
+//! far, and the one whose proposal is worth most ([`turn_worth`]: a report, else the mass at
+//! its destination; of equal worth the robot nearer its destination, then the lower task
+//! index) takes its turn; the others propose again on
+//! the belief after its planned miss. A robot that has just detected the target and looks
+//! again there so decides first, on the belief as it is, and the others plan around that look
+//! rather than the other way round (chosen on training houses, `docs/results.md`). A round
+//! costs `K (K + 1) / 2` policy evaluations instead of `K`. When a robot's policy still picks a
 //! waypoint an earlier robot of the round goes to, and another waypoint holds at least
 //! [`SPREAD_MASS`] of the belief, the robot heads there instead ([`spread`]): two robots never
 //! look at the same place while the belief points elsewhere too. [`Coordination::None`]
@@ -118,6 +127,41 @@ impl std::str::FromStr for FirstLook {
     }
 }
 
+/// In which order the robots of a round take their turns under
+/// [`Coordination::Sequential`] (serialised as its `as_str` spelling).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum TurnOrder {
+    /// In task order (robot 0 first): the rule before 2026-12-22, kept for comparison.
+    Task,
+    /// The most promising robot first ([`turn_worth`], see the module doc).
+    #[default]
+    Mass,
+}
+
+impl TurnOrder {
+    pub const ALL: [TurnOrder; 2] = [TurnOrder::Task, TurnOrder::Mass];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TurnOrder::Task => "task",
+            TurnOrder::Mass => "mass",
+        }
+    }
+}
+
+impl std::str::FromStr for TurnOrder {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| format!("unknown turn order {s:?}; expected mass or task"))
+    }
+}
+
 /// `b` after a look at waypoint `j` that missed: mass there scaled by `1 - tpr`, renormalised.
 pub fn after_a_miss(b: &[f64], j: usize, tpr: f64) -> Vec<f64> {
     let mut out = b.to_vec();
@@ -158,6 +202,19 @@ pub fn spread(plan: &dyn Plan, acting: &[f64], at: usize, claimed: &[usize]) -> 
                 .then(b.cmp(&a))
         })?;
     plan.toward(at, goal, claimed)
+}
+
+/// How much a robot's proposed action is worth taking first in a round of sequential
+/// coordination: a report ends the task, so it comes first; a look is worth the mass of
+/// `acting` at its destination (the chance that this round's look there finds the target);
+/// a destination an earlier robot of the round already claimed is worth least, since the
+/// spread rule will move that robot anyway.
+pub fn turn_worth(action: SearchAction, acting: &[f64], claimed: &[usize]) -> f64 {
+    match action {
+        SearchAction::Report(_) => f64::INFINITY,
+        SearchAction::Go(j) if claimed.contains(&j) => -1.0,
+        SearchAction::Go(j) => acting.get(j).copied().unwrap_or(0.0),
+    }
 }
 
 /// What one robot reports after a round: the outcome of its last action.
@@ -235,6 +292,7 @@ pub struct Task {
     ended: bool,
     coordination: Coordination,
     first_look: FirstLook,
+    turn_order: TurnOrder,
 }
 
 impl Task {
@@ -271,6 +329,7 @@ impl Task {
             ended: false,
             coordination: Coordination::default(),
             first_look: FirstLook::default(),
+            turn_order: TurnOrder::default(),
         })
     }
 
@@ -292,6 +351,17 @@ impl Task {
 
     pub fn first_look(&self) -> FirstLook {
         self.first_look
+    }
+
+    /// Sets the order of the robots' turns under sequential coordination (default
+    /// [`TurnOrder::Mass`]).
+    pub fn with_turn_order(mut self, turn_order: TurnOrder) -> Self {
+        self.turn_order = turn_order;
+        self
+    }
+
+    pub fn turn_order(&self) -> TurnOrder {
+        self.turn_order
     }
 
     /// Whether the observations of the round [`Task::step`] takes next update the belief.
@@ -424,14 +494,38 @@ impl Task {
         let tpr = self.plan.params().tpr;
         let mut planned: Option<Vec<f64>> = None;
         let mut claimed: Vec<usize> = Vec::new();
-        for r in 0..robots {
-            if !self.active[r] {
-                continue;
-            }
+        // Sequential coordination lets the most promising robot choose first (module doc).
+        let by_mass = self.coordination == Coordination::Sequential
+            && self.turn_order == TurnOrder::Mass
+            && self.agent.coordinates();
+        let mut remaining: Vec<usize> = (0..robots).filter(|&r| self.active[r]).collect();
+        while !remaining.is_empty() {
             let acting = planned
                 .clone()
                 .unwrap_or_else(|| self.agent.belief().acting().to_vec());
-            let mut action = self.agent.decide(&*self.plan, r, self.at[r], &acting)?;
+            let (r, mut action) = if by_mass && remaining.len() > 1 {
+                let mut best: Option<(f64, f64, usize, SearchAction)> = None;
+                for &r in &remaining {
+                    let a = self.agent.decide(&*self.plan, r, self.at[r], &acting)?;
+                    let worth = turn_worth(a, &acting, &claimed);
+                    let to = match a {
+                        SearchAction::Go(j) | SearchAction::Report(j) => j,
+                    };
+                    let metres = self.plan.distance_m(self.at[r], to);
+                    if best
+                        .as_ref()
+                        .is_none_or(|(w, m, _, _)| worth > *w || (worth == *w && metres < *m))
+                    {
+                        best = Some((worth, metres, r, a));
+                    }
+                }
+                let Some((_, _, r, a)) = best else { break };
+                (r, a)
+            } else {
+                let r = remaining[0];
+                (r, self.agent.decide(&*self.plan, r, self.at[r], &acting)?)
+            };
+            remaining.retain(|&x| x != r);
             if let (Coordination::Sequential, SearchAction::Go(j)) = (self.coordination, action) {
                 if claimed.contains(&j) && self.agent.coordinates() {
                     if let Some(k) = spread(&*self.plan, &acting, self.at[r], &claimed) {
@@ -454,6 +548,7 @@ impl Task {
             }
             commands.push((r, action));
         }
+        commands.sort_by_key(|(r, _)| *r);
         Ok(StepOutcome {
             commands,
             end: None,

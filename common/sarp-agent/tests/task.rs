@@ -397,3 +397,67 @@ fn the_first_look_updates_the_belief_unless_skipped() {
         .unwrap_err()
         .contains("use or skip"));
 }
+
+/// With sequential coordination the most promising robot takes its turn first: of two robots
+/// whose policies both want the waypoint holding most of the mass, the one already standing
+/// there looks again and the other is sent elsewhere, whatever their task order (in task
+/// order the first robot would take the waypoint and the one standing there would be moved).
+#[test]
+fn the_robot_already_at_the_likeliest_waypoint_keeps_it() {
+    let solved = ring();
+    let task_of = |prior: &[f64], starts: &[usize], c: sarp_agent::Coordination| {
+        let agent = build_agent(
+            AgentSpec::Corpp {
+                prior: prior.to_vec(),
+            },
+            6,
+        )
+        .unwrap();
+        let mut t = Task::new(agent, solved.clone(), starts, None)
+            .unwrap()
+            .with_coordination(c)
+            .with_first_look(sarp_agent::FirstLook::Skip);
+        let first: Vec<RobotObservation> = starts
+            .iter()
+            .enumerate()
+            .map(|(r, &w)| obs(r, None, w, false))
+            .collect();
+        t.step(&first, None).unwrap()
+    };
+    let mut collisions = 0;
+    // Most of the mass at l3 (a detection there), the rest spread over the ring.
+    for heavy in [0.45, 0.5, 0.55, 0.6, 0.7] {
+        let rest = (1.0 - heavy) / 5.0;
+        let prior: Vec<f64> = (0..6).map(|i| if i == 3 { heavy } else { rest }).collect();
+        for other in [2usize, 4] {
+            // What each robot's policy wants alone.
+            let alone = |w: usize| task_of(&prior, &[w], sarp_agent::Coordination::None);
+            let (there, near) = (alone(3), alone(other));
+            if there.end.is_some() || near.end.is_some() {
+                continue;
+            }
+            if there.commands[0].1 != SearchAction::Go(3)
+                || near.commands[0].1 != SearchAction::Go(3)
+            {
+                continue;
+            }
+            collisions += 1;
+            for starts in [[3, other], [other, 3]] {
+                let seq = task_of(&prior, &starts, sarp_agent::Coordination::Sequential);
+                assert_eq!(seq.end, None);
+                let at3 = usize::from(starts[1] == 3);
+                assert_eq!(
+                    seq.commands[at3],
+                    (at3, SearchAction::Go(3)),
+                    "the robot at l3 looks again (starts {starts:?}, mass {heavy})"
+                );
+                assert_ne!(
+                    seq.commands[1 - at3].1,
+                    SearchAction::Go(3),
+                    "the other robot goes elsewhere (starts {starts:?}, mass {heavy})"
+                );
+            }
+        }
+    }
+    assert!(collisions > 0, "no belief on which both robots want l3");
+}

@@ -373,6 +373,7 @@ pub fn run_building_trial(
         graph,
         coordination,
         first_look: setup.config.first_look.unwrap_or_default(),
+        turn_order: setup.config.turn_order,
     };
     let outcome = run_episode(&ep, &*house.map, agent, None)?;
     Ok(BuildingOutcome {
@@ -769,8 +770,14 @@ pub struct TeamRow {
     pub success_ci: Option<Interval>,
     /// Rounds over one robot's (paired on the same trials).
     pub rounds_ratio: Option<f64>,
+    /// 95% interval of `rounds_ratio` (delta method over the paired trials,
+    /// [`crate::stats::ratio_ci`]): whether a target ratio is shown met, or only reached by the
+    /// point estimate of one sample of houses.
+    pub rounds_ratio_ci: Option<Interval>,
     /// Cost over one robot's.
     pub cost_ratio: Option<f64>,
+    /// 95% interval of `cost_ratio` (the same method).
+    pub cost_ratio_ci: Option<Interval>,
     /// Where the rounds go ([`crate::trial::FirstSight`]): the mean round in which a robot
     /// first stood where the target is (over trials where one did), ...
     pub first_visit_mean: Option<f64>,
@@ -834,8 +841,10 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
     };
     let single = run(1, Coordination::Sequential)?;
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let one_rounds = mean(&single.iter().map(|o| o.rounds() as f64).collect::<Vec<_>>());
-    let one_cost = mean(&single.iter().map(|o| o.cost).collect::<Vec<_>>());
+    let one_rounds_each: Vec<f64> = single.iter().map(|o| o.rounds() as f64).collect();
+    let one_cost_each: Vec<f64> = single.iter().map(|o| o.cost).collect();
+    let one_rounds = mean(&one_rounds_each);
+    let one_cost = mean(&one_cost_each);
     let mut rows = Vec::new();
     for (k, c) in variants {
         let outs = if k == 1 { single.clone() } else { run(k, c)? };
@@ -865,7 +874,9 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
             success_rate: found as f64 / outs.len().max(1) as f64,
             success_ci: crate::stats::wilson_ci(found, outs.len()),
             rounds_ratio: (one_rounds > 0.0).then(|| mean(&rounds) / one_rounds),
+            rounds_ratio_ci: crate::stats::ratio_ci(&rounds, &one_rounds_each),
             cost_ratio: (one_cost > 0.0).then(|| mean(&cost) / one_cost),
+            cost_ratio_ci: crate::stats::ratio_ci(&cost, &one_cost_each),
             first_visit_mean: mean_of(&visits),
             first_detection_mean: mean_of(&detections),
             after_detection_mean: mean_of(&after),
@@ -895,7 +906,7 @@ pub fn team_text(r: &TeamResult) -> String {
         r.seed
     );
     s += &format!(
-        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>10} {:>10} {:>7} {:>7} {:>7}\n",
+        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7}\n",
         "K",
         "coordination",
         "rounds",
@@ -911,9 +922,14 @@ pub fn team_text(r: &TeamResult) -> String {
         "to end"
     );
     let opt = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
+    let ratio = |x: Option<f64>, i: &Option<Interval>| match (x, i) {
+        (Some(x), Some(i)) => format!("{x:.3} [{:.3}, {:.3}]", i.lo, i.hi),
+        (Some(x), None) => format!("{x:.3}"),
+        (None, _) => "-".into(),
+    };
     for row in &r.rows {
         s += &format!(
-            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>10} {:>10} {:>7} {:>7} {:>7}\n",
+            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7}\n",
             row.robots,
             row.coordination,
             row.rounds_mean,
@@ -922,13 +938,15 @@ pub fn team_text(r: &TeamResult) -> String {
             ci(&row.cost_ci),
             row.success_rate,
             ci(&row.success_ci),
-            row.rounds_ratio.map_or("-".into(), |x| format!("{x:.3}")),
-            row.cost_ratio.map_or("-".into(), |x| format!("{x:.3}")),
+            ratio(row.rounds_ratio, &row.rounds_ratio_ci),
+            ratio(row.cost_ratio, &row.cost_ratio_ci),
             opt(row.first_visit_mean),
             opt(row.first_detection_mean),
             opt(row.after_detection_mean),
         );
     }
+    s += "rounds/K=1, cost/K=1: over one robot's on the same trials, with the 95% interval of the \
+          ratio (delta method, paired trials)\n";
     s += "visit, detect: the mean round in which a robot first stood where the target is, and first \
           detected it there (0: at the starts); to end: the mean rounds from that detection to the \
           task's end\n";
@@ -944,11 +962,11 @@ pub fn team_csv(r: &TeamResult) -> String {
     };
     let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
     let mut s = String::from(
-        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,cost_ratio,first_visit_mean,first_detection_mean,after_detection_mean\n",
+        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,rounds_ratio_lo,rounds_ratio_hi,cost_ratio,cost_ratio_lo,cost_ratio_hi,first_visit_mean,first_detection_mean,after_detection_mean\n",
     );
     for row in &r.rows {
         s += &format!(
-            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{},{},{},{}\n",
+            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{},{},{},{},{},{}\n",
             row.robots,
             row.coordination,
             row.trials,
@@ -960,7 +978,9 @@ pub fn team_csv(r: &TeamResult) -> String {
             f(&row.success_ci),
             row.rounds_ratio
                 .map_or(String::new(), |x| format!("{x:.4}")),
+            f(&row.rounds_ratio_ci),
             row.cost_ratio.map_or(String::new(), |x| format!("{x:.4}")),
+            f(&row.cost_ratio_ci),
             opt(row.first_visit_mean),
             opt(row.first_detection_mean),
             opt(row.after_detection_mean),

@@ -471,6 +471,7 @@ pub fn run_h2(
                     coordination: sarp_agent::Coordination::None,
                     // The paper's loop (`use` is refused above).
                     first_look: sarp_agent::FirstLook::Skip,
+                    turn_order: setup.config.turn_order,
                 };
                 let uniform = run_joint(&ep, &joint, &map, extras)?;
                 let sarp = run_episode(&ep, &map, AgentSpec::Sarp { carry_bias: false }, None)?;

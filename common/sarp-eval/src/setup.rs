@@ -69,6 +69,8 @@ pub struct SetupConfig {
     /// [`FirstLook::Skip`]: sarp_agent::FirstLook::Skip
     /// [`FirstLook::Use`]: sarp_agent::FirstLook::Use
     pub first_look: Option<sarp_agent::FirstLook>,
+    /// The order of the robots' turns under sequential coordination (teams only).
+    pub turn_order: sarp_agent::TurnOrder,
 }
 
 impl SetupConfig {
@@ -76,7 +78,7 @@ impl SetupConfig {
     /// share this list): `network` (paper|star), `potentials` (conditional|joint|literal),
     /// `termination` (here|anywhere), `look-cost` C, `detector` (ideal|yolo), `fp-relations`
     /// (true|false), `dataset` (views|vg), `prior-dataset` (views|vg), `prior-mix` E, `skip-unknown-types` (true|false),
-    /// `coordination` (sequential|none), `first-look` (use|skip).
+    /// `coordination` (sequential|none), `first-look` (use|skip), `turn-order` (mass|task).
     pub fn set(&mut self, name: &str, value: &str) -> Result<(), EvalError> {
         let bad = |message: String| EvalError::Option {
             name: name.to_string(),
@@ -100,6 +102,7 @@ impl SetupConfig {
             "skip-unknown-types" => self.skip_unknown_types = flag(value)?,
             "coordination" => self.coordination = value.parse().map_err(bad)?,
             "first-look" => self.first_look = Some(value.parse().map_err(bad)?),
+            "turn-order" => self.turn_order = value.parse().map_err(bad)?,
             _ => {
                 return Err(bad(format!(
                     "unknown option; known: {}",
@@ -111,7 +114,7 @@ impl SetupConfig {
     }
 
     /// The options [`SetupConfig::set`] knows.
-    pub const OPTIONS: [&'static str; 12] = [
+    pub const OPTIONS: [&'static str; 13] = [
         "network",
         "potentials",
         "termination",
@@ -124,6 +127,7 @@ impl SetupConfig {
         "skip-unknown-types",
         "coordination",
         "first-look",
+        "turn-order",
     ];
 
     /// The set-up before the paper's network, termination, detector and dataset were adopted:
@@ -163,6 +167,7 @@ impl Default for SetupConfig {
             skip_unknown_types: false,
             coordination: sarp_agent::Coordination::default(),
             first_look: None,
+            turn_order: sarp_agent::TurnOrder::default(),
         }
     }
 }

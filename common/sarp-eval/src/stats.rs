@@ -313,29 +313,45 @@ pub fn paired(pairs: &[(&TrialOutcome, &TrialOutcome)]) -> Paired {
         .collect();
     let (diff_mean, _) = mean_var(&diff);
     let (sdiff_mean, sdiff_var) = mean_var(&sdiff);
-    let (ma, va) = mean_var(&a);
-    let (mb, vb) = mean_var(&b);
+    let (ma, _) = mean_var(&a);
+    let (mb, _) = mean_var(&b);
     let cost_ratio = (n > 0 && mb != 0.0).then(|| ma / mb);
-    let cost_ratio_ci = cost_ratio.filter(|_| n >= 2).map(|r| {
-        let cov = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - ma) * (y - mb))
-            .sum::<f64>()
-            / (nf - 1.0);
-        let var_r = ((va - 2.0 * r * cov + r * r * vb) / (nf * mb * mb)).max(0.0);
-        Interval::around(r, Z_95 * var_r.sqrt())
-    });
     Paired {
         trials: n,
         cost_diff_mean: diff_mean,
         cost_diff_ci: mean_ci(&diff),
         cost_ratio,
-        cost_ratio_ci,
+        cost_ratio_ci: ratio_ci(&a, &b),
         success_diff: sdiff_mean,
         success_diff_ci: (n >= 2)
             .then(|| Interval::around(sdiff_mean, Z_95 * (sdiff_var / nf).sqrt())),
     }
+}
+
+/// The delta-method 95% interval of `mean(a) / mean(b)` over paired samples (`a[i]` and `b[i]`
+/// from the same trial): `r +- z * sqrt((var_a - 2 r cov + r^2 var_b) / (n mean_b^2))`. Pairing
+/// matters: two methods on the same trials move together, and the covariance narrows the
+/// interval accordingly. `None` with fewer than two pairs, unequal lengths or `mean(b) == 0`.
+pub fn ratio_ci(a: &[f64], b: &[f64]) -> Option<Interval> {
+    let n = a.len();
+    if n < 2 || b.len() != n {
+        return None;
+    }
+    let nf = n as f64;
+    let (ma, va) = mean_var(a);
+    let (mb, vb) = mean_var(b);
+    if mb == 0.0 {
+        return None;
+    }
+    let r = ma / mb;
+    let cov = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - ma) * (y - mb))
+        .sum::<f64>()
+        / (nf - 1.0);
+    let var_r = ((va - 2.0 * r * cov + r * r * vb) / (nf * mb * mb)).max(0.0);
+    Some(Interval::around(r, Z_95 * var_r.sqrt()))
 }
 
 /// Why a method's trials failed. Every failure is in exactly one of the three counts.

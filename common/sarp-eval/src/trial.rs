@@ -266,6 +266,7 @@ fn run_trial_with(
         graph: warm,
         coordination,
         first_look,
+        turn_order: setup.config.turn_order,
     };
     run_episode(&episode, tw.waypoints, agent, None)
 }
@@ -290,6 +291,8 @@ pub struct Episode<'a> {
     pub coordination: sarp_agent::Coordination,
     /// Whether the robots' first images update the belief.
     pub first_look: sarp_agent::FirstLook,
+    /// The order of the robots' turns under sequential coordination.
+    pub turn_order: sarp_agent::TurnOrder,
 }
 
 /// Seed stream of the survey behind the context prior (a room's or a house's).
@@ -396,7 +399,8 @@ pub fn run_episode<M: SearchMap>(
         max_rounds,
     )?
     .with_coordination(ep.coordination)
-    .with_first_look(ep.first_look);
+    .with_first_look(ep.first_look)
+    .with_turn_order(ep.turn_order);
     let context = task.uses_context();
     let mut perception = Perception {
         graph: match &ep.graph {

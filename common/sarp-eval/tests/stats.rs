@@ -2,7 +2,7 @@
 //! trials (no data needed).
 
 use sarp_eval::stats::{
-    failures, mean_ci, paired, summarise, t_quantile, wilson_ci, Failures, Interval, Z_95,
+    failures, mean_ci, paired, ratio_ci, summarise, t_quantile, wilson_ci, Failures, Interval, Z_95,
 };
 use sarp_eval::table1::{row_names, TrialRecord};
 use sarp_eval::trial::Step;
@@ -198,6 +198,30 @@ fn paired_differences_of_known_samples() {
     assert_eq!(p.cost_ratio_ci, None);
     assert_eq!(p.cost_diff_ci, None);
     assert_eq!(p.success_diff_ci, None);
+}
+
+#[test]
+fn a_ratio_of_paired_means_is_narrower_than_of_unpaired_ones() {
+    // Team rounds move with one robot's on the same trials (a hard trial is hard for both):
+    // the pair's covariance narrows the interval of the ratio.
+    let one = [4.0, 20.0, 9.0, 30.0, 12.0, 6.0];
+    let team = [1.5, 6.0, 3.0, 9.5, 3.5, 2.0];
+    let paired_ci = ratio_ci(&team, &one).unwrap();
+    let r = team.iter().sum::<f64>() / one.iter().sum::<f64>();
+    assert!(paired_ci.contains(r), "{paired_ci:?}");
+    // The same samples with the pairing broken (the team's reversed).
+    let mut shuffled = team;
+    shuffled.reverse();
+    let unpaired_ci = ratio_ci(&shuffled, &one).unwrap();
+    assert!(unpaired_ci.contains(r));
+    assert!(
+        paired_ci.width() < 0.5 * unpaired_ci.width(),
+        "{paired_ci:?} {unpaired_ci:?}"
+    );
+    // Nothing to say with fewer than two pairs, unequal lengths or a zero baseline.
+    assert_eq!(ratio_ci(&[1.0], &[2.0]), None);
+    assert_eq!(ratio_ci(&[1.0, 2.0], &[2.0]), None);
+    assert_eq!(ratio_ci(&[1.0, 2.0], &[0.0, 0.0]), None);
 }
 
 #[test]

@@ -14,7 +14,7 @@
 //! is cut and reported. JSON lines, because the journal is small, read once, and a person may
 //! want to read it.
 
-use sarp_agent::{Coordination, FirstLook, RobotObservation};
+use sarp_agent::{Coordination, FirstLook, RobotObservation, TurnOrder};
 use sarp_wire::TaskSpec;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -53,10 +53,17 @@ pub struct Header {
     /// Journals from before 2026-12-21 hold none: `skip`, how round 0 was decided then.
     #[serde(default = "skip")]
     pub first_look: FirstLook,
+    /// Journals from before 2026-12-22 hold none: `task`, the order of the turns then.
+    #[serde(default = "task_order")]
+    pub turn_order: TurnOrder,
 }
 
 fn skip() -> FirstLook {
     FirstLook::Skip
+}
+
+fn task_order() -> TurnOrder {
+    TurnOrder::Task
 }
 
 /// One robot's observation as the agent took it (`sarp_agent::RobotObservation`).
@@ -293,6 +300,7 @@ mod tests {
             prior: Some(vec![0.2, 0.8]),
             coordination: Coordination::None,
             first_look: FirstLook::Use,
+            turn_order: TurnOrder::Mass,
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         for k in 0..3 {
@@ -325,6 +333,7 @@ mod tests {
         let back = read(&path).unwrap();
         assert_eq!(back.header.coordination, Coordination::Sequential);
         assert_eq!(back.header.first_look, FirstLook::Skip);
+        assert_eq!(back.header.turn_order, TurnOrder::Task);
         let bad = serde_json::json!({
             "spec": spec("bad"), "prior": null, "coordination": "none", "first_look": "twice"
         });
@@ -345,6 +354,7 @@ mod tests {
             prior: None,
             coordination: Coordination::Sequential,
             first_look: FirstLook::Skip,
+            turn_order: TurnOrder::Task,
         };
         let mut j = Journal::create(dir.path(), &header).unwrap();
         j.round(&round(0)).unwrap();

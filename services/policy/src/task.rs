@@ -9,7 +9,7 @@ use crate::{Maps, PolicyError, PolicySettings};
 use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
 use sarp_agent::{HierarchicalPlan, Plan, Planner};
-use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
+use sarp_agent::{RobotObservation, StepOutcome, TaskEnd, TurnOrder};
 use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
@@ -171,13 +171,22 @@ pub(crate) async fn run_task(
         }
     };
     // A resumed task is decided as its journal says it was; a new one as the settings say.
-    let (coordination, first_look) = match &resume {
-        Some((_, r)) => (r.header.coordination, r.header.first_look),
-        None => (settings.coordination()?, settings.first_look()?),
+    let (coordination, first_look, turn_order) = match &resume {
+        Some((_, r)) => (
+            r.header.coordination,
+            r.header.first_look,
+            r.header.turn_order,
+        ),
+        None => (
+            settings.coordination()?,
+            settings.first_look()?,
+            TurnOrder::default(),
+        ),
     };
     let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
         .with_coordination(coordination)
-        .with_first_look(first_look);
+        .with_first_look(first_look)
+        .with_turn_order(turn_order);
     for r in lost {
         if let Some(i) = spec.robots.iter().position(|x| *x == r) {
             task.lose(i);
@@ -231,6 +240,7 @@ pub(crate) async fn run_task(
                 prior: prior_used,
                 coordination,
                 first_look,
+                turn_order,
             };
             journaled(ctx, &spec, Journal::create(dir, &header))
         }

@@ -186,6 +186,10 @@ pub struct ModelArgs {
     /// buildings (as `sarp search` runs them).
     #[arg(long, value_name = "use|skip")]
     pub first_look: Option<String>,
+    /// The order of a coordinated team's turns in a round: the most promising robot first
+    /// (mass, the default) or robot 0 first (task, the rule before 2026-12-22).
+    #[arg(long, value_name = "mass|task")]
+    pub turn_order: Option<String>,
 }
 
 impl ModelArgs {
@@ -210,6 +214,7 @@ impl ModelArgs {
             ("prior-mix", self.prior_mix.as_deref()),
             ("coordination", self.coordination.as_deref()),
             ("first-look", self.first_look.as_deref()),
+            ("turn-order", self.turn_order.as_deref()),
             ("fp-relations", self.fp_relations.then_some("true")),
             (
                 "skip-unknown-types",

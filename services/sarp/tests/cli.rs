@@ -249,6 +249,16 @@ fn the_building_and_team_experiments_write_their_tables() {
     assert_eq!(rows.len(), 3, "{csv}");
     assert!(rows[0].starts_with("1,sequential,2,"), "{csv}");
     assert!(rows[1].starts_with("2,sequential,2,") && rows[2].starts_with("2,none,2,"));
+    // Every row has a field for every column (empty where a value is undefined).
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.contains("rounds_ratio_lo,rounds_ratio_hi"),
+        "{header}"
+    );
+    let columns = header.split(',').count();
+    for row in &rows {
+        assert_eq!(row.split(',').count(), columns, "{header}\n{row}");
+    }
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("team.json")).unwrap()).unwrap();
     assert_eq!(json["rows"].as_array().map(Vec::len), Some(3));
