@@ -19,19 +19,22 @@
 //! choose in turn, each on the belief as it will be after the robots before it have looked
 //! where they are going and missed: the mass at each earlier robot's destination is scaled by
 //! `1 - TPR` and the belief renormalised before the next robot chooses (`docs/design.md` §8).
-//! Robots so spread out instead of piling on one waypoint. The turns go to the most promising
-//! robot first: every robot still to choose proposes its action on the belief as planned so
-//! far, and the one whose proposal is worth most ([`turn_worth`]: a report, else the mass at
-//! its destination; of equal worth the robot nearer its destination, then the lower task
-//! index) takes its turn; the others propose again on
-//! the belief after its planned miss. A robot that has just detected the target and looks
-//! again there so decides first, on the belief as it is, and the others plan around that look
-//! rather than the other way round (chosen on training houses, `docs/results.md`). A round
-//! costs `K (K + 1) / 2` policy evaluations instead of `K`. When a robot's policy still picks a
-//! waypoint an earlier robot of the round goes to, and another waypoint holds at least
-//! [`SPREAD_MASS`] of the belief, the robot heads there instead ([`spread`]): two robots never
-//! look at the same place while the belief points elsewhere too. [`Coordination::None`]
-//! (every robot on the same `b'`) is the baseline.
+//! Robots so spread out instead of piling on one waypoint.
+//!
+//! The turns go to the most promising robot first ([`TurnOrder::Mass`]): every robot still to
+//! choose proposes its action on the belief as planned so far, and the one whose proposal is
+//! worth most ([`turn_worth`]: a report, else the mass at its destination; of equal worth the
+//! robot nearer its destination, then the lower task index) takes its turn; the others
+//! propose again on the belief after its planned miss. A robot that has just detected the
+//! target and looks again there so decides first, on the belief as it is, and the others plan
+//! around that look rather than the other way round (chosen on training houses,
+//! `docs/results.md`). A round costs `K (K + 1) / 2` policy evaluations instead of `K`.
+//! [`TurnOrder::Task`] (robot 0 first) was the rule before 2026-12-22.
+//!
+//! When a robot's policy still picks a waypoint an earlier robot of the round goes to, and
+//! another waypoint holds at least [`SPREAD_MASS`] of the belief, the robot heads there
+//! instead ([`spread`]): two robots never look at the same place while the belief points
+//! elsewhere too. [`Coordination::None`] (every robot on the same `b'`) is the baseline.
 //!
 //! # The first look
 //!
