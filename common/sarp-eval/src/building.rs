@@ -770,9 +770,9 @@ pub struct TeamRow {
     pub success_ci: Option<Interval>,
     /// Rounds over one robot's (paired on the same trials).
     pub rounds_ratio: Option<f64>,
-    /// 95% interval of `rounds_ratio` (delta method over the paired trials,
-    /// [`crate::stats::ratio_ci`]): whether a target ratio is shown met, or only reached by the
-    /// point estimate of one sample of houses.
+    /// 95% interval of `rounds_ratio` over the paired trials, clustered by house
+    /// ([`crate::stats::ratio_ci_clustered`]: a house's trials share its map): whether a target
+    /// ratio is shown met, or only reached by the point estimate of one sample of houses.
     pub rounds_ratio_ci: Option<Interval>,
     /// Cost over one robot's.
     pub cost_ratio: Option<f64>,
@@ -844,6 +844,7 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
     let one_rounds_each: Vec<f64> = single.iter().map(|o| o.rounds() as f64).collect();
     let one_cost_each: Vec<f64> = single.iter().map(|o| o.cost).collect();
     let one_rounds = mean(&one_rounds_each);
+    let house_of: Vec<usize> = work.iter().map(|(h, _)| *h).collect();
     let one_cost = mean(&one_cost_each);
     let mut rows = Vec::new();
     for (k, c) in variants {
@@ -874,9 +875,9 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
             success_rate: found as f64 / outs.len().max(1) as f64,
             success_ci: crate::stats::wilson_ci(found, outs.len()),
             rounds_ratio: (one_rounds > 0.0).then(|| mean(&rounds) / one_rounds),
-            rounds_ratio_ci: crate::stats::ratio_ci(&rounds, &one_rounds_each),
+            rounds_ratio_ci: crate::stats::ratio_ci_clustered(&rounds, &one_rounds_each, &house_of),
             cost_ratio: (one_cost > 0.0).then(|| mean(&cost) / one_cost),
-            cost_ratio_ci: crate::stats::ratio_ci(&cost, &one_cost_each),
+            cost_ratio_ci: crate::stats::ratio_ci_clustered(&cost, &one_cost_each, &house_of),
             first_visit_mean: mean_of(&visits),
             first_detection_mean: mean_of(&detections),
             after_detection_mean: mean_of(&after),
@@ -946,7 +947,7 @@ pub fn team_text(r: &TeamResult) -> String {
         );
     }
     s += "rounds/K=1, cost/K=1: over one robot's on the same trials, with the 95% interval of the \
-          ratio (delta method, paired trials)\n";
+          ratio (delta method, paired trials clustered by house)\n";
     s += "visit, detect: the mean round in which a robot first stood where the target is, and first \
           detected it there (0: at the starts); to end: the mean rounds from that detection to the \
           task's end\n";

@@ -354,6 +354,36 @@ pub fn ratio_ci(a: &[f64], b: &[f64]) -> Option<Interval> {
     Some(Interval::around(r, Z_95 * var_r.sqrt()))
 }
 
+/// [`ratio_ci`] when the pairs come in clusters (`cluster[i]`, for example the house of trial
+/// `i`): trials in one house share its rooms, doors and placements, so they are not
+/// independent, and treating them so understates the spread. The ratio's variance is the
+/// cluster-robust (linearisation) one,
+/// `H / (H - 1) * sum_h (A_h - r B_h)^2 / (sum b)^2` over the `H` clusters' sums `A_h`, `B_h`;
+/// with every pair its own cluster it is [`ratio_ci`]'s (the same algebra, summed in
+/// another order). `None` with fewer than two
+/// clusters, unequal lengths or `sum(b) == 0`.
+pub fn ratio_ci_clustered(a: &[f64], b: &[f64], cluster: &[usize]) -> Option<Interval> {
+    if a.len() != b.len() || cluster.len() != a.len() {
+        return None;
+    }
+    let mut sums: std::collections::BTreeMap<usize, (f64, f64)> = Default::default();
+    for ((x, y), c) in a.iter().zip(b).zip(cluster) {
+        let s = sums.entry(*c).or_default();
+        s.0 += x;
+        s.1 += y;
+    }
+    let h = sums.len();
+    let (ta, tb): (f64, f64) = (a.iter().sum(), b.iter().sum());
+    if h < 2 || tb == 0.0 {
+        return None;
+    }
+    let r = ta / tb;
+    let hf = h as f64;
+    let resid: f64 = sums.values().map(|(x, y)| (x - r * y).powi(2)).sum();
+    let var_r = (hf / (hf - 1.0) * resid / (tb * tb)).max(0.0);
+    Some(Interval::around(r, Z_95 * var_r.sqrt()))
+}
+
 /// Why a method's trials failed. Every failure is in exactly one of the three counts.
 ///
 /// Detections are the `detected` observations of the trial's `go` steps: the image a robot

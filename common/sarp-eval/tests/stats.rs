@@ -2,7 +2,8 @@
 //! trials (no data needed).
 
 use sarp_eval::stats::{
-    failures, mean_ci, paired, ratio_ci, summarise, t_quantile, wilson_ci, Failures, Interval, Z_95,
+    failures, mean_ci, paired, ratio_ci, ratio_ci_clustered, summarise, t_quantile, wilson_ci,
+    Failures, Interval, Z_95,
 };
 use sarp_eval::table1::{row_names, TrialRecord};
 use sarp_eval::trial::Step;
@@ -222,6 +223,29 @@ fn a_ratio_of_paired_means_is_narrower_than_of_unpaired_ones() {
     assert_eq!(ratio_ci(&[1.0], &[2.0]), None);
     assert_eq!(ratio_ci(&[1.0, 2.0], &[2.0]), None);
     assert_eq!(ratio_ci(&[1.0, 2.0], &[0.0, 0.0]), None);
+}
+
+#[test]
+fn trials_of_one_house_widen_the_ratio_interval_together() {
+    // Every trial its own cluster: the plain paired interval, to rounding.
+    let one = [4.0, 20.0, 9.0, 30.0, 12.0, 6.0, 15.0, 8.0];
+    let team = [1.5, 6.0, 3.0, 9.5, 3.5, 2.0, 5.5, 2.0];
+    let each: Vec<usize> = (0..8).collect();
+    let plain = ratio_ci(&team, &one).unwrap();
+    let single = ratio_ci_clustered(&team, &one, &each).unwrap();
+    assert!(close(plain.lo, single.lo, 1e-12) && close(plain.hi, single.hi, 1e-12));
+    // Two houses where the team did better than its mean ratio in every trial of one and
+    // worse in every trial of the other: the residuals add up within a house, and the
+    // interval over two houses is wider than the one over eight independent trials.
+    let house = [0, 0, 0, 0, 1, 1, 1, 1];
+    let team_by_house = [1.0, 5.0, 2.0, 8.0, 4.5, 2.5, 6.0, 3.0];
+    let trials = ratio_ci(&team_by_house, &one).unwrap();
+    let houses = ratio_ci_clustered(&team_by_house, &one, &house).unwrap();
+    assert!(houses.contains(team_by_house.iter().sum::<f64>() / one.iter().sum::<f64>()));
+    assert!(houses.width() > trials.width(), "{houses:?} {trials:?}");
+    // One house is no sample of houses.
+    assert_eq!(ratio_ci_clustered(&team, &one, &[0; 8]), None);
+    assert_eq!(ratio_ci_clustered(&team, &one, &[0, 1]), None);
 }
 
 #[test]
