@@ -844,8 +844,9 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
     let one_rounds_each: Vec<f64> = single.iter().map(|o| o.rounds() as f64).collect();
     let one_cost_each: Vec<f64> = single.iter().map(|o| o.cost).collect();
     let one_rounds = mean(&one_rounds_each);
-    let house_of: Vec<usize> = work.iter().map(|(h, _)| *h).collect();
     let one_cost = mean(&one_cost_each);
+    // The trials' houses, in `run`'s order: the clusters of the ratios' intervals.
+    let house_of: Vec<usize> = work.iter().map(|(h, _)| *h).collect();
     let mut rows = Vec::new();
     for (k, c) in variants {
         let outs = if k == 1 { single.clone() } else { run(k, c)? };
@@ -977,10 +978,9 @@ pub fn team_csv(r: &TeamResult) -> String {
             f(&row.cost_ci),
             row.success_rate,
             f(&row.success_ci),
-            row.rounds_ratio
-                .map_or(String::new(), |x| format!("{x:.4}")),
+            opt(row.rounds_ratio),
             f(&row.rounds_ratio_ci),
-            row.cost_ratio.map_or(String::new(), |x| format!("{x:.4}")),
+            opt(row.cost_ratio),
             f(&row.cost_ratio_ci),
             opt(row.first_visit_mean),
             opt(row.first_detection_mean),

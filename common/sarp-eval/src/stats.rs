@@ -357,11 +357,10 @@ pub fn ratio_ci(a: &[f64], b: &[f64]) -> Option<Interval> {
 /// [`ratio_ci`] when the pairs come in clusters (`cluster[i]`, for example the house of trial
 /// `i`): trials in one house share its rooms, doors and placements, so they are not
 /// independent, and treating them so understates the spread. The ratio's variance is the
-/// cluster-robust (linearisation) one,
-/// `H / (H - 1) * sum_h (A_h - r B_h)^2 / (sum b)^2` over the `H` clusters' sums `A_h`, `B_h`;
-/// with every pair its own cluster it is [`ratio_ci`]'s (the same algebra, summed in
-/// another order). `None` with fewer than two
-/// clusters, unequal lengths or `sum(b) == 0`.
+/// cluster-robust (linearisation) one, `H / (H - 1) * sum_h (A_h - r B_h)^2 / (sum b)^2` over
+/// the `H` clusters' sums `A_h`, `B_h`; with every pair its own cluster it is [`ratio_ci`]'s
+/// (the same algebra, summed in another order). `None` with fewer than two clusters, unequal
+/// lengths or `sum(b) == 0`.
 pub fn ratio_ci_clustered(a: &[f64], b: &[f64], cluster: &[usize]) -> Option<Interval> {
     if a.len() != b.len() || cluster.len() != a.len() {
         return None;
