@@ -121,11 +121,9 @@ async fn a_base_station_behind_a_router_decides_as_the_embedded_search_does() {
         .expect("the base station stops in time")
         .expect("the base station does not panic");
     assert!(ended.is_ok(), "{ended:?}");
-    let policies = hub
-        .alive_count(&keys.service_alive("policy", "*"))
-        .await
-        .expect("a liveliness query");
-    assert_eq!(policies, 0, "the policy's token is gone");
+    // The policy's token is gone (once the router has applied the closed session's
+    // undeclarations: it may not have when the base station returns).
+    sarp_tests::wait_for_no_tokens(&hub, &keys.service_alive("policy", "*"), WAIT).await;
     stop_robots.trigger();
     for r in robots {
         let _ = tokio::time::timeout(WAIT, r).await;

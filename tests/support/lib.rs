@@ -166,6 +166,24 @@ pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait:
     }
 }
 
+/// Waits until no liveliness token matches `pattern`; panics after `wait`. A session that has
+/// closed has sent its undeclarations, but the router may not have applied them yet when the
+/// next query reaches it, so a test that a token is gone asks until it is.
+pub async fn wait_for_no_tokens(bus: &sarp_bus::Bus, pattern: &str, wait: Duration) {
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        let count = bus.alive_count(pattern).await.expect("a liveliness query");
+        if count == 0 {
+            return;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "{count} liveliness tokens on {pattern} still there after {wait:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// A `sarp launch` run whose processes are all up.
 pub struct Launched {
     pub launcher: ChildGuard,
