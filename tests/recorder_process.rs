@@ -78,13 +78,23 @@ async fn recorder_process_keeps_every_message_across_sigterm() {
     .await
     .unwrap();
 
-    // Wait until the recorder's own status says it has everything.
+    // Wait until the recorder's own status says it has everything. It records its own
+    // statuses too, so `received > N` alone can hold while pings are still in flight: wait
+    // for two statuses in a row past N between which nothing but the recorder's own status
+    // arrived.
     let deadline = Instant::now() + Duration::from_secs(30);
+    let mut last: Option<u64> = None;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         assert!(!left.is_zero(), "the recorder never reported {N} messages");
         match tokio::time::timeout(left, status_sub.recv()).await {
-            Ok(Ok(Ok(s))) if s.envelope.body.received > N => break,
+            Ok(Ok(Ok(s))) if s.envelope.body.received > N => {
+                let now = s.envelope.body.received;
+                if last.is_some_and(|before| now <= before + 1) {
+                    break;
+                }
+                last = Some(now);
+            }
             Ok(Ok(_)) => continue,
             Ok(Err(e)) => panic!("status subscriber closed: {e}"),
             Err(_) => panic!("no status from the recorder"),

@@ -439,22 +439,6 @@ async fn replay_into_fresh_services(name: &str) {
         steps.len(),
         "{name}: the task ended before every image was replayed"
     );
-    // The last graph deltas and commands may trail the end event.
-    let quiet = tokio::time::Instant::now() + Duration::from_millis(500);
-    loop {
-        tokio::select! {
-            m = deltas.recv() => out.deltas.push(m.unwrap().unwrap().envelope.body),
-            m = replies.recv() => out.replies.push(m.unwrap().unwrap().envelope.body),
-            m = commands.recv() => out.commands.push(m.unwrap().unwrap().envelope.body),
-            _ = tokio::time::sleep_until(quiet) => break,
-        }
-    }
-    trigger.trigger();
-    for t in tasks {
-        let r = timeout(Duration::from_secs(10), t).await.unwrap().unwrap();
-        assert!(r.is_ok(), "{name}: {r:?}");
-    }
-
     let rec_deltas: Vec<GraphDelta> = recorded(&rec, &format!("{root}/graph/delta"));
     let rec_replies: Vec<LikelihoodReply> = recorded(&rec, &format!("{root}/inference/reply"));
     let rec_commands: Vec<Command> = recorded(&rec, &format!("{root}/robot/*/command"));
@@ -465,6 +449,33 @@ async fn replay_into_fresh_services(name: &str) {
             _ => None,
         })
         .expect("the recorded end");
+    // The last graph deltas, likelihoods and commands may trail the end event: wait (up to a
+    // deadline) until as many as were recorded have come, then a little more for extras.
+    let enough = |o: &Outputs| {
+        o.deltas.len() >= rec_deltas.len()
+            && o.replies.len() >= rec_replies.len()
+            && o.commands.len() >= rec_commands.len()
+    };
+    let late = tokio::time::Instant::now() + Duration::from_secs(10);
+    let mut quiet: Option<tokio::time::Instant> = None;
+    loop {
+        if quiet.is_none() && enough(&out) {
+            quiet = Some(tokio::time::Instant::now() + Duration::from_millis(300));
+        }
+        let until = quiet.unwrap_or(late);
+        tokio::select! {
+            m = deltas.recv() => out.deltas.push(m.unwrap().unwrap().envelope.body),
+            m = replies.recv() => out.replies.push(m.unwrap().unwrap().envelope.body),
+            m = commands.recv() => out.commands.push(m.unwrap().unwrap().envelope.body),
+            _ = tokio::time::sleep_until(until) => break,
+        }
+    }
+    trigger.trigger();
+    for t in tasks {
+        let r = timeout(Duration::from_secs(10), t).await.unwrap().unwrap();
+        assert!(r.is_ok(), "{name}: {r:?}");
+    }
+
     assert!(!rec_deltas.is_empty() && !rec_commands.is_empty());
     assert_eq!(out.deltas.len(), rec_deltas.len(), "{name}: graph versions");
     for (a, b) in out.deltas.iter().zip(&rec_deltas) {

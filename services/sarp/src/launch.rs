@@ -454,9 +454,19 @@ fn supervise(running: &mut [Running], log_dir: Option<&Path>) -> Vec<String> {
     failures
 }
 
+/// How long the launcher waits, after a process with a `ready` key has exited, for the router
+/// to drop that process's token before it stops the next one.
+const TOKEN_GONE_WAIT: Duration = Duration::from_secs(2);
+
 /// Stops children in reverse start order: SIGTERM, then SIGKILL after the grace period.
 /// Returns whether every one exited cleanly (code 0).
-fn stop_all(running: &mut [Running], grace: Duration) -> bool {
+///
+/// With `hub` (the launcher's session), each process that has a `ready` key is stopped only
+/// once the router no longer holds its token (up to [`TOKEN_GONE_WAIT`]): the processes
+/// started earlier, the recorder among them, so still run when the router forwards a later
+/// process's last messages and the deletion of its token, and a recording ends with every
+/// service's and robot's going.
+async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bus::Bus>) -> bool {
     let mut clean = true;
     for r in running.iter_mut().rev() {
         if r.exited.is_some() {
@@ -468,7 +478,7 @@ fn stop_all(running: &mut [Running], grace: Duration) -> bool {
             match r.child.try_wait() {
                 Ok(Some(s)) => break Some(s),
                 Ok(None) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(50))
+                    tokio::time::sleep(Duration::from_millis(50)).await
                 }
                 _ => break None,
             }
@@ -481,7 +491,7 @@ fn stop_all(running: &mut [Running], grace: Duration) -> bool {
                     r.spec.name
                 );
                 let _ = r.child.kill();
-                match r.child.wait() {
+                match tokio::task::block_in_place(|| r.child.wait()) {
                     Ok(s) => s,
                     Err(_) => continue,
                 }
@@ -490,6 +500,22 @@ fn stop_all(running: &mut [Running], grace: Duration) -> bool {
         clean &= status.success();
         say!("launch: {} stopped ({})", r.spec.name, status_str(&status));
         r.exited = Some(status);
+        if let (Some(hub), Some(key)) = (hub, &r.spec.ready) {
+            let deadline = Instant::now() + TOKEN_GONE_WAIT;
+            // A failed query (the router is gone) ends the wait: there is no one to tell.
+            while let Ok(n) = hub.alive_count(key).await {
+                if n == 0 || Instant::now() >= deadline {
+                    if n > 0 {
+                        tracing::warn!(
+                            "{}'s token {key} still there {TOKEN_GONE_WAIT:?} after it stopped",
+                            r.spec.name
+                        );
+                    }
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
     }
     clean
 }
@@ -564,7 +590,7 @@ pub(crate) async fn up(
     match bring_up(&args, &monitor, &procs, &mut running, &shutdown).await {
         Ok(hub) => Ok(Deployed { running, hub }),
         Err(e) => {
-            tokio::task::block_in_place(|| stop_all(&mut running, Duration::from_secs(10)));
+            stop_all(&mut running, Duration::from_secs(10), None).await;
             Err(e.context(format!(
                 "bringing up {} (logs in {})",
                 description.display(),
@@ -595,8 +621,9 @@ impl Deployed {
 
     /// Stops every process (SIGTERM, then SIGKILL after 10 s); whether all exited cleanly.
     pub(crate) async fn down(mut self) -> bool {
+        let clean = stop_all(&mut self.running, Duration::from_secs(10), Some(&self.hub)).await;
         self.hub.close().await;
-        tokio::task::block_in_place(|| stop_all(&mut self.running, Duration::from_secs(10)))
+        clean
     }
 }
 
@@ -636,10 +663,10 @@ async fn launch(
             }
         }
     }
+    let clean = stop_all(&mut running, grace, hub.as_ref()).await;
     if let Some(hub) = hub {
         hub.close().await;
     }
-    let clean = tokio::task::block_in_place(|| stop_all(&mut running, grace));
     say!("launch: stopped");
     if !up {
         bail!("the deployment did not come up");
