@@ -76,7 +76,7 @@ async fn replay_all_and_compare(rec: &Recording, what: &str) {
     .unwrap();
     let source = peer(&fleet, vec![], vec![ep], "replayer").await;
     assert!(source.wait_for_link(Duration::from_secs(10)).await);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    wait_for_the_sink(&source, rec).await;
     let options = recorder::replay::ReplayOptions {
         pace: recorder::replay::Pace::AsFastAsPossible,
         liveliness: false,
@@ -254,6 +254,20 @@ async fn replay_keeps_the_recorded_timing() {
     bus.close().await;
 }
 
+/// Waits until the replaying session knows the sink's subscription (a link alone does not
+/// say that its declarations have arrived; a put before them goes nowhere).
+async fn wait_for_the_sink(source: &Bus, rec: &Recording) {
+    let first = rec
+        .messages
+        .iter()
+        .find(|m| !m.is_liveliness())
+        .expect("a data message in the recording");
+    source
+        .wait_for_subscribers(&first.topic, Duration::from_secs(20))
+        .await
+        .expect("the sink's subscription reaches the replayer");
+}
+
 /// What the fresh services published, decoded.
 #[derive(Default)]
 struct Outputs {
@@ -282,18 +296,24 @@ async fn replay_into_fresh_services(name: &str) {
     let (trigger, shutdown) = Shutdown::new();
     let setup = setup();
     let ctx = |bus: Bus, service: &str| ServiceContext::new(bus, service, "0", shutdown.clone());
-    let fusion = ctx(
-        peer(&fleet, vec![], vec![ep.clone()], "graph-fusion.0").await,
-        "graph-fusion",
-    );
-    let inference = ctx(
-        peer(&fleet, vec![], vec![ep.clone()], "inference.0").await,
-        "inference",
-    );
-    let policy = ctx(
-        peer(&fleet, vec![], vec![ep.clone()], "policy.0").await,
-        "policy",
-    );
+    let fusion_bus = peer(&fleet, vec![], vec![ep.clone()], "graph-fusion.0").await;
+    let inference_bus = peer(&fleet, vec![], vec![ep.clone()], "inference.0").await;
+    let policy_bus = peer(&fleet, vec![], vec![ep.clone()], "policy.0").await;
+    // The hub does not forward between peers: each service talks to the others over a link
+    // of its own, found by gossip. Wait for the mesh (the hub and the two others) first.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    for bus in [&fusion_bus, &inference_bus, &policy_bus] {
+        while bus.link_count().await < 3 {
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "{name}: the services never meshed"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    let fusion = ctx(fusion_bus, "graph-fusion");
+    let inference = ctx(inference_bus, "inference");
+    let policy = ctx(policy_bus, "policy");
     let mut tasks = Vec::new();
     tasks.push(tokio::spawn(async move {
         graph_fusion::run(fusion, graph_fusion::FusionSettings::default())
@@ -393,7 +413,18 @@ async fn replay_into_fresh_services(name: &str) {
     );
     let replayer = peer(&fleet, vec![], vec![ep.clone()], "replayer").await;
     assert!(replayer.wait_for_link(Duration::from_secs(10)).await);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // A put reaches only the peers whose subscriptions this session knows: wait for a
+    // subscriber (fusion's, the policy's) on every key the replay puts on.
+    let topics: std::collections::BTreeSet<&str> = steps
+        .iter()
+        .flat_map(|(_, _, msgs)| msgs.iter().map(|m| m.topic.as_str()))
+        .collect();
+    for topic in topics {
+        replayer
+            .wait_for_subscribers(topic, Duration::from_secs(20))
+            .await
+            .unwrap_or_else(|e| panic!("{name}: no subscriber on {topic}: {e}"));
+    }
     let mut commanded: BTreeMap<String, u32> = BTreeMap::new();
     let mut next = 0;
     let mut out = Outputs::default();
@@ -548,7 +579,7 @@ async fn a_fast_replay_waits_for_a_slow_subscriber() {
     .unwrap();
     let source = peer(&fleet, vec![], vec![ep], "replayer").await;
     assert!(source.wait_for_link(Duration::from_secs(10)).await);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    wait_for_the_sink(&source, &rec).await;
     let expected: Vec<Vec<u8>> = rec
         .messages
         .iter()

@@ -543,11 +543,19 @@ async fn graph_fusion_killed_mid_task_comes_back_at_its_version_and_the_task_end
                 .envelope
                 .body;
             if d.is_announcement() {
-                let snapshot = asker
-                    .query_snapshot(Duration::from_secs(3))
-                    .await
-                    .unwrap()
-                    .expect("the restarted fusion answers the snapshot query");
+                // The router may forward the new queryable to `asker` after the announcement
+                // to `hub`: until then a query ends with no reply at once, so ask again.
+                let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+                let snapshot = loop {
+                    if let Some(s) = asker.query_snapshot(Duration::from_secs(3)).await.unwrap() {
+                        break s;
+                    }
+                    assert!(
+                        tokio::time::Instant::now() < deadline,
+                        "the restarted fusion answers the snapshot query"
+                    );
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                };
                 asker.close().await;
                 return (before, d, snapshot.body);
             }

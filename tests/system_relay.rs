@@ -62,7 +62,17 @@ async fn relay_forwards_valid_and_counts_bad_input() {
         .expect("relay status")
         .unwrap()
         .unwrap();
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // And fusion: its token follows its subscriptions and its snapshot queryable.
+    robot
+        .wait_alive(
+            &[
+                keys.service_alive("perception-relay", "0"),
+                keys.service_alive("graph-fusion", "0"),
+            ],
+            Duration::from_secs(10),
+        )
+        .await
+        .expect("the relay and fusion come up");
 
     let put = |key: String, body: String| {
         let robot = &robot;
@@ -106,21 +116,27 @@ async fn relay_forwards_valid_and_counts_bad_input() {
     assert_eq!(last.service, "perception-relay");
     assert!(!relay.is_finished(), "the relay stopped on bad input");
 
-    let snap = tokio::time::timeout(
-        Duration::from_secs(5),
-        robot.query_snapshot(Duration::from_secs(3)),
-    )
-    .await
-    .unwrap()
-    .unwrap()
-    .expect("fusion answers");
-    let mut labels: Vec<(String, Vec<String>)> = snap
-        .body
-        .instances
-        .iter()
-        .map(|i| (i.label.clone(), i.seen_by.clone()))
-        .collect();
-    labels.sort();
+    // The relay has published both graphs; fusion may not have fused the second yet.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    let labels = loop {
+        let snap = tokio::time::timeout(
+            Duration::from_secs(5),
+            robot.query_snapshot(Duration::from_secs(3)),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+        let mut labels: Vec<(String, Vec<String>)> = snap
+            .iter()
+            .flat_map(|s| &s.body.instances)
+            .map(|i| (i.label.clone(), i.seen_by.clone()))
+            .collect();
+        labels.sort();
+        if labels.len() >= 2 || tokio::time::Instant::now() >= deadline {
+            break labels;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
     assert_eq!(
         labels,
         vec![

@@ -142,10 +142,15 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut opts = RecorderOptions::new(dir.join("rec.mcap"));
     opts.keys = vec![keys.all()];
     let rec = Recorder::start(&rec_bus, &opts).await?;
+    // The closed sink's subscription may still match at the robot; a token the recorder's
+    // session declares after its subscription (outside `keys.all()`, so that it is not
+    // recorded) says that subscription has arrived.
+    let ready = format!("{}-bench/recorder-ready", keys.root());
+    let _token = rec_bus.declare_token(&ready).await?;
+    robot.wait_alive(std::slice::from_ref(&ready), WAIT).await?;
     robot
         .wait_for_subscribers(&keys.local_graph("r1"), WAIT)
         .await?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
     let t = Instant::now();
     put_all("recorded stream").await?;
     let deadline = Instant::now() + WAIT;
