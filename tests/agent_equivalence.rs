@@ -6,6 +6,7 @@
 //!
 //! Every method the policy service supports, 1, 2 and 4 robots, four floor plans (one per room
 //! type), seeds 1-20 (`SARP_EQUIVALENCE_SEEDS` to change): 960 searches, about 35 s.
+//! And the policy service's `turn_order: task` decides as `TurnOrder::Task` does.
 
 use sarp_agent::Method;
 use sarp_bus::ZenohArgs;
@@ -39,78 +40,152 @@ async fn bus_search_and_library_run_agree() {
     for plan in PLANS {
         for robots in [1usize, 2, 4] {
             for seed in 1..=seeds() {
-                let planned = sarp_system::plan_task(&system, plan, None, robots, seed).unwrap();
-                let draw = sarp_sim::TrialDraw::default();
-                let spec = sarp_sim::sample_trial(&eval.world, plan, draw, seed, 0).unwrap();
-                let starts: Vec<usize> = planned
-                    .spec
-                    .start_waypoints
-                    .iter()
-                    .map(|&s| s as usize)
-                    .collect();
                 for method in METHODS {
-                    let lib = sarp_eval::run_team_trial(&eval, &spec, method, &starts).unwrap();
-                    let mut cfg = SearchConfig {
-                        scene: plan.into(),
-                        robots,
-                        seed,
-                        zenoh: ZenohArgs {
-                            fleet: unique_fleet("equiv"),
-                            ..Default::default()
-                        },
-                        timeout: Duration::from_secs(60),
-                        ..Default::default()
-                    };
-                    cfg.policy.method = method.as_str().into();
-                    let bus = tokio::time::timeout(
-                        Duration::from_secs(70),
-                        run_search(&cfg, system.clone(), |_| {}),
-                    )
-                    .await
-                    .expect("the search ends in time")
-                    .expect("the search runs");
-                    let what = format!("{plan} {} robots {robots} seed {seed}", method.as_str());
-                    let mut rows: Vec<(u32, usize, String, u32)> = bus
-                        .rows
-                        .iter()
-                        .map(|r| {
-                            let i = planned.spec.robots.iter().position(|x| *x == r.robot);
-                            (
-                                r.step,
-                                i.expect("a robot of the task"),
-                                r.action.clone(),
-                                r.at,
-                            )
-                        })
-                        .collect();
-                    rows.sort_by_key(|r| (r.0, r.1));
-                    let bus_path: Trajectory =
-                        rows.into_iter().map(|(_, r, a, at)| (r, a, at)).collect();
-                    let lib_path: Trajectory = lib
-                        .steps
-                        .iter()
-                        .map(|s| {
-                            let verb = if s.report { "report" } else { "go" };
-                            (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
-                        })
-                        .collect();
-                    assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
-                    assert_eq!(
-                        bus.reported_location,
-                        lib.reported.map(|j| j as u32),
-                        "{what}"
-                    );
-                    assert!(
-                        (bus.total_cost - lib.cost).abs() < 1e-9,
-                        "{what}: cost {} on the bus, {} in the library",
-                        bus.total_cost,
-                        lib.cost
-                    );
-                    assert_eq!(bus.found, lib.success, "{what}");
+                    compare(&eval, &system, plan, robots, seed, method, |_| {}).await;
                     compared += 1;
                 }
             }
         }
     }
     eprintln!("{compared} searches equal through both worlds");
+}
+
+/// The policy service's `turn_order` setting is the library's: with `task` (robot 0 first)
+/// four robots decide through the bus as `TurnOrder::Task` does in the library, and on some
+/// of these trials that is not what the default order decides.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
+    let task_order = sarp_eval::Setup::load(sarp_eval::SetupConfig {
+        data_dir: Some(sarp_tests::data_dir()),
+        turn_order: sarp_agent::TurnOrder::Task,
+        ..Default::default()
+    })
+    .expect("the data directory loads");
+    let mass_order = sarp_tests::eval_setup();
+    let system = sarp_tests::system_setup();
+    let mut differ = 0;
+    for plan in PLANS {
+        for seed in 1..=5 {
+            let task = compare(&task_order, &system, plan, 4, seed, Method::Sarp, |p| {
+                p.turn_order = "task".into()
+            })
+            .await;
+            let mass = library_trajectory(&mass_order, &system, plan, 4, seed, Method::Sarp);
+            differ += usize::from(task != mass);
+        }
+    }
+    eprintln!("{differ} of 20 four-robot trials decided otherwise in mass order");
+    assert!(
+        differ > 0,
+        "task and mass order decided alike on all 20 four-robot trials"
+    );
+}
+
+/// The library run of one trial: its trajectory.
+fn library_trajectory(
+    eval: &sarp_eval::Setup,
+    system: &std::sync::Arc<sarp_system::SystemSetup>,
+    plan: &str,
+    robots: usize,
+    seed: u64,
+    method: Method,
+) -> Trajectory {
+    let (lib, _) = library_run(eval, system, plan, robots, seed, method);
+    lib_path(&lib)
+}
+
+fn library_run(
+    eval: &sarp_eval::Setup,
+    system: &std::sync::Arc<sarp_system::SystemSetup>,
+    plan: &str,
+    robots: usize,
+    seed: u64,
+    method: Method,
+) -> (sarp_eval::TrialOutcome, sarp_system::PlannedTask) {
+    let planned = sarp_system::plan_task(system, plan, None, robots, seed).unwrap();
+    let draw = sarp_sim::TrialDraw::default();
+    let spec = sarp_sim::sample_trial(&eval.world, plan, draw, seed, 0).unwrap();
+    let starts: Vec<usize> = planned
+        .spec
+        .start_waypoints
+        .iter()
+        .map(|&s| s as usize)
+        .collect();
+    let lib = sarp_eval::run_team_trial(eval, &spec, method, &starts).unwrap();
+    (lib, planned)
+}
+
+fn lib_path(lib: &sarp_eval::TrialOutcome) -> Trajectory {
+    lib.steps
+        .iter()
+        .map(|s| {
+            let verb = if s.report { "report" } else { "go" };
+            (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
+        })
+        .collect()
+}
+
+/// Runs one trial through the bus (with the policy settings `policy` changes) and through
+/// the library, asserts that they agree, and returns the trajectory.
+async fn compare(
+    eval: &sarp_eval::Setup,
+    system: &std::sync::Arc<sarp_system::SystemSetup>,
+    plan: &str,
+    robots: usize,
+    seed: u64,
+    method: Method,
+    policy: impl FnOnce(&mut policy::PolicySettings),
+) -> Trajectory {
+    let (lib, planned) = library_run(eval, system, plan, robots, seed, method);
+    let mut cfg = SearchConfig {
+        scene: plan.into(),
+        robots,
+        seed,
+        zenoh: ZenohArgs {
+            fleet: unique_fleet("equiv"),
+            ..Default::default()
+        },
+        timeout: Duration::from_secs(60),
+        ..Default::default()
+    };
+    cfg.policy.method = method.as_str().into();
+    policy(&mut cfg.policy);
+    let bus = tokio::time::timeout(
+        Duration::from_secs(70),
+        run_search(&cfg, system.clone(), |_| {}),
+    )
+    .await
+    .expect("the search ends in time")
+    .expect("the search runs");
+    let what = format!("{plan} {} robots {robots} seed {seed}", method.as_str());
+    let mut rows: Vec<(u32, usize, String, u32)> = bus
+        .rows
+        .iter()
+        .map(|r| {
+            let i = planned.spec.robots.iter().position(|x| *x == r.robot);
+            (
+                r.step,
+                i.expect("a robot of the task"),
+                r.action.clone(),
+                r.at,
+            )
+        })
+        .collect();
+    rows.sort_by_key(|r| (r.0, r.1));
+    let bus_path: Trajectory = rows.into_iter().map(|(_, r, a, at)| (r, a, at)).collect();
+    let lib_path = lib_path(&lib);
+    assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
+    assert_eq!(
+        bus.reported_location,
+        lib.reported.map(|j| j as u32),
+        "{what}"
+    );
+    assert!(
+        (bus.total_cost - lib.cost).abs() < 1e-9,
+        "{what}: cost {} on the bus, {} in the library",
+        bus.total_cost,
+        lib.cost
+    );
+    assert_eq!(bus.found, lib.success, "{what}");
+    lib_path
 }

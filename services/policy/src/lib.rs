@@ -48,6 +48,10 @@ pub struct PolicySettings {
     /// Whether each robot's first image, where it starts, updates the belief: `use` (the
     /// default), or `skip` (the paper's loop acts before it observes; Table I runs it so).
     pub first_look: String,
+    /// Under `sequential` coordination, which robot of a round takes its turn first: `mass`
+    /// (the default: the one whose proposed look holds the most belief, a report first) or
+    /// `task` (robot 0 first, the rule before 2026-12-22).
+    pub turn_order: String,
     /// Rounds before the task is given up; `None`: the agent's step limit (4 N + 10).
     pub max_rounds: Option<u32>,
     /// How long to wait for a robot's observation before it counts as lost (ms).
@@ -77,6 +81,7 @@ impl Default for PolicySettings {
             carry_bias: false,
             coordination: "sequential".into(),
             first_look: "use".into(),
+            turn_order: "mass".into(),
             max_rounds: None,
             observation_timeout_ms: 20_000,
             fusion_timeout_ms: 3_000,
@@ -101,6 +106,13 @@ impl PolicySettings {
         self.first_look
             .parse()
             .map_err(|_| PolicyError::FirstLook(self.first_look.clone()))
+    }
+
+    /// The turn order these settings name.
+    pub fn turn_order(&self) -> Result<sarp_agent::TurnOrder, PolicyError> {
+        self.turn_order
+            .parse()
+            .map_err(|_| PolicyError::TurnOrder(self.turn_order.clone()))
     }
 
     /// The method these settings select.
@@ -135,6 +147,8 @@ pub enum PolicyError {
     Coordination(String),
     #[error("unknown first_look {0:?}: expected use or skip")]
     FirstLook(String),
+    #[error("unknown turn_order {0:?}: expected mass or task")]
+    TurnOrder(String),
     #[error("task {task}: {source}")]
     Solver {
         task: String,
@@ -244,6 +258,7 @@ pub async fn run(
     let method = settings.method()?;
     settings.coordination()?;
     settings.first_look()?;
+    settings.turn_order()?;
     let bus = ctx.bus.clone();
     let keys = bus.keys().clone();
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;

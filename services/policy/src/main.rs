@@ -34,6 +34,7 @@ async fn main() -> anyhow::Result<()> {
     settings.method()?;
     settings.coordination()?;
     settings.first_look()?;
+    settings.turn_order()?;
     // A mistake in the arguments is reported before anything is loaded.
     args.service.zenoh.to_config()?;
     // The policy needs the maps and the detector rates measured on the training floor plans.

@@ -9,7 +9,7 @@ use crate::{Maps, PolicyError, PolicySettings};
 use nalgebra::Point3;
 use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
 use sarp_agent::{HierarchicalPlan, Plan, Planner};
-use sarp_agent::{RobotObservation, StepOutcome, TaskEnd, TurnOrder};
+use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
 use sarp_bus::service::ServiceContext;
 use sarp_pomdp::target_search::SearchAction;
 use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
@@ -180,7 +180,7 @@ pub(crate) async fn run_task(
         None => (
             settings.coordination()?,
             settings.first_look()?,
-            TurnOrder::default(),
+            settings.turn_order()?,
         ),
     };
     let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?

@@ -42,6 +42,7 @@ pub fn run(args: &BaseStationArgs) -> anyhow::Result<()> {
     settings.policy.method().context("--policy-config")?;
     settings.policy.coordination().context("--policy-config")?;
     settings.policy.first_look().context("--policy-config")?;
+    settings.policy.turn_order().context("--policy-config")?;
     args.zenoh.to_config()?;
     let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
     crate::runtime()?.block_on(async {

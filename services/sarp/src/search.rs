@@ -52,6 +52,11 @@ pub struct SearchArgs {
     /// the images after the first action do (skip: the paper's loop, as Table I runs it).
     #[arg(long, default_value = "use")]
     first_look: sarp_agent::FirstLook,
+    /// Under sequential coordination, who of a round's robots chooses first: mass (the one
+    /// whose look holds the most belief; a report first) or task (robot 0 first, the rule
+    /// before 2026-12-22).
+    #[arg(long, default_value = "mass")]
+    turn_order: sarp_agent::TurnOrder,
     /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written); the same
     /// as `--method sarp_carry_bias`.
     #[arg(long)]
@@ -141,6 +146,7 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
     config.policy.carry_bias = args.carry_bias;
     config.policy.coordination = args.coordination.as_str().to_owned();
     config.policy.first_look = args.first_look.as_str().to_owned();
+    config.policy.turn_order = args.turn_order.as_str().to_owned();
     if let Some(d) = &args.drop_robot {
         let (robot, step) = d
             .split_once(':')
