@@ -20,7 +20,7 @@
 
 use crate::error::EvalError;
 use crate::setup::Setup;
-use crate::stats::{failures, paired, summarise, Failures, Interval, Paired, Summary};
+use crate::stats::{failures, paired_clustered, summarise, Failures, Interval, Paired, Summary};
 use crate::trial::{run_episode, Episode, Method, TrialOutcome, STREAM_SURVEY};
 use rayon::prelude::*;
 use sarp_agent::{context_prior_belief, predefined_route, AgentSpec, Coordination, Plan};
@@ -434,7 +434,9 @@ pub struct BuildingRow {
     pub summary: Summary,
     /// Mean rounds to the report.
     pub rounds_mean: f64,
-    /// Paired against the hierarchical uniform POMDP on the same trials.
+    /// Paired against the hierarchical uniform POMDP on the same trials, the intervals
+    /// clustered by house ([`crate::stats::paired_clustered`]: a house's trials share its
+    /// rooms, doors and placements).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vs_uniform: Option<Paired>,
     /// Share of trials whose prior ranks a room holding the target first.
@@ -612,6 +614,8 @@ pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResul
                 .collect::<Result<Vec<_>, _>>()
         })
         .collect::<Result<_, _>>()?;
+    // The trials' houses: the clusters of the paired intervals (a house's trials share it).
+    let house_of: Vec<usize> = work.iter().map(|(h, _)| *h).collect();
     let uniform = &outcomes[variants
         .iter()
         .position(|v| *v == (Method::Uniform, Planning::Hierarchical))
@@ -634,7 +638,7 @@ pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResul
                 summary: summarise(&list),
                 rounds_mean: list.iter().map(|o| o.rounds() as f64).sum::<f64>()
                     / list.len().max(1) as f64,
-                vs_uniform: (!is_reference).then(|| paired(&pairs)),
+                vs_uniform: (!is_reference).then(|| paired_clustered(&pairs, &house_of)),
                 prior_room_top: (!hits.is_empty())
                     .then(|| hits.iter().filter(|&&h| h).count() as f64 / hits.len() as f64),
                 failures: failures(&list),
@@ -714,6 +718,7 @@ pub fn building_text(r: &BuildingResult) -> String {
             ),
         );
     }
+    s += "cost ratio vs uniform: mean cost over the uniform POMDP's on the same trials, with the 95% interval of the ratio (delta method, paired trials clustered by house)\n";
     s += "fail: trials that failed by reaching the step limit / reporting wrongly after a detection / reporting wrongly without one\n";
     s += "1 det/2+: reports after one detection of the target where reported / after two or more (wrong ones in brackets)\n";
     s += &format!(

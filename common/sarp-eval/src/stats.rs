@@ -383,6 +383,56 @@ pub fn ratio_ci_clustered(a: &[f64], b: &[f64], cluster: &[usize]) -> Option<Int
     Some(Interval::around(r, Z_95 * var_r.sqrt()))
 }
 
+/// The mean of `xs` and the cluster-robust variance of that mean,
+/// `H / (H - 1) * sum_h (S_h - n_h mean)^2 / n^2` over the `H` clusters' sums `S_h` of `n_h`
+/// values, with `H`. With every value its own cluster the variance is `s^2 / n`. `None` with
+/// fewer than two clusters or unequal lengths.
+fn clustered_mean_var(xs: &[f64], cluster: &[usize]) -> Option<(f64, f64, usize)> {
+    if cluster.len() != xs.len() || xs.is_empty() {
+        return None;
+    }
+    let mut sums: std::collections::BTreeMap<usize, (f64, f64)> = Default::default();
+    for (x, c) in xs.iter().zip(cluster) {
+        let s = sums.entry(*c).or_default();
+        s.0 += x;
+        s.1 += 1.0;
+    }
+    let h = sums.len();
+    if h < 2 {
+        return None;
+    }
+    let nf = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / nf;
+    let hf = h as f64;
+    let resid: f64 = sums.values().map(|(s, k)| (s - k * mean).powi(2)).sum();
+    Some((mean, hf / (hf - 1.0) * resid / (nf * nf), h))
+}
+
+/// [`paired`] when the trials come in clusters (`cluster[i]`: the house of trial `i`), so that
+/// every interval counts the clusters, not the trials, as the independent units: the cost
+/// difference's is Student's t with `H - 1` degrees of freedom on the cluster-robust variance,
+/// the ratio's is [`ratio_ci_clustered`], the success difference's normal on the
+/// cluster-robust variance. With every trial its own cluster it is [`paired`]. Intervals are
+/// `None` with fewer than two clusters or when `cluster` does not match `pairs`.
+pub fn paired_clustered(pairs: &[(&TrialOutcome, &TrialOutcome)], cluster: &[usize]) -> Paired {
+    let mut p = paired(pairs);
+    let a: Vec<f64> = pairs.iter().map(|(m, _)| m.cost).collect();
+    let b: Vec<f64> = pairs.iter().map(|(_, u)| u.cost).collect();
+    let diff: Vec<f64> = pairs.iter().map(|(m, u)| m.cost - u.cost).collect();
+    let sdiff: Vec<f64> = pairs
+        .iter()
+        .map(|(m, u)| f64::from(u8::from(m.success)) - f64::from(u8::from(u.success)))
+        .collect();
+    p.cost_diff_ci = clustered_mean_var(&diff, cluster).map(|(m, v, h)| {
+        let t = t_quantile(0.5 + CONFIDENCE / 2.0, (h - 1) as f64);
+        Interval::around(m, t * v.sqrt())
+    });
+    p.cost_ratio_ci = ratio_ci_clustered(&a, &b, cluster);
+    p.success_diff_ci =
+        clustered_mean_var(&sdiff, cluster).map(|(m, v, _)| Interval::around(m, Z_95 * v.sqrt()));
+    p
+}
+
 /// Why a method's trials failed. Every failure is in exactly one of the three counts.
 ///
 /// Detections are the `detected` observations of the trial's `go` steps: the image a robot

@@ -2,8 +2,8 @@
 //! trials (no data needed).
 
 use sarp_eval::stats::{
-    failures, mean_ci, paired, ratio_ci, ratio_ci_clustered, summarise, t_quantile, wilson_ci,
-    Failures, Interval, Z_95,
+    failures, mean_ci, paired, paired_clustered, ratio_ci, ratio_ci_clustered, summarise,
+    t_quantile, wilson_ci, Failures, Interval, Z_95,
 };
 use sarp_eval::table1::{row_names, TrialRecord};
 use sarp_eval::trial::Step;
@@ -246,6 +246,61 @@ fn trials_of_one_house_widen_the_ratio_interval_together() {
     // One house is no sample of houses.
     assert_eq!(ratio_ci_clustered(&team, &one, &[0; 8]), None);
     assert_eq!(ratio_ci_clustered(&team, &one, &[0, 1]), None);
+}
+
+#[test]
+fn paired_comparisons_clustered_by_house_count_houses_not_trials() {
+    // Eight trials in two houses; the method is cheaper than the baseline in one house and
+    // dearer in the other, with the success differences likewise split by house.
+    let base = [10.0, 12.0, 9.0, 11.0, 10.0, 13.0, 8.0, 12.0];
+    let method = [6.0, 7.0, 5.0, 7.0, 12.0, 15.0, 10.0, 14.0];
+    let ok = [true, true, true, true, false, true, false, true];
+    let m: Vec<TrialOutcome> = method
+        .iter()
+        .zip(ok)
+        .map(|(&c, s)| outcome(Method::Sarp, c, s))
+        .collect();
+    let u: Vec<TrialOutcome> = base
+        .iter()
+        .map(|&c| outcome(Method::Uniform, c, true))
+        .collect();
+    let pairs: Vec<(&TrialOutcome, &TrialOutcome)> = m.iter().zip(&u).collect();
+    // Every trial its own cluster: exactly the trial-level comparison.
+    let each: Vec<usize> = (0..8).collect();
+    let (plain, single) = (paired(&pairs), paired_clustered(&pairs, &each));
+    for (a, b) in [
+        (plain.cost_diff_ci, single.cost_diff_ci),
+        (plain.cost_ratio_ci, single.cost_ratio_ci),
+        (plain.success_diff_ci, single.success_diff_ci),
+    ] {
+        let (a, b) = (a.unwrap(), b.unwrap());
+        assert!(
+            close(a.lo, b.lo, 1e-12) && close(a.hi, b.hi, 1e-12),
+            "{a:?} {b:?}"
+        );
+    }
+    assert_eq!(plain.cost_ratio, single.cost_ratio);
+    assert_eq!(plain.cost_diff_mean, single.cost_diff_mean);
+    // By house: the same point estimates, and every interval wider, since the trials of a
+    // house moved together.
+    let house = [0, 0, 0, 0, 1, 1, 1, 1];
+    let by_house = paired_clustered(&pairs, &house);
+    assert_eq!(by_house.cost_ratio, plain.cost_ratio);
+    assert_eq!(by_house.success_diff, plain.success_diff);
+    for (trials, houses) in [
+        (plain.cost_diff_ci, by_house.cost_diff_ci),
+        (plain.cost_ratio_ci, by_house.cost_ratio_ci),
+        (plain.success_diff_ci, by_house.success_diff_ci),
+    ] {
+        let (trials, houses) = (trials.unwrap(), houses.unwrap());
+        assert!(houses.width() > trials.width(), "{houses:?} {trials:?}");
+    }
+    // One house is no sample of houses; a cluster list of the wrong length says nothing.
+    let one_house = paired_clustered(&pairs, &[0; 8]);
+    assert_eq!(one_house.cost_diff_ci, None);
+    assert_eq!(one_house.cost_ratio_ci, None);
+    assert_eq!(one_house.success_diff_ci, None);
+    assert_eq!(paired_clustered(&pairs, &[0, 1]).cost_diff_ci, None);
 }
 
 #[test]
