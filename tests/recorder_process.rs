@@ -86,7 +86,10 @@ async fn recorder_process_keeps_every_message_across_sigterm() {
     let mut last: Option<u64> = None;
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
-        assert!(!left.is_zero(), "the recorder never reported {N} messages");
+        assert!(
+            !left.is_zero(),
+            "the recorder's count never settled past {N} messages (last: {last:?})"
+        );
         match tokio::time::timeout(left, status_sub.recv()).await {
             Ok(Ok(Ok(s))) if s.envelope.body.received > N => {
                 let now = s.envelope.body.received;

@@ -16,6 +16,11 @@
 //!   `success_a - success_b` (each -1, 0 or 1) with the normal approximation,
 //!   `mean +- z * s / sqrt(n)`. It has zero width when every trial's difference is the same
 //!   (for example both methods always succeed): the approximation's known degeneracy.
+//!
+//! When the trials come in clusters that share a map (a building's houses), the clustered
+//! variants ([`ratio_ci_clustered`], [`paired_clustered`]) put the cluster-robust variance in
+//! the same formulas, with `H - 1` degrees of freedom for the t interval over `H` clusters;
+//! they need two clusters, and with every trial its own cluster they are the plain ones.
 
 use crate::trial::TrialOutcome;
 use serde::Serialize;
@@ -285,18 +290,18 @@ pub struct Paired {
     /// Mean of `cost_method - cost_baseline` over the trials.
     pub cost_diff_mean: f64,
     /// Student's t interval of `cost_diff_mean` (the paired t interval); `None` with fewer than
-    /// two trials.
+    /// two trials ([`paired_clustered`]: two clusters).
     pub cost_diff_ci: Option<Interval>,
     /// `mean(cost_method) / mean(cost_baseline)`; `None` when the baseline's mean cost is 0.
     pub cost_ratio: Option<f64>,
     /// Delta-method interval of `cost_ratio` (normal approximation, with the pair's
-    /// covariance); `None` with fewer than two trials or no ratio.
+    /// covariance); `None` with fewer than two trials (clusters) or no ratio.
     pub cost_ratio_ci: Option<Interval>,
     /// Mean of `success_method - success_baseline` (each 0 or 1): the difference of the
     /// success rates.
     pub success_diff: f64,
     /// Normal-approximation interval of `success_diff` over the paired differences; `None`
-    /// with fewer than two trials.
+    /// with fewer than two trials (clusters).
     pub success_diff_ci: Option<Interval>,
 }
 

@@ -285,6 +285,10 @@ fn paired_comparisons_clustered_by_house_count_houses_not_trials() {
     // house moved together.
     let house = [0, 0, 0, 0, 1, 1, 1, 1];
     let by_house = paired_clustered(&pairs, &house);
+    // Worked out by hand (two houses: t with one degree of freedom for the difference).
+    assert_ci(by_house.cost_diff_ci, -40.831_890, 38.581_890, 1e-5);
+    assert_ci(by_house.success_diff_ci, -0.739_991, 0.239_991, 1e-5);
+    assert_ci(by_house.cost_ratio_ci, 0.315_216, 1.473_019, 1e-5);
     assert_eq!(by_house.cost_ratio, plain.cost_ratio);
     assert_eq!(by_house.success_diff, plain.success_diff);
     for (trials, houses) in [

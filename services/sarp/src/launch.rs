@@ -461,11 +461,11 @@ const TOKEN_GONE_WAIT: Duration = Duration::from_secs(2);
 /// Stops children in reverse start order: SIGTERM, then SIGKILL after the grace period.
 /// Returns whether every one exited cleanly (code 0).
 ///
-/// With `hub` (the launcher's session), each process that has a `ready` key is stopped only
-/// once the router no longer holds its token (up to [`TOKEN_GONE_WAIT`]): the processes
-/// started earlier, the recorder among them, so still run when the router forwards a later
-/// process's last messages and the deletion of its token, and a recording ends with every
-/// service's and robot's going.
+/// With `hub` (the launcher's session), after each process with a `ready` key has exited the
+/// next one is stopped only once the router no longer holds that token (up to
+/// [`TOKEN_GONE_WAIT`]): a recorder started before that process so still runs when the router
+/// forwards the token's deletion, and its recording holds the going of every process started
+/// after it (of their `ready` tokens).
 async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bus::Bus>) -> bool {
     let mut clean = true;
     for r in running.iter_mut().rev() {
@@ -491,9 +491,24 @@ async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bu
                     r.spec.name
                 );
                 let _ = r.child.kill();
-                match tokio::task::block_in_place(|| r.child.wait()) {
-                    Ok(s) => s,
-                    Err(_) => continue,
+                // SIGKILL is not refused; poll rather than block the runtime's thread.
+                let reaped = Instant::now() + Duration::from_secs(5);
+                let status = loop {
+                    match r.child.try_wait() {
+                        Ok(Some(s)) => break Some(s),
+                        Ok(None) if Instant::now() < reaped => {
+                            tokio::time::sleep(Duration::from_millis(20)).await
+                        }
+                        _ => break None,
+                    }
+                };
+                match status {
+                    Some(s) => s,
+                    None => {
+                        eprintln!("launch: {} could not be reaped after SIGKILL", r.spec.name);
+                        clean = false;
+                        continue;
+                    }
                 }
             }
         };
