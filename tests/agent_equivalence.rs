@@ -11,7 +11,9 @@
 use sarp_agent::Method;
 use sarp_bus::ZenohArgs;
 use sarp_system::{run_search, SearchConfig};
-use sarp_tests::unique_fleet;
+use sarp_tests::{
+    assert_same_end, bus_rows, bus_trajectory, library_trajectory, unique_fleet, Trajectory,
+};
 use std::time::Duration;
 
 const PLANS: [&str; 4] = ["FloorPlan1", "FloorPlan201", "FloorPlan301", "FloorPlan401"];
@@ -28,9 +30,6 @@ fn seeds() -> u64 {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20)
 }
-
-/// (robot index, action, waypoint it was taken from), in round then task order.
-type Trajectory = Vec<(usize, String, u32)>;
 
 #[tokio::test(flavor = "multi_thread")]
 async fn bus_search_and_library_run_agree() {
@@ -70,7 +69,8 @@ async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
                 p.turn_order = "task".into()
             })
             .await;
-            let mass = library_trajectory(&mass_order, &system, plan, 4, seed, Method::Sarp);
+            let (mass, _) = library_run(&mass_order, &system, plan, 4, seed, Method::Sarp);
+            let mass = library_trajectory(&mass);
             differ += usize::from(task != mass);
         }
     }
@@ -81,19 +81,7 @@ async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
     );
 }
 
-/// The library run of one trial: its trajectory.
-fn library_trajectory(
-    eval: &sarp_eval::Setup,
-    system: &std::sync::Arc<sarp_system::SystemSetup>,
-    plan: &str,
-    robots: usize,
-    seed: u64,
-    method: Method,
-) -> Trajectory {
-    let (lib, _) = library_run(eval, system, plan, robots, seed, method);
-    lib_path(&lib)
-}
-
+/// The library run of one trial, and the task the bus runs for it.
 fn library_run(
     eval: &sarp_eval::Setup,
     system: &std::sync::Arc<sarp_system::SystemSetup>,
@@ -113,16 +101,6 @@ fn library_run(
         .collect();
     let lib = sarp_eval::run_team_trial(eval, &spec, method, &starts).unwrap();
     (lib, planned)
-}
-
-fn lib_path(lib: &sarp_eval::TrialOutcome) -> Trajectory {
-    lib.steps
-        .iter()
-        .map(|s| {
-            let verb = if s.report { "report" } else { "go" };
-            (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
-        })
-        .collect()
 }
 
 /// Runs one trial through the bus (with the policy settings `policy` changes) and through
@@ -158,34 +136,9 @@ async fn compare(
     .expect("the search ends in time")
     .expect("the search runs");
     let what = format!("{plan} {} robots {robots} seed {seed}", method.as_str());
-    let mut rows: Vec<(u32, usize, String, u32)> = bus
-        .rows
-        .iter()
-        .map(|r| {
-            let i = planned.spec.robots.iter().position(|x| *x == r.robot);
-            (
-                r.step,
-                i.expect("a robot of the task"),
-                r.action.clone(),
-                r.at,
-            )
-        })
-        .collect();
-    rows.sort_by_key(|r| (r.0, r.1));
-    let bus_path: Trajectory = rows.into_iter().map(|(_, r, a, at)| (r, a, at)).collect();
-    let lib_path = lib_path(&lib);
+    let bus_path = bus_trajectory(&bus_rows(&bus, &planned.spec.robots));
+    let lib_path = library_trajectory(&lib);
     assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
-    assert_eq!(
-        bus.reported_location,
-        lib.reported.map(|j| j as u32),
-        "{what}"
-    );
-    assert!(
-        (bus.total_cost - lib.cost).abs() < 1e-9,
-        "{what}: cost {} on the bus, {} in the library",
-        bus.total_cost,
-        lib.cost
-    );
-    assert_eq!(bus.found, lib.success, "{what}");
+    assert_same_end(&what, &bus, &lib);
     lib_path
 }

@@ -11,7 +11,7 @@ use sarp_agent::{Coordination, Method};
 use sarp_bus::ZenohArgs;
 use sarp_eval::building::{run_building_trial, team_starts, House, Planning, RoomTypeTable};
 use sarp_system::{run_search, SearchConfig};
-use sarp_tests::unique_fleet;
+use sarp_tests::{assert_same_end, bus_rows, bus_trajectory, library_trajectory, unique_fleet};
 use sarp_world::{Building, BuildingName};
 use std::time::Duration;
 
@@ -25,9 +25,6 @@ fn seeds() -> u64 {
         .and_then(|s| s.parse().ok())
         .unwrap_or(10)
 }
-
-/// (robot index, action, location it was taken from), in round then task order.
-type Trajectory = Vec<(usize, String, u32)>;
 
 #[tokio::test(flavor = "multi_thread")]
 async fn bus_building_search_and_library_run_agree() {
@@ -104,34 +101,12 @@ async fn bus_building_search_and_library_run_agree() {
         .expect("the search ends in time")
         .expect("the search runs");
         let what = format!("{name} sarp robots {ROBOTS} seed {seed}");
-        let mut rows: Vec<(u32, usize, String, u32, String)> = bus
-            .rows
-            .iter()
-            .map(|r| {
-                let i = planned.spec.robots.iter().position(|x| *x == r.robot);
-                (
-                    r.step,
-                    i.expect("a robot of the task"),
-                    r.action.clone(),
-                    r.at,
-                    r.observation.clone(),
-                )
-            })
-            .collect();
-        rows.sort_by_key(|r| (r.0, r.1));
-        let bus_path: Trajectory = rows
-            .iter()
-            .map(|(_, r, a, at, _)| (*r, a.clone(), *at))
-            .collect();
-        let lib_path: Trajectory = lib
-            .steps
-            .iter()
-            .map(|s| {
-                let verb = if s.report { "report" } else { "go" };
-                (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
-            })
-            .collect();
-        assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
+        let rows = bus_rows(&bus, &planned.spec.robots);
+        assert_eq!(
+            bus_trajectory(&rows),
+            library_trajectory(&lib),
+            "{what}: trajectories differ"
+        );
         // What each `go` saw: the library's step i is the bus's row i; the robot's next
         // decision (its row one step later) was taken on that observation.
         for (i, s) in lib.steps.iter().enumerate() {
@@ -143,18 +118,7 @@ async fn bus_building_search_and_library_run_agree() {
                 detections_compared += 1;
             }
         }
-        assert_eq!(
-            bus.reported_location,
-            lib.reported.map(|j| j as u32),
-            "{what}"
-        );
-        assert!(
-            (bus.total_cost - lib.cost).abs() < 1e-9,
-            "{what}: cost {} on the bus, {} in the library",
-            bus.total_cost,
-            lib.cost
-        );
-        assert_eq!(bus.found, lib.success, "{what}");
+        assert_same_end(&what, &bus, &lib);
         eprintln!(
             "{what}: target {} reported {:?} (truth {:?}), cost {:.2}, {} actions, found {}",
             spec.target,

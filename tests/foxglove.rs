@@ -142,16 +142,7 @@ async fn a_live_foxglove_recording_equals_its_offline_conversion() {
     .unwrap();
     let player = open(vec![], vec![ep], "player").await;
     assert!(player.wait_for_link(Duration::from_secs(20)).await);
-    // A link alone does not say that the recorder's subscription has reached the player.
-    let first = input
-        .messages
-        .iter()
-        .find(|m| !m.is_liveliness())
-        .expect("a data message in the recording");
-    player
-        .wait_for_subscribers(&first.topic, Duration::from_secs(20))
-        .await
-        .expect("the recorder's subscription reaches the player");
+    sarp_tests::wait_for_a_subscriber_of(&player, &input).await;
     let replay = recorder::replay::ReplayOptions {
         pace: recorder::replay::Pace::AsFastAsPossible,
         liveliness: false,

@@ -76,7 +76,7 @@ async fn replay_all_and_compare(rec: &Recording, what: &str) {
     .unwrap();
     let source = peer(&fleet, vec![], vec![ep], "replayer").await;
     assert!(source.wait_for_link(Duration::from_secs(10)).await);
-    wait_for_the_sink(&source, rec).await;
+    sarp_tests::wait_for_a_subscriber_of(&source, rec).await;
     let options = recorder::replay::ReplayOptions {
         pace: recorder::replay::Pace::AsFastAsPossible,
         liveliness: false,
@@ -252,20 +252,6 @@ async fn replay_keeps_the_recorded_timing() {
         .unwrap_err();
     assert!(e.to_string().contains("--speed 0"), "{e}");
     bus.close().await;
-}
-
-/// Waits until the replaying session knows the sink's subscription (a link alone does not
-/// say that its declarations have arrived; a put before them goes nowhere).
-async fn wait_for_the_sink(source: &Bus, rec: &Recording) {
-    let first = rec
-        .messages
-        .iter()
-        .find(|m| !m.is_liveliness())
-        .expect("a data message in the recording");
-    source
-        .wait_for_subscribers(&first.topic, Duration::from_secs(20))
-        .await
-        .expect("the sink's subscription reaches the replayer");
 }
 
 /// What the fresh services published, decoded.
@@ -579,7 +565,7 @@ async fn a_fast_replay_waits_for_a_slow_subscriber() {
     .unwrap();
     let source = peer(&fleet, vec![], vec![ep], "replayer").await;
     assert!(source.wait_for_link(Duration::from_secs(10)).await);
-    wait_for_the_sink(&source, &rec).await;
+    sarp_tests::wait_for_a_subscriber_of(&source, &rec).await;
     let expected: Vec<Vec<u8>> = rec
         .messages
         .iter()

@@ -150,38 +150,131 @@ pub fn unique_fleet(prefix: &str) -> String {
     )
 }
 
-/// Waits until at least `n` liveliness tokens match `pattern`; panics after `wait`.
-pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait: Duration) {
+/// Asks how many liveliness tokens match `pattern` until `settled(count)`; panics after `wait`
+/// with `unsettled(count)`.
+async fn wait_for_token_count(
+    bus: &sarp_bus::Bus,
+    pattern: &str,
+    wait: Duration,
+    settled: impl Fn(usize) -> bool,
+    unsettled: impl Fn(usize) -> String,
+) {
     let deadline = tokio::time::Instant::now() + wait;
     loop {
         let count = bus.alive_count(pattern).await.expect("a liveliness query");
-        if count >= n {
+        if settled(count) {
             return;
         }
         assert!(
             tokio::time::Instant::now() < deadline,
-            "only {count} of {n} liveliness tokens on {pattern} within {wait:?}"
+            "{}",
+            unsettled(count)
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// Waits until at least `n` liveliness tokens match `pattern`; panics after `wait`.
+pub async fn wait_for_tokens(bus: &sarp_bus::Bus, pattern: &str, n: usize, wait: Duration) {
+    wait_for_token_count(
+        bus,
+        pattern,
+        wait,
+        |count| count >= n,
+        |count| format!("only {count} of {n} liveliness tokens on {pattern} within {wait:?}"),
+    )
+    .await
 }
 
 /// Waits until no liveliness token matches `pattern`; panics after `wait`. A session that has
 /// closed has sent its undeclarations, but the router may not have applied them yet when the
 /// next query reaches it, so a test that a token is gone asks until it is.
 pub async fn wait_for_no_tokens(bus: &sarp_bus::Bus, pattern: &str, wait: Duration) {
-    let deadline = tokio::time::Instant::now() + wait;
-    loop {
-        let count = bus.alive_count(pattern).await.expect("a liveliness query");
-        if count == 0 {
-            return;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "{count} liveliness tokens on {pattern} still there after {wait:?}"
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_token_count(
+        bus,
+        pattern,
+        wait,
+        |count| count == 0,
+        |count| format!("{count} liveliness tokens on {pattern} still there after {wait:?}"),
+    )
+    .await
+}
+
+/// Waits until `bus` knows a subscription on `rec`'s first data message's key (a link alone
+/// does not say that the other side's declarations have arrived; a put before them goes
+/// nowhere): what a replay of `rec` into a subscriber waits for.
+pub async fn wait_for_a_subscriber_of(bus: &sarp_bus::Bus, rec: &sarp_mcap::Recording) {
+    let first = rec
+        .messages
+        .iter()
+        .find(|m| !m.is_liveliness())
+        .expect("a data message in the recording");
+    bus.wait_for_subscribers(&first.topic, Duration::from_secs(20))
+        .await
+        .expect("the subscription reaches the replaying session");
+}
+
+/// What one search did, as the bus and the library both can tell it: (robot index, action
+/// (`go_j`, `report_j`), waypoint it was taken from), in round then task order.
+pub type Trajectory = Vec<(usize, String, u32)>;
+
+/// A bus search's rows as (step, robot index in `robots`, action, at, observation), sorted by
+/// step then robot: the library's order.
+pub fn bus_rows(
+    bus: &sarp_system::SearchReport,
+    robots: &[String],
+) -> Vec<(u32, usize, String, u32, String)> {
+    let mut rows: Vec<_> = bus
+        .rows
+        .iter()
+        .map(|r| {
+            let i = robots.iter().position(|x| *x == r.robot);
+            (
+                r.step,
+                i.expect("a robot of the task"),
+                r.action.clone(),
+                r.at,
+                r.observation.clone(),
+            )
+        })
+        .collect();
+    rows.sort_by_key(|r| (r.0, r.1));
+    rows
+}
+
+/// The [`Trajectory`] of [`bus_rows`].
+pub fn bus_trajectory(rows: &[(u32, usize, String, u32, String)]) -> Trajectory {
+    rows.iter()
+        .map(|(_, r, a, at, _)| (*r, a.clone(), *at))
+        .collect()
+}
+
+/// A library run's [`Trajectory`], in the bus's spelling.
+pub fn library_trajectory(lib: &sarp_eval::TrialOutcome) -> Trajectory {
+    lib.steps
+        .iter()
+        .map(|s| {
+            let verb = if s.report { "report" } else { "go" };
+            (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
+        })
+        .collect()
+}
+
+/// Asserts that a bus search ended as the library run of the same trial did: the same
+/// reported location, total cost and success.
+pub fn assert_same_end(what: &str, bus: &sarp_system::SearchReport, lib: &sarp_eval::TrialOutcome) {
+    assert_eq!(
+        bus.reported_location,
+        lib.reported.map(|j| j as u32),
+        "{what}"
+    );
+    assert!(
+        (bus.total_cost - lib.cost).abs() < 1e-9,
+        "{what}: cost {} on the bus, {} in the library",
+        bus.total_cost,
+        lib.cost
+    );
+    assert_eq!(bus.found, lib.success, "{what}");
 }
 
 /// A `sarp launch` run whose processes are all up.

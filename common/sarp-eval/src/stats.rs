@@ -307,6 +307,12 @@ pub struct Paired {
 
 /// Compares `(method, baseline)` outcomes of the same trials, one pair per trial.
 pub fn paired(pairs: &[(&TrialOutcome, &TrialOutcome)]) -> Paired {
+    compare_pairs(pairs, None)
+}
+
+/// [`paired`] and [`paired_clustered`]: the same samples and point estimates; the intervals
+/// over trials, or over the clusters of `cluster`.
+fn compare_pairs(pairs: &[(&TrialOutcome, &TrialOutcome)], cluster: Option<&[usize]>) -> Paired {
     let n = pairs.len();
     let nf = n as f64;
     let a: Vec<f64> = pairs.iter().map(|(m, _)| m.cost).collect();
@@ -321,15 +327,30 @@ pub fn paired(pairs: &[(&TrialOutcome, &TrialOutcome)]) -> Paired {
     let (ma, _) = mean_var(&a);
     let (mb, _) = mean_var(&b);
     let cost_ratio = (n > 0 && mb != 0.0).then(|| ma / mb);
+    let (cost_diff_ci, cost_ratio_ci, success_diff_ci) = match cluster {
+        None => (
+            mean_ci(&diff),
+            ratio_ci(&a, &b),
+            (n >= 2).then(|| Interval::around(sdiff_mean, Z_95 * (sdiff_var / nf).sqrt())),
+        ),
+        Some(cluster) => (
+            clustered_mean_var(&diff, cluster).map(|(m, v, h)| {
+                let t = t_quantile(0.5 + CONFIDENCE / 2.0, (h - 1) as f64);
+                Interval::around(m, t * v.sqrt())
+            }),
+            ratio_ci_clustered(&a, &b, cluster),
+            clustered_mean_var(&sdiff, cluster)
+                .map(|(m, v, _)| Interval::around(m, Z_95 * v.sqrt())),
+        ),
+    };
     Paired {
         trials: n,
         cost_diff_mean: diff_mean,
-        cost_diff_ci: mean_ci(&diff),
+        cost_diff_ci,
         cost_ratio,
-        cost_ratio_ci: ratio_ci(&a, &b),
+        cost_ratio_ci,
         success_diff: sdiff_mean,
-        success_diff_ci: (n >= 2)
-            .then(|| Interval::around(sdiff_mean, Z_95 * (sdiff_var / nf).sqrt())),
+        success_diff_ci,
     }
 }
 
@@ -420,22 +441,7 @@ fn clustered_mean_var(xs: &[f64], cluster: &[usize]) -> Option<(f64, f64, usize)
 /// cluster-robust variance. With every trial its own cluster it is [`paired`]. Intervals are
 /// `None` with fewer than two clusters or when `cluster` does not match `pairs`.
 pub fn paired_clustered(pairs: &[(&TrialOutcome, &TrialOutcome)], cluster: &[usize]) -> Paired {
-    let mut p = paired(pairs);
-    let a: Vec<f64> = pairs.iter().map(|(m, _)| m.cost).collect();
-    let b: Vec<f64> = pairs.iter().map(|(_, u)| u.cost).collect();
-    let diff: Vec<f64> = pairs.iter().map(|(m, u)| m.cost - u.cost).collect();
-    let sdiff: Vec<f64> = pairs
-        .iter()
-        .map(|(m, u)| f64::from(u8::from(m.success)) - f64::from(u8::from(u.success)))
-        .collect();
-    p.cost_diff_ci = clustered_mean_var(&diff, cluster).map(|(m, v, h)| {
-        let t = t_quantile(0.5 + CONFIDENCE / 2.0, (h - 1) as f64);
-        Interval::around(m, t * v.sqrt())
-    });
-    p.cost_ratio_ci = ratio_ci_clustered(&a, &b, cluster);
-    p.success_diff_ci =
-        clustered_mean_var(&sdiff, cluster).map(|(m, v, _)| Interval::around(m, Z_95 * v.sqrt()));
-    p
+    compare_pairs(pairs, Some(cluster))
 }
 
 /// Why a method's trials failed. Every failure is in exactly one of the three counts.

@@ -473,17 +473,7 @@ async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bu
             continue;
         }
         signal(&r.child, libc::SIGTERM);
-        let deadline = Instant::now() + grace;
-        let status = loop {
-            match r.child.try_wait() {
-                Ok(Some(s)) => break Some(s),
-                Ok(None) if Instant::now() < deadline => {
-                    tokio::time::sleep(Duration::from_millis(50)).await
-                }
-                _ => break None,
-            }
-        };
-        let status = match status {
+        let status = match exit_within(&mut r.child, grace).await {
             Some(s) => s,
             None => {
                 eprintln!(
@@ -491,18 +481,8 @@ async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bu
                     r.spec.name
                 );
                 let _ = r.child.kill();
-                // SIGKILL is not refused; poll rather than block the runtime's thread.
-                let reaped = Instant::now() + Duration::from_secs(5);
-                let status = loop {
-                    match r.child.try_wait() {
-                        Ok(Some(s)) => break Some(s),
-                        Ok(None) if Instant::now() < reaped => {
-                            tokio::time::sleep(Duration::from_millis(20)).await
-                        }
-                        _ => break None,
-                    }
-                };
-                match status {
+                // SIGKILL is not refused; the bound only guards against a wedged kernel.
+                match exit_within(&mut r.child, Duration::from_secs(5)).await {
                     Some(s) => s,
                     None => {
                         eprintln!("launch: {} could not be reaped after SIGKILL", r.spec.name);
@@ -533,6 +513,21 @@ async fn stop_all(running: &mut [Running], grace: Duration, hub: Option<&sarp_bu
         }
     }
     clean
+}
+
+/// The child's exit status once it has exited, or `None` after `wait` (or if it cannot be
+/// asked): polled, so that the runtime's thread is never blocked on `wait(2)`.
+async fn exit_within(child: &mut Child, wait: Duration) -> Option<ExitStatus> {
+    let deadline = Instant::now() + wait;
+    loop {
+        match child.try_wait() {
+            Ok(Some(s)) => return Some(s),
+            Ok(None) if Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(20)).await
+            }
+            _ => return None,
+        }
+    }
 }
 
 pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
