@@ -12,7 +12,8 @@ use sarp_agent::Method;
 use sarp_bus::ZenohArgs;
 use sarp_system::{run_search, SearchConfig};
 use sarp_tests::{
-    assert_same_end, bus_rows, bus_trajectory, library_trajectory, unique_fleet, Trajectory,
+    assert_same_end, bus_rows, bus_trajectory, how_the_bus_ended, library_trajectory, unique_fleet,
+    Trajectory,
 };
 use std::time::Duration;
 
@@ -33,6 +34,7 @@ fn seeds() -> u64 {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn bus_search_and_library_run_agree() {
+    sarp_tests::log_service_warnings();
     let eval = sarp_tests::eval_setup();
     let system = sarp_tests::system_setup();
     let mut compared = 0;
@@ -54,6 +56,7 @@ async fn bus_search_and_library_run_agree() {
 /// of these trials that is not what the default order decides.
 #[tokio::test(flavor = "multi_thread")]
 async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
+    sarp_tests::log_service_warnings();
     let task_order = sarp_eval::Setup::load(sarp_eval::SetupConfig {
         data_dir: Some(sarp_tests::data_dir()),
         turn_order: sarp_agent::TurnOrder::Task,
@@ -138,7 +141,12 @@ async fn compare(
     let what = format!("{plan} {} robots {robots} seed {seed}", method.as_str());
     let bus_path = bus_trajectory(&bus_rows(&bus, &planned.spec.robots));
     let lib_path = library_trajectory(&lib);
-    assert_eq!(bus_path, lib_path, "{what}: trajectories differ");
+    assert_eq!(
+        bus_path,
+        lib_path,
+        "{what}: trajectories differ ({})",
+        how_the_bus_ended(&bus)
+    );
     assert_same_end(&what, &bus, &lib);
     lib_path
 }

@@ -11,7 +11,9 @@ use sarp_agent::{Coordination, Method};
 use sarp_bus::ZenohArgs;
 use sarp_eval::building::{run_building_trial, team_starts, House, Planning, RoomTypeTable};
 use sarp_system::{run_search, SearchConfig};
-use sarp_tests::{assert_same_end, bus_rows, bus_trajectory, library_trajectory, unique_fleet};
+use sarp_tests::{
+    assert_same_end, bus_rows, bus_trajectory, how_the_bus_ended, library_trajectory, unique_fleet,
+};
 use sarp_world::{Building, BuildingName};
 use std::time::Duration;
 
@@ -28,6 +30,7 @@ fn seeds() -> u64 {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn bus_building_search_and_library_run_agree() {
+    sarp_tests::log_service_warnings();
     let eval = sarp_tests::eval_setup();
     let system = sarp_tests::system_setup();
     let building = Building::make(&eval.world, ROOMS, BUILDING_SEED).unwrap();
@@ -105,7 +108,8 @@ async fn bus_building_search_and_library_run_agree() {
         assert_eq!(
             bus_trajectory(&rows),
             library_trajectory(&lib),
-            "{what}: trajectories differ"
+            "{what}: trajectories differ ({})",
+            how_the_bus_ended(&bus)
         );
         // What each `go` saw: the library's step i is the bus's row i; the robot's next
         // decision (its row one step later) was taken on that observation.

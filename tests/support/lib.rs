@@ -214,6 +214,53 @@ pub async fn wait_for_a_subscriber_of(bus: &sarp_bus::Bus, rec: &sarp_mcap::Reco
         .expect("the subscription reaches the replaying session");
 }
 
+/// Sends the services' warnings and errors (a task that failed, a robot lost, an answer
+/// without its images) to stderr, for tests whose services run in the test's own process: a
+/// rare failure in CI then comes with what the services said. Zenoh's own logs stay out
+/// unless `RUST_LOG` asks for them. Installed once; later calls do nothing.
+pub fn log_service_warnings() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        EnvFilter::new("warn,zenoh=off,zenoh_transport=off,zenoh_link_tcp=off")
+    });
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .try_init();
+}
+
+/// How a bus search ended and what its services counted out of the ordinary (rejections,
+/// gaps, duplicates and every extra counter that is not zero): what an equivalence test
+/// prints when the bus and the library disagree, so that a rare failure says why.
+pub fn how_the_bus_ended(bus: &sarp_system::SearchReport) -> String {
+    let mut out = format!(
+        "the bus's task ended: {} after {} rounds, reported {:?}",
+        bus.reason, bus.steps, bus.reported_location
+    );
+    for (name, s) in &bus.statuses {
+        let mut counted: Vec<String> = [
+            ("rejected", s.rejected),
+            ("gaps", s.gaps),
+            ("duplicates", s.duplicates),
+        ]
+        .iter()
+        .filter(|(_, n)| *n > 0)
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+        counted.extend(
+            s.extra
+                .iter()
+                .filter(|(_, v)| *v != 0.0)
+                .map(|(k, v)| format!("{k} {v}")),
+        );
+        if !counted.is_empty() {
+            out.push_str(&format!("; {name}: {}", counted.join(", ")));
+        }
+    }
+    out
+}
+
 /// What one search did, as the bus and the library both can tell it: (robot index, action
 /// (`go_j`, `report_j`), waypoint it was taken from), in round then task order.
 pub type Trajectory = Vec<(usize, String, u32)>;
@@ -263,6 +310,7 @@ pub fn library_trajectory(lib: &sarp_eval::TrialOutcome) -> Trajectory {
 /// Asserts that a bus search ended as the library run of the same trial did: the same
 /// reported location, total cost and success.
 pub fn assert_same_end(what: &str, bus: &sarp_system::SearchReport, lib: &sarp_eval::TrialOutcome) {
+    let what = format!("{what} ({})", how_the_bus_ended(bus));
     assert_eq!(
         bus.reported_location,
         lib.reported.map(|j| j as u32),

@@ -24,6 +24,9 @@ pub use zenoh::liveliness::LivelinessToken;
 /// a larger queue absorbs bursts (a recording replayed as fast as possible, 20 robots).
 pub const SUBSCRIBER_QUEUE: usize = 8192;
 
+/// How many loopback ports [`Bus::open_on_a_free_port`] tries before it gives up.
+pub const FREE_PORT_TRIES: usize = 5;
+
 /// How long closing a session may take before we give up (a broken link can hang `close`).
 pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -51,6 +54,9 @@ pub enum BusError {
     /// [`Bus::wait_for_subscribers`]: nobody else subscribed to `key` in time.
     #[error("no subscriber on {key} within {waited:?}")]
     NoSubscribers { key: String, waited: Duration },
+    /// [`Bus::open_on_a_free_port`]: no loopback port could be found or kept.
+    #[error("finding a free loopback port: {0}")]
+    NoFreePort(#[source] std::io::Error),
 }
 
 fn zerr(context: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
@@ -146,6 +152,48 @@ impl Bus {
             seqs: Mutex::new(HashMap::new()),
             shared: false,
         })
+    }
+
+    /// Opens a session listening on a loopback port that was free a moment ago, and returns
+    /// it with that endpoint (`args` makes the session's arguments from the endpoint). The
+    /// port can be taken between the check and Zenoh's bind, by another process or a test
+    /// running alongside that asked at the same moment: a bind that finds it in use tries
+    /// another port, up to [`FREE_PORT_TRIES`] ports in all.
+    pub async fn open_on_a_free_port(
+        sender: &str,
+        args: impl Fn(&str) -> ZenohArgs,
+    ) -> Result<(Self, String), BusError> {
+        let ports = std::iter::repeat_with(crate::free_port).take(FREE_PORT_TRIES);
+        Self::open_on_first_bindable(sender, ports, args).await
+    }
+
+    /// [`Bus::open_on_a_free_port`] on the ports `ports` offers, in turn.
+    async fn open_on_first_bindable(
+        sender: &str,
+        ports: impl IntoIterator<Item = std::io::Result<u16>>,
+        args: impl Fn(&str) -> ZenohArgs,
+    ) -> Result<(Self, String), BusError> {
+        let mut last = None;
+        for port in ports {
+            let endpoint = crate::loopback_endpoint(port.map_err(BusError::NoFreePort)?);
+            match Self::open(&args(&endpoint), sender).await {
+                Ok(bus) => return Ok((bus, endpoint)),
+                // Zenoh's error is opaque; its text names the OS's refusal.
+                Err(e)
+                    if ErrorChain(&e)
+                        .to_string()
+                        .contains("Address already in use") =>
+                {
+                    tracing::debug!(
+                        endpoint,
+                        "loopback port taken before the bind: trying another"
+                    );
+                    last = Some(e);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last.unwrap_or_else(|| BusError::NoFreePort(std::io::Error::other("no port to try"))))
     }
 
     /// A handle for another sender on this bus's session, with its own sequence numbers. One
@@ -806,5 +854,52 @@ where
 
     pub fn key(&self) -> &str {
         &self.key
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A port taken between the check and the bind costs a try, not the session.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_port_taken_before_the_bind_is_passed_over_for_the_next() {
+        let taken = std::net::TcpListener::bind(("127.0.0.1", 0)).unwrap();
+        let taken_port = taken.local_addr().unwrap().port();
+        let free = crate::free_port().unwrap();
+        let args = |endpoint: &str| ZenohArgs {
+            mode: Some(crate::Mode::Peer),
+            listen: vec![endpoint.to_owned()],
+            no_multicast_scouting: true,
+            fleet: "ports".into(),
+            ..Default::default()
+        };
+        let opened = tokio::time::timeout(
+            Duration::from_secs(20),
+            Bus::open_on_first_bindable("test", [Ok(taken_port), Ok(free)], args),
+        )
+        .await
+        .expect("the sessions open in time");
+        let (bus, endpoint) = opened.expect("the second port binds");
+        assert_eq!(endpoint, crate::loopback_endpoint(free));
+        bus.close().await;
+
+        // With every port taken, the error is the bind's, not a made-up one.
+        let err = tokio::time::timeout(
+            Duration::from_secs(20),
+            Bus::open_on_first_bindable("test", [Ok(taken_port)], args),
+        )
+        .await
+        .expect("the session fails in time")
+        .err()
+        .expect("a taken port does not bind");
+        assert!(
+            ErrorChain(&err)
+                .to_string()
+                .contains("Address already in use"),
+            "{}",
+            ErrorChain(&err)
+        );
+        drop(taken);
     }
 }

@@ -10,7 +10,7 @@ use anyhow::{bail, Context};
 use recorder::{Recorder, RecorderOptions};
 use sarp_agent::{DetectorRates, ModelConfig, Planner, DEFAULT_POLICY_CACHE_CAP};
 use sarp_bus::service::{Counters, ServiceContext, Shutdown};
-use sarp_bus::{free_port, loopback_endpoint, Bus, ZenohArgs};
+use sarp_bus::{Bus, ZenohArgs};
 use sarp_context::ContextData;
 use sarp_wire::{
     Action, Command, GraphSnapshot, Observation, Status, TargetObservation, TaskEvent, TaskOutcome,
@@ -499,14 +499,14 @@ pub async fn drive_task(
         tokio::select! {
             biased;
             o = observations.recv() => {
-                if let Ok(r) = o? {
+                if let Some(r) = readable(o?) {
                     if record_observation(&mut seen, &task_id, r) {
                         heard = tokio::time::Instant::now();
                     }
                 }
             }
             c = commands.recv() => {
-                if let Ok(r) = c? {
+                if let Some(r) = readable(c?) {
                     // A command sent again (its observation was late) is one decision: one row.
                     let c = r.envelope.body;
                     if c.task_id == task_id {
@@ -518,7 +518,7 @@ pub async fn drive_task(
                 }
             }
             e = events.recv() => {
-                if let Ok(r) = e? {
+                if let Some(r) = readable(e?) {
                     // One key carries every task's events.
                     match r.envelope.body {
                         TaskEvent::Ended(o) if o.task_id == task_id => break o,
@@ -564,7 +564,7 @@ pub async fn drive_task(
         let Ok(o) = tokio::time::timeout_at(grace, observations.recv()).await else {
             break;
         };
-        if let Ok(r) = o? {
+        if let Some(r) = readable(o?) {
             record_observation(&mut seen, &task_id, r);
         }
     }
@@ -578,6 +578,15 @@ pub async fn drive_task(
         rows,
         lost,
     })
+}
+
+/// A received message, or `None` (logged) when its payload did not decode: the task goes on
+/// without it, and the log says what was passed over.
+fn readable<B>(
+    r: Result<sarp_bus::bus::Received<B>, sarp_wire::codec::DecodeError>,
+) -> Option<sarp_bus::bus::Received<B>> {
+    r.map_err(|e| tracing::warn!("a message the task's driver cannot read: {e}"))
+        .ok()
 }
 
 /// The (robot, step) of the observation command `c` was decided on.
@@ -735,19 +744,18 @@ pub async fn run_search(
     // (each of the four hops of a detection round crossed two, client to hub to client).
     // Through a router every session is a client, as in a deployment.
     let share_hub = !via_router(&config.zenoh);
-    let (hub_args, client_args) = if !share_hub {
+    let (hub, client_args) = if !share_hub {
         // Every session a client of the given router(s), as in a deployment.
         let mut a = config.zenoh.clone();
         a.no_multicast_scouting = true;
-        (a.clone(), a)
+        (Bus::open(&a, "sarp-search").await?, a)
     } else {
-        let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
-        (
-            peer_args(&config.zenoh, vec![endpoint.clone()], vec![]),
-            peer_args(&config.zenoh, vec![], vec![endpoint]),
-        )
+        let (hub, endpoint) = Bus::open_on_a_free_port("sarp-search", |endpoint| {
+            peer_args(&config.zenoh, vec![endpoint.to_owned()], vec![])
+        })
+        .await?;
+        (hub, peer_args(&config.zenoh, vec![], vec![endpoint]))
     };
-    let hub = Bus::open(&hub_args, "sarp-search").await?;
     let keys = hub.keys().clone();
     let connect = || client_args.clone();
     let (trigger, shutdown) = Shutdown::new();
