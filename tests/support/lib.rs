@@ -219,15 +219,7 @@ pub async fn wait_for_a_subscriber_of(bus: &sarp_bus::Bus, rec: &sarp_mcap::Reco
 /// rare failure in CI then comes with what the services said. Zenoh's own logs stay out
 /// unless `RUST_LOG` asks for them. Installed once; later calls do nothing.
 pub fn log_service_warnings() {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        EnvFilter::new("warn,zenoh=off,zenoh_transport=off,zenoh_link_tcp=off")
-    });
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(false)
-        .try_init();
+    sarp_bus::service::init_tracing_or("warn,zenoh=off,zenoh_transport=off,zenoh_link_tcp=off");
 }
 
 /// How a bus search ended and what its services counted out of the ordinary (rejections,
@@ -310,19 +302,22 @@ pub fn library_trajectory(lib: &sarp_eval::TrialOutcome) -> Trajectory {
 /// Asserts that a bus search ended as the library run of the same trial did: the same
 /// reported location, total cost and success.
 pub fn assert_same_end(what: &str, bus: &sarp_system::SearchReport, lib: &sarp_eval::TrialOutcome) {
-    let what = format!("{what} ({})", how_the_bus_ended(bus));
+    // The account of the bus's end is written only for a failing assert.
+    let ended = || how_the_bus_ended(bus);
     assert_eq!(
         bus.reported_location,
         lib.reported.map(|j| j as u32),
-        "{what}"
+        "{what} ({})",
+        ended()
     );
     assert!(
         (bus.total_cost - lib.cost).abs() < 1e-9,
-        "{what}: cost {} on the bus, {} in the library",
+        "{what}: cost {} on the bus, {} in the library ({})",
         bus.total_cost,
-        lib.cost
+        lib.cost,
+        ended()
     );
-    assert_eq!(bus.found, lib.success, "{what}");
+    assert_eq!(bus.found, lib.success, "{what} ({})", ended());
 }
 
 /// A `sarp launch` run whose processes are all up.

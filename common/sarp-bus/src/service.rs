@@ -26,9 +26,16 @@ pub const DEFAULT_STATUS_PERIOD: Duration = Duration::from_secs(1);
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`). Safe to call twice (the second call
 /// is ignored), so embedded services and tests may all call it.
 pub fn init_tracing() {
+    init_tracing_or("info");
+}
+
+/// [`init_tracing`] with another filter when `RUST_LOG` is not set: a test that runs services
+/// in its own process wants their warnings, not their every step.
+pub fn init_tracing_or(default_filter: &str) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| default_filter.into()),
         )
         .with_writer(std::io::stderr)
         .try_init();
