@@ -12,10 +12,13 @@
 //!   service needs the Zenoh session itself.
 //! * [`service`]: the boilerplate every service shares (liveliness, status, counters,
 //!   shutdown, tracing, settings files).
+//! * [`core`]: what the services' sans-I/O cores hand their adapters (notes: counters,
+//!   rejections, log lines) and the clock the adapters give them the time from.
 //! * [`net`]: free loopback ports and link waiting for tests and the embedded mode.
 
 pub mod args;
 pub mod bus;
+pub mod core;
 pub mod net;
 pub mod service;
 

@@ -46,14 +46,16 @@ pub enum JournalError {
 pub struct Header {
     pub spec: TaskSpec,
     pub prior: Option<Vec<f64>>,
-    /// Journals from before 2026-12-21 hold none: `sequential`, the only default there has
-    /// been. A value no agent knows makes the header unreadable.
+    /// A journal written before the header held it has none: `sequential`, the only default
+    /// there has been. A value no agent knows makes the header unreadable.
     #[serde(default)]
     pub coordination: Coordination,
-    /// Journals from before 2026-12-21 hold none: `skip`, how round 0 was decided then.
+    /// A journal written before the header held it has none: `skip`, how round 0 was decided
+    /// then.
     #[serde(default = "skip")]
     pub first_look: FirstLook,
-    /// Journals from before 2026-12-22 hold none: `task`, the order of the turns then.
+    /// A journal written before the header held it has none: `task`, the order of the turns
+    /// then.
     #[serde(default = "task_order")]
     pub turn_order: TurnOrder,
 }

@@ -1,64 +1,804 @@
-//! One task on the bus: its policy, its agent, and the loop that feeds it rounds and publishes
-//! its commands. Every decision is `sarp_agent::Task`'s.
+//! One task in the policy's core: a state machine from its assignment to its end. It waits for
+//! its plan, for the context prior when its method starts from one, then round after round for
+//! every active robot's observation and, when the agent asks for it, for inference's `lambda`.
+//! Every decision is `sarp_agent::Task`'s; this module only decides what to wait for, what to
+//! send and when to give up waiting. It reads no clock: each call is given the time.
 
-use crate::journal::{Header, Journal, Looked, Resumed, RoundRecord};
-use crate::round::{
-    ask_inference, collect_round, fetch_lambda, Ask, Fused, TaskInput, PRIOR_REQUEST_ID,
-};
-use crate::{Maps, PolicyError, PolicySettings};
+use crate::core::{JournalOp, Output};
+use crate::journal::{Header, Looked, Resumed, RoundRecord};
+use crate::plan::{PlanRequest, TaskMap};
+use crate::round::{answer_wait_ms, checked_answer, convert, Ask, Round, PRIOR_REQUEST_ID};
+use crate::{PolicyError, PolicySettings};
 use nalgebra::Point3;
-use sarp_agent::{build_agent, context_prior_belief, predefined_route, AgentSpec, Method, Task};
-use sarp_agent::{HierarchicalPlan, Plan, Planner};
-use sarp_agent::{RobotObservation, StepOutcome, TaskEnd};
-use sarp_bus::service::ServiceContext;
+use sarp_agent::{build_agent, context_prior_belief, AgentSpec, Method, Task};
+use sarp_agent::{StepOutcome, TaskEnd};
+use sarp_bus::core::{Note, Now};
 use sarp_pomdp::target_search::SearchAction;
-use sarp_wire::{Action, Command, LikelihoodKind, TaskEvent, TaskOutcome, TaskSpec};
-use sarp_world::{BuildingName, SearchMap, World};
+use sarp_wire::keys::Keys;
+use sarp_wire::{
+    Action, Command, LikelihoodKind, LikelihoodReply, Observation, Rejection, TaskEvent,
+    TaskOutcome, TaskSpec,
+};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::Arc;
-use tokio::sync::{mpsc, watch};
+use std::time::Duration;
 
-/// What a task plans on: the plan, the positions of its locations (where inference looks for
-/// `lambda`), and the predefined tour from each start.
-struct TaskMap {
-    plan: Arc<dyn Plan>,
-    positions: Vec<Point3<f64>>,
-    routes: Box<dyn Fn(usize) -> Vec<usize> + Send>,
+/// What reaches a task from the service's subscriptions.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Input {
+    Observation(Observation),
+    Reply(LikelihoodReply),
+    /// The robot's liveliness token has been gone past the grace period.
+    Lost(String),
 }
 
-impl TaskMap {
-    /// A floor plan's solved POMDP (for the first robot's start), or, on a building's bus name
-    /// (`building:<rooms>:<seed>`), the building rebuilt by `Building::make` and its
-    /// hierarchical plan with every room's policy solved now. Blocking: solves.
-    fn plan(
-        world: &World,
-        planner: &Arc<Planner>,
-        scene: &str,
-        q: (u32, u32),
-        start: usize,
-    ) -> Result<Self, PolicyError> {
-        if BuildingName::is_building(scene) {
-            let building = BuildingName::parse(scene)?.make(world)?;
-            let map = Arc::new(building.map(world)?);
-            let rooms = building.room_waypoints(world)?;
-            let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
-            plan.solve_all()?;
-            let positions = (0..map.len()).map(|l| map.position(l)).collect();
-            Ok(Self {
-                plan: Arc::new(plan),
-                positions,
-                routes: Box::new(move |s| predefined_route(&*map, s)),
-            })
-        } else {
-            let waypoints = world.waypoints(scene)?.clone();
-            let solved = planner.policy(scene, &waypoints, q, start)?;
-            Ok(Self {
-                plan: solved,
-                positions: waypoints.positions.clone(),
-                routes: Box::new(move |s| predefined_route(&waypoints, s)),
-            })
+/// What a task's calls read of the service: its settings, its method, the fleet's keys (for
+/// the rejections' keys) and the graph version fusion last announced.
+pub(crate) struct Env<'a> {
+    pub settings: &'a PolicySettings,
+    pub method: Method,
+    pub keys: &'a Keys,
+    pub graph_version: u64,
+}
+
+/// What a task's call says: `Some` with its outcome when the task is over.
+pub(crate) type Ended = Result<Option<TaskOutcome>, PolicyError>;
+
+/// One running task.
+pub(crate) struct TaskRun {
+    spec: TaskSpec,
+    starts: Vec<usize>,
+    /// The graph version fusion had announced when the task was assigned (before its images):
+    /// the context prior is asked of a graph at least that new.
+    known_version: u64,
+    stage: Stage,
+}
+
+/// A task waiting for its plan: the journal it resumes, the inputs that came meanwhile.
+struct Pending {
+    resume: Option<(PathBuf, Resumed)>,
+    queued: Vec<Input>,
+}
+
+enum Stage {
+    /// The solve is under way; inputs wait in their order.
+    Planning(Box<Pending>),
+    /// The context prior is asked for; the task starts when it comes or its time is up.
+    Prior(Box<PriorWait>),
+    Running(Box<Active>),
+    /// Between two stages, or over.
+    Gone,
+}
+
+/// What a task starts from: its plan, its context prior, the journal it resumes, what came
+/// before its agent ran.
+struct Beginning {
+    map: TaskMap,
+    prior: Option<Vec<f64>>,
+    resume: Option<(PathBuf, Resumed)>,
+    meanwhile: Meanwhile,
+}
+
+/// What came while the context prior was awaited, before the agent ran.
+#[derive(Default)]
+struct Meanwhile {
+    buffered: Vec<Observation>,
+    lost: Vec<String>,
+}
+
+struct PriorWait {
+    map: TaskMap,
+    deadline: Now,
+    buffered: Vec<Observation>,
+    lost: Vec<String>,
+}
+
+/// A task whose agent runs.
+struct Active {
+    task: Task,
+    positions: Vec<Point3<f64>>,
+    /// The last command sent to each robot (by index), sent again while its observation is late.
+    sent: BTreeMap<usize, Command>,
+    /// Observations of later rounds, and those that came while `lambda` was awaited.
+    buffered: Vec<Observation>,
+    journal: bool,
+    wait: Wait,
+}
+
+enum Wait {
+    /// Every active robot's observation of the round.
+    Observations {
+        round: BTreeMap<usize, Observation>,
+        deadline: Now,
+        resend_at: Option<Now>,
+    },
+    /// Inference's `lambda` for the round in hand.
+    Lambda {
+        round: Round,
+        request_id: u64,
+        deadline: Now,
+        lost: Vec<String>,
+    },
+}
+
+fn ms(ms: u64) -> Duration {
+    Duration::from_millis(ms)
+}
+
+impl TaskRun {
+    /// A task assigned (or found in a journal), and the solve it needs first; an assignment
+    /// the agent cannot run (no robots, or not one start each) is refused.
+    pub fn new(
+        spec: TaskSpec,
+        known_version: u64,
+        resume: Option<(PathBuf, Resumed)>,
+    ) -> Result<(Self, PlanRequest), PolicyError> {
+        let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
+        if spec.robots.is_empty() || starts.len() != spec.robots.len() {
+            return Err(sarp_agent::AgentError::Robots {
+                robots: spec.robots.len(),
+                starts: starts.len(),
+            }
+            .into());
         }
+        let request = PlanRequest {
+            task_id: spec.task_id.clone(),
+            scene: spec.scene.clone(),
+            target: spec.target.clone(),
+            start: starts[0],
+        };
+        let run = Self {
+            spec,
+            starts,
+            known_version,
+            stage: Stage::Planning(Box::new(Pending {
+                resume,
+                queued: Vec::new(),
+            })),
+        };
+        Ok((run, request))
+    }
+
+    pub fn robots(&self) -> &[String] {
+        &self.spec.robots
+    }
+
+    /// When the task next needs [`TaskRun::on_timer`].
+    pub fn deadline(&self) -> Option<Now> {
+        match &self.stage {
+            Stage::Prior(p) => Some(p.deadline),
+            Stage::Running(a) => match &a.wait {
+                Wait::Observations {
+                    deadline,
+                    resend_at,
+                    ..
+                } => Some(resend_at.map_or(*deadline, |r| r.min(*deadline))),
+                Wait::Lambda { deadline, .. } => Some(*deadline),
+            },
+            Stage::Planning(_) | Stage::Gone => None,
+        }
+    }
+
+    /// The plan came: the task asks for its context prior, or starts.
+    pub fn on_planned(
+        &mut self,
+        env: &Env,
+        now: Now,
+        map: TaskMap,
+        out: &mut Vec<Output>,
+    ) -> Ended {
+        let Stage::Planning(pending) = std::mem::replace(&mut self.stage, Stage::Gone) else {
+            return Ok(None);
+        };
+        let Pending { resume, queued } = *pending;
+        out.push(Output::Note(Note::count("policies_used")));
+        // The prior needs a graph the fleet already held when the task was assigned; on an
+        // empty one the task starts from the uniform belief, as SARP does. Inference answers on
+        // the graph it has when asked, which may hold the task's first images too. A resumed
+        // task starts from the prior its journal holds.
+        if env.method == Method::SarpPrior && resume.is_none() && self.known_version > 0 {
+            let ask = Ask {
+                kind: LikelihoodKind::Prior,
+                request_id: PRIOR_REQUEST_ID,
+                min_graph_version: self.known_version,
+                images: Vec::new(),
+            };
+            let deadline = now + ms(self.ask(env, ask, &map.positions, out));
+            self.stage = Stage::Prior(Box::new(PriorWait {
+                map,
+                deadline,
+                buffered: Vec::new(),
+                lost: Vec::new(),
+            }));
+        } else {
+            let prior = match (&resume, env.method) {
+                (Some((_, r)), Method::SarpPrior) => r.header.prior.clone(),
+                _ => None,
+            };
+            let beginning = Beginning {
+                map,
+                prior,
+                resume,
+                meanwhile: Meanwhile::default(),
+            };
+            let begun = self.start(env, now, beginning, out)?;
+            if begun.is_some() {
+                return Ok(begun);
+            }
+        }
+        for input in queued {
+            if let Some(o) = self.on_input(env, now, input, out)? {
+                return Ok(Some(o));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Publishes a likelihood request; returns how long to wait for its answer (ms).
+    fn ask(&self, env: &Env, ask: Ask, positions: &[Point3<f64>], out: &mut Vec<Output>) -> u64 {
+        let req = ask.request(env.settings, &self.spec, positions);
+        let wait = answer_wait_ms(env.settings, &req);
+        out.push(Output::Request(req));
+        wait
+    }
+
+    /// The agent is built and the first round awaited; a resumed task first steps through its
+    /// journal's rounds and sends their last commands again.
+    fn start(&mut self, env: &Env, now: Now, beginning: Beginning, out: &mut Vec<Output>) -> Ended {
+        let Beginning {
+            map,
+            prior,
+            resume,
+            meanwhile,
+        } = beginning;
+        let agent = self.agent_spec(env, &map, prior.as_deref(), out)?;
+        // A resumed task is decided as its journal says it was; a new one as the settings say.
+        let (coordination, first_look, turn_order) = match &resume {
+            Some((_, r)) => (
+                r.header.coordination,
+                r.header.first_look,
+                r.header.turn_order,
+            ),
+            None => (
+                env.settings.coordination()?,
+                env.settings.first_look()?,
+                env.settings.turn_order()?,
+            ),
+        };
+        let n = map.positions.len();
+        let task = Task::new(
+            build_agent(agent, n)?,
+            map.plan,
+            &self.starts,
+            env.settings.max_rounds,
+        )?
+        .with_coordination(coordination)
+        .with_first_look(first_look)
+        .with_turn_order(turn_order);
+        let mut active = Active {
+            task,
+            positions: map.positions,
+            sent: BTreeMap::new(),
+            buffered: Vec::new(),
+            journal: env.settings.state_dir.is_some(),
+            wait: Wait::Lambda {
+                round: Round::default(),
+                request_id: 0,
+                deadline: now,
+                lost: Vec::new(),
+            },
+        };
+        for r in &meanwhile.lost {
+            active.lose_named(&self.spec, r, out);
+        }
+        // What came meanwhile is the first round's (or a later one's).
+        active.buffered = meanwhile.buffered;
+        match resume {
+            Some((path, resumed)) => {
+                if let Some(o) = active.replay(&self.spec, path, &resumed, out)? {
+                    return Ok(Some(o));
+                }
+            }
+            None if active.journal => {
+                let header = Header {
+                    spec: self.spec.clone(),
+                    prior,
+                    coordination,
+                    first_look,
+                    turn_order,
+                };
+                out.push(self.journal(JournalOp::Create(Box::new(header))));
+            }
+            None => {}
+        }
+        out.push(Output::Note(Note::info(format!(
+            "task {} started: {} in {}, robots {:?}",
+            self.spec.task_id, self.spec.target, self.spec.scene, self.spec.robots
+        ))));
+        active.begin_round(env, &self.spec, now);
+        self.stage = Stage::Running(Box::new(active));
+        self.advance(env, now, out)
+    }
+
+    /// The agent of the task's method; SARP + context prior starts from the prior when it has
+    /// one, else as SARP does.
+    fn agent_spec(
+        &self,
+        env: &Env,
+        map: &TaskMap,
+        prior: Option<&[f64]>,
+        out: &mut Vec<Output>,
+    ) -> Result<AgentSpec, PolicyError> {
+        Ok(match (env.method, prior) {
+            (Method::SarpPrior, Some(lambda0)) => {
+                out.push(Output::Note(Note::count("context_priors")));
+                AgentSpec::SarpWithPrior {
+                    prior: context_prior_belief(lambda0, env.settings.prior_mix),
+                }
+            }
+            (Method::SarpPrior | Method::Sarp, _) => AgentSpec::Sarp { carry_bias: false },
+            (Method::SarpCarryBias, _) => AgentSpec::Sarp { carry_bias: true },
+            (Method::Uniform, _) => AgentSpec::Uniform,
+            (Method::Predefined, _) => AgentSpec::Predefined {
+                routes: self.starts.iter().map(|&s| (map.routes)(s)).collect(),
+            },
+            (m @ (Method::Corpp | Method::RoomType), _) => {
+                return Err(PolicyError::Method(m.as_str().into()))
+            }
+        })
+    }
+
+    fn journal(&self, op: JournalOp) -> Output {
+        Output::Journal {
+            task_id: self.spec.task_id.clone(),
+            op,
+        }
+    }
+
+    /// One input from the service.
+    pub fn on_input(&mut self, env: &Env, now: Now, input: Input, out: &mut Vec<Output>) -> Ended {
+        match &mut self.stage {
+            Stage::Planning(pending) => {
+                pending.queued.push(input);
+                Ok(None)
+            }
+            Stage::Prior(p) => match input {
+                Input::Observation(o) => {
+                    p.buffered.push(o);
+                    Ok(None)
+                }
+                Input::Lost(r) => {
+                    p.lost.push(r);
+                    Ok(None)
+                }
+                Input::Reply(r) if r.request_id == PRIOR_REQUEST_ID => {
+                    let answer = self.checked(env, r.lambda, "context prior", "uniform start", out);
+                    self.prior_done(env, now, answer, out)
+                }
+                Input::Reply(_) => Ok(None),
+            },
+            Stage::Running(a) => match a.on_input(&self.spec, input, out) {
+                Some(lambda) => {
+                    let answer = self.checked(env, lambda, "lambda", "no bias this round", out);
+                    self.lambda_done(env, now, answer, out)
+                }
+                None => self.advance(env, now, out),
+            },
+            Stage::Gone => Ok(None),
+        }
+    }
+
+    /// A likelihood answer of the right length, or none (the rejection noted).
+    fn checked(
+        &self,
+        env: &Env,
+        lambda: Vec<f64>,
+        what: &str,
+        without: &str,
+        out: &mut Vec<Output>,
+    ) -> Option<Vec<f64>> {
+        let n = match &self.stage {
+            Stage::Prior(p) => p.map.positions.len(),
+            Stage::Running(a) => a.positions.len(),
+            Stage::Planning(_) | Stage::Gone => return None,
+        };
+        match checked_answer(lambda, n) {
+            Ok(l) => Some(l),
+            Err(why) => {
+                let why = Rejection::invalid("lambda", format!("{what} of {why}; {without}"));
+                out.push(Output::Note(Note::reject(
+                    env.keys.likelihood_replies(),
+                    why,
+                )));
+                None
+            }
+        }
+    }
+
+    /// The context prior came, or its time is up: the task starts.
+    fn prior_done(
+        &mut self,
+        env: &Env,
+        now: Now,
+        prior: Option<Vec<f64>>,
+        out: &mut Vec<Output>,
+    ) -> Ended {
+        let Stage::Prior(p) = std::mem::replace(&mut self.stage, Stage::Gone) else {
+            return Ok(None);
+        };
+        let PriorWait {
+            map,
+            buffered,
+            lost,
+            ..
+        } = *p;
+        let beginning = Beginning {
+            map,
+            prior,
+            resume: None,
+            meanwhile: Meanwhile { buffered, lost },
+        };
+        self.start(env, now, beginning, out)
+    }
+
+    /// The round's `lambda` came, or its time is up: the round is stepped.
+    fn lambda_done(
+        &mut self,
+        env: &Env,
+        now: Now,
+        lambda: Option<Vec<f64>>,
+        out: &mut Vec<Output>,
+    ) -> Ended {
+        let Stage::Running(a) = &mut self.stage else {
+            return Ok(None);
+        };
+        let Wait::Lambda { round, lost, .. } = &mut a.wait else {
+            return Ok(None);
+        };
+        let (round, lost) = (std::mem::take(round), std::mem::take(lost));
+        for r in lost {
+            a.lose_named(&self.spec, &r, out);
+        }
+        if let Some(o) = a.step_round(&self.spec, &round, lambda, out)? {
+            return Ok(Some(o));
+        }
+        a.begin_round(env, &self.spec, now);
+        self.advance(env, now, out)
+    }
+
+    /// Rounds whose observations are all in are stepped (or their `lambda` asked for).
+    fn advance(&mut self, env: &Env, now: Now, out: &mut Vec<Output>) -> Ended {
+        loop {
+            let Stage::Running(a) = &mut self.stage else {
+                return Ok(None);
+            };
+            let Some(round) = a.complete_round(env, &self.spec, out) else {
+                return Ok(None);
+            };
+            if a.task.needs_lambda(&round.observations) {
+                let step = a.task.round();
+                let ask = Ask {
+                    kind: LikelihoodKind::Bias,
+                    request_id: u64::from(step),
+                    min_graph_version: env.graph_version,
+                    images: round.images.clone(),
+                };
+                let req = ask.request(env.settings, &self.spec, &a.positions);
+                let deadline = now + ms(answer_wait_ms(env.settings, &req));
+                out.push(Output::Request(req));
+                a.wait = Wait::Lambda {
+                    round,
+                    request_id: u64::from(step),
+                    deadline,
+                    lost: Vec::new(),
+                };
+                return Ok(None);
+            }
+            if let Some(o) = a.step_round(&self.spec, &round, None, out)? {
+                return Ok(Some(o));
+            }
+            a.begin_round(env, &self.spec, now);
+        }
+    }
+
+    /// What is due at `now`: a wait whose time is up, a command to send again.
+    pub fn on_timer(&mut self, env: &Env, now: Now, out: &mut Vec<Output>) -> Ended {
+        match &mut self.stage {
+            Stage::Prior(p) if p.deadline <= now => {
+                out.push(Output::Note(Note::warn(format!(
+                    "task {}: no context prior from inference in time: uniform start",
+                    self.spec.task_id
+                ))));
+                out.push(Output::Note(Note::count("likelihood_timeouts")));
+                self.prior_done(env, now, None, out)
+            }
+            Stage::Running(a) => match &mut a.wait {
+                Wait::Observations { deadline, .. } if *deadline <= now => {
+                    a.lose_silent(&self.spec, out);
+                    self.advance(env, now, out)
+                }
+                Wait::Observations { .. } => {
+                    a.resend_due(env, &self.spec, now, out);
+                    Ok(None)
+                }
+                Wait::Lambda {
+                    deadline,
+                    request_id,
+                    ..
+                } if *deadline <= now => {
+                    out.push(Output::Note(Note::warn(format!(
+                        "task {}: no lambda from inference in time for request {request_id}: no bias this round",
+                        self.spec.task_id
+                    ))));
+                    out.push(Output::Note(Note::count("likelihood_timeouts")));
+                    self.lambda_done(env, now, None, out)
+                }
+                Wait::Lambda { .. } => Ok(None),
+            },
+            Stage::Prior(_) | Stage::Planning(_) | Stage::Gone => Ok(None),
+        }
+    }
+}
+
+impl Active {
+    /// A robot leaves the task (if it is still in it), and the fleet is told.
+    fn lose(&mut self, spec: &TaskSpec, robot: usize, out: &mut Vec<Output>) {
+        if !self.task.is_active(robot) {
+            return;
+        }
+        self.task.lose(robot);
+        out.push(Output::Task(TaskEvent::RobotLost {
+            task_id: spec.task_id.clone(),
+            robot_id: spec.robots[robot].clone(),
+        }));
+    }
+
+    fn lose_named(&mut self, spec: &TaskSpec, robot: &str, out: &mut Vec<Output>) {
+        if let Some(i) = spec.robots.iter().position(|x| x == robot) {
+            self.lose(spec, i, out);
+        }
+    }
+
+    /// The round's time is up: every active robot whose observation is missing is lost.
+    fn lose_silent(&mut self, spec: &TaskSpec, out: &mut Vec<Output>) {
+        let Wait::Observations { round, .. } = &self.wait else {
+            return;
+        };
+        let missing: Vec<usize> = self
+            .task
+            .active_robots()
+            .into_iter()
+            .filter(|i| !round.contains_key(i))
+            .collect();
+        for i in missing {
+            out.push(Output::Note(Note::warn(format!(
+                "task {}, step {}: no observation of robot {} in time: robot lost",
+                spec.task_id,
+                self.task.round(),
+                spec.robots[i]
+            ))));
+            self.lose(spec, i, out);
+        }
+    }
+
+    /// The commands of robots whose observation is still missing, sent again when due.
+    fn resend_due(&mut self, env: &Env, spec: &TaskSpec, now: Now, out: &mut Vec<Output>) {
+        let step = self.task.round();
+        let Wait::Observations {
+            round, resend_at, ..
+        } = &mut self.wait
+        else {
+            return;
+        };
+        let Some(at) = resend_at.as_mut().filter(|at| **at <= now) else {
+            return;
+        };
+        let period = ms(env.settings.command_resend_ms.max(1));
+        while *at <= now {
+            *at += period;
+        }
+        for i in self.task.active_robots() {
+            let Some(c) = self
+                .sent
+                .get(&i)
+                .filter(|c| c.step == step && !round.contains_key(&i))
+            else {
+                continue;
+            };
+            out.push(Output::Note(Note::info(format!(
+                "task {}, step {step}: no observation of robot {} yet: command sent again",
+                spec.task_id, c.robot_id
+            ))));
+            out.push(Output::Command(c.clone()));
+            out.push(Output::Note(Note::count("commands_resent")));
+        }
+    }
+
+    /// A new round: what was buffered for it is taken, the rest of later rounds kept.
+    fn begin_round(&mut self, env: &Env, spec: &TaskSpec, now: Now) {
+        let step = self.task.round();
+        let mut round = BTreeMap::new();
+        let mut later = Vec::new();
+        for o in self.buffered.drain(..) {
+            match spec.robots.iter().position(|r| *r == o.robot_id) {
+                Some(i) if o.step == step && self.task.is_active(i) => {
+                    round.insert(i, o);
+                }
+                _ if o.step > step => later.push(o),
+                _ => {}
+            }
+        }
+        self.buffered = later;
+        let s = env.settings;
+        self.wait = Wait::Observations {
+            round,
+            deadline: now + ms(s.observation_timeout_ms),
+            resend_at: (s.command_resend_ms > 0).then(|| now + ms(s.command_resend_ms)),
+        };
+    }
+
+    /// An input while the task runs; `Some` with inference's answer when it is the one the
+    /// round awaits.
+    fn on_input(
+        &mut self,
+        spec: &TaskSpec,
+        input: Input,
+        out: &mut Vec<Output>,
+    ) -> Option<Vec<f64>> {
+        let step = self.task.round();
+        match (&mut self.wait, input) {
+            (Wait::Observations { round, .. }, Input::Observation(o)) => {
+                match spec.robots.iter().position(|r| *r == o.robot_id) {
+                    // The service refuses these already (`unknown_robot`).
+                    None => {}
+                    Some(i) if o.step == step && self.task.is_active(i) => {
+                        round.insert(i, o);
+                    }
+                    Some(_) if o.step > step => self.buffered.push(o),
+                    Some(_) => {}
+                }
+            }
+            (Wait::Observations { round, .. }, Input::Lost(r)) => {
+                if let Some(i) = spec.robots.iter().position(|x| *x == r) {
+                    round.remove(&i);
+                    self.lose(spec, i, out);
+                }
+            }
+            (Wait::Observations { .. }, Input::Reply(_)) => {}
+            (Wait::Lambda { request_id, .. }, Input::Reply(r)) if r.request_id == *request_id => {
+                return Some(r.lambda);
+            }
+            (Wait::Lambda { .. }, Input::Reply(_)) => {}
+            (Wait::Lambda { .. }, Input::Observation(o)) => self.buffered.push(o),
+            (Wait::Lambda { lost, .. }, Input::Lost(r)) => lost.push(r),
+        }
+        None
+    }
+
+    /// The round in hand once every active robot's observation is in, in the agent's form;
+    /// a robot whose observation cannot be true leaves the task.
+    fn complete_round(
+        &mut self,
+        env: &Env,
+        spec: &TaskSpec,
+        out: &mut Vec<Output>,
+    ) -> Option<Round> {
+        let Wait::Observations { round, .. } = &mut self.wait else {
+            return None;
+        };
+        if self
+            .task
+            .active_robots()
+            .iter()
+            .any(|r| !round.contains_key(r))
+        {
+            return None;
+        }
+        let taken = std::mem::take(round);
+        let n = self.positions.len();
+        let mut done = Round::default();
+        for (i, o) in taken {
+            match convert(&o, i, n) {
+                Ok(ro) => done.observations.push(ro),
+                Err(why) => {
+                    let why =
+                        Rejection::invalid(format!("observation of task {:?}", spec.task_id), why);
+                    out.push(Output::Note(Note::reject(
+                        env.keys.observation(&o.robot_id),
+                        why,
+                    )));
+                    self.lose(spec, i, out);
+                    continue;
+                }
+            }
+            if let Some(seq) = o.local_graph_seq {
+                done.images.push(sarp_wire::ImageRef {
+                    robot_id: o.robot_id.clone(),
+                    seq,
+                });
+            }
+        }
+        Some(done)
+    }
+
+    /// Steps the agent on the round: written ahead to the journal, then its commands out.
+    fn step_round(
+        &mut self,
+        spec: &TaskSpec,
+        round: &Round,
+        lambda: Option<Vec<f64>>,
+        out: &mut Vec<Output>,
+    ) -> Ended {
+        let journal = |op| Output::Journal {
+            task_id: spec.task_id.clone(),
+            op,
+        };
+        if self.journal {
+            let record = RoundRecord {
+                inactive: (0..spec.robots.len())
+                    .filter(|&i| !self.task.is_active(i))
+                    .collect(),
+                observations: round.observations.iter().map(Looked::from).collect(),
+                lambda: lambda.clone(),
+            };
+            out.push(journal(JournalOp::Round(Box::new(record))));
+        }
+        let stepped = self.task.step(&round.observations, lambda.as_deref())?;
+        for (r, cmd) in commands(spec, &self.task, &stepped) {
+            out.push(Output::Command(cmd.clone()));
+            self.sent.insert(r, cmd);
+        }
+        let Some(end) = stepped.end else {
+            return Ok(None);
+        };
+        if self.journal {
+            out.push(journal(JournalOp::Finish));
+        }
+        Ok(Some(outcome(spec, &end)))
+    }
+
+    /// Where the policy before this one was: the journal's rounds stepped again, then their
+    /// last commands sent again (a robot that executed one answers with its observation again).
+    fn replay(
+        &mut self,
+        spec: &TaskSpec,
+        path: PathBuf,
+        resumed: &Resumed,
+        out: &mut Vec<Output>,
+    ) -> Ended {
+        let journal = |op| Output::Journal {
+            task_id: spec.task_id.clone(),
+            op,
+        };
+        out.push(journal(JournalOp::Reopen(path)));
+        for r in &resumed.rounds {
+            for &i in &r.inactive {
+                if self.task.is_active(i) {
+                    self.task.lose(i);
+                }
+            }
+            let observations: Vec<_> = r.observations.iter().map(Into::into).collect();
+            let stepped = self.task.step(&observations, r.lambda.as_deref())?;
+            self.sent.extend(commands(spec, &self.task, &stepped));
+            if let Some(end) = stepped.end {
+                out.push(journal(JournalOp::Finish));
+                return Ok(Some(outcome(spec, &end)));
+            }
+        }
+        out.push(Output::Note(Note::Count {
+            name: "rounds_replayed",
+            by: resumed.rounds.len() as f64,
+        }));
+        out.push(Output::Note(Note::info(format!(
+            "task {} resumed at round {}; its last commands go out again",
+            spec.task_id,
+            self.task.round()
+        ))));
+        for c in self.sent.values() {
+            out.push(Output::Command(c.clone()));
+            out.push(Output::Note(Note::count("commands_resent")));
+        }
+        Ok(None)
     }
 }
 
@@ -67,271 +807,6 @@ fn to_wire(a: SearchAction) -> Action {
         SearchAction::Go(j) => Action::Go(j as u32),
         SearchAction::Report(j) => Action::Report(j as u32),
     }
-}
-
-/// Drives one task to its end; `None` when the service shuts down first.
-#[allow(clippy::too_many_arguments)]
-pub(crate) async fn run_task(
-    ctx: &ServiceContext,
-    maps: &Maps,
-    settings: &PolicySettings,
-    method: Method,
-    spec: TaskSpec,
-    mut inbox: mpsc::UnboundedReceiver<TaskInput>,
-    fused: watch::Receiver<Fused>,
-    known_version: u64,
-    resume: Option<(PathBuf, Resumed)>,
-) -> Result<Option<TaskOutcome>, PolicyError> {
-    let starts: Vec<usize> = spec.start_waypoints.iter().map(|&s| s as usize).collect();
-    if spec.robots.is_empty() || starts.len() != spec.robots.len() {
-        return Err(sarp_agent::AgentError::Robots {
-            robots: spec.robots.len(),
-            starts: starts.len(),
-        }
-        .into());
-    }
-    let q = maps.planner.quantised_rates(&spec.target);
-    let map = {
-        let (world, planner, scene, start) = (
-            maps.world.clone(),
-            maps.planner.clone(),
-            spec.scene.clone(),
-            starts[0],
-        );
-        crate::solve::in_background(move || TaskMap::plan(&world, &planner, &scene, q, start))
-            .await
-            .map_err(|source| PolicyError::Solver {
-                task: spec.task_id.clone(),
-                source,
-            })??
-    };
-    let TaskMap {
-        plan: solved,
-        positions,
-        routes,
-    } = map;
-    let n = positions.len();
-    ctx.counters.add_extra("policies_used", 1.0);
-    let mut buffered = Vec::new();
-    let mut lost = Vec::new();
-    let mut prior_used: Option<Vec<f64>> = None;
-    let agent = match method {
-        Method::Sarp => AgentSpec::Sarp { carry_bias: false },
-        Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
-        Method::Uniform => AgentSpec::Uniform,
-        Method::Predefined => AgentSpec::Predefined {
-            routes: starts.iter().map(|&s| routes(s)).collect(),
-        },
-        Method::SarpPrior => {
-            // The prior needs a graph the fleet already held when the task was assigned; on an
-            // empty one the task starts from the uniform belief, as SARP does. Inference answers
-            // on the graph it has when asked, which may hold the task's first images too. A
-            // resumed task starts from the prior its journal holds.
-            let version = known_version;
-            let prior = if let Some((_, r)) = &resume {
-                r.header.prior.clone()
-            } else if version > 0 {
-                match ask_inference(
-                    ctx,
-                    settings,
-                    &spec,
-                    Ask {
-                        kind: LikelihoodKind::Prior,
-                        // Apart from every round's bias request (its step, round 0 too).
-                        request_id: PRIOR_REQUEST_ID,
-                        min_graph_version: version,
-                        images: Vec::new(),
-                    },
-                    &mut inbox,
-                    &mut buffered,
-                    &mut lost,
-                    &positions,
-                )
-                .await?
-                {
-                    Some(p) => p,
-                    None => return Ok(None),
-                }
-            } else {
-                None
-            };
-            prior_used = prior.clone();
-            match prior {
-                Some(lambda0) => {
-                    ctx.counters.add_extra("context_priors", 1.0);
-                    AgentSpec::SarpWithPrior {
-                        prior: context_prior_belief(&lambda0, settings.prior_mix),
-                    }
-                }
-                None => AgentSpec::Sarp { carry_bias: false },
-            }
-        }
-        Method::Corpp | Method::RoomType => {
-            return Err(PolicyError::Method(method.as_str().into()))
-        }
-    };
-    // A resumed task is decided as its journal says it was; a new one as the settings say.
-    let (coordination, first_look, turn_order) = match &resume {
-        Some((_, r)) => (
-            r.header.coordination,
-            r.header.first_look,
-            r.header.turn_order,
-        ),
-        None => (
-            settings.coordination()?,
-            settings.first_look()?,
-            settings.turn_order()?,
-        ),
-    };
-    let mut task = Task::new(build_agent(agent, n)?, solved, &starts, settings.max_rounds)?
-        .with_coordination(coordination)
-        .with_first_look(first_look)
-        .with_turn_order(turn_order);
-    for r in lost {
-        if let Some(i) = spec.robots.iter().position(|x| *x == r) {
-            task.lose(i);
-            let event = TaskEvent::RobotLost {
-                task_id: spec.task_id.clone(),
-                robot_id: r,
-            };
-            ctx.bus.put(&ctx.bus.keys().tasks(), event).await?;
-        }
-    }
-    // The last command sent to each robot (by index), sent again while its observation is late.
-    let mut sent: BTreeMap<usize, Command> = BTreeMap::new();
-    let mut journal = match (&settings.state_dir, resume) {
-        (None, _) => None,
-        (Some(_), Some((path, resumed))) => {
-            // Where the policy before this one was: the journal's rounds stepped again.
-            for r in &resumed.rounds {
-                for &i in &r.inactive {
-                    if task.is_active(i) {
-                        task.lose(i);
-                    }
-                }
-                let observations: Vec<RobotObservation> =
-                    r.observations.iter().map(RobotObservation::from).collect();
-                let out = task.step(&observations, r.lambda.as_deref())?;
-                sent.extend(commands(&spec, &task, &out));
-                if let Some(end) = out.end {
-                    let _ = Journal::reopen(&path).and_then(Journal::finish);
-                    return Ok(Some(outcome(&spec, &end)));
-                }
-            }
-            ctx.counters
-                .add_extra("rounds_replayed", resumed.rounds.len() as f64);
-            tracing::info!(
-                task = spec.task_id,
-                round = task.round(),
-                "task resumed; its last commands go out again"
-            );
-            for c in sent.values() {
-                ctx.bus
-                    .put(&ctx.bus.keys().command(&c.robot_id), c.clone())
-                    .await?;
-                ctx.counters.published();
-                ctx.counters.add_extra("commands_resent", 1.0);
-            }
-            journaled(ctx, &spec, Journal::reopen(&path))
-        }
-        (Some(dir), None) => {
-            let header = Header {
-                spec: spec.clone(),
-                prior: prior_used,
-                coordination,
-                first_look,
-                turn_order,
-            };
-            journaled(ctx, &spec, Journal::create(dir, &header))
-        }
-    };
-    tracing::info!(task = spec.task_id, scene = spec.scene, target = spec.target, robots = ?spec.robots, "task started");
-    loop {
-        let Some(round) = collect_round(
-            ctx,
-            settings,
-            &spec,
-            &mut task,
-            &mut inbox,
-            &mut buffered,
-            &sent,
-            n,
-        )
-        .await?
-        else {
-            return Ok(None);
-        };
-        let lambda = if task.needs_lambda(&round.observations) {
-            match fetch_lambda(
-                ctx,
-                settings,
-                &spec,
-                &mut task,
-                &round,
-                &mut inbox,
-                &fused,
-                &mut buffered,
-                &positions,
-            )
-            .await?
-            {
-                Some(l) => l,
-                None => return Ok(None),
-            }
-        } else {
-            None
-        };
-        // Write-ahead: the round is in the journal before its commands go out.
-        if let Some(j) = journal.as_mut() {
-            let record = RoundRecord {
-                inactive: (0..spec.robots.len())
-                    .filter(|&i| !task.is_active(i))
-                    .collect(),
-                observations: round.observations.iter().map(Looked::from).collect(),
-                lambda: lambda.clone(),
-            };
-            if let Err(e) = j.round(&record) {
-                tracing::warn!(
-                    task = spec.task_id,
-                    "{e}; the task goes on without a journal"
-                );
-                ctx.counters.add_extra("journal_errors", 1.0);
-                journal = None;
-            }
-        }
-        let out = task.step(&round.observations, lambda.as_deref())?;
-        for (r, cmd) in commands(&spec, &task, &out) {
-            ctx.bus
-                .put(&ctx.bus.keys().command(&cmd.robot_id.clone()), cmd.clone())
-                .await?;
-            ctx.counters.published();
-            sent.insert(r, cmd);
-        }
-        if let Some(end) = out.end {
-            if let Some(Err(e)) = journal.map(Journal::finish) {
-                tracing::warn!(task = spec.task_id, "{e}");
-                ctx.counters.add_extra("journal_errors", 1.0);
-            }
-            return Ok(Some(outcome(&spec, &end)));
-        }
-    }
-}
-
-/// The journal to write, or none (reported and counted) when it cannot be written.
-fn journaled(
-    ctx: &ServiceContext,
-    spec: &TaskSpec,
-    journal: Result<Journal, crate::journal::JournalError>,
-) -> Option<Journal> {
-    journal
-        .map_err(|e| {
-            tracing::warn!(
-                task = spec.task_id,
-                "{e}; the task goes on without a journal"
-            );
-            ctx.counters.add_extra("journal_errors", 1.0);
-        })
-        .ok()
 }
 
 /// The commands of a step, by robot index.
