@@ -23,51 +23,25 @@
 //! [`GraphDelta::announcement`] of it, so that followers at another version re-sync by
 //! snapshot without a restart of their own. A delta that cannot be stored stops the service
 //! (nothing unstored is ever published); `sarp launch` restarts it.
+//!
+//! The decisions live in [`core`]: [`FusionCore`] owns the graph, its store and the snapshot
+//! query budget, and turns each event, with the time, into [`Output`]s. [`run`] is its adapter:
+//! it declares the subscription, the delta publisher and the snapshot queryable, passes each
+//! admitted local graph and each query to the core with the time of a [`Clock`], and carries
+//! out what comes back (publishes, replies, status figures, log lines).
 
+pub mod core;
+mod settings;
+
+pub use self::core::{FusionCore, Output, QueryBudget, StoreFailed};
+use sarp_bus::bus::{IncomingQuery, TypedPublisher, TypedQueryable, TypedSubscriber};
+use sarp_bus::core::Clock;
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, ErrorChain};
-use sarp_fusion::{FusionConfig, FusionError, GlobalGraph, MissForgetting};
-use sarp_store::{GraphStore, StoreError, StoreOptions};
-use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph, Rejection};
-use std::path::PathBuf;
-
-/// Snapshot queries answered per second by default (and as a burst): a follower asks once
-/// when it starts or misses a delta, `sarp graph show` once; a peer asking in a loop would
-/// otherwise keep fusion encoding its whole graph instead of fusing.
-pub const DEFAULT_SNAPSHOT_QUERIES_PER_S: f64 = 20.0;
-
-/// A token bucket for snapshot queries: `rate` a second, at most `rate` at once. Time is the
-/// caller's (seconds), so it is tested without a clock.
-#[derive(Debug, Clone)]
-pub struct QueryBudget {
-    rate: f64,
-    tokens: f64,
-    last_s: Option<f64>,
-}
-
-impl QueryBudget {
-    pub fn new(rate: f64) -> Self {
-        Self {
-            rate,
-            tokens: rate,
-            last_s: None,
-        }
-    }
-
-    /// Whether a query at time `now_s` may be answered (and spends a token if so).
-    pub fn take(&mut self, now_s: f64) -> bool {
-        if let Some(last) = self.last_s {
-            self.tokens = (self.tokens + (now_s - last).max(0.0) * self.rate).min(self.rate);
-        }
-        self.last_s = Some(now_s);
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
-    }
-}
+use sarp_fusion::{FusionError, GlobalGraph};
+use sarp_store::StoreError;
+use sarp_wire::{GraphDelta, GraphSnapshot, LocalSceneGraph};
+pub use settings::{FusionSettings, DEFAULT_SNAPSHOT_QUERIES_PER_S};
 
 /// How long a restored fusion waits for a delta subscriber before it announces its version.
 const ANNOUNCE_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
@@ -85,117 +59,60 @@ pub enum FusionServiceError {
     Bus(#[from] BusError),
 }
 
-/// Settings of the fusion service (`--service-config`).
-#[derive(Debug, Clone, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FusionSettings {
-    pub cell_size_m: f64,
-    pub match_radius_m: f64,
-    pub min_score: f32,
-    /// Forget an instance seen once after this many more fused images that did not match it
-    /// (`null`: keep everything). See `sarp_fusion::FusionConfig::forget_after_images`.
-    pub forget_after_images: Option<u64>,
-    /// The camera's floor-plane range for forgetting by misses (`null`: count no misses). See
-    /// `sarp_fusion::MissForgetting` for it and the four below.
-    pub view_range_m: Option<f64>,
-    pub view_edge_margin_m: f64,
-    pub real_hit_rate: f64,
-    pub false_hit_rate: f64,
-    pub miss_evidence: f64,
-    /// Where the graph is kept across restarts (`--state-dir` overrides it); `None`: memory only.
-    pub state_dir: Option<PathBuf>,
-    /// Deltas between two snapshots of the state directory.
-    pub snapshot_every: u64,
-    /// Sync each stored delta to the disk (survives a power cut; `kill -9` needs no sync).
-    pub fsync: bool,
-    /// Snapshot queries answered per second (and at once); a query over it gets no answer
-    /// and is counted (`rejected.overloaded`).
-    pub snapshot_queries_per_s: f64,
+/// The bus ends of the service: its subscription, publisher and queryable.
+struct Io {
+    locals: TypedSubscriber<LocalSceneGraph>,
+    deltas: TypedPublisher<GraphDelta>,
+    snapshots: TypedQueryable<GraphSnapshot>,
 }
 
-impl Default for FusionSettings {
-    fn default() -> Self {
-        let c = FusionConfig::default();
-        let s = StoreOptions::default();
-        let m = c.misses.clone().unwrap_or_default();
-        Self {
-            cell_size_m: c.cell_size_m,
-            match_radius_m: c.match_radius_m,
-            min_score: c.min_score,
-            forget_after_images: c.forget_after_images,
-            view_range_m: c.misses.as_ref().map(|m| m.view_range_m),
-            view_edge_margin_m: m.edge_margin_m,
-            real_hit_rate: m.real_hit_rate,
-            false_hit_rate: m.false_hit_rate,
-            miss_evidence: m.evidence,
-            state_dir: None,
-            snapshot_every: s.snapshot_every,
-            fsync: s.fsync,
-            snapshot_queries_per_s: DEFAULT_SNAPSHOT_QUERIES_PER_S,
-        }
+impl Io {
+    async fn declare(ctx: &ServiceContext) -> Result<Self, BusError> {
+        let bus = &ctx.bus;
+        let keys = bus.keys();
+        Ok(Self {
+            locals: bus.subscribe(&keys.local_graph_any()).await?,
+            deltas: bus.publisher(&keys.graph_delta()).await?,
+            snapshots: bus.queryable(&keys.graph_snapshot()).await?,
+        })
     }
-}
 
-impl FusionSettings {
-    pub fn config(&self) -> FusionConfig {
-        FusionConfig {
-            cell_size_m: self.cell_size_m,
-            match_radius_m: self.match_radius_m,
-            min_score: self.min_score,
-            forget_after_images: self.forget_after_images,
-            misses: self.view_range_m.map(|view_range_m| MissForgetting {
-                view_range_m,
-                edge_margin_m: self.view_edge_margin_m,
-                real_hit_rate: self.real_hit_rate,
-                false_hit_rate: self.false_hit_rate,
-                evidence: self.miss_evidence,
-            }),
+    /// Carries out the core's outputs in order; `query` is the snapshot query they answer.
+    async fn apply(
+        &self,
+        ctx: &ServiceContext,
+        outputs: Vec<Output>,
+        query: Option<&IncomingQuery>,
+    ) {
+        for output in outputs {
+            match output {
+                Output::Delta(delta) => match self.deltas.put(delta).await {
+                    Ok(_) => ctx.counters.published(),
+                    Err(e) => tracing::warn!("cannot publish a delta: {}", ErrorChain(&e)),
+                },
+                Output::Announce(delta) => {
+                    self.deltas.wait_for_subscribers(ANNOUNCE_WAIT).await;
+                    match self.deltas.put(delta).await {
+                        Ok(_) => ctx.counters.published(),
+                        Err(e) => tracing::warn!("cannot announce the graph: {}", ErrorChain(&e)),
+                    }
+                }
+                Output::SnapshotReply(snapshot) => match query {
+                    Some(query) => self.reply(ctx, query, snapshot).await,
+                    None => tracing::error!("a snapshot reply with no query to answer"),
+                },
+                Output::Gauge { name, value } => ctx.counters.set_extra(name, value),
+                Output::Note(note) => note.record(&ctx.counters),
+            }
         }
     }
 
-    pub fn store_options(&self) -> StoreOptions {
-        StoreOptions {
-            snapshot_every: self.snapshot_every,
-            fsync: self.fsync,
+    async fn reply(&self, ctx: &ServiceContext, query: &IncomingQuery, snapshot: GraphSnapshot) {
+        match self.snapshots.reply(query, snapshot).await {
+            Ok(_) => ctx.counters.add_extra("snapshots_served", 1.0),
+            Err(e) => tracing::warn!("cannot reply to a snapshot query: {}", ErrorChain(&e)),
         }
     }
-}
-
-/// The graph to start from: restored from the state directory, or empty.
-fn start(
-    ctx: &ServiceContext,
-    settings: &FusionSettings,
-) -> Result<(GlobalGraph, Option<GraphStore>), FusionServiceError> {
-    let Some(dir) = &settings.state_dir else {
-        let graph = GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
-        return Ok((graph, None));
-    };
-    // Check the settings first, so a bad one is named as such rather than as a store error.
-    GlobalGraph::new(settings.config()).map_err(FusionServiceError::Settings)?;
-    let started = std::time::Instant::now();
-    let (store, graph, rec) = GraphStore::open(dir, settings.config(), settings.store_options())
-        .map_err(FusionServiceError::Store)?;
-    if let Some(cut) = &rec.cut {
-        tracing::warn!(dir = %dir.display(), "graph state: {cut}");
-        ctx.counters
-            .set_extra("log_tail_cut_bytes", cut.dropped_bytes as f64);
-    }
-    ctx.counters
-        .set_extra("log_tail_cut", f64::from(u8::from(rec.cut.is_some())));
-    ctx.counters
-        .set_extra("restored_version", rec.version as f64);
-    tracing::info!(
-        dir = %dir.display(),
-        version = rec.version,
-        instances = rec.instances,
-        snapshot = ?rec.snapshot_version,
-        replayed = rec.replayed,
-        snapshot_bytes = rec.snapshot_bytes,
-        log_bytes = rec.log_bytes,
-        ms = started.elapsed().as_secs_f64() * 1e3,
-        "graph restored"
-    );
-    Ok((graph, Some(store)))
 }
 
 /// Runs fusion until the shutdown fires; returns the final graph.
@@ -203,110 +120,46 @@ pub async fn run(
     ctx: ServiceContext,
     settings: FusionSettings,
 ) -> Result<GlobalGraph, FusionServiceError> {
-    let bus = ctx.bus.clone();
-    let keys = bus.keys().clone();
-    let (mut graph, mut store) = start(&ctx, &settings)?;
-    ctx.counters
-        .set_extra("graph_version", graph.version() as f64);
-    ctx.counters.set_extra("instances", graph.len() as f64);
-    let locals = bus
-        .subscribe::<LocalSceneGraph>(&keys.local_graph_any())
-        .await?;
-    let deltas = bus.publisher::<GraphDelta>(&keys.graph_delta()).await?;
-    let snapshots = bus
-        .queryable::<GraphSnapshot>(&keys.graph_snapshot())
-        .await?;
-    if !(settings.snapshot_queries_per_s.is_finite() && settings.snapshot_queries_per_s >= 1.0) {
-        return Err(FusionServiceError::Settings(FusionError::BadConfig(
-            format!(
-                "snapshot_queries_per_s {} must be at least 1",
-                settings.snapshot_queries_per_s
-            ),
-        )));
+    // The core reads no clock: how long the restore took is timed here.
+    let opening = std::time::Instant::now();
+    let (mut core, opened) = FusionCore::open(&settings)?;
+    if let Some(dir) = &settings.state_dir {
+        let ms = opening.elapsed().as_secs_f64() * 1e3;
+        tracing::info!(dir = %dir.display(), ms, "graph state opened");
     }
-    let mut budget = QueryBudget::new(settings.snapshot_queries_per_s);
-    let clock = std::time::Instant::now();
+    let io = Io::declare(&ctx).await?;
+    io.apply(&ctx, opened, None).await;
+    let clock = Clock::start();
     let presence = ctx.announce().await?;
-    if store.is_some() {
-        // Followers at another version re-sync by snapshot (the queryable is up already). A
-        // put before any subscriber is known goes nowhere: wait a little for one.
-        deltas.wait_for_subscribers(ANNOUNCE_WAIT).await;
-        match deltas.put(GraphDelta::announcement(graph.version())).await {
-            Ok(_) => ctx.counters.published(),
-            Err(e) => tracing::warn!("cannot announce the graph: {}", ErrorChain(&e)),
-        }
-    }
-    tracing::info!(
-        version = graph.version(),
-        instances = graph.len(),
-        "graph fusion up"
-    );
-    let mut failure = None;
-    loop {
+    // The queryable is up already: a follower the announcement sends to a snapshot gets one.
+    io.apply(&ctx, core.start(clock.now()), None).await;
+    let failure = loop {
         tokio::select! {
-            msg = locals.recv() => {
-                let Ok(msg) = msg else { break };
+            msg = io.locals.recv() => {
+                let Ok(msg) = msg else { break None };
                 // Decoding, the key (a robot's image comes on its own key: one naming another
                 // robot is refused) and stale sequence numbers: `Counters::admit`.
                 let Some(received) = ctx.counters.admit(msg) else { continue };
-                let env = &received.envelope;
-                match graph.fuse(&env.body) {
-                    Ok(delta) => {
-                        // Write-ahead: stored before it is published.
-                        if let Some(store) = store.as_mut() {
-                            match store.record(&delta, &graph) {
-                                Ok(snapshot) => {
-                                    if snapshot {
-                                        ctx.counters.add_extra("snapshots_written", 1.0);
-                                    }
-                                    ctx.counters.set_extra("log_bytes", store.log_bytes() as f64);
-                                }
-                                Err(e) => {
-                                    tracing::error!("cannot store delta {}: {}", delta.version, ErrorChain(&e));
-                                    failure = Some(FusionServiceError::Store(e));
-                                    break;
-                                }
-                            }
-                        }
-                        match deltas.put(delta).await {
-                            Ok(_) => ctx.counters.published(),
-                            Err(e) => tracing::warn!("cannot publish a delta: {}", ErrorChain(&e)),
-                        }
-                        ctx.counters.set_extra("graph_version", graph.version() as f64);
-                        ctx.counters.set_extra("instances", graph.len() as f64);
-                        ctx.counters.set_extra("relations", graph.relation_count() as f64);
-                        ctx.counters.set_extra("forgotten", graph.forgotten() as f64);
-                        ctx.counters.set_extra(
-                            "forgotten_by_misses",
-                            graph.forgotten_by_misses() as f64,
-                        );
+                match core.on_perception(clock.now(), &received.key, &received.envelope.body) {
+                    Ok(outputs) => io.apply(&ctx, outputs, None).await,
+                    Err(e) => {
+                        tracing::error!("{}", ErrorChain(&e));
+                        break Some(FusionServiceError::Store(e.source));
                     }
-                    Err(e) => ctx.counters.reject(&received.key, &Rejection::invalid("local graph", e)),
                 }
             }
-            query = snapshots.recv() => {
-                let Ok(query) = query else { break };
-                if !budget.take(clock.elapsed().as_secs_f64()) {
-                    // Dropped unanswered: the querier gets no reply at once, not a timeout.
-                    ctx.counters.reject(
-                        snapshots.key(),
-                        &Rejection::Overloaded("the snapshot query budget"),
-                    );
-                    continue;
-                }
-                // The selector's parameters are not read: any query gets the whole graph.
-                match snapshots.reply(&query, graph.snapshot()).await {
-                    Ok(_) => ctx.counters.add_extra("snapshots_served", 1.0),
-                    Err(e) => tracing::warn!("cannot reply to a snapshot query: {}", ErrorChain(&e)),
-                }
+            query = io.snapshots.recv() => {
+                let Ok(query) = query else { break None };
+                let outputs = core.on_snapshot_query(clock.now(), io.snapshots.key());
+                io.apply(&ctx, outputs, Some(&query)).await;
             }
-            _ = ctx.shutdown.wait() => break,
+            _ = ctx.shutdown.wait() => break None,
         }
-    }
+    };
     presence.close().await;
     match failure {
         Some(e) => Err(e),
-        None => Ok(graph),
+        None => Ok(core.into_graph()),
     }
 }
 

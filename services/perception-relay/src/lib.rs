@@ -7,10 +7,19 @@
 //! Bad input is logged with its reason and counted; the relay never stops on it. A payload whose
 //! `robot_id` differs from the robot of its key is refused: the key is what a router's access
 //! control vouches for, so the payload may not claim to be another robot.
+//!
+//! The decisions live in [`core`]: [`RelayCore`] turns each raw sample, with the time, into
+//! [`Output`]s (the graph to forward, or the rejection to count), validating with [`convert`].
+//! [`run`] is its adapter: it subscribes to the raw perception keys, counts each sample as
+//! received, hands it to the core with the time of a [`Clock`] and carries out what comes back.
 
+pub mod core;
+
+pub use self::core::{Output, RelayCore};
 use sarp_bus::bus::split_encoding;
+use sarp_bus::core::Clock;
 use sarp_bus::service::ServiceContext;
-use sarp_bus::{BusError, ErrorChain};
+use sarp_bus::{Bus, BusError, ErrorChain};
 use sarp_wire::codec::{decode_as, decode_json};
 use sarp_wire::perception::{LabelSet, RawPerception};
 use sarp_wire::{LocalSceneGraph, Rejection, WireType};
@@ -46,10 +55,11 @@ pub fn convert(
 /// Runs the relay until the context's shutdown fires.
 pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> {
     let bus = ctx.bus.clone();
-    let keys = bus.keys().clone();
-    let sub = bus.subscribe_raw(&keys.perception_raw_any()).await?;
+    let core = RelayCore::new(bus.keys().clone(), labels);
+    let sub = bus.subscribe_raw(&bus.keys().perception_raw_any()).await?;
+    let clock = Clock::start();
     let presence = ctx.announce().await?;
-    tracing::info!(labels = labels.len(), "perception relay up");
+    apply(&ctx, &bus, core.start(clock.now())).await;
     loop {
         let sample = tokio::select! {
             s = sub.recv() => match s {
@@ -59,28 +69,25 @@ pub async fn run(ctx: ServiceContext, labels: LabelSet) -> Result<(), BusError> 
             _ = ctx.shutdown.wait() => break,
         };
         ctx.counters.received_raw();
-        let key = sample.key;
         let (mime, _) = split_encoding(&sample.encoding);
-        let result = match keys.robot_of(&key) {
-            Some(robot) => convert(&key, robot, &mime, &sample.payload, &labels),
-            None => Err(Rejection::KeyMismatch {
-                key: key.clone(),
-                body: "a key with no robot".into(),
-            }),
-        };
-        match result {
-            Ok(graph) => {
-                let out = keys.local_graph(&graph.robot_id);
-                match bus.put(&out, graph).await {
-                    Ok(_) => ctx.counters.published(),
-                    Err(e) => tracing::warn!("cannot forward to {out}: {}", ErrorChain(&e)),
-                }
-            }
-            Err(why) => ctx.counters.reject(&key, &why),
-        }
+        let outputs = core.on_raw(clock.now(), &sample.key, &mime, &sample.payload);
+        apply(&ctx, &bus, outputs).await;
     }
     presence.close().await;
     Ok(())
+}
+
+/// Carries out the core's outputs in order.
+async fn apply(ctx: &ServiceContext, bus: &Bus, outputs: Vec<Output>) {
+    for output in outputs {
+        match output {
+            Output::Forward { key, graph } => match bus.put(&key, graph).await {
+                Ok(_) => ctx.counters.published(),
+                Err(e) => tracing::warn!("cannot forward to {key}: {}", ErrorChain(&e)),
+            },
+            Output::Note(note) => note.record(&ctx.counters),
+        }
+    }
 }
 
 #[cfg(test)]
