@@ -130,7 +130,11 @@ mod tests {
             by: 2.0,
         }
         .record(&c);
-        Note::reject("sarp/f/robot/r1/command", Rejection::UnknownTask("t9".into())).record(&c);
+        Note::reject(
+            "sarp/f/robot/r1/command",
+            Rejection::UnknownTask("t9".into()),
+        )
+        .record(&c);
         Note::warn("a line").record(&c);
         let s = c.status("policy", "p", 0.0);
         let extra: std::collections::BTreeMap<_, _> = s.extra.into_iter().collect();
