@@ -1,4 +1,4 @@
-//! A building searched over the bus decides exactly as the library does (issue 13, item 4):
+//! A building searched over the bus decides exactly as the library does:
 //! `sarp search --building` (simulated robots in their rooms, relay, fusion, inference and the
 //! policy service's hierarchical plan over Zenoh) against `sarp_eval::building::
 //! run_building_trial` (the same robots and in-process fusion feeding the same

@@ -1,4 +1,4 @@
-//! The chaos soak (issue 16, item 6): the 20-robot soak (5 concurrent tasks of 4 robots per
+//! The chaos soak: the 20-robot soak (5 concurrent tasks of 4 robots per
 //! round) on `deployments/chaos.deploy.json5`, where every process has `restart:
 //! "on-failure"`, and every `SARP_CHAOS_EVERY` rounds (default 2) one service, drawn with a
 //! seeded generator (`SARP_CHAOS_SEED`, default 1) from graph fusion, inference, the policy,

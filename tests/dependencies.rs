@@ -1,10 +1,16 @@
-//! The crate graph keeps its promises (ARCHITECTURE.md, issue 11), read from `cargo metadata`:
+//! The crate graph keeps its promises (ARCHITECTURE.md), read from `cargo metadata`:
 //!
 //! * no crate under `services/` but the `sarp` command line depends on `sarp-eval`: the
 //!   services run the agent, not the experiments;
 //! * the algorithm crates (`sarp-agent`, `sarp-sim`, `sarp-pomdp`, `sarp-context`,
 //!   `sarp-world`, `sarp-fusion`) depend, directly or through any other crate, on neither
-//!   Zenoh, tokio nor `sarp-bus`: no I/O, no async.
+//!   Zenoh, tokio nor `sarp-bus`: no I/O, no async;
+//! * the other library crates keep their lines of ARCHITECTURE.md's crate invariants:
+//!   `sarp-wire` has no workspace dependency and no I/O crate; `sarp-store`, `sarp-mcap`,
+//!   `sarp-certs` and `sarp-eval` reach neither Zenoh, tokio nor `sarp-bus`; `sarp-testkit`
+//!   has no workspace dependency;
+//! * `sarp-bus` is the only crate that touches Zenoh: no service depends on `zenoh` itself but
+//!   the `sarp` command line (its benchmarks time raw Zenoh as the reference).
 //!
 //! Normal and build dependencies count, for this platform; dev-dependencies (what a crate's own
 //! tests use) do not.
@@ -211,6 +217,82 @@ fn the_algorithm_crates_do_no_io_and_no_async() {
     );
     assert!(
         missing.is_empty(),
-        "not workspace members (issue 11 asks for them): {missing:?}"
+        "not workspace members (ARCHITECTURE.md names them): {missing:?}"
+    );
+}
+
+/// A library crate, what it may not reach (in words), and the test of a package's name.
+type Promise = (&'static str, &'static str, fn(&str) -> bool);
+
+/// Each library crate and what it may not reach (ARCHITECTURE.md, "Crate invariants").
+fn library_promises() -> Vec<Promise> {
+    fn workspace_crate(n: &str) -> bool {
+        n.starts_with("sarp-") || n.starts_with("zenoh") || n == "tokio"
+    }
+    vec![
+        (
+            "sarp-wire",
+            "a workspace crate, Zenoh or tokio",
+            workspace_crate,
+        ),
+        ("sarp-store", "Zenoh, tokio or sarp-bus", forbidden_in_pure),
+        ("sarp-mcap", "Zenoh, tokio or sarp-bus", forbidden_in_pure),
+        ("sarp-certs", "Zenoh, tokio or sarp-bus", forbidden_in_pure),
+        ("sarp-eval", "Zenoh, tokio or sarp-bus", forbidden_in_pure),
+        ("sarp-testkit", "a workspace crate", |n| {
+            n.starts_with("sarp-")
+        }),
+    ]
+}
+
+#[test]
+fn every_library_crate_keeps_its_promise() {
+    let graph = Graph::load();
+    // The check can see what it looks for: sarp-store reaches sarp-wire, a workspace crate.
+    let store = graph
+        .member("sarp-store")
+        .expect("sarp-store is a workspace member");
+    assert!(!graph.offending(store, |n| n == "sarp-wire").is_empty());
+    let mut bad = Vec::new();
+    for (name, what, forbidden) in library_promises() {
+        let id = graph
+            .member(name)
+            .unwrap_or_else(|| panic!("{name} is not a workspace member"));
+        for chain in graph.offending(id, forbidden) {
+            bad.push(format!("{name} reaches {what}: {chain}"));
+        }
+    }
+    assert!(bad.is_empty(), "broken promises:\n  {}", bad.join("\n  "));
+}
+
+#[test]
+fn only_the_bus_crate_touches_zenoh() {
+    let graph = Graph::load();
+    let direct = |id: &String| {
+        graph
+            .edges
+            .get(id)
+            .into_iter()
+            .flatten()
+            .any(|d| graph.name(d) == "zenoh")
+    };
+    let bus = graph
+        .member("sarp-bus")
+        .expect("sarp-bus is a workspace member");
+    assert!(direct(bus), "sarp-bus no longer depends on zenoh");
+    let services = sarp_tests::repo_root().join("services");
+    let mut checked = 0;
+    let bad: Vec<&str> = graph
+        .workspace
+        .iter()
+        .filter(|id| under(&graph.packages[*id].1, &services))
+        .inspect(|_| checked += 1)
+        .filter(|id| graph.name(id) != "sarp" && direct(id))
+        .map(|id| graph.name(id))
+        .collect();
+    assert!(checked >= 8, "found only {checked} service crates");
+    assert!(
+        bad.is_empty(),
+        "services that depend on zenoh itself instead of sarp-bus: {bad:?}"
     );
 }

@@ -1,4 +1,4 @@
-//! Graph fusion with a state directory, as its own OS process (issue 16, item 1): killed with
+//! Graph fusion with a state directory, as its own OS process: killed with
 //! SIGKILL and restarted it comes back at the version it had published, with the same
 //! instances, and announces it; `sarp graph show --json` prints that graph. A torn log tail
 //! (the process killed in the middle of a write) is cut and reported in the status, and a

@@ -53,10 +53,10 @@ fn a_converted_recording_validates_against_foxglove_schemas_in_python() {
     assert_eq!(report["copied"], before.info.messages);
     assert_eq!(report["converter"]["undecodable"], 0);
 
-    let Some(py) = std::env::var_os("SARP_PYTHON") else {
+    let Some(py) = sarp_tests::python_with(&["jsonschema", "mcap"]) else {
         eprintln!(
-            "SKIPPED the Python half: SARP_PYTHON is not set (.ci/run sets it, with the \
-             packages of tests/scripts/requirements.txt)"
+            "SKIPPED the Python half: no Python with jsonschema and mcap (.ci/run makes one \
+             with tests/scripts/requirements.txt; set SARP_PYTHON)"
         );
         return;
     };

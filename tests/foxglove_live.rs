@@ -12,19 +12,7 @@ use std::process::{Command, Stdio};
 /// `SARP_PYTHON` with `websockets` and `jsonschema` (`.ci/run` installs them from
 /// `tests/scripts/requirements.txt`); in CI (`CI` set) their absence is a failure.
 fn python_with_websockets() -> Option<PathBuf> {
-    let py = std::env::var_os("SARP_PYTHON").map(PathBuf::from);
-    let ok = py.as_ref().is_some_and(|py| {
-        Command::new(py)
-            .args(["-c", "import websockets, jsonschema"])
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false)
-    });
-    assert!(
-        ok || std::env::var_os("CI").is_none(),
-        "CI is set but SARP_PYTHON has no websockets/jsonschema (.ci/run installs tests/scripts/requirements.txt)"
-    );
-    ok.then(|| py.expect("checked"))
+    sarp_tests::python_with(&["websockets", "jsonschema"])
 }
 
 fn free_port() -> u16 {
@@ -38,7 +26,7 @@ fn free_port() -> u16 {
 fn a_python_foxglove_client_follows_a_running_search() {
     let Some(py) = python_with_websockets() else {
         eprintln!(
-            "SKIPPED: SARP_PYTHON with websockets and jsonschema is not set (.ci/run sets it)"
+            "SKIPPED: no Python with websockets and jsonschema (.ci/run makes one; set SARP_PYTHON)"
         );
         return;
     };

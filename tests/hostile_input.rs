@@ -1,4 +1,4 @@
-//! Hostile input on every key a service reads (issue 16 item 4): random bytes, truncated,
+//! Hostile input on every key a service reads: random bytes, truncated,
 //! trailing and oversized bincode, another schema version, valid envelopes with absurd
 //! contents (NaN poses and numbers, too many entries, another robot's message on a robot's
 //! key, a robot not in the task, a task the robot is not in), and sequence numbers going

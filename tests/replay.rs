@@ -317,8 +317,8 @@ async fn replay_into_fresh_services(name: &str) {
         world: setup.world.clone(),
         planner: setup.planner.clone(),
     };
-    // The recordings were made before the robots' first images counted (2026-12-15,
-    // `recordings/README.md`): the fresh policy decides as the recorded one did.
+    // The recordings were made before the robots' first images counted
+    // (`recordings/README.md`): the fresh policy decides as the recorded one did.
     let settings = policy::PolicySettings {
         first_look: sarp_agent::FirstLook::Skip.as_str().into(),
         ..Default::default()

@@ -1,4 +1,4 @@
-//! Restarts everywhere (issue 16, item 3), every component its own OS process under
+//! Restarts everywhere, every component its own OS process under
 //! `sarp launch`:
 //!
 //! - a process with `restart: "on-failure"` killed with SIGKILL is started again after its

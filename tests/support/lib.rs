@@ -116,16 +116,25 @@ pub fn signal(pid: u32, sig: &str) {
         .status();
 }
 
-/// A Python interpreter that has the `mcap` package: `SARP_PYTHON`, else the repo's `.venv`.
-/// In CI (`CI` set) its absence is a failure; elsewhere the caller skips with a message.
-pub fn python_with_mcap() -> Option<PathBuf> {
+/// Whether the tests run in CI (`CI` set, as `.ci/run` and CI services set it, to anything
+/// but `false` or nothing): there a test's real dependency (Python with its packages,
+/// Chromium) missing is a failure, never a skip.
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false")
+}
+
+/// A Python interpreter that imports every one of `modules`: `SARP_PYTHON`, else the repo's
+/// `.venv`. In CI ([`in_ci`]) its absence is a failure; elsewhere `None`, and the caller
+/// skips its Python half with a message.
+pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
     let candidates = std::env::var_os("SARP_PYTHON")
         .map(PathBuf::from)
         .into_iter()
         .chain([repo_root().join(".venv/bin/python")]);
+    let import = format!("import {}", modules.join(", "));
     for py in candidates {
         let ok = Command::new(&py)
-            .args(["-c", "import mcap"])
+            .args(["-c", &import])
             .output()
             .map(|o| o.status.success())
             .unwrap_or(false);
@@ -134,10 +143,16 @@ pub fn python_with_mcap() -> Option<PathBuf> {
         }
     }
     assert!(
-        std::env::var_os("CI").is_none(),
-        "CI is set but no Python with the mcap package was found (set SARP_PYTHON; .ci/run makes one)"
+        !in_ci(),
+        "CI is set but no Python that can `{import}` was found (set SARP_PYTHON; .ci/run makes \
+         one with tests/scripts/requirements.txt)"
     );
     None
+}
+
+/// A Python interpreter with the `mcap` package ([`python_with`]).
+pub fn python_with_mcap() -> Option<PathBuf> {
+    python_with(&["mcap"])
 }
 
 /// A fresh fleet name per test, so concurrent tests never share keys.
@@ -429,11 +444,10 @@ pub fn embedded_search(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(line).unwrap_or_else(|e| panic!("sarp search {args:?}: {e}: {stdout}"))
 }
 
-/// The data directory the tests read: `SARP_DATA_DIR`, else `../shared/data` beside the repo.
+/// The data directory the tests read (`sarp_testkit::data_dir`: `SARP_DATA_DIR`, else
+/// `../shared/data` beside the repo).
 pub fn data_dir() -> PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| repo_root().join("../shared/data"))
+    sarp_testkit::data_dir()
 }
 
 /// The evaluation's set-up, loaded once per test binary.
@@ -478,7 +492,8 @@ pub fn system_setup() -> std::sync::Arc<sarp_system::SystemSetup> {
 
 /// Headless Chromium for the dashboard test: `SARP_CHROMIUM`, else `chromium` on the path
 /// (Debian's `chromium`, installed by `.ci/run`). Missing, it is a failure that says how to
-/// install it, unless `SARP_SKIP_BROWSER=1` says to skip (then `None`).
+/// install it, unless `SARP_SKIP_BROWSER=1` says to skip (then `None`), which CI ([`in_ci`])
+/// refuses.
 pub fn chromium() -> Option<PathBuf> {
     let candidates = std::env::var_os("SARP_CHROMIUM")
         .map(PathBuf::from)
@@ -494,10 +509,12 @@ pub fn chromium() -> Option<PathBuf> {
             return Some(c);
         }
     }
+    let skip = std::env::var("SARP_SKIP_BROWSER").is_ok_and(|v| v == "1");
     assert!(
-        std::env::var("SARP_SKIP_BROWSER").is_ok_and(|v| v == "1"),
+        skip && !in_ci(),
         "no headless Chromium: install Debian's `chromium` (apt-get install -y chromium; .ci/run \
-         does) or set SARP_CHROMIUM=PATH; SARP_SKIP_BROWSER=1 skips the browser checks"
+         does) or set SARP_CHROMIUM=PATH; SARP_SKIP_BROWSER=1 skips the browser checks, except in \
+         CI"
     );
     None
 }

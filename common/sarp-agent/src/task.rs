@@ -29,7 +29,7 @@
 //! target and looks again there so decides first, on the belief as it is, and the others plan
 //! around that look rather than the other way round (chosen on training houses,
 //! `docs/results.md`). A round costs `K (K + 1) / 2` policy evaluations instead of `K`.
-//! [`TurnOrder::Task`] (robot 0 first) was the rule before 2026-12-22.
+//! [`TurnOrder::Task`] (robot 0 first) is the earlier rule, kept for comparison.
 //!
 //! When a robot's policy still picks a waypoint an earlier robot of the round goes to, and
 //! another waypoint holds at least [`SPREAD_MASS`] of the belief, the robot heads there
@@ -137,7 +137,7 @@ impl std::str::FromStr for FirstLook {
 )]
 #[serde(rename_all = "lowercase")]
 pub enum TurnOrder {
-    /// In task order (robot 0 first): the rule before 2026-12-22, kept for comparison.
+    /// In task order (robot 0 first): the earlier rule, kept for comparison.
     Task,
     /// The most promising robot first ([`turn_worth`], see the module doc).
     #[default]

@@ -64,6 +64,36 @@ fn zerr(context: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
     move |source| BusError::Zenoh { context, source }
 }
 
+/// A key expression as Zenoh reads it (wildcards `*`, `**` and all): what a subscriber may be
+/// declared on. Parsing checks it, so that a bad key on a command line is an error that names it
+/// before anything is declared; [`KeyExpr::includes`] is Zenoh's own inclusion, which callers
+/// use to drop keys that another already covers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeyExpr(zenoh::key_expr::OwnedKeyExpr);
+
+impl KeyExpr {
+    pub fn parse(key: &str) -> Result<Self, BusError> {
+        zenoh::key_expr::OwnedKeyExpr::try_from(key.to_owned())
+            .map(Self)
+            .map_err(zerr(format!("{key:?} is not a key expression")))
+    }
+
+    /// Whether every key that `other` matches, `self` matches too.
+    pub fn includes(&self, other: &Self) -> bool {
+        self.0.includes(&other.0)
+    }
+
+    pub fn as_str(&self) -> &str {
+        self.0.as_str()
+    }
+}
+
+impl std::fmt::Display for KeyExpr {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.0.as_str())
+    }
+}
+
 /// Shows an error with its sources, `outer: inner: innermost` (what anyhow's `{:#}` prints),
 /// for log lines: `tracing::warn!("cannot publish: {}", ErrorChain(&e))`.
 pub struct ErrorChain<'a>(pub &'a (dyn std::error::Error + 'static));

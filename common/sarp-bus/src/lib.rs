@@ -24,8 +24,8 @@ pub mod service;
 
 pub use args::{Mode, ZenohArgs};
 pub use bus::{
-    now_ns, Bus, BusError, CallbackSubscriber, ErrorChain, IncomingQuery, LivelinessChange,
-    LivelinessSubscriber, LivelinessToken, RawSample, RawSubscriber, Received, TypedPublisher,
-    TypedQueryable, TypedSubscriber,
+    now_ns, Bus, BusError, CallbackSubscriber, ErrorChain, IncomingQuery, KeyExpr,
+    LivelinessChange, LivelinessSubscriber, LivelinessToken, RawSample, RawSubscriber, Received,
+    TypedPublisher, TypedQueryable, TypedSubscriber,
 };
 pub use net::{free_port, loopback_endpoint};

@@ -6,7 +6,8 @@
 //! stale sequence numbers are refused there and counted by reason (`rejected.<reason>`).
 //!
 //! A service's library entry takes a [`ServiceContext`]: the binary builds one from its
-//! arguments and signals, `sarp search` builds one per embedded service with its own session,
+//! arguments and signals; `sarp search` builds one per embedded service (the base station's on
+//! one shared session, `Bus::share`, each robot's and the monitor's on a session of its own),
 //! so the same code runs both ways.
 
 use crate::bus::{Bus, BusError, Received};

@@ -188,9 +188,7 @@ mod tests {
     use super::*;
 
     fn data_dir() -> std::path::PathBuf {
-        std::env::var_os("SARP_DATA_DIR")
-            .map(Into::into)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
+        sarp_testkit::data_dir()
     }
 
     #[test]

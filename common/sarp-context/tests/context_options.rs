@@ -1,4 +1,4 @@
-//! The network topologies and potential readings of `docs/design.md` §5 (issue 12): the
+//! The network topologies and potential readings of `docs/design.md` §5: the
 //! conditional reading's guarantees, the joint default's bit-identity with the original code,
 //! and a hand-built three-waypoint scene.
 

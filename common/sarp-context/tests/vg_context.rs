@@ -1,6 +1,6 @@
 //! The context pipeline on the real Visual Genome co-occurrence counts (the data dir exists in CI).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use sarp_context::{
     exact_marginals, likelihoods_with, BpOptions, CalcPhi, CooccurrenceCounts, MarkovNetwork,
@@ -8,9 +8,7 @@ use sarp_context::{
 };
 
 fn data_dir() -> PathBuf {
-    std::env::var_os("SARP_DATA_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
+    sarp_testkit::data_dir()
 }
 
 fn s(x: &str) -> String {

@@ -132,7 +132,7 @@ impl SetupConfig {
 
     /// The set-up before the paper's network, termination, detector and dataset were adopted:
     /// the star network with joint potentials on the training views, `report_j` anywhere, a
-    /// look costs 1, the ideal detector. Results before 2026-12-15 were made with it.
+    /// look costs 1, the ideal detector. The earlier results (`results/` says which) were made with it.
     pub fn legacy() -> Self {
         let model = ModelConfig::legacy();
         Self {

@@ -12,10 +12,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 fn data_dir() -> PathBuf {
-    match std::env::var_os("SARP_DATA_DIR").filter(|v| !v.is_empty()) {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
-    }
+    sarp_testkit::data_dir()
 }
 
 fn setup() -> &'static Setup {

@@ -32,10 +32,7 @@ fn sample_trial_for_target(
 }
 
 fn data_dir() -> PathBuf {
-    match std::env::var_os("SARP_DATA_DIR").filter(|v| !v.is_empty()) {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
-    }
+    sarp_testkit::data_dir()
 }
 
 fn config() -> SetupConfig {

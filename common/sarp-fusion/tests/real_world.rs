@@ -4,13 +4,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_world::{camera_pose, DataDir, DetectorModel, World};
-use std::path::PathBuf;
 
 fn world() -> World {
-    let p = std::env::var_os("SARP_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    World::load(&DataDir::resolve(Some(p)).unwrap()).unwrap()
+    World::load(&DataDir::resolve(Some(sarp_testkit::data_dir())).unwrap()).unwrap()
 }
 
 #[test]

@@ -17,9 +17,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 fn data_dir() -> PathBuf {
-    std::env::var("SARP_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
+    sarp_testkit::data_dir()
 }
 
 fn scale() -> f64 {

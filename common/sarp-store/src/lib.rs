@@ -1,4 +1,4 @@
-//! The durable global graph (issue 16, item 1): what graph fusion writes to its `--state-dir`
+//! The durable global graph: what graph fusion writes to its `--state-dir`
 //! so that a restart, also after a `kill -9`, comes back at the last version it published.
 //!
 //! # Layout of a state directory

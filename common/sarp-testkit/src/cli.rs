@@ -10,6 +10,7 @@ pub struct Run {
     pub success: bool,
     /// The exit code (`None`: killed by a signal).
     pub code: Option<i32>,
+    pub stdout: String,
     pub stderr: String,
 }
 
@@ -29,6 +30,7 @@ pub fn run(bin: impl AsRef<Path>, args: &[&str]) -> Run {
     Run {
         success: out.status.success(),
         code: out.status.code(),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
         stderr,
     }
 }

@@ -4,10 +4,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Bumped whenever any wire type changes layout. Receivers reject other versions instead of
-/// misreading bytes (bincode is not self-describing). Version 2 (2026-12-15): a
-/// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`). Version 3
-/// (2026-12-20): a [`GraphDelta`](crate::GraphDelta) carries the instances it forgets
-/// (`removed`). Version 4 (2026-12-21): a [`LikelihoodRequest`](crate::LikelihoodRequest)
+/// misreading bytes (bincode is not self-describing). Version 2: a
+/// [`LikelihoodRequest`](crate::LikelihoodRequest) says what it asks for (`kind`). Version 3:
+/// a [`GraphDelta`](crate::GraphDelta) carries the instances it forgets
+/// (`removed`). Version 4: a [`LikelihoodRequest`](crate::LikelihoodRequest)
 /// names the images its answer must include (`images`, `images_wait_ms`).
 pub const SCHEMA_VERSION: u16 = 4;
 

@@ -1,4 +1,4 @@
-//! The fuzz harness of every decoder a service reads with (issue 16, item 4), on stable Rust
+//! The fuzz harness of every decoder a service reads with, on stable Rust
 //! with proptest: for each wire type, random bytes, truncations, bit flips, byte overwrites,
 //! insertions, huge length prefixes, trailing bytes and other schema versions, derived from
 //! valid encodings. No input may panic a decoder; a strict prefix of a valid message, a valid

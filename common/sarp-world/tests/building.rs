@@ -9,10 +9,7 @@ use std::sync::OnceLock;
 fn world() -> &'static World {
     static W: OnceLock<World> = OnceLock::new();
     W.get_or_init(|| {
-        let dir = DataDir::resolve(std::env::var_os("SARP_DATA_DIR").map(Into::into).or_else(
-            || Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")),
-        ))
-        .expect("the data directory");
+        let dir = DataDir::resolve(Some(sarp_testkit::data_dir())).expect("the data directory");
         World::load(&dir).expect("the world loads")
     })
 }

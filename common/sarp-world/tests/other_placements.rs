@@ -1,14 +1,10 @@
-//! Placements from another source than ALFRED (issue 12 item 6), against the real layouts and
+//! Placements from another source than ALFRED, against the real layouts and
 //! object-types table.
 
 use sarp_world::*;
-use std::path::PathBuf;
 
 fn data_dir() -> DataDir {
-    let p = std::env::var_os("SARP_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    DataDir::resolve(Some(p)).expect("real data dir")
+    DataDir::resolve(Some(sarp_testkit::data_dir())).expect("real data dir")
 }
 
 #[test]

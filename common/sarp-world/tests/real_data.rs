@@ -2,14 +2,10 @@
 
 use sarp_world::split::{floor_plans_of, Split};
 use sarp_world::*;
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 fn data_dir() -> DataDir {
-    let p = std::env::var_os("SARP_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    DataDir::resolve(Some(p)).expect("real data dir")
+    DataDir::resolve(Some(sarp_testkit::data_dir())).expect("real data dir")
 }
 
 fn world() -> &'static World {

@@ -67,10 +67,7 @@ mod tests {
     use sarp_wire::Reason;
     use std::time::Duration;
 
-    const GOOD: &str = r#"{"robot_id":"r1","seq":1,"stamp_ns":5,
-      "pose":{"position":[1.0,0.0,2.0],"orientation_xyzw":[0,0,0,1]},
-      "objects":[{"label":"Apple","score":0.9,"bbox_xyxy":[0,0,1,1],"centroid_camera":[0.1,0.0,0.2]}],
-      "relations":[]}"#;
+    use crate::tests::GOOD;
 
     fn core() -> RelayCore {
         RelayCore::new(Keys::new("f").unwrap(), LabelSet::new(["Apple"]))

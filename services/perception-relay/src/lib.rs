@@ -91,11 +91,12 @@ async fn apply(ctx: &ServiceContext, bus: &Bus, outputs: Vec<Output>) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use sarp_wire::Reason;
 
-    const GOOD: &str = r#"{"robot_id":"r1","seq":1,"stamp_ns":5,
+    /// A robot's raw perception, as JSON: one apple in view (the core's tests use it too).
+    pub(crate) const GOOD: &str = r#"{"robot_id":"r1","seq":1,"stamp_ns":5,
       "pose":{"position":[1.0,0.0,2.0],"orientation_xyzw":[0,0,0,1]},
       "objects":[{"label":"Apple","score":0.9,"bbox_xyxy":[0,0,1,1],"centroid_camera":[0.1,0.0,0.2]}],
       "relations":[]}"#;

@@ -2,9 +2,9 @@
 
 use anyhow::Context;
 use clap::Parser;
-use recorder::{IfExists, Recorder, RecorderOptions};
+use recorder::{IfExists, Recorder, RecorderOptions, RecorderStats};
 use sarp_bus::{Bus, ZenohArgs};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Records every message on the SARP bus (and every liveliness change) to an MCAP file.
 #[derive(Debug, Parser)]
@@ -69,22 +69,7 @@ async fn main() -> anyhow::Result<()> {
             "the recording file exists; recording beside it (--if-exists)"
         );
     }
-    let mut options = RecorderOptions::new(&out);
-    if !cli.keys.is_empty() {
-        options.keys = cli.keys.clone();
-    }
-    options.chunk_size = cli.chunk_size;
-    anyhow::ensure!(
-        cli.flush_interval.is_finite() && cli.flush_interval >= 0.0,
-        "--flush-interval {}: expected a non-negative number of seconds",
-        cli.flush_interval
-    );
-    options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
-    if cli.foxglove {
-        options.foxglove = Some(recorder::FoxgloveOptions {
-            world: load_world(cli.data_dir.clone()),
-        });
-    }
+    let options = options(&cli, &out)?;
     let recorder = Recorder::start(&bus, &options).await?;
     // After the subscriptions: whoever sees the token also knows them.
     let token = bus
@@ -110,16 +95,7 @@ async fn main() -> anyhow::Result<()> {
     tracing::info!("shutting down");
     drop(token);
     let stats = recorder.finish().await?;
-    eprintln!(
-        "recorder: received {} messages, wrote {} to {} ({} write errors)",
-        stats.received,
-        stats.written,
-        out.display(),
-        stats.write_errors
-    );
-    if cli.foxglove {
-        eprintln!("recorder: and {} Foxglove messages", stats.foxglove_written);
-    }
+    print_stats(&cli, &out, &stats);
     if let Ok(bus) = std::sync::Arc::try_unwrap(bus) {
         bus.close().await;
     }
@@ -130,6 +106,41 @@ async fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The recording's options from the command line, writing to `out`.
+fn options(cli: &Cli, out: &Path) -> anyhow::Result<RecorderOptions> {
+    let mut options = RecorderOptions::new(out);
+    if !cli.keys.is_empty() {
+        options.keys = cli.keys.clone();
+    }
+    options.chunk_size = cli.chunk_size;
+    anyhow::ensure!(
+        cli.flush_interval.is_finite() && cli.flush_interval >= 0.0,
+        "--flush-interval {}: expected a non-negative number of seconds",
+        cli.flush_interval
+    );
+    options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
+    if cli.foxglove {
+        options.foxglove = Some(recorder::FoxgloveOptions {
+            world: load_world(cli.data_dir.clone()),
+        });
+    }
+    Ok(options)
+}
+
+/// What the recording holds, on stderr for the person who stopped it.
+fn print_stats(cli: &Cli, out: &Path, stats: &RecorderStats) {
+    eprintln!(
+        "recorder: received {} messages, wrote {} to {} ({} write errors)",
+        stats.received,
+        stats.written,
+        out.display(),
+        stats.write_errors
+    );
+    if cli.foxglove {
+        eprintln!("recorder: and {} Foxglove messages", stats.foxglove_written);
+    }
 }
 
 async fn publish_status(

@@ -143,7 +143,7 @@ fn parse_method(s: &str) -> Result<sarp_eval::Method, String> {
 /// `terminate` and look cost, the YOLO detector; `docs/design.md`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
-    /// The set-up of results before 2026-12-15: star network, joint potentials, training
+    /// The legacy set-up (`ModelOptions::legacy`): star network, joint potentials, training
     /// views, `report_j` anywhere, look cost 1, ideal detector (other flags still apply).
     #[arg(long)]
     pub legacy: bool,
@@ -187,7 +187,7 @@ pub struct ModelArgs {
     #[arg(long, value_name = "use|skip")]
     pub first_look: Option<String>,
     /// The order of a coordinated team's turns in a round: the most promising robot first
-    /// (mass, the default) or robot 0 first (task, the rule before 2026-12-22).
+    /// (mass, the default) or robot 0 first (task, the earlier rule).
     #[arg(long, value_name = "mass|task")]
     pub turn_order: Option<String>,
 }

@@ -19,8 +19,10 @@ mod replay_cmd;
 mod router;
 mod search;
 mod selftest;
+mod simnet_cmd;
 mod solve;
 mod task;
+mod trial_args;
 
 /// SARP: scene analysis for robot planning. Multi-robot object search with scene graphs, POMDPs
 /// and belief propagation, over Zenoh.
@@ -67,16 +69,26 @@ enum Command {
     Task(task::TaskArgs),
     /// Check the bus and the recorder end to end in one process, writing a short recording.
     Selftest(selftest::SelftestArgs),
+    /// Run the whole fleet under the deterministic network simulator, seed after seed, with
+    /// faults, checking the protocol's invariants.
+    Simnet(simnet_cmd::SimnetArgs),
 }
 
 fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    // The simulator's services refuse the duplicates and stale messages its faults make, as
+    // they should: thousands of expected warnings per run, shown only when `RUST_LOG` asks.
+    let default_filter = match cli.command {
+        Command::Simnet(_) => "error",
+        _ => "warn",
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| default_filter.into()),
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
     let result = match &cli.command {
         Command::BaseStation(a) => base_station::run(a),
         Command::Bench(a) => bench::run(a),
@@ -92,6 +104,7 @@ fn main() -> std::process::ExitCode {
         Command::Router(a) => router::run(a),
         Command::Search(a) => search::run(a),
         Command::Selftest(a) => selftest::run(a),
+        Command::Simnet(a) => simnet_cmd::run(a),
         Command::Solve(a) => solve::run(a),
         Command::Task(a) => task::run(a),
     };

@@ -58,44 +58,7 @@ fn fmt_ns(ns: Option<u64>) -> String {
 
 pub fn run(args: &McapArgs) -> anyhow::Result<()> {
     match &args.command {
-        McapCommand::Info { file, json } => {
-            let rec = Recording::open(file)?;
-            let info = &rec.info;
-            if *json {
-                println!("{}", serde_json::to_string_pretty(info)?);
-                return Ok(());
-            }
-            println!("file:      {}", file.display());
-            println!("messages:  {}", info.messages);
-            println!("start:     {} s", fmt_ns(info.start_ns));
-            println!("end:       {} s", fmt_ns(info.end_ns));
-            if let (Some(s), Some(e)) = (info.start_ns, info.end_ns) {
-                println!("duration:  {:.3} s", (e - s) as f64 / 1e9);
-            }
-            match (&info.truncated, info.summary_messages) {
-                (None, Some(n)) => println!("summary:   yes ({n} messages)"),
-                (Some(why), _) => println!("summary:   no — read up to the cut: {why}"),
-                (None, None) => println!("summary:   no"),
-            }
-            println!("channels:  {}", info.channels.len());
-            let width = info
-                .channels
-                .iter()
-                .map(|c| c.topic.len())
-                .max()
-                .unwrap_or(5);
-            for c in &info.channels {
-                println!(
-                    "  {:>4}  {:<width$}  {:>8}  {:<8}  {}",
-                    c.id,
-                    c.topic,
-                    c.messages,
-                    c.message_encoding,
-                    c.sarp_type.as_deref().unwrap_or("-"),
-                );
-            }
-            Ok(())
-        }
+        McapCommand::Info { file, json } => info(file, *json),
         McapCommand::Foxglove {
             input,
             output,
@@ -103,38 +66,81 @@ pub fn run(args: &McapArgs) -> anyhow::Result<()> {
             no_map,
             json,
         } => foxglove(input, output, data_dir, *no_map, *json),
-        McapCommand::Cat { file, topic } => {
-            let rec = Recording::open(file)?;
-            let stdout = std::io::stdout();
-            let mut out = std::io::BufWriter::new(stdout.lock());
-            for m in &rec.messages {
-                if !topic.is_empty() && !topic.iter().any(|t| key_matches(t, &m.topic)) {
-                    continue;
-                }
-                let mut line = serde_json::json!({
-                    "topic": m.topic,
-                    "sequence": m.sequence,
-                    "log_time_ns": m.log_time_ns,
-                    "publish_time_ns": m.publish_time_ns,
-                    "encoding": m.message_encoding,
-                    "type": m.sarp_type,
-                });
-                match m.to_json() {
-                    Ok(v) => line["message"] = v,
-                    Err(e) => line["error"] = e.to_string().into(),
-                }
-                match writeln!(out, "{line}") {
-                    // A closed pipe (`| head`) is not an error.
-                    Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-                    r => r.context("writing to stdout")?,
-                }
-            }
-            if let Some(why) = &rec.info.truncated {
-                eprintln!("note: {}: {why}", file.display());
-            }
-            Ok(())
+        McapCommand::Cat { file, topic } => cat(file, topic),
+    }
+}
+
+/// `sarp mcap info`: the recording's summary, as text or JSON.
+fn info(file: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    let rec = Recording::open(file)?;
+    let info = &rec.info;
+    if json {
+        println!("{}", serde_json::to_string_pretty(info)?);
+        return Ok(());
+    }
+    println!("file:      {}", file.display());
+    println!("messages:  {}", info.messages);
+    println!("start:     {} s", fmt_ns(info.start_ns));
+    println!("end:       {} s", fmt_ns(info.end_ns));
+    if let (Some(s), Some(e)) = (info.start_ns, info.end_ns) {
+        println!("duration:  {:.3} s", (e - s) as f64 / 1e9);
+    }
+    match (&info.truncated, info.summary_messages) {
+        (None, Some(n)) => println!("summary:   yes ({n} messages)"),
+        (Some(why), _) => println!("summary:   no — read up to the cut: {why}"),
+        (None, None) => println!("summary:   no"),
+    }
+    println!("channels:  {}", info.channels.len());
+    let width = info
+        .channels
+        .iter()
+        .map(|c| c.topic.len())
+        .max()
+        .unwrap_or(5);
+    for c in &info.channels {
+        println!(
+            "  {:>4}  {:<width$}  {:>8}  {:<8}  {}",
+            c.id,
+            c.topic,
+            c.messages,
+            c.message_encoding,
+            c.sarp_type.as_deref().unwrap_or("-"),
+        );
+    }
+    Ok(())
+}
+
+/// `sarp mcap cat`: every message (of the topics given) as a JSON line.
+fn cat(file: &std::path::Path, topic: &[String]) -> anyhow::Result<()> {
+    let rec = Recording::open(file)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    for m in &rec.messages {
+        if !topic.is_empty() && !topic.iter().any(|t| key_matches(t, &m.topic)) {
+            continue;
+        }
+        let mut line = serde_json::json!({
+            "topic": m.topic,
+            "sequence": m.sequence,
+            "log_time_ns": m.log_time_ns,
+            "publish_time_ns": m.publish_time_ns,
+            "encoding": m.message_encoding,
+            "type": m.sarp_type,
+        });
+        match m.to_json() {
+            Ok(v) => line["message"] = v,
+            Err(e) => line["error"] = e.to_string().into(),
+        }
+        match writeln!(out, "{line}") {
+            // A closed pipe (`| head`) is not an error.
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+            r => r.context("writing to stdout")?,
         }
     }
+    if let Some(why) = &rec.info.truncated {
+        eprintln!("note: {}: {why}", file.display());
+    }
+    Ok(())
 }
 
 fn foxglove(

@@ -1,7 +1,9 @@
-//! `sarp search`: the whole system in this process (every service with its own Zenoh session
-//! on loopback, simulated robots), one search task, printed step by step like the paper's
-//! Table II.
+//! `sarp search`: the whole system in this process (the base station's services on the hub's
+//! Zenoh session, the simulated robots, the monitor and the recorder each on a session of its
+//! own connected to it over loopback: `sarp_system`), one search task, printed step by step
+//! like the paper's Table II.
 
+use crate::trial_args::TrialArgs;
 use anyhow::Context;
 use clap::Args;
 use sarp_bus::ZenohArgs;
@@ -11,22 +13,8 @@ use std::time::Duration;
 
 #[derive(Debug, Args)]
 pub struct SearchArgs {
-    /// The AI2-THOR floor plan. A building's bus name `building:<rooms>:<seed>` works too.
-    #[arg(long, default_value = "FloorPlan1")]
-    scene: String,
-    /// Search a building (a file made by `sarp building make`) instead of one floor plan. The
-    /// bus names it by its room count and seed, so it must be exactly what `make` gives for
-    /// those: a hand-edited building is refused.
-    #[arg(long, value_name = "FILE", conflicts_with = "scene")]
-    building: Option<PathBuf>,
-    /// The object type to find; default: one drawn from the placement's objects.
-    #[arg(long)]
-    target: Option<String>,
-    /// How many simulated robots share the search.
-    #[arg(long, default_value_t = 2)]
-    robots: usize,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    trial: TrialArgs,
     /// Record every message to this MCAP file.
     #[arg(long, value_name = "FILE", default_missing_value = "recordings/search.mcap", num_args = 0..=1)]
     record: Option<PathBuf>,
@@ -53,8 +41,8 @@ pub struct SearchArgs {
     #[arg(long, default_value = "use")]
     first_look: sarp_agent::FirstLook,
     /// Under sequential coordination, who of a round's robots chooses first: mass (the one
-    /// whose look holds the most belief; a report first) or task (robot 0 first, the rule
-    /// before 2026-12-22).
+    /// whose look holds the most belief; a report first) or task (robot 0 first, the
+    /// earlier rule, kept for comparison).
     #[arg(long, default_value = "mass")]
     turn_order: sarp_agent::TurnOrder,
     /// Carry the context bias into later Bayes updates (off: Algorithm 1 as written); the same
@@ -112,48 +100,10 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
     // monitor starts).
     let foxglove_ws = match &args.foxglove_ws {
         None => None,
-        Some(a) => {
-            let addr = listen_addr("--foxglove-ws", a)?;
-            let l = std::net::TcpListener::bind(addr)
-                .with_context(|| format!("--foxglove-ws {a}: cannot listen on {addr}"))?;
-            eprintln!(
-                "sarp search: Foxglove live view on ws://{}/",
-                l.local_addr()?
-            );
-            Some(Arc::new(l))
-        }
+        Some(a) => Some(Arc::new(foxglove_listener(a)?)),
     };
     let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
-    let scene = match &args.building {
-        Some(file) => sarp_system::building_scene(&setup.world, file)?,
-        None => args.scene.clone(),
-    };
-    let mut config = sarp_system::SearchConfig {
-        scene,
-        target: args.target.clone(),
-        robots: args.robots,
-        seed: args.seed,
-        record: args.record.clone(),
-        foxglove: args.foxglove,
-        data_dir: args.data_dir.clone(),
-        zenoh: args.zenoh.clone(),
-        timeout: Duration::from_secs(args.timeout_s),
-        inject_malformed: args.inject_malformed,
-        foxglove_ws,
-        ..Default::default()
-    };
-    config.policy.method = args.method.as_str().to_owned();
-    config.policy.carry_bias = args.carry_bias;
-    config.policy.coordination = args.coordination.as_str().to_owned();
-    config.policy.first_look = args.first_look.as_str().to_owned();
-    config.policy.turn_order = args.turn_order.as_str().to_owned();
-    if let Some(d) = &args.drop_robot {
-        let (robot, step) = d
-            .split_once(':')
-            .and_then(|(r, s)| Some((r.to_owned(), s.parse::<u32>().ok()?)))
-            .with_context(|| format!("--drop-robot {d:?}: expected ROBOT:STEP, e.g. r2:3"))?;
-        config.drop_robot = Some((robot, step));
-    }
+    let config = search_config(args, &setup, foxglove_ws)?;
     let json = args.json;
     if !json {
         println!(
@@ -191,44 +141,93 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
             })
         );
     } else {
-        let where_ = if sarp_world::BuildingName::is_building(&report.scene) {
-            "location"
-        } else {
-            "waypoint"
-        };
-        println!(
-            "{} {} in {}: reported {} {}, target at {}(s) {}, cost {:.1}, {} rounds, {} robot(s){}{}",
-            if report.found { "FOUND" } else { "NOT FOUND" },
-            report.target,
-            report.scene,
-            where_,
-            report
-                .reported_location
-                .map_or_else(|| "none".to_owned(), |l| l.to_string()),
-            where_,
-            report
-                .true_location
-                .iter()
-                .map(|l| l.to_string())
-                .collect::<Vec<_>>()
-                .join(", "),
-            report.total_cost,
-            report.steps,
-            report.robots,
-            if report.lost.is_empty() {
-                String::new()
-            } else {
-                format!(", lost {}", report.lost.join(", "))
-            },
-            match &config.record {
-                Some(p) => format!(
-                    ", {} messages recorded to {}",
-                    report.messages_recorded,
-                    p.display()
-                ),
-                None => String::new(),
-            }
-        );
+        println!("{}", outcome_line(&report, config.record.as_deref()));
     }
     Ok(())
+}
+
+/// The Foxglove live view's listener (`--foxglove-ws`), bound now.
+fn foxglove_listener(a: &str) -> anyhow::Result<std::net::TcpListener> {
+    let addr = listen_addr("--foxglove-ws", a)?;
+    let l = std::net::TcpListener::bind(addr)
+        .with_context(|| format!("--foxglove-ws {a}: cannot listen on {addr}"))?;
+    eprintln!(
+        "sarp search: Foxglove live view on ws://{}/",
+        l.local_addr()?
+    );
+    Ok(l)
+}
+
+/// The search the arguments ask for.
+fn search_config(
+    args: &SearchArgs,
+    setup: &sarp_system::SystemSetup,
+    foxglove_ws: Option<Arc<std::net::TcpListener>>,
+) -> anyhow::Result<sarp_system::SearchConfig> {
+    let scene = args.trial.scene(&setup.world)?;
+    let mut config = sarp_system::SearchConfig {
+        scene,
+        target: args.trial.target.clone(),
+        robots: args.trial.robots,
+        seed: args.trial.seed,
+        record: args.record.clone(),
+        foxglove: args.foxglove,
+        data_dir: args.data_dir.clone(),
+        zenoh: args.zenoh.clone(),
+        timeout: Duration::from_secs(args.timeout_s),
+        inject_malformed: args.inject_malformed,
+        foxglove_ws,
+        ..Default::default()
+    };
+    config.policy.method = args.method.as_str().to_owned();
+    config.policy.carry_bias = args.carry_bias;
+    config.policy.coordination = args.coordination.as_str().to_owned();
+    config.policy.first_look = args.first_look.as_str().to_owned();
+    config.policy.turn_order = args.turn_order.as_str().to_owned();
+    if let Some(d) = &args.drop_robot {
+        let (robot, step) = d
+            .split_once(':')
+            .and_then(|(r, s)| Some((r.to_owned(), s.parse::<u32>().ok()?)))
+            .with_context(|| format!("--drop-robot {d:?}: expected ROBOT:STEP, e.g. r2:3"))?;
+        config.drop_robot = Some((robot, step));
+    }
+    Ok(config)
+}
+
+/// The search's end in one line.
+fn outcome_line(report: &sarp_system::SearchReport, record: Option<&std::path::Path>) -> String {
+    let where_ = if sarp_world::BuildingName::is_building(&report.scene) {
+        "location"
+    } else {
+        "waypoint"
+    };
+    let truth: Vec<String> = report.true_location.iter().map(|l| l.to_string()).collect();
+    format!(
+        "{} {} in {}: reported {} {}, target at {}(s) {}, cost {:.1}, {} rounds, {} robot(s){}{}",
+        if report.found { "FOUND" } else { "NOT FOUND" },
+        report.target,
+        report.scene,
+        where_,
+        report
+            .reported_location
+            .map_or_else(|| "none".to_owned(), |l| l.to_string()),
+        where_,
+        truth.join(", "),
+        report.total_cost,
+        report.steps,
+        report.robots,
+        if report.lost.is_empty() {
+            String::new()
+        } else {
+            format!(", lost {}", report.lost.join(", "))
+        },
+        match record {
+            Some(p) => format!(
+                ", {} messages recorded to {}",
+                report.messages_recorded,
+                p.display()
+            ),
+            None => String::new(),
+        }
+    )
 }

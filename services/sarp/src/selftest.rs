@@ -35,92 +35,30 @@ pub fn run(args: &SelftestArgs) -> anyhow::Result<()> {
 
 async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
     let endpoint = loopback_endpoint(free_port().context("finding a free loopback port")?);
-    let base = Bus::open(
-        &ZenohArgs::loopback_peer(&args.fleet, vec![endpoint.clone()], vec![]),
-        "selftest-recorder",
-    )
-    .await?;
-    let robot = Bus::open(
-        &ZenohArgs::loopback_peer(&args.fleet, vec![], vec![endpoint.clone()]),
-        "selftest-publisher",
-    )
-    .await?;
-    ensure!(
-        robot.wait_for_link(Duration::from_secs(10)).await,
-        "the two peers did not connect over {endpoint}"
-    );
+    let (base, robot) = connect_peers(&args.fleet, &endpoint).await?;
     let recorder = Recorder::start(&base, &RecorderOptions::new(&args.out)).await?;
     let token = robot
         .declare_token(&robot.keys().robot_alive("selftest-publisher"))
         .await?;
-    let publisher = robot.publisher::<Ping>(&robot.keys().selftest()).await?;
-    ensure!(
-        publisher
-            .wait_for_subscribers(Duration::from_secs(10))
-            .await,
-        "the recorder's subscriber never matched"
-    );
     let started = Instant::now();
-    let mut sent = Vec::with_capacity(args.messages as usize);
-    for index in 0..args.messages {
-        let payload = (0..args.payload)
-            .map(|i| (index as usize + i) as u8)
-            .collect();
-        sent.push(publisher.put(Ping { index, payload }).await?);
-    }
+    let sent = publish_pings(&robot, args).await?;
     let publish_s = started.elapsed().as_secs_f64();
-    let deadline = Instant::now() + Duration::from_secs(30);
     // The liveliness token adds at least one message.
-    while recorder.received() < args.messages + 1 {
-        if Instant::now() > deadline {
-            bail!(
-                "the recorder got {} of {} messages",
-                recorder.received(),
-                args.messages + 1
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    wait_received(&recorder, args.messages + 1, Duration::from_secs(30)).await?;
     drop(token);
     // The token's removal is a message too: give it a moment to arrive before finishing.
-    let deadline = Instant::now() + Duration::from_secs(2);
-    while recorder.received() < args.messages + 2 && Instant::now() < deadline {
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    let _ = wait_received(&recorder, args.messages + 2, Duration::from_secs(2)).await;
     let stats = recorder.finish().await?;
     robot.close().await;
     base.close().await;
-
-    let rec = Recording::open(&args.out)?;
-    let topic = format!("sarp/{}/selftest", args.fleet);
-    let pings: Vec<_> = rec.matching(&topic).collect();
-    ensure!(
-        pings.len() as u64 == args.messages,
-        "the recording holds {} of {} messages",
-        pings.len(),
-        args.messages
-    );
-    for (m, e) in pings.iter().zip(&sent) {
-        let got: Envelope<Ping> = sarp_wire::codec::decode(&m.topic, &m.data)?;
-        ensure!(
-            &got == e,
-            "message {} differs from what was sent",
-            e.body.index
-        );
-    }
-    ensure!(
-        rec.info.summary_messages == Some(stats.written),
-        "summary counts {:?}, the recorder wrote {}",
-        rec.info.summary_messages,
-        stats.written
-    );
+    let channels = check_recording(args, &sent, stats.written)?;
     let rate = args.messages as f64 / publish_s.max(1e-9);
     if args.json {
         println!(
             "{}",
             serde_json::json!({
                 "messages": args.messages, "recorded": stats.written, "received": stats.received,
-                "channels": rec.info.channels.len(), "publish_s": publish_s,
+                "channels": channels, "publish_s": publish_s,
                 "messages_per_s": rate, "out": args.out,
             })
         );
@@ -130,12 +68,93 @@ async fn selftest(args: &SelftestArgs) -> anyhow::Result<()> {
             args.messages
         );
         println!(
-            "selftest: recorded {} messages on {} channels to {}; every payload matches, summary complete",
+            "selftest: recorded {} messages on {channels} channels to {}; every payload matches, summary complete",
             stats.written,
-            rec.info.channels.len(),
             args.out.display()
         );
         println!("inspect it with: sarp mcap info {}", args.out.display());
     }
     Ok(())
+}
+
+/// The recorder's peer, listening on `endpoint`, and the publisher's, connected to it.
+async fn connect_peers(fleet: &str, endpoint: &str) -> anyhow::Result<(Bus, Bus)> {
+    let base = Bus::open(
+        &ZenohArgs::loopback_peer(fleet, vec![endpoint.to_owned()], vec![]),
+        "selftest-recorder",
+    )
+    .await?;
+    let robot = Bus::open(
+        &ZenohArgs::loopback_peer(fleet, vec![], vec![endpoint.to_owned()]),
+        "selftest-publisher",
+    )
+    .await?;
+    ensure!(
+        robot.wait_for_link(Duration::from_secs(10)).await,
+        "the two peers did not connect over {endpoint}"
+    );
+    Ok((base, robot))
+}
+
+/// Publishes the pings once the recorder's subscriber has matched; the envelopes sent.
+async fn publish_pings(robot: &Bus, args: &SelftestArgs) -> anyhow::Result<Vec<Envelope<Ping>>> {
+    let publisher = robot.publisher::<Ping>(&robot.keys().selftest()).await?;
+    ensure!(
+        publisher
+            .wait_for_subscribers(Duration::from_secs(10))
+            .await,
+        "the recorder's subscriber never matched"
+    );
+    let mut sent = Vec::with_capacity(args.messages as usize);
+    for index in 0..args.messages {
+        let payload = (0..args.payload)
+            .map(|i| (index as usize + i) as u8)
+            .collect();
+        sent.push(publisher.put(Ping { index, payload }).await?);
+    }
+    Ok(sent)
+}
+
+/// Waits until the recorder has received `n` messages, up to `timeout`.
+async fn wait_received(recorder: &Recorder, n: u64, timeout: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + timeout;
+    while recorder.received() < n {
+        if Instant::now() > deadline {
+            bail!("the recorder got {} of {n} messages", recorder.received());
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    Ok(())
+}
+
+/// Reads the recording back: every ping, in order, as sent, and a complete summary; the
+/// number of channels.
+fn check_recording(
+    args: &SelftestArgs,
+    sent: &[Envelope<Ping>],
+    written: u64,
+) -> anyhow::Result<usize> {
+    let rec = Recording::open(&args.out)?;
+    let topic = format!("sarp/{}/selftest", args.fleet);
+    let pings: Vec<_> = rec.matching(&topic).collect();
+    ensure!(
+        pings.len() as u64 == args.messages,
+        "the recording holds {} of {} messages",
+        pings.len(),
+        args.messages
+    );
+    for (m, e) in pings.iter().zip(sent) {
+        let got: Envelope<Ping> = sarp_wire::codec::decode(&m.topic, &m.data)?;
+        ensure!(
+            &got == e,
+            "message {} differs from what was sent",
+            e.body.index
+        );
+    }
+    ensure!(
+        rec.info.summary_messages == Some(written),
+        "summary counts {:?}, the recorder wrote {written}",
+        rec.info.summary_messages,
+    );
+    Ok(rec.info.channels.len())
 }

@@ -5,6 +5,7 @@
 //! processes behind a router. The command waits until the policy and every robot of the task
 //! are up (their liveliness tokens), assigns the task, prints each decision and the outcome.
 
+use crate::trial_args::TrialArgs;
 use anyhow::Context;
 use clap::Args;
 use sarp_bus::{Bus, ZenohArgs};
@@ -13,23 +14,8 @@ use std::time::Duration;
 
 #[derive(Debug, Args)]
 pub struct TaskArgs {
-    /// The AI2-THOR floor plan the robots stand in. A building's bus name `building:<rooms>:<seed>` works too.
-    #[arg(long, default_value = "FloorPlan1")]
-    scene: String,
-    /// Search a building (a file made by `sarp building make`) instead of one floor plan. The
-    /// bus names it by its room count and seed, so it must be exactly what `make` gives for
-    /// those: a hand-edited building is refused.
-    #[arg(long, value_name = "FILE", conflicts_with = "scene")]
-    building: Option<PathBuf>,
-    /// The object type to find; default: the one `--seed` draws.
-    #[arg(long)]
-    target: Option<String>,
-    /// How many robots (r1..rK) share the task.
-    #[arg(long, default_value_t = 2)]
-    robots: usize,
-    /// The seed that draws the placement, target and starts, as `sarp search --seed`.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    trial: TrialArgs,
     /// How long to wait for the policy and the robots to be up.
     #[arg(long, default_value_t = 30)]
     wait_s: u64,
@@ -48,16 +34,13 @@ pub struct TaskArgs {
 
 pub fn run(args: &TaskArgs) -> anyhow::Result<()> {
     let setup = sarp_system::load_setup(args.data_dir.clone())?;
-    let scene = match &args.building {
-        Some(file) => sarp_system::building_scene(&setup.world, file)?,
-        None => args.scene.clone(),
-    };
+    let scene = args.trial.scene(&setup.world)?;
     let planned = sarp_system::plan_task(
         &setup,
         &scene,
-        args.target.as_deref(),
-        args.robots,
-        args.seed,
+        args.trial.target.as_deref(),
+        args.trial.robots,
+        args.trial.seed,
     )?;
     drop(setup);
     crate::runtime()?.block_on(task(args, planned))
@@ -65,21 +48,7 @@ pub fn run(args: &TaskArgs) -> anyhow::Result<()> {
 
 async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Result<()> {
     let hub = Bus::open(&args.zenoh, "sarp-task").await?;
-    let keys = hub.keys().clone();
-    let mut needed: Vec<String> = planned
-        .spec
-        .robots
-        .iter()
-        .map(|r| keys.robot_alive(r))
-        .collect();
-    needed.push(keys.service_alive("policy", "*"));
-    needed.push(keys.service_alive("inference", "*"));
-    needed.push(keys.service_alive("graph-fusion", "*"));
-    needed.push(keys.service_alive("perception-relay", "*"));
-    // Each declares its token after its subscriptions, on the same link: the router (or a
-    // peer) that passed the token on to us already routes to those subscriptions.
-    hub.wait_alive(&needed, Duration::from_secs(args.wait_s))
-        .await?;
+    wait_for_fleet(&hub, &planned, Duration::from_secs(args.wait_s)).await?;
     let json = args.json;
     if !json {
         println!(
@@ -110,6 +79,34 @@ async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Res
     .await
     .context("running the task")?;
     hub.close().await;
+    print_outcome(&planned, &run, json);
+    Ok(())
+}
+
+/// Waits for the task's robots and the base station's four services. Each declares its token
+/// after its subscriptions, on the same link: the router (or a peer) that passed the token on
+/// to us already routes to those subscriptions.
+async fn wait_for_fleet(
+    hub: &Bus,
+    planned: &sarp_system::PlannedTask,
+    wait: Duration,
+) -> anyhow::Result<()> {
+    let keys = hub.keys();
+    let mut needed: Vec<String> = planned
+        .spec
+        .robots
+        .iter()
+        .map(|r| keys.robot_alive(r))
+        .collect();
+    for service in ["policy", "inference", "graph-fusion", "perception-relay"] {
+        needed.push(keys.service_alive(service, "*"));
+    }
+    hub.wait_alive(&needed, wait).await?;
+    Ok(())
+}
+
+/// The task's end: one JSON object, or a line.
+fn print_outcome(planned: &sarp_system::PlannedTask, run: &sarp_system::TaskRun, json: bool) {
     let o = &run.outcome;
     let found = o
         .reported_location
@@ -133,24 +130,23 @@ async fn task(args: &TaskArgs, planned: sarp_system::PlannedTask) -> anyhow::Res
                 "commands": run.rows.len(),
             })
         );
-    } else {
-        println!(
-            "{} {} in {}: reported waypoint {}, target at waypoint(s) {:?}, cost {:.1}, {} rounds, robots {}{}",
-            if found { "FOUND" } else { "NOT FOUND" },
-            planned.spec.target,
-            planned.spec.scene,
-            o.reported_location
-                .map_or_else(|| "none".to_owned(), |l| l.to_string()),
-            planned.truth,
-            o.total_cost,
-            o.steps,
-            planned.spec.robots.join(", "),
-            if run.lost.is_empty() {
-                String::new()
-            } else {
-                format!(", lost {}", run.lost.join(", "))
-            },
-        );
+        return;
     }
-    Ok(())
+    println!(
+        "{} {} in {}: reported waypoint {}, target at waypoint(s) {:?}, cost {:.1}, {} rounds, robots {}{}",
+        if found { "FOUND" } else { "NOT FOUND" },
+        planned.spec.target,
+        planned.spec.scene,
+        o.reported_location
+            .map_or_else(|| "none".to_owned(), |l| l.to_string()),
+        planned.truth,
+        o.total_cost,
+        o.steps,
+        planned.spec.robots.join(", "),
+        if run.lost.is_empty() {
+            String::new()
+        } else {
+            format!(", lost {}", run.lost.join(", "))
+        },
+    );
 }

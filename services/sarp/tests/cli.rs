@@ -164,8 +164,7 @@ fn buildings_are_made_shown_and_bad_files_named() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("house.json");
     let svg = dir.path().join("house.svg");
-    let data = std::env::var("SARP_DATA_DIR")
-        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let data = sarp_testkit::data_dir().display().to_string();
     let f = file.to_str().unwrap();
     let r = sarp_testkit::cli::run(
         env!("CARGO_BIN_EXE_sarp"),
@@ -221,8 +220,7 @@ fn buildings_are_made_shown_and_bad_files_named() {
 #[test]
 fn the_building_and_team_experiments_write_their_tables() {
     let dir = tempfile::tempdir().unwrap();
-    let data = std::env::var("SARP_DATA_DIR")
-        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let data = sarp_testkit::data_dir().display().to_string();
     let out = dir.path().join("team");
     let r = sarp_testkit::cli::run(
         env!("CARGO_BIN_EXE_sarp"),
@@ -312,8 +310,7 @@ fn search_runs_on_a_made_building_and_refuses_an_edited_one() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("house.json");
     let f = file.to_str().unwrap();
-    let data = std::env::var("SARP_DATA_DIR")
-        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let data = sarp_testkit::data_dir().display().to_string();
     let r = sarp_testkit::cli::run(
         env!("CARGO_BIN_EXE_sarp"),
         &[
@@ -382,8 +379,7 @@ fn search_runs_on_a_made_building_and_refuses_an_edited_one() {
 
 #[test]
 fn bench_reports_every_figure_with_its_ceiling_and_refuses_unknown_benches() {
-    let data = std::env::var("SARP_DATA_DIR")
-        .unwrap_or_else(|_| repo_root().join("../shared/data").display().to_string());
+    let data = sarp_testkit::data_dir().display().to_string();
     // One bench on the bus (the recorder, with its loss check) and one library bench.
     let out = Command::new(env!("CARGO_BIN_EXE_sarp"))
         .current_dir(repo_root())
@@ -511,4 +507,33 @@ fn certificates_are_made_extended_and_never_silently_replaced() {
     assert_eq!(code, 1);
     assert!(err.contains("only one of ca.pem and ca.key"), "{err}");
     assert!(!out.join("r7.pem").exists());
+}
+
+/// `sarp simnet`: seeds run and summed up as JSON; a fault list naming a kind there is not is
+/// a usage error that names it and the kinds there are.
+#[test]
+fn simnet_runs_seeds_and_names_an_unknown_fault() {
+    let data = sarp_testkit::data_dir().display().to_string();
+    let r = sarp_testkit::cli::run(
+        env!("CARGO_BIN_EXE_sarp"),
+        &[
+            "simnet",
+            "--seeds",
+            "3",
+            "--faults",
+            "all",
+            "--json",
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let v: serde_json::Value = serde_json::from_str(&r.stdout).expect("JSON");
+    assert_eq!(v["seeds"], 3);
+    assert_eq!(v["tasks_ended"], 3);
+    assert_eq!(v["failures"].as_array().map(Vec::len), Some(0));
+
+    let (code, err) = sarp(&["simnet", "--faults", "delay,bogus"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("bogus") && err.contains("clock-jump"), "{err}");
 }

@@ -387,7 +387,6 @@ mod tests {
     use sarp_agent::ModelConfig;
     use sarp_wire::TaskOutcome;
     use sarp_world::{DataDir, WaypointMap, World};
-    use std::path::PathBuf;
     use std::sync::{Arc, OnceLock};
 
     const FLOOR_PLAN: &str = "FloorPlan1";
@@ -403,12 +402,7 @@ mod tests {
 
     /// `SARP_DATA_DIR`, else `../shared/data` beside the repository.
     fn data_dir() -> DataDir {
-        let dir = std::env::var_os("SARP_DATA_DIR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| {
-                PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
-            });
-        DataDir::resolve(Some(dir)).expect("the data directory")
+        DataDir::resolve(Some(sarp_testkit::data_dir())).expect("the data directory")
     }
 
     fn fixture() -> &'static Fixture {

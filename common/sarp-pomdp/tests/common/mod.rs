@@ -4,10 +4,7 @@
 use std::path::PathBuf;
 
 pub fn data_dir() -> PathBuf {
-    if let Ok(d) = std::env::var("SARP_DATA_DIR") {
-        return PathBuf::from(d);
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
+    sarp_testkit::data_dir()
 }
 
 pub fn model_path(name: &str) -> PathBuf {

@@ -169,6 +169,40 @@ fn latency_figures(
     }
 }
 
+/// The same searches through a router in this process, every session its client (a
+/// deployment's topology): their decision latencies.
+async fn routed_searches(
+    setup: &Arc<sarp_system::SystemSetup>,
+    fleet: &str,
+    runs: u64,
+) -> anyhow::Result<Vec<f64>> {
+    let endpoint = loopback_endpoint(free_port()?);
+    let router_args = ZenohArgs {
+        mode: Some(Mode::Router),
+        listen: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        fleet: fleet.to_owned(),
+        ..Default::default()
+    };
+    let router = zenoh::open(router_args.to_config()?)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
+    let (routed, _, _) = searches(
+        setup,
+        ZenohArgs {
+            mode: Some(Mode::Client),
+            connect: vec![endpoint],
+            no_multicast_scouting: true,
+            fleet: format!("{fleet}-routed"),
+            ..Default::default()
+        },
+        runs,
+    )
+    .await?;
+    let _ = tokio::time::timeout(Duration::from_secs(5), router.close()).await;
+    Ok(routed)
+}
+
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let setup = ctx.setup()?;
     let runs: u64 = ctx.pick(2, 30);
@@ -184,32 +218,7 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     )
     .await?;
 
-    // A router in this process, every session its client (a deployment's topology).
-    let endpoint = loopback_endpoint(free_port()?);
-    let router_args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![endpoint.clone()],
-        no_multicast_scouting: true,
-        fleet: fleet.clone(),
-        ..Default::default()
-    };
-    let router = zenoh::open(router_args.to_config()?)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
-    let (mut routed, _, _) = searches(
-        &setup,
-        ZenohArgs {
-            mode: Some(Mode::Client),
-            connect: vec![endpoint],
-            no_multicast_scouting: true,
-            fleet: format!("{fleet}-routed"),
-            ..Default::default()
-        },
-        runs,
-    )
-    .await?;
-    let _ = tokio::time::timeout(Duration::from_secs(5), router.close()).await;
-
+    let mut routed = routed_searches(&setup, &fleet, runs).await?;
     let mut direct_ms = direct(&setup, &report, ctx.pick(5, 50))?;
     let mut rtt = raw_round_trips(ctx.pick(500, 5_000)).await?;
 

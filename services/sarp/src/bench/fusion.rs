@@ -107,7 +107,12 @@ fn per_image_cost(size: usize, images: usize, per_image: usize) -> anyhow::Resul
 }
 
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
-    // The library: the update must not grow with the graph.
+    library(ctx)?;
+    service(ctx).await
+}
+
+/// The library: the update must not grow with the graph.
+fn library(ctx: &mut Ctx) -> anyhow::Result<()> {
     let images = ctx.pick(500, 20_000);
     let sizes = [100usize, 10_000, 100_000];
     let mut costs = Vec::new();
@@ -130,8 +135,12 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         }
         ctx.push(f);
     }
+    Ok(())
+}
 
-    // The service on the bus.
+/// The service on the bus: local graphs from 1, 10 and 100 robots in, deltas out, against the
+/// relay's output rate of this run (or raw Zenoh pub/sub of the same graphs).
+async fn service(ctx: &mut Ctx) -> anyhow::Result<()> {
     let setup = ctx.setup()?;
     let sample = super::relay::sample_image(&setup)?;
     let n: u64 = ctx.pick(2_000, 20_000);
@@ -146,17 +155,20 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     );
     let counters = fusion_ctx.counters.clone();
     let service = tokio::spawn(graph_fusion::run(fusion_ctx, Default::default()));
-    let robots_bus = net.client("robots").await?;
-    let sink = net.client("sink").await?;
-    let deltas = Counter::on(&sink, &keys.graph_delta()).await?;
-    let raw_key = format!("{}/bench/raw", keys.root());
-    let raw = Counter::on(&sink, &raw_key).await?;
-    robots_bus
+    let rig = Rig {
+        robots: net.client("robots").await?,
+        sink: net.client("sink").await?,
+        encoding: bincode_encoding(<Envelope<LocalSceneGraph>>::TYPE_NAME),
+        raw_key: format!("{}/bench/raw", keys.root()),
+        n,
+    };
+    let deltas = Counter::on(&rig.sink, &keys.graph_delta()).await?;
+    let raw = Counter::on(&rig.sink, &rig.raw_key).await?;
+    rig.robots
         .wait_for_subscribers(&keys.local_graph("r1"), WAIT)
         .await?;
-    robots_bus.wait_for_subscribers(&raw_key, WAIT).await?;
+    rig.robots.wait_for_subscribers(&rig.raw_key, WAIT).await?;
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let encoding = bincode_encoding(<Envelope<LocalSceneGraph>>::TYPE_NAME);
     let relay_rate = ctx
         .figures
         .iter()
@@ -167,40 +179,14 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut seqs: std::collections::HashMap<String, u64> = Default::default();
     for robots in [1u64, 10, 100] {
         let stream = super::relay::local_graph_stream(&keys, &sample, n, robots, &mut seqs);
-        let t = Instant::now();
-        for (k, (key, bytes)) in stream.iter().enumerate() {
-            // At most WINDOW images ahead of the deltas (see `relay::WINDOW`).
-            if k as u64 % 100 == 0 {
-                deltas
-                    .wait_for(
-                        (published + k as u64).saturating_sub(WINDOW),
-                        "graph deltas",
-                    )
-                    .await?;
-            }
-            robots_bus
-                .put_raw(key, bytes.clone(), encoding.clone())
-                .await?;
-        }
+        let rate = rig.fused(&stream, &deltas, published).await?;
         published += n;
-        deltas.wait_for(published, "graph deltas").await?;
-        let rate = n as f64 / t.elapsed().as_secs_f64();
         let (ceiling, what) = match relay_rate {
             Some(r) => (r, "the relay's output rate, this run".to_string()),
-            None => {
-                let base = raw.count();
-                let t = Instant::now();
-                for (_, bytes) in &stream {
-                    robots_bus
-                        .put_raw(&raw_key, bytes.clone(), encoding.clone())
-                        .await?;
-                }
-                raw.wait_for(base + n, "raw Zenoh").await?;
-                (
-                    n as f64 / t.elapsed().as_secs_f64(),
-                    "raw Zenoh pub/sub, same local graphs".to_string(),
-                )
-            }
+            None => (
+                rig.raw(&stream, &raw).await?,
+                "raw Zenoh pub/sub, same local graphs".to_string(),
+            ),
         };
         ctx.push(
             Figure::new(
@@ -225,9 +211,59 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         .await
         .context("graph fusion did not stop")??
         .context("graph fusion")?;
-    for b in [robots_bus, sink] {
+    for b in [rig.robots, rig.sink] {
         b.close().await;
     }
     net.close().await;
     Ok(())
+}
+
+/// The robots' and the sink's sessions of the service bench.
+struct Rig {
+    robots: sarp_bus::Bus,
+    sink: sarp_bus::Bus,
+    encoding: sarp_bus::bus::ZEncoding,
+    raw_key: String,
+    n: u64,
+}
+
+impl Rig {
+    /// Puts the stream on the robots' keys, at most WINDOW images ahead of the deltas (see
+    /// `relay::WINDOW`), until fusion has published a delta of each; deltas/s.
+    async fn fused(
+        &self,
+        stream: &[(String, Vec<u8>)],
+        deltas: &Counter,
+        published: u64,
+    ) -> anyhow::Result<f64> {
+        let t = Instant::now();
+        for (k, (key, bytes)) in stream.iter().enumerate() {
+            if k as u64 % 100 == 0 {
+                deltas
+                    .wait_for(
+                        (published + k as u64).saturating_sub(WINDOW),
+                        "graph deltas",
+                    )
+                    .await?;
+            }
+            self.robots
+                .put_raw(key, bytes.clone(), self.encoding.clone())
+                .await?;
+        }
+        deltas.wait_for(published + self.n, "graph deltas").await?;
+        Ok(self.n as f64 / t.elapsed().as_secs_f64())
+    }
+
+    /// The same graphs by raw pub/sub to the sink; messages/s.
+    async fn raw(&self, stream: &[(String, Vec<u8>)], raw: &Counter) -> anyhow::Result<f64> {
+        let base = raw.count();
+        let t = Instant::now();
+        for (_, bytes) in stream {
+            self.robots
+                .put_raw(&self.raw_key, bytes.clone(), self.encoding.clone())
+                .await?;
+        }
+        raw.wait_for(base + self.n, "raw Zenoh").await?;
+        Ok(self.n as f64 / t.elapsed().as_secs_f64())
+    }
 }

@@ -3,7 +3,7 @@
 //! A figure alone says little on a shared 2-core machine: each bench therefore measures, in
 //! the same run and on the same loopback links, the reference that bounds it (raw Zenoh
 //! pub/sub of the same payloads, a bare `mcap::Writer` fed the same messages, the direct
-//! library call) and reports the ratio. Targets (issue 14) are printed next to the figures;
+//! library call) and reports the ratio. Targets are printed next to the figures;
 //! the command fails only on errors, never on a figure (CI runs `sarp bench --quick`).
 //!
 //! Benches: `relay`, `fusion`, `recorder`, `decision`, `inference`, `soak`.
@@ -258,48 +258,63 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     let seconds = t0.elapsed().as_secs_f64();
     if args.json {
-        let report = Report {
-            quick: args.quick,
-            profile: if cfg!(debug_assertions) {
-                "debug"
-            } else {
-                "release"
-            },
-            cpus: std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(0),
-            started_unix_s: started,
-            seconds,
-            figures: &ctx.figures,
-        };
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        print_json(args.quick, started, seconds, &ctx.figures)
     } else {
-        println!();
-        println!(
-            "{} figures in {seconds:.1} s ({} build{})",
-            ctx.figures.len(),
-            if cfg!(debug_assertions) {
-                "debug: use --release for figures"
-            } else {
-                "release"
-            },
-            if args.quick { ", --quick" } else { "" }
-        );
-        let missed: Vec<String> = ctx
-            .figures
-            .iter()
-            .flat_map(|f| {
-                f.targets
-                    .iter()
-                    .filter(|t| !t.met)
-                    .map(move |t| format!("{} {}: {}", f.bench, f.case, t.text))
-            })
-            .collect();
-        if !missed.is_empty() {
-            println!("targets not met: {}", missed.join("; "));
-        }
+        print_summary(args.quick, seconds, &ctx.figures);
+        Ok(())
     }
+}
+
+/// The run as one JSON object ([`Report`]).
+fn print_json(
+    quick: bool,
+    started_unix_s: u64,
+    seconds: f64,
+    figures: &[Figure],
+) -> anyhow::Result<()> {
+    let report = Report {
+        quick,
+        profile: if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        },
+        cpus: std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(0),
+        started_unix_s,
+        seconds,
+        figures,
+    };
+    println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
+}
+
+/// The closing lines: how many figures, the build, and the targets not met.
+fn print_summary(quick: bool, seconds: f64, figures: &[Figure]) {
+    println!();
+    println!(
+        "{} figures in {seconds:.1} s ({} build{})",
+        figures.len(),
+        if cfg!(debug_assertions) {
+            "debug: use --release for figures"
+        } else {
+            "release"
+        },
+        if quick { ", --quick" } else { "" }
+    );
+    let missed: Vec<String> = figures
+        .iter()
+        .flat_map(|f| {
+            f.targets
+                .iter()
+                .filter(|t| !t.met)
+                .map(move |t| format!("{} {}: {}", f.bench, f.case, t.text))
+        })
+        .collect();
+    if !missed.is_empty() {
+        println!("targets not met: {}", missed.join("; "));
+    }
 }
 
 fn fmt_value(v: f64, unit: &str) -> String {

@@ -90,10 +90,9 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let stream =
         super::relay::local_graph_stream(&keys, &image, n, ROBOTS, &mut Default::default());
     let payload_bytes = stream[0].1.len();
-    let enc_str = encoding.to_string();
 
     let bare = bare_writer(&dir.join("bare.mcap"), &stream)?;
-    let writer = recording_writer(&dir.join("writer.mcap"), &stream, &enc_str)?;
+    let writer = recording_writer(&dir.join("writer.mcap"), &stream, &encoding.to_string())?;
     ctx.push(
         Figure::new(
             BenchName::Recorder,
@@ -106,72 +105,14 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         .ratio_at_least(0.8),
     );
 
-    let robot = net.client("robot").await?;
-    let put_all = |what: &'static str| {
-        let (robot, stream, encoding) = (&robot, &stream, encoding.clone());
-        async move {
-            for (key, bytes) in stream {
-                robot
-                    .put_raw(key, bytes.clone(), encoding.clone())
-                    .await
-                    .with_context(|| what)?;
-            }
-            anyhow::Ok(())
-        }
+    let robot = Robot {
+        bus: net.client("robot").await?,
+        stream: &stream,
+        encoding,
+        keys: keys.clone(),
     };
-
-    // Raw delivery of the same stream to one session.
-    let raw_rate = {
-        let sink = net.client("sink").await?;
-        let counter = Counter::on(&sink, &keys.all()).await?;
-        robot
-            .wait_for_subscribers(&keys.local_graph("r1"), WAIT)
-            .await?;
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let t = Instant::now();
-        put_all("raw stream").await?;
-        counter.wait_for(n, "raw Zenoh delivery").await?;
-        let rate = n as f64 / t.elapsed().as_secs_f64();
-        drop(counter);
-        sink.close().await;
-        rate
-    };
-
-    // The recorder on its own session, as the service runs it.
-    let rec_bus = net.client("recorder.0").await?;
-    let mut opts = RecorderOptions::new(dir.join("rec.mcap"));
-    opts.keys = vec![keys.all()];
-    let rec = Recorder::start(&rec_bus, &opts).await?;
-    // The closed sink's subscription may still match at the robot; a token the recorder's
-    // session declares after its subscription (outside `keys.all()`, so that it is not
-    // recorded) says that subscription has arrived.
-    let ready = format!("{}-bench/recorder-ready", keys.root());
-    let _token = rec_bus.declare_token(&ready).await?;
-    robot.wait_alive(std::slice::from_ref(&ready), WAIT).await?;
-    robot
-        .wait_for_subscribers(&keys.local_graph("r1"), WAIT)
-        .await?;
-    let t = Instant::now();
-    put_all("recorded stream").await?;
-    let deadline = Instant::now() + WAIT;
-    while rec.written() < n {
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "the recorder wrote {} of {n} messages within {WAIT:?}",
-            rec.written()
-        );
-        tokio::time::sleep(Duration::from_millis(1)).await;
-    }
-    let recorded = n as f64 / t.elapsed().as_secs_f64();
-    let stats = rec.finish().await?;
-    let lossless = stats.received == n && stats.written == n && stats.write_errors == 0;
-    anyhow::ensure!(
-        lossless,
-        "messages lost: sent {n}, received {}, written {}, write errors {}",
-        stats.received,
-        stats.written,
-        stats.write_errors
-    );
+    let raw_rate = robot.raw_delivery(&net).await?;
+    let (recorded, lossless) = robot.recorded(&net, &dir).await?;
     let case = format!("end to end, {payload_bytes} B, lossless");
     ctx.push(
         Figure::new(BenchName::Recorder, case.clone(), recorded, "msg/s")
@@ -185,9 +126,94 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             .ceiling(raw_rate, "raw Zenoh delivery, same stream")
             .samples(n),
     );
-    robot.close().await;
-    rec_bus.close().await;
+    robot.bus.close().await;
     net.close().await;
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// The session that sends the stream.
+struct Robot<'a> {
+    bus: sarp_bus::Bus,
+    stream: &'a [(String, Vec<u8>)],
+    encoding: sarp_bus::bus::ZEncoding,
+    keys: sarp_wire::keys::Keys,
+}
+
+impl Robot<'_> {
+    fn n(&self) -> u64 {
+        self.stream.len() as u64
+    }
+
+    async fn put_all(&self, what: &'static str) -> anyhow::Result<()> {
+        for (key, bytes) in self.stream {
+            self.bus
+                .put_raw(key, bytes.clone(), self.encoding.clone())
+                .await
+                .with_context(|| what)?;
+        }
+        Ok(())
+    }
+
+    /// Raw delivery of the stream to one session; messages/s.
+    async fn raw_delivery(&self, net: &Net) -> anyhow::Result<f64> {
+        let sink = net.client("sink").await?;
+        let counter = Counter::on(&sink, &self.keys.all()).await?;
+        self.bus
+            .wait_for_subscribers(&self.keys.local_graph("r1"), WAIT)
+            .await?;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let t = Instant::now();
+        self.put_all("raw stream").await?;
+        counter.wait_for(self.n(), "raw Zenoh delivery").await?;
+        let rate = self.n() as f64 / t.elapsed().as_secs_f64();
+        drop(counter);
+        sink.close().await;
+        Ok(rate)
+    }
+
+    /// The stream recorded by the recorder on its own session, as the service runs it:
+    /// messages/s, and whether every one was received and written. Lost messages are an
+    /// error.
+    async fn recorded(&self, net: &Net, dir: &std::path::Path) -> anyhow::Result<(f64, bool)> {
+        let n = self.n();
+        let rec_bus = net.client("recorder.0").await?;
+        let mut opts = RecorderOptions::new(dir.join("rec.mcap"));
+        opts.keys = vec![self.keys.all()];
+        let rec = Recorder::start(&rec_bus, &opts).await?;
+        // The closed sink's subscription may still match at the robot; a token the recorder's
+        // session declares after its subscription (outside `keys.all()`, so that it is not
+        // recorded) says that subscription has arrived.
+        let ready = format!("{}-bench/recorder-ready", self.keys.root());
+        let _token = rec_bus.declare_token(&ready).await?;
+        self.bus
+            .wait_alive(std::slice::from_ref(&ready), WAIT)
+            .await?;
+        self.bus
+            .wait_for_subscribers(&self.keys.local_graph("r1"), WAIT)
+            .await?;
+        let t = Instant::now();
+        self.put_all("recorded stream").await?;
+        let deadline = Instant::now() + WAIT;
+        while rec.written() < n {
+            anyhow::ensure!(
+                Instant::now() < deadline,
+                "the recorder wrote {} of {n} messages within {WAIT:?}",
+                rec.written()
+            );
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        let recorded = n as f64 / t.elapsed().as_secs_f64();
+        let stats = rec.finish().await?;
+        let lossless = stats.received == n && stats.written == n && stats.write_errors == 0;
+        anyhow::ensure!(
+            lossless,
+            "messages lost: sent {n}, received {}, written {}, write errors {}",
+            stats.received,
+            stats.written,
+            stats.write_errors
+        );
+        rec_bus.close().await;
+        Ok((recorded, lossless))
+    }
 }

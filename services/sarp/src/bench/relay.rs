@@ -100,169 +100,278 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             ZEncoding::APPLICATION_JSON,
         ),
     ];
-
-    let net = Net::new("relay").await?;
-    let keys = net.hub.keys().clone();
-    let (trigger, shutdown) = Shutdown::new();
-    let relay_ctx = ServiceContext::new(
-        net.client("perception-relay.0").await?,
-        "perception-relay",
-        "0",
-        shutdown,
-    );
-    let relay_counters = relay_ctx.counters.clone();
-    let relay = tokio::spawn(perception_relay::run(
-        relay_ctx,
-        setup.world.layouts().labels(),
-    ));
-    let robot = net.client("robot").await?;
-    let sink = net.client("sink").await?;
-    let locals = Counter::on(&sink, &keys.local_graph_any()).await?;
-    let raw_key = format!("{}/bench/raw", keys.root());
-    let raw_sink = Counter::on(&sink, &raw_key).await?;
-    let fwd_in = format!("{}/bench/forward/in", keys.root());
-    let fwd_out = format!("{}/bench/forward/out", keys.root());
-    let forwarded = Counter::on(&sink, &fwd_out).await?;
-    let forwarder_bus = net.client("forwarder").await?;
-    let forwarder = tokio::spawn(forward(
-        forwarder_bus.session().clone(),
-        fwd_in.clone(),
-        fwd_out,
-    ));
-    robot
-        .wait_for_subscribers(&keys.perception_raw("r1"), WAIT)
-        .await?;
-    robot.wait_for_subscribers(&raw_key, WAIT).await?;
-    robot.wait_for_subscribers(&fwd_in, WAIT).await?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-
-    let mut delivered = 0;
+    let mut rig = Rig::start(&setup).await?;
     for (name, payload, encoding) in &cases {
-        // Warm-up: first messages pay for route and buffer set-up.
-        let warm = n / 10;
-        blast(
-            &robot,
-            &keys.perception_raw("r1"),
-            payload,
-            encoding,
-            warm,
-            &locals,
-            delivered,
-        )
-        .await?;
-        delivered += warm;
-        locals.wait_for(delivered, "relay warm-up").await?;
-        let base = raw_sink.count();
-        blast(&robot, &raw_key, payload, encoding, warm, &raw_sink, base).await?;
-        raw_sink.wait_for(base + warm, "raw Zenoh warm-up").await?;
-        let base = forwarded.count();
-        blast(&robot, &fwd_in, payload, encoding, warm, &forwarded, base).await?;
-        forwarded
-            .wait_for(base + warm, "bare forwarder warm-up")
-            .await?;
-
-        let t = Instant::now();
-        blast(
-            &robot,
-            &keys.perception_raw("r1"),
+        let case = Case {
+            name,
             payload,
             encoding,
             n,
-            &locals,
-            delivered,
+        };
+        let rates = rig.measure(&case).await?;
+        let alone = relay_alone(&setup, &case)?;
+        push_figures(ctx, &case, &image, rates, alone);
+    }
+    rig.stop().await
+}
+
+/// One payload's run: its name, bytes and encoding, and how many messages.
+struct Case<'a> {
+    name: &'a str,
+    payload: &'a [u8],
+    encoding: &'a ZEncoding,
+    n: u64,
+}
+
+/// Messages per second through the three paths.
+struct Rates {
+    relay: f64,
+    raw: f64,
+    forward: f64,
+}
+
+/// The relay, a robot, a sink and the bare forwarder on one bench network, with the sink's
+/// counters of each path.
+struct Rig {
+    net: Net,
+    keys: sarp_wire::keys::Keys,
+    trigger: sarp_bus::service::ShutdownTrigger,
+    relay: tokio::task::JoinHandle<Result<(), sarp_bus::BusError>>,
+    relay_counters: std::sync::Arc<sarp_bus::service::Counters>,
+    robot: sarp_bus::Bus,
+    sink: sarp_bus::Bus,
+    locals: Counter,
+    raw_key: String,
+    raw_sink: Counter,
+    fwd_in: String,
+    forwarded: Counter,
+    forwarder: tokio::task::JoinHandle<anyhow::Result<()>>,
+    forwarder_bus: sarp_bus::Bus,
+    /// Local graphs the sink has had so far.
+    delivered: u64,
+}
+
+impl Rig {
+    async fn start(setup: &sarp_system::SystemSetup) -> anyhow::Result<Self> {
+        let net = Net::new("relay").await?;
+        let keys = net.hub.keys().clone();
+        let (trigger, shutdown) = Shutdown::new();
+        let relay_ctx = ServiceContext::new(
+            net.client("perception-relay.0").await?,
+            "perception-relay",
+            "0",
+            shutdown,
+        );
+        let relay_counters = relay_ctx.counters.clone();
+        let relay = tokio::spawn(perception_relay::run(
+            relay_ctx,
+            setup.world.layouts().labels(),
+        ));
+        let robot = net.client("robot").await?;
+        let sink = net.client("sink").await?;
+        let locals = Counter::on(&sink, &keys.local_graph_any()).await?;
+        let raw_key = format!("{}/bench/raw", keys.root());
+        let raw_sink = Counter::on(&sink, &raw_key).await?;
+        let fwd_in = format!("{}/bench/forward/in", keys.root());
+        let fwd_out = format!("{}/bench/forward/out", keys.root());
+        let forwarded = Counter::on(&sink, &fwd_out).await?;
+        let forwarder_bus = net.client("forwarder").await?;
+        let forwarder = tokio::spawn(forward(
+            forwarder_bus.session().clone(),
+            fwd_in.clone(),
+            fwd_out,
+        ));
+        robot
+            .wait_for_subscribers(&keys.perception_raw("r1"), WAIT)
+            .await?;
+        robot.wait_for_subscribers(&raw_key, WAIT).await?;
+        robot.wait_for_subscribers(&fwd_in, WAIT).await?;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        Ok(Self {
+            net,
+            keys,
+            trigger,
+            relay,
+            relay_counters,
+            robot,
+            sink,
+            locals,
+            raw_key,
+            raw_sink,
+            fwd_in,
+            forwarded,
+            forwarder,
+            forwarder_bus,
+            delivered: 0,
+        })
+    }
+
+    /// `n` messages through the relay (to local graphs), `n` through raw pub/sub, and `n`
+    /// through the bare forwarder; each path is warmed up first with a tenth of them (the
+    /// first messages pay for route and buffer set-up).
+    async fn measure(&mut self, case: &Case<'_>) -> anyhow::Result<Rates> {
+        let warm = case.n / 10;
+        self.through_relay(case, warm, "relay warm-up").await?;
+        through(
+            &self.robot,
+            &self.raw_key,
+            &self.raw_sink,
+            case,
+            warm,
+            "raw Zenoh warm-up",
         )
         .await?;
-        delivered += n;
-        locals.wait_for(delivered, "relay").await?;
-        let relay_rate = n as f64 / t.elapsed().as_secs_f64();
-
-        let base = raw_sink.count();
+        let (fwd, forwarded) = (&self.fwd_in, &self.forwarded);
+        through(
+            &self.robot,
+            fwd,
+            forwarded,
+            case,
+            warm,
+            "bare forwarder warm-up",
+        )
+        .await?;
+        let rate = |t: Instant| case.n as f64 / t.elapsed().as_secs_f64();
         let t = Instant::now();
-        blast(&robot, &raw_key, payload, encoding, n, &raw_sink, base).await?;
-        raw_sink.wait_for(base + n, "raw Zenoh").await?;
-        let raw_rate = n as f64 / t.elapsed().as_secs_f64();
-
-        let base = forwarded.count();
+        self.through_relay(case, case.n, "relay").await?;
+        let relay = rate(t);
         let t = Instant::now();
-        blast(&robot, &fwd_in, payload, encoding, n, &forwarded, base).await?;
-        forwarded.wait_for(base + n, "bare forwarder").await?;
-        let forward_rate = n as f64 / t.elapsed().as_secs_f64();
-
-        // The relay's own code alone, on this thread: what of the path is not Zenoh's.
-        let labels = setup.world.layouts().labels();
-        let mime = if *name == "json" {
-            "application/json"
-        } else {
-            "application/octet-stream"
-        };
+        through(
+            &self.robot,
+            &self.raw_key,
+            &self.raw_sink,
+            case,
+            case.n,
+            "raw Zenoh",
+        )
+        .await?;
+        let raw = rate(t);
         let t = Instant::now();
-        for _ in 0..n {
-            let g = perception_relay::convert("k", "r1", mime, payload, &labels)
-                .map_err(|e| anyhow::anyhow!("the bench's image was refused: {e}"))?;
-            std::hint::black_box(sarp_wire::codec::encode(&sarp_wire::Envelope::new(
-                "perception-relay.0",
-                0,
-                0,
-                g,
-            )));
-        }
-        let alone = n as f64 / t.elapsed().as_secs_f64();
-        ctx.push(
-            Figure::new(
-                BenchName::Relay,
-                format!("{name}: decode, validate, encode alone"),
-                alone,
-                "graphs/s",
-            )
-            .samples(n),
+        let (fwd, forwarded) = (&self.fwd_in, &self.forwarded);
+        through(&self.robot, fwd, forwarded, case, case.n, "bare forwarder").await?;
+        let forward = rate(t);
+        Ok(Rates {
+            relay,
+            raw,
+            forward,
+        })
+    }
+
+    /// `n` of the case's messages on the robot's raw key, until the sink has their local
+    /// graphs.
+    async fn through_relay(&mut self, case: &Case<'_>, n: u64, what: &str) -> anyhow::Result<()> {
+        let key = self.keys.perception_raw("r1");
+        let (payload, encoding) = (case.payload, case.encoding);
+        blast(
+            &self.robot,
+            &key,
+            payload,
+            encoding,
+            n,
+            &self.locals,
+            self.delivered,
+        )
+        .await?;
+        self.delivered += n;
+        self.locals.wait_for(self.delivered, what).await
+    }
+
+    /// Stops the forwarder and the relay (which must have refused none of the images).
+    async fn stop(self) -> anyhow::Result<()> {
+        self.forwarder.abort();
+        self.forwarder_bus.close().await;
+        let status = self.relay_counters.status("perception-relay", "0", 0.0);
+        anyhow::ensure!(
+            status.rejected == 0,
+            "the relay rejected {} of the bench's images",
+            status.rejected
         );
+        self.trigger.trigger();
+        tokio::time::timeout(WAIT, self.relay)
+            .await
+            .context("the relay did not stop")???;
+        for b in [self.robot, self.sink] {
+            b.close().await;
+        }
+        self.net.close().await;
+        Ok(())
+    }
+}
 
-        let f = Figure::new(
+/// `n` of the case's messages on `key`, until `sink` has counted them.
+async fn through(
+    robot: &sarp_bus::Bus,
+    key: &str,
+    sink: &Counter,
+    case: &Case<'_>,
+    n: u64,
+    what: &str,
+) -> anyhow::Result<()> {
+    let base = sink.count();
+    blast(robot, key, case.payload, case.encoding, n, sink, base).await?;
+    sink.wait_for(base + n, what).await
+}
+
+/// The relay's own code alone, on this thread: what of the path is not Zenoh's (graphs/s).
+fn relay_alone(setup: &sarp_system::SystemSetup, case: &Case<'_>) -> anyhow::Result<f64> {
+    let labels = setup.world.layouts().labels();
+    let mime = if case.name == "json" {
+        "application/json"
+    } else {
+        "application/octet-stream"
+    };
+    let t = Instant::now();
+    for _ in 0..case.n {
+        let g = perception_relay::convert("k", "r1", mime, case.payload, &labels)
+            .map_err(|e| anyhow::anyhow!("the bench's image was refused: {e}"))?;
+        std::hint::black_box(sarp_wire::codec::encode(&sarp_wire::Envelope::new(
+            "perception-relay.0",
+            0,
+            0,
+            g,
+        )));
+    }
+    Ok(case.n as f64 / t.elapsed().as_secs_f64())
+}
+
+fn push_figures(ctx: &mut Ctx, case: &Case<'_>, image: &LocalSceneGraph, rates: Rates, alone: f64) {
+    let (name, n, bytes) = (case.name, case.n, case.payload.len());
+    ctx.push(
+        Figure::new(
             BenchName::Relay,
-            format!(
-                "{name} in, {} B, {} detections",
-                payload.len(),
-                image.detections.len()
-            ),
-            relay_rate,
+            format!("{name}: decode, validate, encode alone"),
+            alone,
             "graphs/s",
         )
-        .ceiling(raw_rate, "raw Zenoh pub/sub, same payload")
-        .samples(n)
-        .ratio_at_least(0.5);
-        let fast = f.value >= 20_000.0;
-        ctx.push(f.target(">= 20000 graphs/s", fast));
-        ctx.push(
-            Figure::new(
-                BenchName::Relay,
-                format!("{name} in, {} B, against two crossings", payload.len()),
-                relay_rate,
-                "graphs/s",
-            )
-            .ceiling(
-                forward_rate,
-                "bare forwarder: the same two Zenoh crossings, no decoding",
-            )
-            .samples(n),
-        );
-    }
-    forwarder.abort();
-    forwarder_bus.close().await;
-    let status = relay_counters.status("perception-relay", "0", 0.0);
-    anyhow::ensure!(
-        status.rejected == 0,
-        "the relay rejected {} of the bench's images",
-        status.rejected
+        .samples(n),
     );
-    trigger.trigger();
-    tokio::time::timeout(WAIT, relay)
-        .await
-        .context("the relay did not stop")???;
-    for b in [robot, sink] {
-        b.close().await;
-    }
-    net.close().await;
-    Ok(())
+    let f = Figure::new(
+        BenchName::Relay,
+        format!(
+            "{name} in, {bytes} B, {} detections",
+            image.detections.len()
+        ),
+        rates.relay,
+        "graphs/s",
+    )
+    .ceiling(rates.raw, "raw Zenoh pub/sub, same payload")
+    .samples(n)
+    .ratio_at_least(0.5);
+    let fast = f.value >= 20_000.0;
+    ctx.push(f.target(">= 20000 graphs/s", fast));
+    ctx.push(
+        Figure::new(
+            BenchName::Relay,
+            format!("{name} in, {bytes} B, against two crossings"),
+            rates.relay,
+            "graphs/s",
+        )
+        .ceiling(
+            rates.forward,
+            "bare forwarder: the same two Zenoh crossings, no decoding",
+        )
+        .samples(n),
+    );
 }
 
 /// Takes every sample on `from` and puts its payload and encoding on `to` as they came, as the

@@ -30,8 +30,19 @@ async fn routed_round_trips(router: &str, n: u64) -> anyhow::Result<Vec<f64>> {
     Ok(ms)
 }
 
+/// What the soak measured.
+struct Soaked {
+    /// Observation to command of every decision (ms).
+    ms: Vec<f64>,
+    /// The same from the round's last observation (ms).
+    from_round: Vec<f64>,
+    /// Raw round trips through the router (ms).
+    rtt: Vec<f64>,
+    tasks: usize,
+    seconds: f64,
+}
+
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
-    let setup = ctx.setup()?;
     let rounds = ctx.pick(2, 10);
     let tasks_per_round = ctx.soak_tasks;
     let description = ctx.soak_deployment.clone();
@@ -45,79 +56,108 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut deployed =
         crate::launch::up(&description, &[format!("router={router}")], &logs).await?;
     tracing::info!(processes = ?deployed.pids(), "soak deployment up");
-    let result = async {
-        let hub = std::sync::Arc::new(
-            sarp_bus::Bus::open(
-                &sarp_bus::ZenohArgs {
-                    mode: Some(sarp_bus::Mode::Client),
-                    connect: vec![router.clone()],
-                    no_multicast_scouting: true,
-                    fleet: "soak".into(),
-                    ..Default::default()
-                },
-                "bench-soak",
-            )
-            .await?,
-        );
-        let mut ms = Vec::new();
-        let mut from_round = Vec::new();
-        let mut tasks = 0;
-        let t0 = Instant::now();
-        for round in 0..rounds {
-            let mut set = tokio::task::JoinSet::new();
-            for spec in sarp_system::soak_tasks(&setup, round, tasks_per_round, ROBOTS_PER_TASK)? {
-                let hub = hub.clone();
-                set.spawn(async move {
-                    sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)
-                        .await
-                        .with_context(|| spec.task_id.clone())
-                });
-            }
-            while let Some(done) = set.join_next().await {
-                let run = done.context("a task driver panicked")??;
-                anyhow::ensure!(
-                    run.lost.is_empty(),
-                    "{}: robots lost {:?}",
-                    run.outcome.task_id,
-                    run.lost
-                );
-                ms.extend(super::decision::decision_latencies(&run.rows));
-                from_round.extend(super::decision::round_latencies(&run.rows));
-                tasks += 1;
-            }
-            let exited = deployed.exited();
-            anyhow::ensure!(exited.is_empty(), "processes exited: {exited:?}");
-        }
-        let seconds = t0.elapsed().as_secs_f64();
-        let rtt = routed_round_trips(&router, ctx.pick(500, 5_000)).await?;
-        if let Ok(hub) = std::sync::Arc::try_unwrap(hub) {
-            hub.close().await;
-        }
-        anyhow::Ok((ms, from_round, rtt, tasks, seconds))
-    }
-    .await;
+    let setup = ctx.setup()?;
+    let result = soak(ctx, &setup, &mut deployed, &router, rounds).await;
     let clean = deployed.down().await;
-    let (mut ms, mut from_round, mut rtt, tasks, seconds) = result?;
+    let mut soaked = result?;
     if !clean {
         tracing::warn!(
             "some soak processes did not stop cleanly (logs in {})",
             logs.display()
         );
     }
-    anyhow::ensure!(!ms.is_empty(), "the soak made no decisions");
-    let n = ms.len() as u64;
-    let case = format!("{rounds} rounds x {tasks_per_round} tasks x {ROBOTS_PER_TASK} robots ({tasks} tasks in {seconds:.0} s)");
+    anyhow::ensure!(!soaked.ms.is_empty(), "the soak made no decisions");
+    let case = format!(
+        "{rounds} rounds x {tasks_per_round} tasks x {ROBOTS_PER_TASK} robots ({} tasks in {:.0} s)",
+        soaked.tasks, soaked.seconds
+    );
+    push_figures(ctx, &case, &mut soaked);
+    let _ = std::fs::remove_dir_all(&logs);
+    Ok(())
+}
+
+/// `rounds` rounds of concurrent tasks on the deployment, then the raw round trips.
+async fn soak(
+    ctx: &Ctx,
+    setup: &sarp_system::SystemSetup,
+    deployed: &mut crate::launch::Deployed,
+    router: &str,
+    rounds: usize,
+) -> anyhow::Result<Soaked> {
+    let hub = std::sync::Arc::new(
+        sarp_bus::Bus::open(
+            &sarp_bus::ZenohArgs {
+                mode: Some(sarp_bus::Mode::Client),
+                connect: vec![router.to_owned()],
+                no_multicast_scouting: true,
+                fleet: "soak".into(),
+                ..Default::default()
+            },
+            "bench-soak",
+        )
+        .await?,
+    );
+    let mut soaked = Soaked {
+        ms: Vec::new(),
+        from_round: Vec::new(),
+        rtt: Vec::new(),
+        tasks: 0,
+        seconds: 0.0,
+    };
+    let t0 = Instant::now();
+    for round in 0..rounds {
+        let mut set = tokio::task::JoinSet::new();
+        for spec in sarp_system::soak_tasks(setup, round, ctx.soak_tasks, ROBOTS_PER_TASK)? {
+            let hub = hub.clone();
+            set.spawn(async move {
+                sarp_system::drive_task(&hub, &spec, Duration::from_secs(90), |_| {}, || None)
+                    .await
+                    .with_context(|| spec.task_id.clone())
+            });
+        }
+        while let Some(done) = set.join_next().await {
+            let run = done.context("a task driver panicked")??;
+            anyhow::ensure!(
+                run.lost.is_empty(),
+                "{}: robots lost {:?}",
+                run.outcome.task_id,
+                run.lost
+            );
+            soaked
+                .ms
+                .extend(super::decision::decision_latencies(&run.rows));
+            soaked
+                .from_round
+                .extend(super::decision::round_latencies(&run.rows));
+            soaked.tasks += 1;
+        }
+        let exited = deployed.exited();
+        anyhow::ensure!(exited.is_empty(), "processes exited: {exited:?}");
+    }
+    soaked.seconds = t0.elapsed().as_secs_f64();
+    soaked.rtt = routed_round_trips(router, ctx.pick(500, 5_000)).await?;
+    if let Ok(hub) = std::sync::Arc::try_unwrap(hub) {
+        hub.close().await;
+    }
+    Ok(soaked)
+}
+
+fn push_figures(ctx: &mut Ctx, case: &str, s: &mut Soaked) {
+    let n = s.ms.len() as u64;
     for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
         let mut f = Figure::new(
             BenchName::Soak,
             format!("{case} {what}"),
-            quantile(&mut ms, p),
+            quantile(&mut s.ms, p),
             "ms",
         )
-        .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
+        .ceiling(
+            quantile(&mut s.rtt, p),
+            "raw Zenoh round trip via the router",
+        )
         .samples(n);
         // At fewer tasks the figure is a point on the load curve, not the target.
-        if what == "p99" && tasks_per_round == usize::from(MAX_TASKS) {
+        if what == "p99" && ctx.soak_tasks == usize::from(MAX_TASKS) {
             let met = f.value <= 10.0;
             f = f.target("p99 <= 10 ms", met);
         }
@@ -125,19 +165,20 @@ pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
     }
     // The same decisions from their round's last observation: what of the figure above is the
     // wait for a robot's teammates, and what the base station's.
-    let m = from_round.len() as u64;
+    let m = s.from_round.len() as u64;
     for (what, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
         ctx.push(
             Figure::new(
                 BenchName::Soak,
                 format!("the same from the round's last observation, {what}"),
-                quantile(&mut from_round, p),
+                quantile(&mut s.from_round, p),
                 "ms",
             )
-            .ceiling(quantile(&mut rtt, p), "raw Zenoh round trip via the router")
+            .ceiling(
+                quantile(&mut s.rtt, p),
+                "raw Zenoh round trip via the router",
+            )
             .samples(m),
         );
     }
-    let _ = std::fs::remove_dir_all(&logs);
-    Ok(())
 }

@@ -1,0 +1,290 @@
+//! The invariants a run is checked against, as it runs and at its end. Each failure names the
+//! seed, the step (the number of the event being handled) and the invariant.
+
+use crate::{Failure, SimReport};
+use inference::core::InferenceCore;
+use sarp_bus::core::Now;
+use sarp_wire::{Command, Observation, TaskOutcome, TaskSpec};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// The invariants' names, as failures give them.
+pub mod invariant {
+    /// Every assigned task ends: a report, an explicit failure, or all its robots lost.
+    pub const TASK_ENDS: &str = "task-ends";
+    /// A task ends within its step limit.
+    pub const STEP_LIMIT: &str = "step-limit";
+    /// No task is started twice by one policy (a restarted one resumes from the journal).
+    pub const STARTED_ONCE: &str = "started-once";
+    /// Every end said of a task is the same end.
+    pub const ONE_END: &str = "one-end";
+    /// No robot acts twice on one command: a repeated command is answered with the same
+    /// observation.
+    pub const ACTS_ONCE: &str = "acts-once";
+    /// No command goes to a robot of another task.
+    pub const OWN_ROBOTS: &str = "own-robots";
+    /// A command of a step, sent again, says the same.
+    pub const SAME_COMMAND: &str = "same-command";
+    /// The graph version never goes backwards at a follower (inference), fusion's restarts
+    /// included.
+    pub const VERSIONS_FORWARD: &str = "versions-forward";
+    /// A restarted graph fusion comes back at the last version it published.
+    pub const FUSION_RESTORES: &str = "fusion-restores";
+}
+
+pub(crate) struct Checker {
+    spec: TaskSpec,
+    /// Per policy incarnation, the tasks it started (solved anew).
+    solves: BTreeMap<(u32, String), u32>,
+    resumed: BTreeSet<(u32, String)>,
+    ends: Vec<TaskOutcome>,
+    observations: BTreeMap<(String, u32), Observation>,
+    commands: BTreeMap<(String, u32), Command>,
+    version: u64,
+    failures: Vec<(u64, Now, &'static str, String)>,
+    pending: Vec<(&'static str, String)>,
+}
+
+impl Checker {
+    pub fn new(spec: TaskSpec) -> Self {
+        Self {
+            spec,
+            solves: BTreeMap::new(),
+            resumed: BTreeSet::new(),
+            ends: Vec::new(),
+            observations: BTreeMap::new(),
+            commands: BTreeMap::new(),
+            version: 0,
+            failures: Vec::new(),
+            pending: Vec::new(),
+        }
+    }
+
+    fn fail(&mut self, invariant: &'static str, detail: String) {
+        self.pending.push((invariant, detail));
+    }
+
+    /// A policy asked for a task's solve: a task starts once per policy, and a restarted
+    /// policy solves only what it resumes.
+    pub fn solve(&mut self, task: &str, incarnation: u32) {
+        let n = self
+            .solves
+            .entry((incarnation, task.to_owned()))
+            .or_default();
+        *n += 1;
+        let n = *n;
+        if n > 1 {
+            self.fail(
+                invariant::STARTED_ONCE,
+                format!("task {task} started {n} times"),
+            );
+        }
+        let resumed = self.resumed.contains(&(incarnation, task.to_owned()));
+        if incarnation > 0 && !resumed && self.ends.is_empty() && self.was_started(task) {
+            self.fail(
+                invariant::STARTED_ONCE,
+                format!("task {task} started again by restarted policy {incarnation} without its journal"),
+            );
+        }
+    }
+
+    /// Whether a command of the task went out: from then on the fleet knows the task started.
+    fn was_started(&self, _task: &str) -> bool {
+        !self.commands.is_empty()
+    }
+
+    pub fn resumed(&mut self, task: &str, incarnation: u32) {
+        self.resumed.insert((incarnation, task.to_owned()));
+    }
+
+    pub fn ended(&mut self, o: &TaskOutcome) {
+        if let Some(first) = self.ends.first() {
+            if first != o {
+                let detail = format!("task {} ended as {first:?} and as {o:?}", o.task_id);
+                self.fail(invariant::ONE_END, detail);
+            }
+        }
+        self.ends.push(o.clone());
+    }
+
+    pub fn command(&mut self, c: &Command, _incarnation: u32) {
+        if c.task_id == self.spec.task_id && !self.spec.robots.contains(&c.robot_id) {
+            let detail = format!("command of task {} to robot {}", c.task_id, c.robot_id);
+            self.fail(invariant::OWN_ROBOTS, detail);
+        }
+        let key = (c.robot_id.clone(), c.step);
+        match self.commands.get(&key) {
+            Some(earlier) if earlier.action != c.action => {
+                let detail = format!(
+                    "robot {} step {}: {:?} and then {:?}",
+                    c.robot_id, c.step, earlier.action, c.action
+                );
+                self.fail(invariant::SAME_COMMAND, detail);
+            }
+            Some(_) => {}
+            None => {
+                self.commands.insert(key, c.clone());
+            }
+        }
+    }
+
+    /// A robot published an observation: one of a step it answered before is the same one.
+    pub fn observation(&mut self, o: &Observation) {
+        let key = (o.robot_id.clone(), o.step);
+        match self.observations.get(&key) {
+            Some(earlier) if earlier != o => {
+                let detail = format!(
+                    "robot {} acted twice on step {}: at {} and at {}",
+                    o.robot_id, o.step, earlier.waypoint, o.waypoint
+                );
+                self.fail(invariant::ACTS_ONCE, detail);
+            }
+            Some(_) => {}
+            None => {
+                self.observations.insert(key, o.clone());
+            }
+        }
+    }
+
+    /// Graph fusion came back from its state directory at `version`; it had published up to
+    /// `published`.
+    pub fn fusion_restarted(&mut self, version: u64, published: u64) {
+        if version != published {
+            let detail = format!(
+                "graph fusion came back at version {version}, it had published {published}"
+            );
+            self.fail(invariant::FUSION_RESTORES, detail);
+        }
+    }
+
+    /// After each event: what it broke, numbered with the step.
+    pub fn after_step(&mut self, step: u64, now: Now, inference: &InferenceCore) {
+        let v = inference.follower().graph.version();
+        if v < self.version {
+            let detail = format!(
+                "inference's graph went from version {} to {v}",
+                self.version
+            );
+            self.fail(invariant::VERSIONS_FORWARD, detail);
+        }
+        self.version = v;
+        for (inv, detail) in self.pending.drain(..) {
+            self.failures.push((step, now, inv, detail));
+        }
+    }
+
+    /// The end of the run: the task ended, within its step limit.
+    pub fn finish(mut self, seed: u64, step: u64, now: Now, report: &SimReport) -> Vec<Failure> {
+        match &report.outcome {
+            None => self.failures.push((
+                step,
+                now,
+                invariant::TASK_ENDS,
+                format!(
+                    "task {} had not ended at {:.1} s",
+                    self.spec.task_id,
+                    now.as_secs_f64()
+                ),
+            )),
+            Some(o) if o.steps > report.step_limit => self.failures.push((
+                step,
+                now,
+                invariant::STEP_LIMIT,
+                format!("{} rounds, the limit is {}", o.steps, report.step_limit),
+            )),
+            Some(_) => {}
+        }
+        self.failures
+            .into_iter()
+            .map(|(step, at, invariant, detail)| Failure {
+                seed,
+                step,
+                at,
+                invariant,
+                detail,
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sarp_wire::{Action, TargetObservation};
+
+    fn spec() -> TaskSpec {
+        TaskSpec {
+            task_id: "t".into(),
+            scene: "FloorPlan1".into(),
+            target: "Mug".into(),
+            robots: vec!["r1".into(), "r2".into()],
+            start_waypoints: vec![0, 1],
+            seed: 1,
+        }
+    }
+
+    fn observation(step: u32, waypoint: u32) -> Observation {
+        Observation {
+            task_id: "t".into(),
+            robot_id: "r1".into(),
+            step,
+            action: Some(Action::Go(waypoint)),
+            observation: TargetObservation::NotDetected,
+            waypoint,
+            pose: nalgebra::Isometry3::identity(),
+            cost: 1.0,
+            local_graph_seq: None,
+        }
+    }
+
+    fn command(robot: &str, step: u32, to: u32) -> Command {
+        Command {
+            task_id: "t".into(),
+            robot_id: robot.into(),
+            step,
+            action: Action::Go(to),
+            belief: vec![],
+            biased: false,
+        }
+    }
+
+    fn names(c: &mut Checker) -> Vec<&'static str> {
+        c.pending.drain(..).map(|(i, _)| i).collect()
+    }
+
+    #[test]
+    fn each_invariant_fails_on_what_breaks_it() {
+        let mut c = Checker::new(spec());
+        c.observation(&observation(1, 3));
+        c.observation(&observation(1, 3));
+        assert!(
+            names(&mut c).is_empty(),
+            "the same observation again is no failure"
+        );
+        c.observation(&observation(1, 4));
+        assert_eq!(names(&mut c), [invariant::ACTS_ONCE]);
+
+        c.command(&command("r1", 1, 3), 0);
+        c.command(&command("r1", 1, 3), 0);
+        assert!(names(&mut c).is_empty());
+        c.command(&command("r1", 1, 5), 0);
+        assert_eq!(names(&mut c), [invariant::SAME_COMMAND]);
+        c.command(&command("r9", 1, 5), 0);
+        assert_eq!(names(&mut c), [invariant::OWN_ROBOTS]);
+
+        c.solve("t", 0);
+        assert!(names(&mut c).is_empty());
+        c.solve("t", 0);
+        assert_eq!(names(&mut c), [invariant::STARTED_ONCE]);
+        // A restarted policy that did not resume the task from its journal starts it again.
+        c.solve("t", 1);
+        assert_eq!(names(&mut c), [invariant::STARTED_ONCE]);
+        c.resumed("t", 2);
+        c.solve("t", 2);
+        assert!(names(&mut c).is_empty());
+
+        c.fusion_restarted(7, 7);
+        assert!(names(&mut c).is_empty());
+        c.fusion_restarted(6, 7);
+        assert_eq!(names(&mut c), [invariant::FUSION_RESTORES]);
+    }
+}

@@ -1,0 +1,252 @@
+//! The whole fleet under the deterministic network simulator (`sarp_simnet`): the services'
+//! own cores, simulated robots and an operator on a virtual clock.
+//!
+//! - With no faults, every seed decides what the library's run of the same trial decides
+//!   (`sarp_eval::run_team_trial`): the same actions from the same waypoints, the same end.
+//! - With every kind of fault (delays that reorder keys, duplicates, robots cut off, robots
+//!   that die, the policy killed and restarted with its journals, graph fusion killed and
+//!   restarted from its state directory, clocks that jump), every seed keeps every invariant
+//!   (`sarp_simnet::check::invariant`).
+//! - A policy restarted from its journals decides what it would have decided without the
+//!   crash; and faults that lose nothing for good (delays that reorder keys, duplicates, the
+//!   policy's restarts) change no decision at all.
+//!
+//! - In a building (four rooms, one and two robots), without faults every seed decides what the
+//!   library's building trial decides (`sarp_eval::building::run_building_trial`), and with
+//!   every fault keeps every invariant.
+//!
+//! `SARP_SIMNET_SEEDS` (default 1000 with faults; a fifth of it without, a fiftieth in the
+//! building) sets the seeds.
+
+use sarp_agent::Method;
+use sarp_simnet::{FaultKinds, SimConfig, SimReport, Summary};
+
+fn seeds() -> u64 {
+    std::env::var("SARP_SIMNET_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1000)
+}
+
+/// Seed `seed`'s run: a floor plan and a robot count drawn from it, as `sarp simnet` draws
+/// them.
+fn config(seed: u64, faults: FaultKinds) -> SimConfig {
+    SimConfig::of_seed(seed, faults)
+}
+
+fn run(cfg: &SimConfig) -> SimReport {
+    let setup = sarp_tests::system_setup();
+    sarp_simnet::run(&setup, cfg).unwrap_or_else(|e| panic!("seed {}: {e}", cfg.seed))
+}
+
+fn assert_kept(summary: &Summary) {
+    let lines: Vec<String> = summary.failures.iter().map(|f| f.to_string()).collect();
+    assert!(
+        lines.is_empty() && summary.errors.is_empty(),
+        "{} invariant failures ({}), errors {:?} (rerun one with `sarp simnet --seed S --faults F --trace`)",
+        lines.len(),
+        lines.join("; "),
+        summary.errors
+    );
+}
+
+#[test]
+fn without_faults_every_seed_decides_as_the_library() {
+    let eval = sarp_tests::eval_setup();
+    let setup = sarp_tests::system_setup();
+    let n = (seeds() / 5).max(1);
+    let mut summary = Summary::default();
+    for seed in 1..=n {
+        let cfg = config(seed, FaultKinds::default());
+        let sim = run(&cfg);
+        summary.add(&sim);
+        let planned = sarp_system::plan_task(&setup, &cfg.scene, None, cfg.robots, seed).unwrap();
+        let trial =
+            sarp_sim::sample_trial(&eval.world, &cfg.scene, Default::default(), seed, 0).unwrap();
+        let starts: Vec<usize> = planned
+            .spec
+            .start_waypoints
+            .iter()
+            .map(|&s| s as usize)
+            .collect();
+        let lib = sarp_eval::run_team_trial(&eval, &trial, Method::Sarp, &starts).unwrap();
+        let what = format!("seed {seed}: {} with {} robots", cfg.scene, cfg.robots);
+        assert_eq!(
+            sim.trajectory(),
+            sarp_tests::library_trajectory(&lib),
+            "{what}"
+        );
+        let o = sim
+            .outcome
+            .as_ref()
+            .unwrap_or_else(|| panic!("{what}: no end"));
+        assert_eq!(
+            o.reported_location,
+            lib.reported.map(|j| j as u32),
+            "{what}"
+        );
+        assert!(
+            (o.total_cost - lib.cost).abs() < 1e-9,
+            "{what}: cost {} and {}",
+            o.total_cost,
+            lib.cost
+        );
+    }
+    assert_kept(&summary);
+    assert!(
+        summary.faults.is_empty(),
+        "faults injected: {:?}",
+        summary.faults
+    );
+    eprintln!("{n} fault-free seeds decided as the library");
+}
+
+#[test]
+fn with_every_fault_every_seed_keeps_every_invariant() {
+    let mut summary = Summary::default();
+    for seed in 1..=seeds() {
+        summary.add(&run(&config(seed, FaultKinds::all())));
+    }
+    assert_kept(&summary);
+    for kind in [
+        "lost",
+        "duplicated",
+        "robot_died",
+        "policy_killed",
+        "fusion_killed",
+        "clock_jumped",
+    ] {
+        assert!(
+            summary.faults.get(kind).is_some_and(|&n| n > 0),
+            "no {kind} fault in {:?}",
+            summary.faults
+        );
+    }
+    eprintln!(
+        "{} seeds with faults, {} tasks ended ({} reported), faults {:?}",
+        summary.seeds, summary.tasks_ended, summary.found, summary.faults
+    );
+}
+
+#[test]
+fn a_policy_restarted_from_its_journals_decides_as_without_the_crash() {
+    let restart = FaultKinds {
+        policy_restart: true,
+        ..Default::default()
+    };
+    let mut restarted = 0;
+    for seed in 1..=(seeds() / 10).max(1) {
+        let crashed = run(&config(seed, restart));
+        let clean = run(&config(seed, FaultKinds::default()));
+        assert!(
+            crashed.failures.is_empty(),
+            "seed {seed}: {:?}",
+            crashed.failures
+        );
+        assert_eq!(crashed.trajectory(), clean.trajectory(), "seed {seed}");
+        assert_eq!(crashed.outcome, clean.outcome, "seed {seed}");
+        restarted += usize::from(crashed.faults.contains_key("policy_killed"));
+    }
+    assert!(restarted > 0, "no seed killed the policy");
+}
+
+#[test]
+fn faults_that_lose_nothing_for_good_change_no_decision() {
+    let lossless = FaultKinds {
+        delay: true,
+        duplicate: true,
+        policy_restart: true,
+        ..Default::default()
+    };
+    let mut summary = Summary::default();
+    for seed in 1..=(seeds() / 10).max(1) {
+        let faulty = run(&config(seed, lossless));
+        let clean = run(&config(seed, FaultKinds::default()));
+        summary.add(&faulty);
+        assert_eq!(faulty.trajectory(), clean.trajectory(), "seed {seed}");
+        assert_eq!(faulty.outcome, clean.outcome, "seed {seed}");
+    }
+    assert_kept(&summary);
+    assert!(
+        summary.faults.contains_key("duplicated"),
+        "{:?}",
+        summary.faults
+    );
+}
+
+/// The building of `tests/building_equivalence.rs`: four rooms.
+const BUILDING: (usize, u64) = (4, 7);
+
+#[test]
+fn in_a_building_decisions_are_the_library_s_and_faults_keep_every_invariant() {
+    use sarp_eval::building::{run_building_trial, team_starts, House, Planning, RoomTypeTable};
+    let eval = sarp_tests::eval_setup();
+    let building = sarp_world::Building::make(&eval.world, BUILDING.0, BUILDING.1).unwrap();
+    let name = building.bus_name(&eval.world).unwrap().to_string();
+    let house = House::new(&eval.world, building).unwrap();
+    let table = RoomTypeTable::from_training(&eval.world);
+    let mut summary = Summary::default();
+    let n = (seeds() / 50).max(2);
+    for seed in 1..=n {
+        let robots = 1 + (seed % 2) as usize;
+        let clean = SimConfig {
+            scene: name.clone(),
+            robots,
+            ..SimConfig::of_seed(seed, FaultKinds::default())
+        };
+        let sim = run(&clean);
+        let spec = sarp_sim::sample_building_trial(
+            &eval.world,
+            &house.building,
+            &house.map,
+            Default::default(),
+            seed,
+            0,
+        )
+        .unwrap();
+        let starts = team_starts(spec.start, robots, house.len());
+        let lib = run_building_trial(
+            &eval,
+            &house,
+            &table,
+            &spec,
+            Method::Sarp,
+            &starts,
+            sarp_agent::Coordination::Sequential,
+            Planning::Hierarchical,
+        )
+        .unwrap()
+        .outcome;
+        let what = format!("seed {seed}: {name} with {robots} robots");
+        assert_eq!(
+            sim.trajectory(),
+            sarp_tests::library_trajectory(&lib),
+            "{what}"
+        );
+        let o = sim
+            .outcome
+            .as_ref()
+            .unwrap_or_else(|| panic!("{what}: no end"));
+        assert_eq!(
+            o.reported_location,
+            lib.reported.map(|j| j as u32),
+            "{what}"
+        );
+        assert!(
+            (o.total_cost - lib.cost).abs() < 1e-9,
+            "{what}: cost {} and {}",
+            o.total_cost,
+            lib.cost
+        );
+        summary.add(&sim);
+        summary.add(&run(&SimConfig {
+            faults: FaultKinds::all(),
+            ..clean
+        }));
+    }
+    assert_kept(&summary);
+    eprintln!(
+        "{n} building seeds decided as the library, and kept every invariant with faults: {:?}",
+        summary.faults
+    );
+}
