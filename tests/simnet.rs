@@ -128,26 +128,29 @@ fn with_every_fault_every_seed_keeps_every_invariant() {
     );
 }
 
+/// With faults that lose nothing for good, `sarp_simnet::run` runs each seed again without
+/// faults and compares every decision and the end (`check::invariant::SAME_DECISIONS`).
+fn decides_as_without_faults(faults: FaultKinds, n: u64) -> Summary {
+    assert!(faults.lose_nothing());
+    let mut summary = Summary::default();
+    for seed in 1..=n {
+        summary.add(&run(&config(seed, faults)));
+    }
+    assert_kept(&summary);
+    summary
+}
+
 #[test]
 fn a_policy_restarted_from_its_journals_decides_as_without_the_crash() {
     let restart = FaultKinds {
         policy_restart: true,
         ..Default::default()
     };
-    let mut restarted = 0;
-    for seed in 1..=(seeds() / 10).max(1) {
-        let crashed = run(&config(seed, restart));
-        let clean = run(&config(seed, FaultKinds::default()));
-        assert!(
-            crashed.failures.is_empty(),
-            "seed {seed}: {:?}",
-            crashed.failures
-        );
-        assert_eq!(crashed.trajectory(), clean.trajectory(), "seed {seed}");
-        assert_eq!(crashed.outcome, clean.outcome, "seed {seed}");
-        restarted += usize::from(crashed.faults.contains_key("policy_killed"));
-    }
-    assert!(restarted > 0, "no seed killed the policy");
+    let summary = decides_as_without_faults(restart, (seeds() / 10).max(1));
+    assert!(
+        summary.faults.contains_key("policy_killed"),
+        "no seed killed the policy"
+    );
 }
 
 #[test]
@@ -158,15 +161,7 @@ fn faults_that_lose_nothing_for_good_change_no_decision() {
         policy_restart: true,
         ..Default::default()
     };
-    let mut summary = Summary::default();
-    for seed in 1..=(seeds() / 10).max(1) {
-        let faulty = run(&config(seed, lossless));
-        let clean = run(&config(seed, FaultKinds::default()));
-        summary.add(&faulty);
-        assert_eq!(faulty.trajectory(), clean.trajectory(), "seed {seed}");
-        assert_eq!(faulty.outcome, clean.outcome, "seed {seed}");
-    }
-    assert_kept(&summary);
+    let summary = decides_as_without_faults(lossless, (seeds() / 5).max(1));
     assert!(
         summary.faults.contains_key("duplicated"),
         "{:?}",

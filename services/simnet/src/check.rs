@@ -29,6 +29,9 @@ pub mod invariant {
     pub const VERSIONS_FORWARD: &str = "versions-forward";
     /// A restarted graph fusion comes back at the last version it published.
     pub const FUSION_RESTORES: &str = "fusion-restores";
+    /// Faults that lose nothing for good (`FaultKinds::lose_nothing`) change no decision: the
+    /// run decides what the same seed decides without faults.
+    pub const SAME_DECISIONS: &str = "same-decisions";
 }
 
 pub(crate) struct Checker {
@@ -204,6 +207,33 @@ impl Checker {
             })
             .collect()
     }
+}
+
+/// A run against the same seed's run without faults: the first decision that differs, or a
+/// different end, as a failure.
+pub fn same_decisions(run: &SimReport, clean: &SimReport) -> Option<Failure> {
+    let (a, b) = (run.trajectory(), clean.trajectory());
+    let detail = match a.iter().zip(&b).position(|(x, y)| x != y) {
+        Some(i) => Some(format!(
+            "decision {i}: {:?}, without faults {:?}",
+            a[i], b[i]
+        )),
+        None if a.len() != b.len() => {
+            Some(format!("{} decisions, without faults {}", a.len(), b.len()))
+        }
+        None if run.outcome != clean.outcome => Some(format!(
+            "ended as {:?}, without faults {:?}",
+            run.outcome, clean.outcome
+        )),
+        None => None,
+    }?;
+    Some(Failure {
+        seed: run.seed,
+        step: run.steps,
+        at: run.end_time,
+        invariant: invariant::SAME_DECISIONS,
+        detail,
+    })
 }
 
 #[cfg(test)]

@@ -54,6 +54,15 @@ impl FaultKinds {
     pub fn any(&self) -> bool {
         *self != Self::default()
     }
+
+    /// Whether these faults lose nothing for good: a message is late, comes twice, or (the
+    /// policy's restart) is lost while the robustness rules make it good again (a resent
+    /// command, a repeated assignment, the journal). Then every decision must be what it is
+    /// without faults. Partitions, deaths, fusion's restarts and clock jumps can change them
+    /// (a robot lost, a local graph missing, a timeout come early).
+    pub fn lose_nothing(&self) -> bool {
+        !(self.partition || self.robot_death || self.fusion_restart || self.clock_jump)
+    }
 }
 
 /// A fault list that names a kind there is not.

@@ -191,7 +191,28 @@ pub enum SimError {
 }
 
 /// Runs one seed.
+///
+/// When its faults lose nothing for good ([`FaultKinds::lose_nothing`]: delays, duplicates,
+/// the policy's restarts), the seed is run again without faults too, and a decision that
+/// differs is a failure of [`check::invariant::SAME_DECISIONS`].
 pub fn run(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> {
+    let mut report = run_once(setup, cfg)?;
+    if cfg.faults.any() && cfg.faults.lose_nothing() {
+        let clean = SimConfig {
+            faults: FaultKinds::default(),
+            trace: false,
+            ..cfg.clone()
+        };
+        let clean = run_once(setup, &clean)?;
+        report
+            .failures
+            .extend(check::same_decisions(&report, &clean));
+    }
+    Ok(report)
+}
+
+/// One run of the seed, with its faults.
+fn run_once(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> {
     let planned = sarp_system::plan_task(setup, &cfg.scene, None, cfg.robots, cfg.seed)
         .map_err(|e| SimError::Trial(format!("{e:#}")))?;
     let world = &setup.world;
