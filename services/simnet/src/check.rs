@@ -6,6 +6,7 @@ use inference::core::InferenceCore;
 use sarp_bus::core::Now;
 use sarp_wire::{Command, Observation, TaskOutcome, TaskSpec};
 use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
 
 /// The invariants' names, as failures give them.
 pub mod invariant {
@@ -32,6 +33,10 @@ pub mod invariant {
     /// Faults that lose nothing for good (`FaultKinds::lose_nothing`) change no decision: the
     /// run decides what the same seed decides without faults.
     pub const SAME_DECISIONS: &str = "same-decisions";
+    /// Nor do they stall the task: it ends no later than the same seed without faults, plus
+    /// what its faults explain (each round's messages at the largest delay, each of the
+    /// policy's downtimes and the resend that follows it).
+    pub const NO_STALL: &str = "no-stall";
 }
 
 pub(crate) struct Checker {
@@ -225,14 +230,46 @@ pub fn same_decisions(run: &SimReport, clean: &SimReport) -> Option<Failure> {
             "ended as {:?}, without faults {:?}",
             run.outcome, clean.outcome
         )),
-        None => None,
+        None => stalled(run, clean),
     }?;
     Some(Failure {
         seed: run.seed,
         step: run.steps,
         at: run.end_time,
-        invariant: invariant::SAME_DECISIONS,
+        invariant: if detail.starts_with("stalled") {
+            invariant::NO_STALL
+        } else {
+            invariant::SAME_DECISIONS
+        },
         detail,
+    })
+}
+
+/// How many messages in a row one round waits for, at most: an observation, a local graph
+/// through the relay and fusion to inference, the request and the reply, the command.
+const HOPS_PER_ROUND: u32 = 8;
+/// After the policy comes back: its resend of the round's commands, and their answers.
+const AFTER_A_RESTART: Duration = Duration::from_secs(3);
+
+/// Whether `run` ended later than `clean` by more than its faults explain.
+fn stalled(run: &SimReport, clean: &SimReport) -> Option<String> {
+    let plan = &run.plan;
+    let rounds = run.outcome.as_ref().map_or(run.step_limit, |o| o.steps) + 1;
+    let delays = Duration::from_millis(plan.max_delay_ms) * HOPS_PER_ROUND * rounds;
+    let restarts: Duration = plan
+        .policy_kills
+        .iter()
+        .map(|(_, down)| *down + AFTER_A_RESTART)
+        .sum();
+    let (ended, clean_ended) = (run.ended_at?, clean.ended_at?);
+    let allowed = clean_ended + delays + restarts;
+    (ended > allowed).then(|| {
+        format!(
+            "stalled: ended at {:.3} s, without faults at {:.3} s, the faults explain {:.3} s more",
+            ended.as_secs_f64(),
+            clean_ended.as_secs_f64(),
+            (delays + restarts).as_secs_f64()
+        )
     })
 }
 

@@ -132,6 +132,8 @@ pub struct SimReport {
     pub observed: BTreeMap<(u32, usize), u32>,
     /// Faults injected, by kind.
     pub faults: BTreeMap<&'static str, u64>,
+    /// The faults the seed drew.
+    pub plan: FaultPlan,
     pub failures: Vec<Failure>,
     /// What a core could not do (a store that failed): errors of the run, not invariants.
     pub errors: Vec<String>,
@@ -142,6 +144,8 @@ pub struct SimReport {
     pub steps: u64,
     /// The virtual time at the end.
     pub end_time: Duration,
+    /// When the operator heard the task's end.
+    pub ended_at: Option<Duration>,
     /// The task's round limit.
     pub step_limit: u32,
 }
@@ -265,8 +269,9 @@ fn run_on<M: SearchMap>(
         .policy
         .max_rounds
         .unwrap_or(sarp_agent::step_limit(map.len()) as u32);
-    let sim = sim::Sim::new(cfg, setup, planned, robots, rng, plan, step_limit)?;
-    let report = sim.run();
+    let sim = sim::Sim::new(cfg, setup, planned, robots, rng, plan.clone(), step_limit)?;
+    let mut report = sim.run();
+    report.plan = plan;
     Ok(report)
 }
 

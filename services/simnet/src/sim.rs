@@ -575,6 +575,9 @@ impl<'a, M: SearchMap> Sim<'a, M> {
         match &msg.body {
             Body::Task(TaskEvent::Ended(o)) if o.task_id == self.planned.spec.task_id => {
                 self.checker.ended(o);
+                if self.operator.ended.is_none() {
+                    self.report.ended_at = Some(self.now);
+                }
                 self.operator.ended.get_or_insert_with(|| o.clone());
             }
             Body::Command(c) if c.task_id == self.planned.spec.task_id => {
@@ -1045,12 +1048,14 @@ impl SimReport {
             steps_decided: BTreeMap::new(),
             observed: BTreeMap::new(),
             faults: BTreeMap::new(),
+            plan: FaultPlan::default(),
             failures: Vec::new(),
             errors: Vec::new(),
             trace: Vec::new(),
             deliveries: 0,
             steps: 0,
             end_time: Duration::ZERO,
+            ended_at: None,
             step_limit: 0,
         }
     }
