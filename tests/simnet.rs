@@ -169,6 +169,26 @@ fn faults_that_lose_nothing_for_good_change_no_decision() {
     );
 }
 
+/// Seeds 1851, 1921 and 1961 (all faults): the operator's client cut off while the task ended
+/// missed its end; the policy, killed meanwhile, came back with its journal gone and no memory
+/// of the end, and started the task again on the operator's repeated assignment. The policy
+/// now keeps a record of ended tasks in its state directory (`policy::journal::ENDED`).
+#[test]
+fn seeds_1851_1921_1961_a_restarted_policy_answers_an_ended_task_with_its_end() {
+    for seed in [1851, 1921, 1961] {
+        let r = run(&config(seed, FaultKinds::all()));
+        assert!(r.failures.is_empty(), "seed {seed}: {:?}", r.failures);
+        assert!(r.outcome.is_some(), "seed {seed}: no end");
+        for kind in ["policy_killed", "lost"] {
+            assert!(
+                r.faults.contains_key(kind),
+                "seed {seed} no longer holds {kind}: {:?}",
+                r.faults
+            );
+        }
+    }
+}
+
 /// The building of `tests/building_equivalence.rs`: four rooms.
 const BUILDING: (usize, u64) = (4, 7);
 

@@ -70,6 +70,10 @@ pub enum JournalOp {
     Round(Box<RoundRecord>),
     /// The task ended: the journal goes.
     Finish,
+    /// The task ended so: kept in the state directory's record of ended tasks
+    /// (`journal::ENDED`), so that a restarted policy answers a repeated assignment of it with
+    /// its end instead of starting it again. Comes before the task's `Finish`.
+    Ended(Box<TaskOutcome>),
 }
 
 /// What the policy knows about fusion's progress: the graph version (which images it holds is
@@ -163,6 +167,14 @@ impl PolicyCore {
     pub fn next_deadline(&self) -> Option<Now> {
         let tasks = self.running.values().filter_map(TaskRun::deadline);
         tasks.chain(self.missing.values().copied()).min()
+    }
+
+    /// Tasks a policy before this one saw end (`journal::ended`, oldest first): a repeated
+    /// assignment of one is answered with its end.
+    pub fn remember_ended(&mut self, ended: Vec<TaskOutcome>) {
+        for o in ended {
+            self.remember_end(o);
+        }
     }
 
     /// A task a policy before this one was running, read back from its journal.
@@ -412,6 +424,21 @@ impl PolicyCore {
             outcome.steps,
             outcome.reason
         ))));
+        if self.shared.settings.state_dir.is_some() {
+            // Kept before the task's journal goes, so that the end outlives it.
+            let id = outcome.task_id.clone();
+            let finish = out.iter().position(|o| {
+                matches!(o, Output::Journal { task_id, op: JournalOp::Finish } if *task_id == id)
+            });
+            let ended = Output::Journal {
+                task_id: id,
+                op: JournalOp::Ended(Box::new(outcome.clone())),
+            };
+            match finish {
+                Some(i) => out.insert(i, ended),
+                None => out.push(ended),
+            }
+        }
         out.push(Output::Task(TaskEvent::Ended(outcome.clone())));
         out.push(Output::Note(Note::count("tasks_ended")));
         self.remember_end(outcome);

@@ -407,3 +407,38 @@ fn a_task_resumed_from_its_journal_sends_the_commands_it_would_have_sent() {
     let b = commands(&resumed.on_observation(t(900), next));
     assert_eq!(a, b);
 }
+
+#[test]
+fn with_a_state_directory_an_end_is_recorded_and_a_restarted_policy_answers_with_it() {
+    let s = PolicySettings {
+        state_dir: Some("/nonexistent".into()),
+        ..settings()
+    };
+    let mut core = PolicyCore::new(s.clone(), keys()).unwrap();
+    core.on_task_event(t(0), TaskEvent::Assigned(spec("t1", &["r1"])));
+    core.on_planned(t(10), "t1", Ok(corridor()));
+    // The robot never looks: it is lost and the task ends.
+    let out = core.on_timer(t(10 + s.observation_timeout_ms));
+    let end = ends(&out);
+    assert_eq!(end.len(), 1, "{out:?}");
+    let recorded: Vec<TaskOutcome> = out
+        .iter()
+        .filter_map(|o| match o {
+            Output::Journal {
+                op: JournalOp::Ended(e),
+                ..
+            } => Some(TaskOutcome::clone(e)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(recorded, end, "the end is recorded: {out:?}");
+    // A policy that remembers nothing else starts no task on the repeated assignment.
+    let mut restarted = PolicyCore::new(s, keys()).unwrap();
+    restarted.remember_ended(recorded);
+    let again = restarted.on_task_event(t(0), TaskEvent::Assigned(spec("t1", &["r1"])));
+    assert_eq!(ends(&again), end, "{again:?}");
+    assert!(
+        !again.iter().any(|o| matches!(o, Output::Solve(_))),
+        "{again:?}"
+    );
+}

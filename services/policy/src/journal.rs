@@ -23,6 +23,11 @@ use std::path::{Path, PathBuf};
 /// The file name ending of a task's journal.
 pub const SUFFIX: &str = ".task.jsonl";
 
+/// The record of ended tasks in the state directory: one `TaskOutcome` per line, appended
+/// before a task's journal is removed, so that a restarted policy still knows which tasks
+/// ended (and how) and answers a repeated assignment of one with its end.
+pub const ENDED: &str = "ended.jsonl";
+
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
     #[error("task journal {path}: {source}")]
@@ -191,6 +196,52 @@ impl Journal {
     }
 }
 
+/// Appends `outcome` to `dir`'s record of ended tasks ([`ENDED`]) and flushes it.
+pub fn record_end(dir: &Path, outcome: &sarp_wire::TaskOutcome) -> Result<(), JournalError> {
+    let path = dir.join(ENDED);
+    let mut line = serde_json::to_vec(outcome).map_err(|e| JournalError::Bad {
+        path: path.clone(),
+        line: 0,
+        message: e.to_string(),
+    })?;
+    line.push(b'\n');
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    f.write_all(&line)
+        .and_then(|_| f.flush())
+        .map_err(io(&path))
+}
+
+/// The last `keep` ended tasks of `dir`'s record ([`ENDED`]), oldest first; none if there is
+/// no record. A line that does not parse (a torn last write) is passed over. The record is
+/// rewritten with only those, so that it stays small.
+pub fn ended(dir: &Path, keep: usize) -> Result<Vec<sarp_wire::TaskOutcome>, JournalError> {
+    let path = dir.join(ENDED);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io(&path)(e)),
+    };
+    let all: Vec<sarp_wire::TaskOutcome> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let kept = all[all.len().saturating_sub(keep)..].to_vec();
+    let mut compact = Vec::new();
+    for o in &kept {
+        compact.extend(serde_json::to_vec(o).unwrap_or_default());
+        compact.push(b'\n');
+    }
+    let tmp = dir.join(format!("{ENDED}.tmp"));
+    std::fs::write(&tmp, &compact)
+        .and_then(|_| std::fs::rename(&tmp, &path))
+        .map_err(io(&path))?;
+    Ok(kept)
+}
+
 /// The journals in `dir` (none if it does not exist), oldest name first.
 pub fn list(dir: &Path) -> Result<Vec<PathBuf>, JournalError> {
     let entries = match std::fs::read_dir(dir) {
@@ -268,6 +319,36 @@ pub fn read(path: &Path) -> Result<Resumed, JournalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn ended_task(id: &str) -> sarp_wire::TaskOutcome {
+        sarp_wire::TaskOutcome {
+            task_id: id.into(),
+            reported_location: Some(2),
+            total_cost: 3.5,
+            steps: 4,
+            reason: "reported".into(),
+        }
+    }
+
+    #[test]
+    fn the_record_of_ended_tasks_keeps_the_last_ones_and_passes_over_a_torn_line() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(ended(dir.path(), 10).unwrap().is_empty(), "no record yet");
+        for id in ["a", "b", "c"] {
+            record_end(dir.path(), &ended_task(id)).unwrap();
+        }
+        // A write torn by a kill.
+        let path = dir.path().join(ENDED);
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("{\"task_id\":\"d\",\"repo");
+        std::fs::write(&path, text).unwrap();
+        let kept = ended(dir.path(), 2).unwrap();
+        assert_eq!(kept, [ended_task("b"), ended_task("c")]);
+        // Rewritten with only those: read again, the same.
+        assert_eq!(ended(dir.path(), 10).unwrap(), kept);
+        // Not a journal.
+        assert!(list(dir.path()).unwrap().is_empty());
+    }
 
     fn spec(id: &str) -> TaskSpec {
         TaskSpec {

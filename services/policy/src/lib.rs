@@ -156,6 +156,8 @@ impl Adapter {
                 Some(j) => j.round(&record),
                 None => Ok(()),
             },
+            (JournalOp::Ended(outcome), Some(dir)) => journal::record_end(dir, &outcome),
+            (JournalOp::Ended(_), None) => Ok(()),
             (JournalOp::Finish, _) => match self.journals.remove(&task) {
                 Some(j) => j.finish(),
                 None => Ok(()),
@@ -199,7 +201,17 @@ pub async fn run(
         journals: HashMap::new(),
         planned: planned_tx,
     };
-    // The tasks a policy before this one was running: picked up from their journals.
+    // The tasks a policy before this one saw end, and those it was running: picked up from
+    // the state directory.
+    if let Some(dir) = &settings.state_dir {
+        match journal::ended(dir, crate::core::ENDED_TASKS_KEPT) {
+            Ok(ended) => core.remember_ended(ended),
+            Err(e) => {
+                tracing::error!("cannot read the record of ended tasks: {e}");
+                ctx.counters.add_extra("journal_errors", 1.0);
+            }
+        }
+    }
     for (path, resumed) in resumable(&ctx, &settings) {
         let out = core.resume(clock.now(), path, resumed);
         adapter.apply(out).await;

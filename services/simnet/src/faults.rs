@@ -12,8 +12,9 @@ pub struct FaultKinds {
     pub delay: bool,
     /// A message delivered twice (a retransmission after a reconnect).
     pub duplicate: bool,
-    /// A robot cut off for a while (its link down both ways, its liveliness token gone): what
-    /// is sent meanwhile is lost, as Zenoh loses puts while a router is down.
+    /// A robot, or the operator's client (`sarp task`), cut off for a while (its link down both
+    /// ways, its liveliness token gone): what is sent meanwhile is lost, as Zenoh loses puts
+    /// while a router is down.
     pub partition: bool,
     /// A robot that dies: it stops, its token goes and never comes back.
     pub robot_death: bool,
@@ -135,6 +136,8 @@ pub struct FaultPlan {
     /// When graph fusion is killed, and how long it stays down.
     pub fusion_kills: Vec<(Duration, Duration)>,
     pub clock_jumps: Vec<ClockJump>,
+    /// When the operator's client is cut off, and for how long.
+    pub operator_cuts: Vec<(Duration, Duration)>,
 }
 
 fn ms(rng: &mut ChaCha8Rng, lo: u64, hi: u64) -> Duration {
@@ -192,6 +195,11 @@ impl FaultPlan {
                 let (at, by) = (ms(rng, 0, 8_000), ms(rng, 10, 30_000));
                 plan.clock_jumps.push(ClockJump { process, at, by });
             }
+        }
+        if kinds.partition && rng.gen_bool(0.5) {
+            // Long enough, at times, to miss the task's end and assign it again on its way back.
+            plan.operator_cuts
+                .push((ms(rng, 0, 8_000), ms(rng, 100, 15_000)));
         }
         plan
     }

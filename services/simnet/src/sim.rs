@@ -178,6 +178,8 @@ pub(crate) struct Sim<'a, M: SearchMap> {
     /// stale).
     timers: HashMap<Node, Now>,
     journals: BTreeMap<String, (Header, Vec<RoundRecord>)>,
+    /// The state directory's record of ended tasks (`policy::journal::ENDED`).
+    ended_record: Vec<TaskOutcome>,
     operator: Operator,
     checker: Checker,
     report: SimReport,
@@ -236,6 +238,7 @@ impl<'a, M: SearchMap> Sim<'a, M> {
             fifo: HashMap::new(),
             timers: HashMap::new(),
             journals: BTreeMap::new(),
+            ended_record: Vec::new(),
             operator: Operator {
                 ended: None,
                 heard: Duration::ZERO,
@@ -326,6 +329,11 @@ impl<'a, M: SearchMap> Sim<'a, M> {
         for r in 0..self.robots.len() {
             self.schedule(TOKEN_LAG, Kind::Liveliness(r, true));
         }
+        // Back from a cut, the operator's liveliness subscription sees the policy's token
+        // appear again: `drive_task` assigns the task again.
+        for (from, length) in self.plan.operator_cuts.clone() {
+            self.schedule(from + length + TOKEN_LAG, Kind::Assign);
+        }
         for p in self.plan.partitions.clone() {
             self.schedule(p.from + TOKEN_LAG, Kind::Liveliness(p.robot, false));
             self.schedule(
@@ -391,6 +399,11 @@ impl<'a, M: SearchMap> Sim<'a, M> {
             }
             Node::Policy => self.policy.is_none(),
             Node::Fusion => self.fusion.is_none(),
+            Node::Operator => self
+                .plan
+                .operator_cuts
+                .iter()
+                .any(|&(from, length)| from <= at && at < from + length),
             _ => false,
         }
     }
@@ -690,6 +703,7 @@ impl<'a, M: SearchMap> Sim<'a, M> {
             JournalOp::Finish => {
                 self.journals.remove(&task);
             }
+            JournalOp::Ended(o) => self.ended_record.push(*o),
         }
     }
 
@@ -741,6 +755,7 @@ impl<'a, M: SearchMap> Sim<'a, M> {
         let now = self.local(Node::Policy);
         self.counters.insert(Node::Policy, Counters::default());
         self.trace(|| "policy restarted".into());
+        core.remember_ended(self.ended_record.clone());
         let mut out = Vec::new();
         for (task, (header, rounds)) in self.journals.clone() {
             let resumed = Resumed {
