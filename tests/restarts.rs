@@ -453,12 +453,16 @@ async fn the_policy_killed_mid_task_picks_the_task_up_from_its_journal() {
         .find(|(n, _)| n == "rounds_replayed")
         .map(|(_, v)| *v);
     assert!(replayed.is_some_and(|r| r >= 1.0), "{status:?}");
-    // The journal went with the task's end.
+    // The journal went with the task's end; the record of ended tasks holds that end, so that
+    // a policy restarted later answers a repeated assignment with it.
     let left: Vec<_> = std::fs::read_dir(state.join("policy"))
         .unwrap()
-        .map(|e| e.unwrap().file_name())
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert!(left.is_empty(), "{left:?}");
+    assert_eq!(left, [policy::journal::ENDED], "{left:?}");
+    let ended = policy::journal::ended(&state.join("policy"), 10).unwrap();
+    assert_eq!(ended.len(), 1, "{ended:?}");
+    assert_eq!(ended[0].task_id, spec.task_id, "{ended:?}");
     hub.close().await;
     assert_eq!(
         launcher.terminate(Duration::from_secs(60)),

@@ -24,6 +24,7 @@ pub mod plan;
 mod round;
 mod settings;
 pub mod solve;
+mod state;
 mod task;
 
 pub use settings::{Maps, PolicyError, PolicySettings};
@@ -39,43 +40,6 @@ use tokio::sync::mpsc;
 
 /// A solved plan on its way back from the solve thread.
 type Planned = (String, Result<TaskMap, PolicyError>);
-
-/// The journals in the state directory, read back (a torn tail cut); one that cannot be read
-/// is reported, counted and renamed `*.bad`, so that it is not tried at every start.
-fn resumable(
-    ctx: &ServiceContext,
-    settings: &PolicySettings,
-) -> Vec<(std::path::PathBuf, journal::Resumed)> {
-    let Some(dir) = &settings.state_dir else {
-        return Vec::new();
-    };
-    let paths = match journal::list(dir) {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::error!("cannot list the task journals: {e}");
-            ctx.counters.add_extra("journal_errors", 1.0);
-            return Vec::new();
-        }
-    };
-    let mut out = Vec::new();
-    for path in paths {
-        match journal::read(&path) {
-            Ok(r) => {
-                if r.cut_bytes > 0 {
-                    tracing::warn!(path = %path.display(), cut_bytes = r.cut_bytes, "torn last line of a task journal cut");
-                    ctx.counters.add_extra("journal_tail_cut", 1.0);
-                }
-                out.push((path, r));
-            }
-            Err(e) => {
-                tracing::error!("{e}; set aside as .bad");
-                ctx.counters.add_extra("journal_errors", 1.0);
-                let _ = std::fs::rename(&path, path.with_extension("jsonl.bad"));
-            }
-        }
-    }
-    out
-}
 
 /// What the adapter holds besides the core: the bus, the maps the solves need, the open
 /// journals.
@@ -201,21 +165,9 @@ pub async fn run(
         journals: HashMap::new(),
         planned: planned_tx,
     };
-    // The tasks a policy before this one saw end, and those it was running: picked up from
-    // the state directory.
-    if let Some(dir) = &settings.state_dir {
-        match journal::ended(dir, crate::core::ENDED_TASKS_KEPT) {
-            Ok(ended) => core.remember_ended(ended),
-            Err(e) => {
-                tracing::error!("cannot read the record of ended tasks: {e}");
-                ctx.counters.add_extra("journal_errors", 1.0);
-            }
-        }
-    }
-    for (path, resumed) in resumable(&ctx, &settings) {
-        let out = core.resume(clock.now(), path, resumed);
-        adapter.apply(out).await;
-    }
+    // The tasks a policy before this one saw end, and those it was running.
+    let out = state::restore(&ctx, &settings, &mut core, clock.now());
+    adapter.apply(out).await;
     tracing::info!(method = core.method().as_str(), "policy up");
     loop {
         let deadline = core.next_deadline();

@@ -140,9 +140,15 @@ impl Checker {
         let key = (o.robot_id.clone(), o.step);
         match self.observations.get(&key) {
             Some(earlier) if earlier != o => {
+                let seen = |o: &Observation| {
+                    format!("at {} ({:?}, cost {})", o.waypoint, o.observation, o.cost)
+                };
                 let detail = format!(
-                    "robot {} acted twice on step {}: at {} and at {}",
-                    o.robot_id, o.step, earlier.waypoint, o.waypoint
+                    "robot {} acted twice on step {}: {} and {}",
+                    o.robot_id,
+                    o.step,
+                    seen(earlier),
+                    seen(o)
                 );
                 self.fail(invariant::ACTS_ONCE, detail);
             }
