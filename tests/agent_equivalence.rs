@@ -72,7 +72,8 @@ async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
                 p.turn_order = "task".into()
             })
             .await;
-            let (mass, _) = library_run(&mass_order, &system, plan, 4, seed, Method::Sarp);
+            let (mass, _) =
+                sarp_tests::library_team_run(&mass_order, &system, plan, 4, seed, Method::Sarp);
             let mass = library_trajectory(&mass);
             differ += usize::from(task != mass);
         }
@@ -82,28 +83,6 @@ async fn the_policy_service_takes_turns_in_the_order_it_is_set_to() {
         differ > 0,
         "task and mass order decided alike on all 20 four-robot trials"
     );
-}
-
-/// The library run of one trial, and the task the bus runs for it.
-fn library_run(
-    eval: &sarp_eval::Setup,
-    system: &std::sync::Arc<sarp_system::SystemSetup>,
-    plan: &str,
-    robots: usize,
-    seed: u64,
-    method: Method,
-) -> (sarp_eval::TrialOutcome, sarp_system::PlannedTask) {
-    let planned = sarp_system::plan_task(system, plan, None, robots, seed).unwrap();
-    let draw = sarp_sim::TrialDraw::default();
-    let spec = sarp_sim::sample_trial(&eval.world, plan, draw, seed, 0).unwrap();
-    let starts: Vec<usize> = planned
-        .spec
-        .start_waypoints
-        .iter()
-        .map(|&s| s as usize)
-        .collect();
-    let lib = sarp_eval::run_team_trial(eval, &spec, method, &starts).unwrap();
-    (lib, planned)
 }
 
 /// Runs one trial through the bus (with the policy settings `policy` changes) and through
@@ -117,7 +96,7 @@ async fn compare(
     method: Method,
     policy: impl FnOnce(&mut policy::PolicySettings),
 ) -> Trajectory {
-    let (lib, planned) = library_run(eval, system, plan, robots, seed, method);
+    let (lib, planned) = sarp_tests::library_team_run(eval, system, plan, robots, seed, method);
     let mut cfg = SearchConfig {
         scene: plan.into(),
         robots,

@@ -9,7 +9,7 @@
 
 use sarp_agent::{Coordination, Method};
 use sarp_bus::ZenohArgs;
-use sarp_eval::building::{run_building_trial, team_starts, House, Planning, RoomTypeTable};
+use sarp_eval::building::{House, RoomTypeTable};
 use sarp_system::{run_search, SearchConfig};
 use sarp_tests::{
     assert_same_end, bus_rows, bus_trajectory, how_the_bus_ended, library_trajectory, unique_fleet,
@@ -44,22 +44,13 @@ async fn bus_building_search_and_library_run_agree() {
     );
     let house = House::new(&eval.world, building).unwrap();
     let table = RoomTypeTable::from_training(&eval.world);
-    let n = house.len();
     let mut compared = 0;
     let mut detections_compared = 0;
     for seed in 1..=seeds() {
         let planned =
             sarp_system::plan_task(&system, &name.to_string(), None, ROBOTS, seed).unwrap();
-        let spec = sarp_sim::sample_building_trial(
-            &eval.world,
-            &house.building,
-            &house.map,
-            sarp_sim::TrialDraw::default(),
-            seed,
-            0,
-        )
-        .unwrap();
-        let starts = team_starts(spec.start, ROBOTS, n);
+        let (spec, starts, lib) =
+            sarp_tests::library_building_run(&eval, &house, &table, ROBOTS, seed);
         // The bus task is the library trial: placements, target, starts, seed.
         assert_eq!(planned.placements, spec.placements, "seed {seed}");
         assert_eq!(planned.spec.target, spec.target, "seed {seed}");
@@ -71,18 +62,6 @@ async fn bus_building_search_and_library_run_agree() {
             .map(|&s| s as usize)
             .collect();
         assert_eq!(bus_starts, starts, "seed {seed}");
-        let lib = run_building_trial(
-            &eval,
-            &house,
-            &table,
-            &spec,
-            Method::Sarp,
-            &starts,
-            Coordination::Sequential,
-            Planning::Hierarchical,
-        )
-        .unwrap()
-        .outcome;
         let mut cfg = SearchConfig {
             scene: name.to_string(),
             robots: ROBOTS,

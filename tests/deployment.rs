@@ -26,7 +26,7 @@ fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
 /// are on the page, and its screenshot is saved as a test artifact (`target/tmp/dashboard.png`).
 fn dashboard_in_a_browser(addr: &str, result: &serde_json::Value) {
     let Some(chromium) = sarp_tests::chromium() else {
-        eprintln!("SKIPPED the dashboard in Chromium (SARP_SKIP_BROWSER=1)");
+        sarp_tests::skip_outside_ci("the dashboard in Chromium is skipped (SARP_SKIP_BROWSER=1)");
         return;
     };
     // One snapshot (`?once`: no live stream), so that the virtual time budget runs out once

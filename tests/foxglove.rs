@@ -54,9 +54,9 @@ fn a_converted_recording_validates_against_foxglove_schemas_in_python() {
     assert_eq!(report["converter"]["undecodable"], 0);
 
     let Some(py) = sarp_tests::python_with(&["jsonschema", "mcap"]) else {
-        eprintln!(
-            "SKIPPED the Python half: no Python with jsonschema and mcap (.ci/run makes one \
-             with tests/scripts/requirements.txt; set SARP_PYTHON)"
+        sarp_tests::skip_outside_ci(
+            "no Python with jsonschema and mcap for the Python half (.ci/run makes one with \
+             tests/scripts/requirements.txt; set SARP_PYTHON)",
         );
         return;
     };

@@ -25,8 +25,8 @@ fn free_port() -> u16 {
 #[test]
 fn a_python_foxglove_client_follows_a_running_search() {
     let Some(py) = python_with_websockets() else {
-        eprintln!(
-            "SKIPPED: no Python with websockets and jsonschema (.ci/run makes one; set SARP_PYTHON)"
+        sarp_tests::skip_outside_ci(
+            "no Python with websockets and jsonschema (.ci/run makes one; set SARP_PYTHON)",
         );
         return;
     };

@@ -136,7 +136,9 @@ async fn recorder_process_keeps_every_message_across_sigterm() {
 
     // The independent reader.
     let Some(py) = python_with_mcap() else {
-        eprintln!("SKIPPED the independent-reader half: no Python with `mcap` (run .ci/run or set SARP_PYTHON)");
+        sarp_tests::skip_outside_ci(
+            "no Python with `mcap` for the independent-reader half (run .ci/run or set SARP_PYTHON)",
+        );
         return;
     };
     let script = sarp_tests::repo_root().join("tests/scripts/read_mcap.py");

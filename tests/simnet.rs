@@ -50,6 +50,31 @@ fn assert_kept(summary: &Summary) {
     );
 }
 
+/// Asserts that a simulated run decided what the library's run of the same trial decided:
+/// every action from the same waypoint, the same report and cost.
+fn assert_decides_as(sim: &SimReport, lib: &sarp_eval::TrialOutcome, what: &str) {
+    assert_eq!(
+        sim.trajectory(),
+        sarp_tests::library_trajectory(lib),
+        "{what}"
+    );
+    let o = sim
+        .outcome
+        .as_ref()
+        .unwrap_or_else(|| panic!("{what}: no end"));
+    assert_eq!(
+        o.reported_location,
+        lib.reported.map(|j| j as u32),
+        "{what}"
+    );
+    assert!(
+        (o.total_cost - lib.cost).abs() < 1e-9,
+        "{what}: cost {} and {}",
+        o.total_cost,
+        lib.cost
+    );
+}
+
 #[test]
 fn without_faults_every_seed_decides_as_the_library() {
     let eval = sarp_tests::eval_setup();
@@ -60,37 +85,10 @@ fn without_faults_every_seed_decides_as_the_library() {
         let cfg = config(seed, FaultKinds::default());
         let sim = run(&cfg);
         summary.add(&sim);
-        let planned = sarp_system::plan_task(&setup, &cfg.scene, None, cfg.robots, seed).unwrap();
-        let trial =
-            sarp_sim::sample_trial(&eval.world, &cfg.scene, Default::default(), seed, 0).unwrap();
-        let starts: Vec<usize> = planned
-            .spec
-            .start_waypoints
-            .iter()
-            .map(|&s| s as usize)
-            .collect();
-        let lib = sarp_eval::run_team_trial(&eval, &trial, Method::Sarp, &starts).unwrap();
+        let (lib, _) =
+            sarp_tests::library_team_run(&eval, &setup, &cfg.scene, cfg.robots, seed, Method::Sarp);
         let what = format!("seed {seed}: {} with {} robots", cfg.scene, cfg.robots);
-        assert_eq!(
-            sim.trajectory(),
-            sarp_tests::library_trajectory(&lib),
-            "{what}"
-        );
-        let o = sim
-            .outcome
-            .as_ref()
-            .unwrap_or_else(|| panic!("{what}: no end"));
-        assert_eq!(
-            o.reported_location,
-            lib.reported.map(|j| j as u32),
-            "{what}"
-        );
-        assert!(
-            (o.total_cost - lib.cost).abs() < 1e-9,
-            "{what}: cost {} and {}",
-            o.total_cost,
-            lib.cost
-        );
+        assert_decides_as(&sim, &lib, &what);
     }
     assert_kept(&summary);
     assert!(
@@ -194,7 +192,7 @@ const BUILDING: (usize, u64) = (4, 7);
 
 #[test]
 fn in_a_building_decisions_are_the_library_s_and_faults_keep_every_invariant() {
-    use sarp_eval::building::{run_building_trial, team_starts, House, Planning, RoomTypeTable};
+    use sarp_eval::building::{House, RoomTypeTable};
     let eval = sarp_tests::eval_setup();
     let building = sarp_world::Building::make(&eval.world, BUILDING.0, BUILDING.1).unwrap();
     let name = building.bus_name(&eval.world).unwrap().to_string();
@@ -210,48 +208,11 @@ fn in_a_building_decisions_are_the_library_s_and_faults_keep_every_invariant() {
             ..SimConfig::of_seed(seed, FaultKinds::default())
         };
         let sim = run(&clean);
-        let spec = sarp_sim::sample_building_trial(
-            &eval.world,
-            &house.building,
-            &house.map,
-            Default::default(),
-            seed,
-            0,
-        )
-        .unwrap();
-        let starts = team_starts(spec.start, robots, house.len());
-        let lib = run_building_trial(
-            &eval,
-            &house,
-            &table,
-            &spec,
-            Method::Sarp,
-            &starts,
-            sarp_agent::Coordination::Sequential,
-            Planning::Hierarchical,
-        )
-        .unwrap()
-        .outcome;
-        let what = format!("seed {seed}: {name} with {robots} robots");
-        assert_eq!(
-            sim.trajectory(),
-            sarp_tests::library_trajectory(&lib),
-            "{what}"
-        );
-        let o = sim
-            .outcome
-            .as_ref()
-            .unwrap_or_else(|| panic!("{what}: no end"));
-        assert_eq!(
-            o.reported_location,
-            lib.reported.map(|j| j as u32),
-            "{what}"
-        );
-        assert!(
-            (o.total_cost - lib.cost).abs() < 1e-9,
-            "{what}: cost {} and {}",
-            o.total_cost,
-            lib.cost
+        let (_, _, lib) = sarp_tests::library_building_run(&eval, &house, &table, robots, seed);
+        assert_decides_as(
+            &sim,
+            &lib,
+            &format!("seed {seed}: {name} with {robots} robots"),
         );
         summary.add(&sim);
         summary.add(&run(&SimConfig {

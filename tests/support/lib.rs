@@ -123,6 +123,16 @@ pub fn in_ci() -> bool {
     std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false")
 }
 
+/// A test's half that needs a real dependency this machine lacks is passed over, outside CI
+/// only: under CI ([`in_ci`]) it is a failure that names what is missing.
+pub fn skip_outside_ci(what: &str) {
+    assert!(
+        !in_ci(),
+        "CI is set, and {what}: the test cannot run its real dependency"
+    );
+    eprintln!("SKIPPED: {what}");
+}
+
 /// A Python interpreter that imports every one of `modules`: `SARP_PYTHON`, else the repo's
 /// `.venv`. In CI ([`in_ci`]) its absence is a failure; elsewhere `None`, and the caller
 /// skips its Python half with a message.
@@ -312,6 +322,63 @@ pub fn library_trajectory(lib: &sarp_eval::TrialOutcome) -> Trajectory {
             (s.robot, format!("{verb}_{}", s.waypoint), s.from as u32)
         })
         .collect()
+}
+
+/// The library run of a floor-plan trial (`sarp_eval::run_team_trial`), and the task the bus
+/// runs for it (`sarp_system::plan_task`: the same placement, target and starts).
+pub fn library_team_run(
+    eval: &sarp_eval::Setup,
+    system: &sarp_system::SystemSetup,
+    plan: &str,
+    robots: usize,
+    seed: u64,
+    method: sarp_agent::Method,
+) -> (sarp_eval::TrialOutcome, sarp_system::PlannedTask) {
+    let planned = sarp_system::plan_task(system, plan, None, robots, seed).unwrap();
+    let draw = sarp_sim::TrialDraw::default();
+    let spec = sarp_sim::sample_trial(&eval.world, plan, draw, seed, 0).unwrap();
+    let starts: Vec<usize> = planned
+        .spec
+        .start_waypoints
+        .iter()
+        .map(|&s| s as usize)
+        .collect();
+    let lib = sarp_eval::run_team_trial(eval, &spec, method, &starts).unwrap();
+    (lib, planned)
+}
+
+/// The library run of a building trial of `seed` with `robots` robots (SARP, sequential
+/// coordination, the hierarchical plan), with the trial and the robots' starts it ran.
+pub fn library_building_run(
+    eval: &sarp_eval::Setup,
+    house: &sarp_eval::building::House,
+    table: &sarp_eval::building::RoomTypeTable,
+    robots: usize,
+    seed: u64,
+) -> (
+    sarp_sim::BuildingTrialSpec,
+    Vec<usize>,
+    sarp_eval::TrialOutcome,
+) {
+    use sarp_eval::building::{run_building_trial, team_starts, Planning};
+    let draw = sarp_sim::TrialDraw::default();
+    let spec =
+        sarp_sim::sample_building_trial(&eval.world, &house.building, &house.map, draw, seed, 0)
+            .unwrap();
+    let starts = team_starts(spec.start, robots, house.len());
+    let lib = run_building_trial(
+        eval,
+        house,
+        table,
+        &spec,
+        sarp_agent::Method::Sarp,
+        &starts,
+        sarp_agent::Coordination::Sequential,
+        Planning::Hierarchical,
+    )
+    .unwrap()
+    .outcome;
+    (spec, starts, lib)
 }
 
 /// Asserts that a bus search ended as the library run of the same trial did: the same

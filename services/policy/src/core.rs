@@ -68,12 +68,10 @@ pub enum JournalOp {
     Reopen(PathBuf),
     /// A round, written before its commands go out.
     Round(Box<RoundRecord>),
-    /// The task ended: the journal goes.
-    Finish,
-    /// The task ended so: kept in the state directory's record of ended tasks
-    /// (`journal::ENDED`), so that a restarted policy answers a repeated assignment of it with
-    /// its end instead of starting it again. Comes before the task's `Finish`.
-    Ended(Box<TaskOutcome>),
+    /// The task ended so (whatever ended it): the end goes to the state directory's record of
+    /// ended tasks (`journal::ENDED`), so that a restarted policy answers a repeated
+    /// assignment of it with its end instead of starting it again; then its journal goes.
+    Finish(Box<TaskOutcome>),
 }
 
 /// What the policy knows about fusion's progress: the graph version (which images it holds is
@@ -425,19 +423,10 @@ impl PolicyCore {
             outcome.reason
         ))));
         if self.shared.settings.state_dir.is_some() {
-            // Kept before the task's journal goes, so that the end outlives it.
-            let id = outcome.task_id.clone();
-            let finish = out.iter().position(|o| {
-                matches!(o, Output::Journal { task_id, op: JournalOp::Finish } if *task_id == id)
+            out.push(Output::Journal {
+                task_id: outcome.task_id.clone(),
+                op: JournalOp::Finish(Box::new(outcome.clone())),
             });
-            let ended = Output::Journal {
-                task_id: id,
-                op: JournalOp::Ended(Box::new(outcome.clone())),
-            };
-            match finish {
-                Some(i) => out.insert(i, ended),
-                None => out.push(ended),
-            }
         }
         out.push(Output::Task(TaskEvent::Ended(outcome.clone())));
         out.push(Output::Note(Note::count("tasks_ended")));

@@ -103,6 +103,14 @@ fn ends(out: &[Output]) -> Vec<TaskOutcome> {
         .collect()
 }
 
+/// The journal lines among `out`, in order.
+fn journal_ops(out: &[Output]) -> impl Iterator<Item = &JournalOp> {
+    out.iter().filter_map(|o| match o {
+        Output::Journal { op, .. } => Some(op),
+        _ => None,
+    })
+}
+
 fn lost(out: &[Output]) -> Vec<String> {
     out.iter()
         .filter_map(|o| match o {
@@ -366,21 +374,14 @@ fn a_task_resumed_from_its_journal_sends_the_commands_it_would_have_sent() {
     live.on_task_event(t(0), TaskEvent::Assigned(spec("t1", &["r1"])));
     let mut out = live.on_planned(t(10), "t1", Ok(corridor()));
     out.extend(run_misses(&mut live, 3));
-    let header = out.iter().find_map(|o| match o {
-        Output::Journal {
-            op: JournalOp::Create(h),
-            ..
-        } => Some(Header::clone(h)),
+    let header = journal_ops(&out).find_map(|op| match op {
+        JournalOp::Create(h) => Some(Header::clone(h)),
         _ => None,
     });
     let header = header.expect("a journal header");
-    let rounds: Vec<RoundRecord> = out
-        .iter()
-        .filter_map(|o| match o {
-            Output::Journal {
-                op: JournalOp::Round(r),
-                ..
-            } => Some(RoundRecord::clone(r)),
+    let rounds: Vec<RoundRecord> = journal_ops(&out)
+        .filter_map(|op| match op {
+            JournalOp::Round(r) => Some(RoundRecord::clone(r)),
             _ => None,
         })
         .collect();
@@ -421,13 +422,9 @@ fn with_a_state_directory_an_end_is_recorded_and_a_restarted_policy_answers_with
     let out = core.on_timer(t(10 + s.observation_timeout_ms));
     let end = ends(&out);
     assert_eq!(end.len(), 1, "{out:?}");
-    let recorded: Vec<TaskOutcome> = out
-        .iter()
-        .filter_map(|o| match o {
-            Output::Journal {
-                op: JournalOp::Ended(e),
-                ..
-            } => Some(TaskOutcome::clone(e)),
+    let recorded: Vec<TaskOutcome> = journal_ops(&out)
+        .filter_map(|op| match op {
+            JournalOp::Finish(e) => Some(TaskOutcome::clone(e)),
             _ => None,
         })
         .collect();

@@ -120,12 +120,15 @@ impl Adapter {
                 Some(j) => j.round(&record),
                 None => Ok(()),
             },
-            (JournalOp::Ended(outcome), Some(dir)) => journal::record_end(dir, &outcome),
-            (JournalOp::Ended(_), None) => Ok(()),
-            (JournalOp::Finish, _) => match self.journals.remove(&task) {
-                Some(j) => j.finish(),
-                None => Ok(()),
-            },
+            (JournalOp::Finish(outcome), dir) => {
+                let recorded = dir
+                    .as_deref()
+                    .map_or(Ok(()), |d| journal::record_end(d, &outcome));
+                recorded.and_then(|()| match self.journals.remove(&task) {
+                    Some(j) => j.finish(),
+                    None => Ok(()),
+                })
+            }
         };
         if let Err(e) = result {
             self.journals.remove(&task);

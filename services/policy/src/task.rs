@@ -751,9 +751,6 @@ impl Active {
         let Some(end) = stepped.end else {
             return Ok(None);
         };
-        if self.journal {
-            out.push(journal(JournalOp::Finish));
-        }
         Ok(Some(outcome(spec, &end)))
     }
 
@@ -781,7 +778,6 @@ impl Active {
             let stepped = self.task.step(&observations, r.lambda.as_deref())?;
             self.sent.extend(commands(spec, &self.task, &stepped));
             if let Some(end) = stepped.end {
-                out.push(journal(JournalOp::Finish));
                 return Ok(Some(outcome(spec, &end)));
             }
         }

@@ -700,10 +700,10 @@ impl<'a, M: SearchMap> Sim<'a, M> {
                     rounds.push(*r);
                 }
             }
-            JournalOp::Finish => {
+            JournalOp::Finish(o) => {
+                self.ended_record.push(*o);
                 self.journals.remove(&task);
             }
-            JournalOp::Ended(o) => self.ended_record.push(*o),
         }
     }
 
