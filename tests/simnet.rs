@@ -127,7 +127,8 @@ fn with_every_fault_every_seed_keeps_every_invariant() {
 }
 
 /// With faults that lose nothing for good, `sarp_simnet::run` runs each seed again without
-/// faults and compares every decision and the end (`check::invariant::SAME_DECISIONS`).
+/// faults and compares every decision and the end (`check::invariant::SAME_DECISIONS`), when
+/// it ends (`NO_STALL`) and the global graph's instances (`SAME_INSTANCES`).
 fn decides_as_without_faults(faults: FaultKinds, n: u64) -> Summary {
     assert!(faults.lose_nothing());
     let mut summary = Summary::default();

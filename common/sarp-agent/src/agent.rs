@@ -122,7 +122,66 @@ pub enum AgentSpec {
     },
 }
 
+/// What a method's agent is made of besides the method, computed by the caller where the data
+/// is: the predefined tour's routes (one per robot, [`crate::predefined_route`] from its
+/// start), and a prior over the locations (CORPP's rules, the room-type table, or SARP's
+/// context prior as a belief, [`context_prior_belief`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AgentInputs {
+    pub routes: Option<Vec<Vec<usize>>>,
+    pub prior: Option<Vec<f64>>,
+}
+
+impl AgentInputs {
+    /// A prior over the locations, nothing else.
+    pub fn with_prior(prior: Vec<f64>) -> Self {
+        Self {
+            prior: Some(prior),
+            routes: None,
+        }
+    }
+
+    /// The robots' routes, nothing else.
+    pub fn with_routes(routes: Vec<Vec<usize>>) -> Self {
+        Self {
+            routes: Some(routes),
+            prior: None,
+        }
+    }
+}
+
 impl AgentSpec {
+    /// The agent of `method`: the one mapping from a method to its agent, which the evaluation
+    /// and the policy service share. SARP with the context prior but no prior (no graph yet)
+    /// starts as SARP does; CORPP and the room type need their prior and the predefined tour
+    /// its routes ([`AgentError::MissingInput`]).
+    pub fn of(method: Method, inputs: AgentInputs) -> Result<Self, AgentError> {
+        let missing = |input| AgentError::MissingInput {
+            method: method.as_str(),
+            input,
+        };
+        Ok(match method {
+            Method::Sarp => AgentSpec::Sarp { carry_bias: false },
+            Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
+            Method::SarpPrior => match inputs.prior {
+                Some(prior) => AgentSpec::SarpWithPrior { prior },
+                None => AgentSpec::Sarp { carry_bias: false },
+            },
+            Method::Uniform => AgentSpec::Uniform,
+            Method::Corpp => AgentSpec::Corpp {
+                prior: inputs
+                    .prior
+                    .ok_or_else(|| missing("its rule-based prior"))?,
+            },
+            Method::RoomType => AgentSpec::RoomType {
+                prior: inputs.prior.ok_or_else(|| missing("its room-type prior"))?,
+            },
+            Method::Predefined => AgentSpec::Predefined {
+                routes: inputs.routes.ok_or_else(|| missing("its robots' routes"))?,
+            },
+        })
+    }
+
     pub fn method(&self) -> Method {
         match self {
             AgentSpec::Sarp { carry_bias: false } => Method::Sarp,
@@ -363,5 +422,37 @@ impl Agent for PredefinedAgent {
     }
     fn belief(&self) -> &Belief {
         &self.belief
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every method maps to an agent of that method, given what it needs.
+    #[test]
+    fn every_method_makes_its_own_agent() {
+        let inputs = AgentInputs {
+            routes: Some(vec![vec![1, 2]]),
+            prior: Some(vec![0.5, 0.25, 0.25]),
+        };
+        for m in Method::EVERY {
+            assert_eq!(AgentSpec::of(m, inputs.clone()).unwrap().method(), m);
+        }
+    }
+
+    /// A method without what it needs is an error that names both; SARP with the context
+    /// prior but none yet starts as SARP does.
+    #[test]
+    fn a_missing_input_is_named() {
+        for m in [Method::Corpp, Method::RoomType, Method::Predefined] {
+            let err = AgentSpec::of(m, AgentInputs::default()).unwrap_err();
+            let text = err.to_string();
+            assert!(text.contains(m.as_str()), "{text}");
+        }
+        assert_eq!(
+            AgentSpec::of(Method::SarpPrior, AgentInputs::default()).unwrap(),
+            AgentSpec::Sarp { carry_bias: false }
+        );
     }
 }

@@ -75,30 +75,10 @@ impl Belief {
         detected: bool,
         bias: Bias,
     ) -> Result<(), AgentError> {
-        let n = model.num_waypoints();
-        if at >= n || j >= n {
-            return Err(AgentError::Waypoint {
-                waypoint: at.max(j),
-                waypoints: n,
-            });
-        }
-        let action = model.go(j);
-        let pomdp = model.pomdp();
-        let z = model
-            .observation(&[detected], at)
-            .ok_or(AgentError::Waypoint {
-                waypoint: at,
-                waypoints: n,
-            })?;
-        let om = pomdp.observation(action);
-        let mut likelihood = Vec::with_capacity(n);
-        for e in 0..n {
-            let s = model.state_index(e, &[], at).ok_or(AgentError::Prior {
-                entries: self.b.len(),
-                waypoints: n,
-            })?;
-            likelihood.push(om.get(s, z));
-        }
+        let likelihood = crate::plan::observation_likelihood(model, j, at, detected)?;
+        let (action, pomdp) = (model.go(j), model.pomdp());
+        // The likelihood was read at this observation: it exists.
+        let z = model.observation(&[detected], at).unwrap_or_default();
         self.apply(&likelihood, bias).map_err(|e| match e {
             AgentError::ZeroProbability => BeliefError::ZeroProbability {
                 action,

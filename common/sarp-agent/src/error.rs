@@ -39,6 +39,11 @@ pub enum AgentError {
     BeliefLength { entries: usize, locations: usize },
     #[error("building: {0}")]
     Building(String),
+    #[error("method {method} needs {input}, and none was given")]
+    MissingInput {
+        method: &'static str,
+        input: &'static str,
+    },
     #[error("the observation has probability 0 under the belief")]
     ZeroProbability,
     #[error("p_move {0} must be in (0, 1]")]

@@ -28,7 +28,7 @@ pub mod plan;
 pub mod route;
 pub mod task;
 
-pub use agent::{build_agent, context_prior_belief, Agent, AgentSpec, Method};
+pub use agent::{build_agent, context_prior_belief, Agent, AgentInputs, AgentSpec, Method};
 pub use belief::Belief;
 pub use cache::{Planner, PolicyCache, SolveStats, DEFAULT_POLICY_CACHE_CAP};
 pub use error::AgentError;

@@ -6,7 +6,7 @@
 
 use crate::error::AgentError;
 use crate::model::Solved;
-use sarp_pomdp::target_search::{SearchAction, TargetSearchParams};
+use sarp_pomdp::target_search::{SearchAction, TargetSearchModel, TargetSearchParams};
 
 /// A map's planning model: belief likelihoods and the policy's action on a belief.
 pub trait Plan: Send + Sync + std::fmt::Debug {
@@ -62,32 +62,7 @@ impl Plan for Solved {
     /// Read off the model's observation matrix, entry for entry, so that a belief updated
     /// through a plan is the one updated through the model.
     fn likelihood(&self, j: usize, at: usize, detected: bool) -> Result<Vec<f64>, AgentError> {
-        let model = &self.model;
-        let n = model.num_waypoints();
-        if at >= n || j >= n {
-            return Err(AgentError::Waypoint {
-                waypoint: at.max(j),
-                waypoints: n,
-            });
-        }
-        let om = model.pomdp().observation(model.go(j));
-        let z = model
-            .observation(&[detected], at)
-            .ok_or(AgentError::Waypoint {
-                waypoint: at,
-                waypoints: n,
-            })?;
-        (0..n)
-            .map(|e| {
-                model
-                    .state_index(e, &[], at)
-                    .map(|s| om.get(s, z))
-                    .ok_or(AgentError::Waypoint {
-                        waypoint: e,
-                        waypoints: n,
-                    })
-            })
-            .collect()
+        observation_likelihood(&self.model, j, at, detected)
     }
 
     fn neighbours(&self, i: usize) -> Vec<usize> {
@@ -122,4 +97,40 @@ impl Plan for Solved {
             .decode_action_at(a, at)
             .ok_or(AgentError::UnknownAction { action: a })
     }
+}
+
+/// `pr(z | e)` for every target location `e` after robot action `go_j` left the robot at `at`
+/// with detection `detected`, read off the model's observation matrix entry for entry: the one
+/// reading that [`Plan::likelihood`] and [`crate::Belief::update`] share.
+pub(crate) fn observation_likelihood(
+    model: &TargetSearchModel,
+    j: usize,
+    at: usize,
+    detected: bool,
+) -> Result<Vec<f64>, AgentError> {
+    let n = model.num_waypoints();
+    if at >= n || j >= n {
+        return Err(AgentError::Waypoint {
+            waypoint: at.max(j),
+            waypoints: n,
+        });
+    }
+    let om = model.pomdp().observation(model.go(j));
+    let z = model
+        .observation(&[detected], at)
+        .ok_or(AgentError::Waypoint {
+            waypoint: at,
+            waypoints: n,
+        })?;
+    (0..n)
+        .map(|e| {
+            model
+                .state_index(e, &[], at)
+                .map(|s| om.get(s, z))
+                .ok_or(AgentError::Waypoint {
+                    waypoint: e,
+                    waypoints: n,
+                })
+        })
+        .collect()
 }

@@ -10,33 +10,9 @@ use sarp_pomdp::target_search::{
 };
 use sarp_pomdp::SolveOptions;
 
-fn line_graph(n: usize) -> WaypointGraph {
-    let neighbours = (0..n)
-        .map(|i| {
-            let mut v = Vec::new();
-            if i > 0 {
-                v.push(i - 1);
-            }
-            if i + 1 < n {
-                v.push(i + 1);
-            }
-            v
-        })
-        .collect();
-    let distance = (0..n)
-        .map(|i| (0..n).map(|j| (i as f64 - j as f64).abs()).collect())
-        .collect();
-    WaypointGraph::new(
-        (0..n).map(|i| format!("l{i}")).collect(),
-        neighbours,
-        distance,
-    )
-    .unwrap()
-}
-
 #[test]
 fn algorithm_1_bias_bookkeeping() {
-    let g = line_graph(3);
+    let g = WaypointGraph::path(3);
     let m = TargetSearchModel::build(&g, &TargetSearchParams::new(0.8, 0.2)).unwrap();
     let lambda = [0.6, 0.3, 0.1];
     for carry in [false, true] {
@@ -83,7 +59,7 @@ fn algorithm_1_bias_bookkeeping() {
 
 #[test]
 fn an_episode_looks_until_the_belief_justifies_the_report() {
-    let g = line_graph(2);
+    let g = WaypointGraph::path(2);
     let mut p = TargetSearchParams::new(0.9, 0.1);
     p.discount = 0.95;
     let m = TargetSearchModel::build(&g, &p).unwrap();

@@ -9,16 +9,7 @@ use sarp_pomdp::target_search::{SearchAction, TargetSearchParams, WaypointGraph}
 use std::sync::Arc;
 
 fn corridor() -> Arc<Solved> {
-    let graph = WaypointGraph::new(
-        vec!["l0".into(), "l1".into(), "l2".into()],
-        vec![vec![1], vec![0, 2], vec![1]],
-        vec![
-            vec![0.0, 1.0, 2.0],
-            vec![1.0, 0.0, 1.0],
-            vec![2.0, 1.0, 0.0],
-        ],
-    )
-    .unwrap();
+    let graph = WaypointGraph::path(3);
     let mut params = TargetSearchParams::new(0.8, 0.1);
     params.observe_robot = true;
     params.p_move = 1.0;

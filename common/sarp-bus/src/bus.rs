@@ -332,16 +332,19 @@ impl Bus {
     where
         Envelope<B>: WireType,
     {
+        self.queued(key, received::<B>).await
+    }
+
+    /// A subscriber on `key` whose samples queue up (at most `SUBSCRIBER_QUEUE`) and are handed
+    /// out as `of` makes them.
+    async fn queued<T>(&self, key: &str, of: fn(&Sample) -> T) -> Result<Queued<T>, BusError> {
         let subscriber = self
             .session
             .declare_subscriber(key.to_owned())
             .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
             .await
             .map_err(zerr(format!("subscribing to {key}")))?;
-        Ok(TypedSubscriber {
-            queue: SampleQueue::new(subscriber, key),
-            _body: PhantomData,
-        })
+        Ok(Queued::new(subscriber, key, of))
     }
 
     /// Waits until the session has a link to at least one peer or router, or `timeout` passes.
@@ -416,7 +419,7 @@ impl Bus {
             .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
             .await
             .map_err(zerr(format!("subscribing to liveliness {pattern}")))?;
-        Ok(LivelinessSubscriber(SampleQueue::new(subscriber, pattern)))
+        Ok(Queued::new(subscriber, pattern, LivelinessChange::of))
     }
 
     /// [`Bus::subscribe_liveliness`] with a callback run on Zenoh's thread for each change
@@ -441,13 +444,7 @@ impl Bus {
     /// Subscribes to `key` without decoding: foreign input (JSON perception), or everything
     /// on the fleet's keys whatever its type (the monitor).
     pub async fn subscribe_raw(&self, key: &str) -> Result<RawSubscriber, BusError> {
-        let subscriber = self
-            .session
-            .declare_subscriber(key.to_owned())
-            .with(zenoh::handlers::FifoChannel::new(SUBSCRIBER_QUEUE))
-            .await
-            .map_err(zerr(format!("subscribing to {key}")))?;
-        Ok(RawSubscriber(SampleQueue::new(subscriber, key)))
+        self.queued(key, RawSample::of).await
     }
 
     /// [`Bus::subscribe_raw`] with a callback run on Zenoh's thread for each sample (it must
@@ -506,11 +503,7 @@ impl Bus {
         let mut out = Vec::new();
         while let Ok(reply) = replies.recv_async().await {
             let Ok(sample) = reply.result() else { continue };
-            let key = sample.key_expr().as_str().to_owned();
-            let bytes = sample.payload().to_bytes();
-            out.push(
-                decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope }),
-            );
+            out.push(received::<B>(sample));
         }
         Ok(out)
     }
@@ -660,66 +653,66 @@ where
 
 /// What every queued subscriber of this module holds: Zenoh's subscriber with its bounded
 /// queue, and the key expression it was declared on (named when the queue closes).
-struct SampleQueue {
+/// A subscriber's queue of samples, each handed out as `T` (`of` makes one of a sample): the
+/// one shape of [`TypedSubscriber`], [`RawSubscriber`] and [`LivelinessSubscriber`].
+pub struct Queued<T> {
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
     key: String,
+    of: fn(&Sample) -> T,
 }
 
-impl SampleQueue {
-    fn new(subscriber: Subscriber<FifoChannelHandler<Sample>>, key: &str) -> Self {
+impl<T> Queued<T> {
+    fn new(
+        subscriber: Subscriber<FifoChannelHandler<Sample>>,
+        key: &str,
+        of: fn(&Sample) -> T,
+    ) -> Self {
         Self {
             subscriber,
             key: key.to_owned(),
+            of,
         }
     }
 
-    /// The next sample; `Err` once the subscriber is closed.
-    async fn recv(&self) -> Result<Sample, BusError> {
-        self.subscriber
+    /// The next item; `Err` once the subscriber is closed.
+    pub async fn recv(&self) -> Result<T, BusError> {
+        let sample = self
+            .subscriber
             .recv_async()
             .await
             .map_err(|_| BusError::Closed {
                 key: self.key.clone(),
-            })
+            })?;
+        Ok((self.of)(&sample))
     }
 
-    /// A sample already in the queue, if any.
-    fn try_recv(&self) -> Option<Sample> {
-        self.subscriber.try_recv().ok().flatten()
+    /// An item already received, if any: a service that has several to act on takes them all
+    /// before it acts (inference answers the requests a burst of deltas made ready at once),
+    /// and a recorder drains the queue at shutdown.
+    pub fn try_recv(&self) -> Option<T> {
+        let sample = self.subscriber.try_recv().ok().flatten()?;
+        Some((self.of)(&sample))
+    }
+
+    /// The key expression (or liveliness pattern) subscribed to.
+    pub fn key(&self) -> &str {
+        &self.key
     }
 }
 
-/// A subscriber that decodes every sample into `B`.
-pub struct TypedSubscriber<B> {
-    queue: SampleQueue,
-    _body: PhantomData<fn() -> B>,
-}
+/// A subscriber that decodes every sample into `B`. `Ok(Err(_))` from `recv` is a payload that
+/// did not decode (the caller logs and counts it and goes on); `Err(_)` means the subscriber
+/// is closed.
+pub type TypedSubscriber<B> = Queued<Result<Received<B>, DecodeError>>;
 
-impl<B> TypedSubscriber<B>
+/// A sample decoded as `B` in an envelope, with the key it came on.
+fn received<B>(sample: &Sample) -> Result<Received<B>, DecodeError>
 where
     Envelope<B>: WireType,
 {
-    /// The next message. `Ok(Err(_))` is a payload that did not decode (the caller logs and
-    /// counts it and goes on); `Err(_)` means the subscriber is closed.
-    pub async fn recv(&self) -> Result<Result<Received<B>, DecodeError>, BusError> {
-        Ok(Self::decoded(&self.queue.recv().await?))
-    }
-
-    /// A message already received, if any: a service that has several to act on takes them
-    /// all before it acts (inference answers the requests a burst of deltas made ready at once).
-    pub fn try_recv(&self) -> Option<Result<Received<B>, DecodeError>> {
-        Some(Self::decoded(&self.queue.try_recv()?))
-    }
-
-    fn decoded(sample: &Sample) -> Result<Received<B>, DecodeError> {
-        let key = sample.key_expr().as_str().to_owned();
-        let bytes = sample.payload().to_bytes();
-        decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope })
-    }
-
-    pub fn key(&self) -> &str {
-        &self.queue.key
-    }
+    let key = sample.key_expr().as_str().to_owned();
+    let bytes = sample.payload().to_bytes();
+    decode::<Envelope<B>>(&key, &bytes).map(|envelope| Received { key, envelope })
 }
 
 /// Whether `publisher` has a matching subscriber within `timeout`: its matching listener is
@@ -768,23 +761,7 @@ impl LivelinessChange {
 }
 
 /// Liveliness changes on a pattern ([`Bus::subscribe_liveliness`]).
-pub struct LivelinessSubscriber(SampleQueue);
-
-impl LivelinessSubscriber {
-    /// The next change; `Err` once the subscriber is closed.
-    pub async fn recv(&self) -> Result<LivelinessChange, BusError> {
-        Ok(LivelinessChange::of(&self.0.recv().await?))
-    }
-
-    /// A change already received, if any.
-    pub fn try_recv(&self) -> Option<LivelinessChange> {
-        self.0.try_recv().map(|s| LivelinessChange::of(&s))
-    }
-
-    pub fn key(&self) -> &str {
-        &self.0.key
-    }
-}
+pub type LivelinessSubscriber = Queued<LivelinessChange>;
 
 /// A sample as it came, undecoded ([`Bus::subscribe_raw`]).
 #[derive(Debug, Clone)]
@@ -805,23 +782,7 @@ impl RawSample {
 }
 
 /// Undecoded samples on a key expression ([`Bus::subscribe_raw`]).
-pub struct RawSubscriber(SampleQueue);
-
-impl RawSubscriber {
-    /// The next sample; `Err` once the subscriber is closed.
-    pub async fn recv(&self) -> Result<RawSample, BusError> {
-        Ok(RawSample::of(&self.0.recv().await?))
-    }
-
-    /// A sample already received, if any (draining the queue at shutdown).
-    pub fn try_recv(&self) -> Option<RawSample> {
-        self.0.try_recv().map(|s| RawSample::of(&s))
-    }
-
-    pub fn key(&self) -> &str {
-        &self.0.key
-    }
-}
+pub type RawSubscriber = Queued<RawSample>;
 
 /// A subscriber that runs a callback ([`Bus::subscribe_raw_with`],
 /// [`Bus::subscribe_liveliness_with`]); dropping it undeclares it.

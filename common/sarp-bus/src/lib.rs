@@ -25,7 +25,7 @@ pub mod service;
 pub use args::{Mode, ZenohArgs};
 pub use bus::{
     now_ns, Bus, BusError, CallbackSubscriber, ErrorChain, IncomingQuery, KeyExpr,
-    LivelinessChange, LivelinessSubscriber, LivelinessToken, RawSample, RawSubscriber, Received,
-    TypedPublisher, TypedQueryable, TypedSubscriber,
+    LivelinessChange, LivelinessSubscriber, LivelinessToken, Queued, RawSample, RawSubscriber,
+    Received, TypedPublisher, TypedQueryable, TypedSubscriber,
 };
 pub use net::{free_port, loopback_endpoint};

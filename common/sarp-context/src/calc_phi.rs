@@ -35,13 +35,13 @@ pub const DEFAULT_PSEUDO_COUNT: f64 = 0.5;
 /// How Algorithm 2's counts become an edge's potential (`docs/design.md` §5). Every reading
 /// keeps the pseudo-count of [`CalcPhi::pseudo_count`] on every cell.
 ///
-/// * [`Potentials::Joint`] (the default, today's behaviour): all four cells divided by `m`, the
+/// * [`Potentials::Joint`] (the original Table I's): all four cells divided by `m`, the
 ///   fourth being `#(v, v', not epsilon)` on predicate edges and `N - m` ("neither") on
 ///   co-occurrence edges ([`CalcPhi::counts`]). Summing a free label out of its `Q - v` edge
 ///   leaves `Q` with its prior odds, so every free label re-applies them: in a star network
 ///   `lambda` is an unnormalised naive-Bayes product. Kept as the ablation that reproduces
 ///   the original Table I.
-/// * [`Potentials::Conditional`] (the paper's intent, as `docs/design.md` §5 reads it): the
+/// * [`Potentials::Conditional`] (the default: the paper's intent, as `docs/design.md` §5 reads it): the
 ///   counts `#(v, v', epsilon)`, `#(v' without v)`, `#(v without v')` and `N - m` normalised
 ///   row by row into `P(child | parent)`, the parent being the side nearer the target (see
 ///   [`crate::network`]), with `Q`'s prior `#Q / N` placed once on the `Q - Q'` edge. A free
@@ -53,8 +53,8 @@ pub const DEFAULT_PSEUDO_COUNT: f64 = 0.5;
 ///   `P(v | Q)`; kept to show why the literal reading cannot be meant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Potentials {
-    Conditional,
     #[default]
+    Conditional,
     Joint,
     Literal,
 }

@@ -8,9 +8,10 @@
 //! vector to the last bit for the same images, whatever order the images arrived in: the network
 //! is built from sorted, de-duplicated inputs.
 //!
-//! Which network and which potentials is [`ContextOptions`]; its default (star topology, joint
-//! potentials) is the behaviour the original Table I was produced with. Our reading of the paper
-//! (`docs/design.md` §5) is [`ContextOptions::paper`]. [`context_prior`] is the context
+//! Which network and which potentials is [`ContextOptions`]; its default is our reading of the
+//! paper (`docs/design.md` §5: Algorithm 1's network, conditional potentials), what the inference
+//! service and the evaluation run. [`ContextOptions::legacy`] (star topology, joint potentials)
+//! is the behaviour the original Table I was produced with. [`context_prior`] is the context
 //! prior `lambda0` of the same section.
 
 use crate::bp::BpOptions;
@@ -20,9 +21,9 @@ use crate::factor_graph::InferenceError;
 use crate::likelihood::likelihoods_with;
 use crate::network::{MarkovNetwork, Topology, Q_NODE};
 
-/// How [`context_lambda`] builds and solves the network. `Default` is today's behaviour
-/// (star + joint, default BP); [`ContextOptions::paper`] is `docs/design.md` §5's reading
-/// (paper + conditional).
+/// How [`context_lambda`] builds and solves the network. `Default` is [`ContextOptions::paper`],
+/// what the inference service runs unless its settings say otherwise, so that a bench or a
+/// test that takes the default measures the service's work.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ContextOptions {
     pub topology: Topology,
@@ -31,11 +32,21 @@ pub struct ContextOptions {
 }
 
 impl ContextOptions {
-    /// Algorithm 1's network with conditional potentials (`docs/design.md` §5).
+    /// Algorithm 1's network with conditional potentials (`docs/design.md` §5): the default.
     pub fn paper() -> Self {
         Self {
             topology: Topology::Paper,
             potentials: Potentials::Conditional,
+            bp: BpOptions::default(),
+        }
+    }
+
+    /// The star network with joint potentials, behind the results made before the paper's
+    /// network was adopted (`SetupConfig::legacy`, `--network star --potentials joint`).
+    pub fn legacy() -> Self {
+        Self {
+            topology: Topology::Star,
+            potentials: Potentials::Joint,
             bp: BpOptions::default(),
         }
     }
@@ -47,7 +58,7 @@ pub struct Lambda {
     /// One entry per location. With [`Potentials::Conditional`] each is `Q`'s marginal with the
     /// location's labels clamped, a probability in [0, 1], not rescaled: its value is
     /// meaningful (a location with no tied labels gets `Q`'s prior). With joint or literal
-    /// potentials (today's behaviour) the entries are scaled so that the largest is 1: only
+    /// potentials the entries are scaled so that the largest is 1: only
     /// ratios matter once the belief is renormalised, and the raw values underflow in large
     /// star networks (every free label re-applies `Q`'s prior odds).
     pub values: Vec<f64>,
@@ -156,15 +167,8 @@ pub fn context_prior(
     locations
         .iter()
         .map(|loc| {
-            let mut nodes: Vec<usize> = loc
-                .iter()
-                .filter_map(|l| network.node(l))
-                .filter(|&n| n != Q_NODE)
-                .collect();
-            nodes.sort_unstable();
-            nodes.dedup();
             let mut lp = log_prior;
-            for n in nodes {
+            for n in network.evidence_nodes(loc) {
                 if let Some(ll) = log_lik[n] {
                     lp[0] += ll[0];
                     lp[1] += ll[1];

@@ -61,13 +61,7 @@ pub fn likelihoods_with(
     let mut log_values = Vec::with_capacity(locations.len());
     let mut converged = Vec::with_capacity(locations.len());
     for labels in locations {
-        let mut nodes: Vec<usize> = labels
-            .iter()
-            .filter_map(|l| network.node(l))
-            .filter(|&n| n != Q_NODE)
-            .collect();
-        nodes.sort_unstable();
-        nodes.dedup();
+        let nodes = network.evidence_nodes(labels);
         if nodes.is_empty() {
             values.push(prior_q);
             log_values.push(prior_log_q);
@@ -184,7 +178,7 @@ mod tests {
         assert_eq!(likelihoods(&net, &locs).unwrap(), rep.values);
     }
 
-    /// Pins the joint/star ablation (today's default network): every free label re-applies
+    /// Pins the joint/star ablation (`ContextOptions::legacy`): every free label re-applies
     /// `Q`'s prior odds, so `lambda` underflows. Conditional potentials never do this (see
     /// `tests/context_options.rs`).
     #[test]

@@ -11,15 +11,15 @@
 //! Table" and "Table on Apple" are two edges. Relations of a label with itself are skipped (a
 //! pairwise network has no self-loops).
 //!
-//! **Topology** ([`Topology`]). The above is [`Topology::Star`], the default and today's
-//! network. [`Topology::Paper`] is Algorithm 1's (lines 3 and 7): the same nodes, but the only
+//! **Topology** ([`Topology`]). The above is [`Topology::Star`]. [`Topology::Paper`], the
+//! default, is Algorithm 1's network (lines 3 and 7): the same nodes, but the only
 //! edges are `Q - Q'` and the local graphs' relations, so a label is tied to `Q` only through
 //! relations the target took part in ("Banana on DiningTable"), or through a chain of relations.
 //!
-//! **Potentials** ([`Potentials`]). With [`Potentials::Joint`] (default) and
+//! **Potentials** ([`Potentials`]). With [`Potentials::Joint`] and
 //! [`Potentials::Literal`] every edge keeps the CALC phi table it got when added, loops and
-//! parallel edges included, and BP runs on the whole network (today's behaviour). With
-//! [`Potentials::Conditional`] the network is read as a Bayesian network rooted at `Q`: a
+//! parallel edges included, and BP runs on the whole network. With
+//! [`Potentials::Conditional`] (the default) the network is read as a Bayesian network rooted at `Q`: a
 //! breadth-first spanning forest from `Q` (edges in insertion order, then the remaining
 //! components from their lowest node) orients each tree edge from the node nearer `Q` (the
 //! target's side on `Q`'s own edges) to the other, whose potential becomes
@@ -52,12 +52,12 @@ pub const Q_PRIME_NODE: usize = 1;
 /// Which edges the Markov network has (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Topology {
-    /// Algorithm 1's network: `Q - Q'` and the local graphs' relations only.
-    Paper,
-    /// Today's network (the default): a `Q - v` co-occurrence edge for every label, plus the
-    /// relations. With joint potentials it is the ablation behind the original Table I; with
-    /// conditional potentials and no relations it is the naive-Bayes context prior.
+    /// Algorithm 1's network (the default): `Q - Q'` and the local graphs' relations only.
     #[default]
+    Paper,
+    /// A `Q - v` co-occurrence edge for every label, plus the relations. With joint potentials
+    /// it is the ablation behind the original Table I; with conditional potentials and no
+    /// relations it is the naive-Bayes context prior.
     Star,
 }
 
@@ -121,8 +121,8 @@ pub struct MarkovNetwork {
 }
 
 impl MarkovNetwork {
-    /// The initial network `{Q, Q'}` with the `Q - Q'` edge: today's star topology with joint
-    /// potentials.
+    /// The initial network `{Q, Q'}` with the `Q - Q'` edge, in the star topology with joint
+    /// potentials ([`MarkovNetwork::with_options`] takes others).
     pub fn new(target: &str, data: &(impl CooccurrenceCounts + ?Sized), calc: CalcPhi) -> Self {
         Self::with_options(target, data, calc, Topology::Star, Potentials::Joint)
     }
@@ -177,6 +177,19 @@ impl MarkovNetwork {
         self.index.get(label).copied()
     }
 
+    /// The nodes a location's labels clamp: each label's node once, in node order, the
+    /// target's own label left out (it is the query, not evidence).
+    pub fn evidence_nodes(&self, labels: &[String]) -> Vec<usize> {
+        let mut nodes: Vec<usize> = labels
+            .iter()
+            .filter_map(|l| self.node(l))
+            .filter(|&n| n != Q_NODE)
+            .collect();
+        nodes.sort_unstable();
+        nodes.dedup();
+        nodes
+    }
+
     pub fn node_names(&self) -> &[String] {
         &self.names
     }
@@ -190,7 +203,7 @@ impl MarkovNetwork {
     }
 
     fn push_edge(&mut self, a: usize, b: usize, relation: Relation, counts: EdgeCounts) {
-        // Joint and literal potentials are fixed when the edge is added (today's behaviour);
+        // Joint and literal potentials are fixed when the edge is added;
         // conditional ones are set by `orient`.
         let phi = self.calc.normalise(&counts);
         self.edges.push(Edge {

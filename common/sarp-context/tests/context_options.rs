@@ -315,7 +315,7 @@ fn three_waypoint_scene_biases_toward_cooccurring_and_away_from_foreign_context(
 }
 
 #[test]
-fn default_options_reproduce_the_original_lambda_bit_for_bit() {
+fn legacy_options_reproduce_the_original_lambda_bit_for_bit() {
     let d = kitchen_dataset();
     let (labels, triplets) = busy_graph();
     let locations = vec![
@@ -330,7 +330,7 @@ fn default_options_reproduce_the_original_lambda_bit_for_bit() {
         &labels,
         &triplets,
         &locations,
-        &ContextOptions::default(),
+        &ContextOptions::legacy(),
     )
     .unwrap();
     // The original code path, inlined.
@@ -354,8 +354,17 @@ fn default_options_reproduce_the_original_lambda_bit_for_bit() {
         .fold(f64::NEG_INFINITY, f64::max);
     let want: Vec<f64> = rep.log_values.iter().map(|x| (x - max).exp()).collect();
     assert_eq!(got.values, want);
-    assert_eq!(ContextOptions::default().topology, Topology::Star);
-    assert_eq!(ContextOptions::default().potentials, Potentials::Joint);
+    assert_eq!(ContextOptions::legacy().topology, Topology::Star);
+    assert_eq!(ContextOptions::legacy().potentials, Potentials::Joint);
+}
+
+/// The default is the paper's network with conditional potentials, what the inference service
+/// runs, so that whoever takes the default (a bench, a test) computes what the service does.
+#[test]
+fn default_options_are_the_papers() {
+    assert_eq!(ContextOptions::default(), ContextOptions::paper());
+    assert_eq!(ContextOptions::default().topology, Topology::default());
+    assert_eq!(ContextOptions::default().potentials, Potentials::default());
 }
 
 #[test]

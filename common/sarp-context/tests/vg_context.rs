@@ -43,10 +43,9 @@ fn apple_likelihood_follows_vg_statistics() {
     assert!(rep.converged.iter().all(|&c| c));
     let g = net.to_factor_graph().unwrap();
     for (i, loc) in locations.iter().enumerate() {
-        let ev: Vec<(usize, usize)> = loc
-            .iter()
-            .filter_map(|l| net.node(l))
-            .filter(|&n| n != Q_NODE)
+        let ev: Vec<(usize, usize)> = net
+            .evidence_nodes(loc)
+            .into_iter()
             .map(|n| (n, 1))
             .collect();
         let exact = exact_marginals(&g, &ev).unwrap()[Q_NODE][1];

@@ -12,13 +12,7 @@ use sarp_eval::{run_team_trial_with, Method, Setup, SetupConfig};
 use sarp_sim::{sample_trial, TrialDraw};
 
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    common::exit(run())
 }
 
 fn mean_ci(v: &[f64]) -> (f64, f64) {

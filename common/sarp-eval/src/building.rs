@@ -21,11 +21,14 @@
 use crate::error::EvalError;
 use crate::setup::Setup;
 use crate::stats::{failures, paired_clustered, summarise, Failures, Interval, Paired, Summary};
-use crate::trial::{run_episode, Episode, Method, TrialOutcome, STREAM_SURVEY};
+use crate::trial::{run_episode, survey_tour, Episode, Method, TrialOutcome, STREAM_SURVEY};
 use rayon::prelude::*;
-use sarp_agent::{context_prior_belief, predefined_route, AgentSpec, Coordination, Plan};
+use sarp_agent::{
+    context_prior_belief, predefined_route, AgentInputs, AgentSpec, Coordination, Plan,
+};
 use sarp_agent::{HierarchicalPlan, Solved};
-use sarp_fusion::{FusionConfig, GlobalGraph};
+use sarp_context::{graph_prior, GraphQuery};
+use sarp_fusion::GlobalGraph;
 use sarp_sim::{
     building_world, mix_seed, sample_building_trial, BuildingTrialSpec, BuildingWorld, Motion,
     SimRobot, TrialDraw,
@@ -247,13 +250,7 @@ pub fn survey_house(
         mix_seed(spec.seed, &[STREAM_SURVEY]),
         motion,
     )?;
-    let mut graph = GlobalGraph::new(FusionConfig::default())?;
-    graph.fuse(&robot.look())?;
-    for j in predefined_route(&*house.map, 0) {
-        robot.go(j);
-        graph.fuse(&robot.look())?;
-    }
-    Ok(graph)
+    survey_tour(&mut robot, &*house.map)
 }
 
 /// The agent of `method` on a house trial.
@@ -268,17 +265,15 @@ pub fn building_agent_spec(
 ) -> Result<(AgentSpec, Option<GlobalGraph>), EvalError> {
     let n = house.len();
     let mix = setup.config.prior_mix;
-    Ok(match method {
-        Method::Sarp => (AgentSpec::Sarp { carry_bias: false }, None),
-        Method::SarpCarryBias => (AgentSpec::Sarp { carry_bias: true }, None),
-        Method::Uniform => (AgentSpec::Uniform, None),
+    let (inputs, warm) = match method {
+        Method::Sarp | Method::SarpCarryBias | Method::Uniform => (AgentInputs::default(), None),
         Method::Predefined => (
-            AgentSpec::Predefined {
-                routes: starts
+            AgentInputs::with_routes(
+                starts
                     .iter()
                     .map(|&s| predefined_route(&*house.map, s))
                     .collect(),
-            },
+            ),
             None,
         ),
         Method::Corpp => {
@@ -291,33 +286,27 @@ pub fn building_agent_spec(
                     receptacles.push((rec.object_type.as_str(), l));
                 }
             }
-            (
-                AgentSpec::Corpp {
-                    prior: setup.rules.prior_at(&spec.target, &receptacles, n),
-                },
-                None,
-            )
+            let prior = setup.rules.prior_at(&spec.target, &receptacles, n);
+            (AgentInputs::with_prior(prior), None)
         }
-        Method::RoomType => (
-            AgentSpec::RoomType {
-                prior: table.prior(&setup.world, house, &spec.target, mix),
-            },
-            None,
-        ),
+        Method::RoomType => {
+            let prior = table.prior(&setup.world, house, &spec.target, mix);
+            (AgentInputs::with_prior(prior), None)
+        }
         Method::SarpPrior => {
             let graph = survey_house(setup, house, spec, motion)?;
-            let locations: Vec<Vec<String>> = (0..n)
-                .map(|l| graph.labels_near(&house.map.position(l), VISIBILITY_M))
-                .collect();
-            let lambda0 = sarp_context::context_prior(&*setup.prior_data, &spec.target, &locations);
-            (
-                AgentSpec::SarpWithPrior {
-                    prior: context_prior_belief(&lambda0, mix),
-                },
-                Some(graph),
-            )
+            let positions = house.map.positions();
+            let query = GraphQuery {
+                target: &spec.target,
+                positions: &positions,
+                radius_m: VISIBILITY_M,
+            };
+            let lambda0 = graph_prior(&*setup.prior_data, &graph, &query);
+            let prior = context_prior_belief(&lambda0, mix);
+            (AgentInputs::with_prior(prior), Some(graph))
         }
-    })
+    };
+    Ok((AgentSpec::of(method, inputs)?, warm))
 }
 
 /// The prior an agent starts from, if it has one.

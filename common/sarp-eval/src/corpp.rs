@@ -23,11 +23,10 @@ use crate::error::EvalError;
 use sarp_world::{FloorPlan, WaypointMap};
 use serde::Deserialize;
 use std::collections::BTreeMap;
-use std::io::Read;
 use std::path::Path;
 
 /// The object-types file name inside the data directory.
-pub const OBJECT_TYPES_FILE: &str = "ai2thor_object_types.json.gz";
+pub use sarp_world::OBJECT_TYPES_FILE;
 
 /// Probability mass of all "X at Y" rules of a type together.
 pub const RULE_MASS: f64 = 0.8;
@@ -60,24 +59,10 @@ pub struct CorppRules {
 }
 
 impl CorppRules {
-    /// Reads the object-types file (gzip or plain JSON).
+    /// Reads the object-types file (gzip or plain JSON), as `sarp_world::ObjectTypes` reads it
+    /// for its other columns.
     pub fn load(path: &Path) -> Result<Self, EvalError> {
-        let io = |source| EvalError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let bytes = std::fs::read(path).map_err(io)?;
-        let mut text = String::new();
-        if bytes.starts_with(&[0x1f, 0x8b]) {
-            flate2::read::MultiGzDecoder::new(&bytes[..])
-                .read_to_string(&mut text)
-                .map_err(io)?;
-        } else {
-            text = String::from_utf8(bytes).map_err(|e| EvalError::ObjectTypes {
-                path: path.to_path_buf(),
-                message: format!("not UTF-8: {e}"),
-            })?;
-        }
+        let text = sarp_world::data_dir::read_text_maybe_gz(path)?;
         Self::from_json(&text).map_err(|message| EvalError::ObjectTypes {
             path: path.to_path_buf(),
             message,

@@ -579,18 +579,14 @@ impl H2Result {
 
     /// Writes `h2.txt`, `h2.csv`, `h2.json` and `h2.svg` into `dir`.
     pub fn write_all(&self, dir: &std::path::Path) -> Result<(), EvalError> {
-        let io = |path: std::path::PathBuf| move |source| EvalError::Io { path, source };
-        std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
-        let write = |name: &str, text: String| {
-            let p = dir.join(name);
-            std::fs::write(&p, text).map_err(io(p))
-        };
+        let out = crate::results_dir::ResultsDir::create(dir)?;
+        let write = |name: &str, text: String| out.write(name, text);
         write("h2.txt", self.to_text())?;
         write("h2.csv", self.to_csv())?;
         write(
             "h2.json",
             serde_json::to_string_pretty(self).unwrap_or_default(),
         )?;
-        crate::plot::h2_svg(self, &dir.join("h2.svg"))
+        crate::plot::h2_svg(self, &out.path("h2.svg"))
     }
 }

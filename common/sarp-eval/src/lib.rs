@@ -22,6 +22,7 @@ pub mod export;
 pub mod h2;
 pub mod map;
 pub mod plot;
+mod results_dir;
 pub mod setup;
 pub mod stats;
 pub mod table1;

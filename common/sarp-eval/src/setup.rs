@@ -137,7 +137,7 @@ impl SetupConfig {
         let model = ModelConfig::legacy();
         Self {
             detector: DetectorModel::default(),
-            context: sarp_context::ContextOptions::default(),
+            context: sarp_context::ContextOptions::legacy(),
             dataset: DatasetSource::Views,
             prior_dataset: DatasetSource::Views,
             termination: model.termination,

@@ -76,16 +76,43 @@ pub struct Table1Result {
 
 /// The rows of the table, in the paper's order, then "overall".
 pub fn row_names() -> Vec<String> {
-    [
-        RoomType::Kitchen,
-        RoomType::LivingRoom,
-        RoomType::Bathroom,
-        RoomType::Bedroom,
-    ]
-    .iter()
-    .map(|r| r.as_str().to_string())
-    .chain(std::iter::once("overall".to_string()))
-    .collect()
+    ROW_TYPES
+        .iter()
+        .map(|r| r.as_str().to_string())
+        .chain(std::iter::once("overall".to_string()))
+        .collect()
+}
+
+/// The room types of Table I's rows, in order (then "overall").
+const ROW_TYPES: [RoomType; 4] = [
+    RoomType::Kitchen,
+    RoomType::LivingRoom,
+    RoomType::Bathroom,
+    RoomType::Bedroom,
+];
+
+/// Table I's cells from its trials: per method (`methods[k]` is every record's `outcomes[k]`)
+/// and row of [`row_names`] with trials, the [`summarise`]d outcomes.
+pub fn summarise_cells(
+    methods: &[Method],
+    trials: &[TrialRecord],
+) -> BTreeMap<Method, BTreeMap<String, Summary>> {
+    let mut cells = BTreeMap::new();
+    for (k, &m) in methods.iter().enumerate() {
+        let mut per_row = BTreeMap::new();
+        for row in row_names() {
+            let outs: Vec<&TrialOutcome> = trials
+                .iter()
+                .filter(|r| row == "overall" || r.room_type == row)
+                .filter_map(|r| r.outcomes.get(k))
+                .collect();
+            if !outs.is_empty() {
+                per_row.insert(row, summarise(&outs));
+            }
+        }
+        cells.insert(m, per_row);
+    }
+    cells
 }
 
 /// Runs Table I. `progress(done, total)` is called after each trial (from worker threads).
@@ -157,21 +184,7 @@ fn run_in_pool(
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut cells = BTreeMap::new();
-    for (k, &m) in config.methods.iter().enumerate() {
-        let mut per_row: BTreeMap<String, Summary> = BTreeMap::new();
-        for row in row_names() {
-            let outs: Vec<&TrialOutcome> = records
-                .iter()
-                .filter(|r| row == "overall" || r.room_type == row)
-                .map(|r| &r.outcomes[k])
-                .collect();
-            if !outs.is_empty() {
-                per_row.insert(row, summarise(&outs));
-            }
-        }
-        cells.insert(m, per_row);
-    }
+    let cells = summarise_cells(&config.methods, &records);
     let after = setup.solve_stats();
     Ok(Table1Result {
         seed: config.seed,
@@ -233,27 +246,14 @@ impl Table1Result {
             s.push_str(&format!(" | {:>13} {:>8}", "cost (std)", "success"));
         }
         s.push('\n');
-        for row in row_names() {
-            let mut line = format!("{row:<12}");
-            let mut any = false;
-            for m in &self.methods {
-                match self.cells.get(m).and_then(|c| c.get(&row)) {
-                    Some(c) => {
-                        any = true;
-                        line.push_str(&format!(
-                            " | {:>13} {:>8.2}",
-                            format!("{:.1} ({:.1})", c.cost_mean, c.cost_std),
-                            c.success_rate
-                        ));
-                    }
-                    None => line.push_str(&format!(" | {:>13} {:>8}", "-", "-")),
-                }
-            }
-            if any {
-                s.push_str(&line);
-                s.push('\n');
-            }
-        }
+        s.push_str(&self.grid_rows(|cell| match cell {
+            Some(c) => format!(
+                " | {:>13} {:>8.2}",
+                format!("{:.1} ({:.1})", c.cost_mean, c.cost_std),
+                c.success_rate
+            ),
+            None => format!(" | {:>13} {:>8}", "-", "-"),
+        }));
         s.push_str(&self.ci_text());
         s.push_str(&self.paired_text());
         s.push_str(&self.failures_text());
@@ -277,24 +277,32 @@ impl Table1Result {
             ));
         }
         s.push('\n');
+        s.push_str(&self.grid_rows(|cell| match cell {
+            Some(c) => format!(
+                " | {:>16} {:>14}",
+                text_ci(c.cost_ci, 1, false),
+                text_ci(c.success_ci, 2, false)
+            ),
+            None => format!(" | {:>16} {:>14}", "-", "-"),
+        }));
+        s
+    }
+
+    /// The text grid's rows: per row of [`row_names`] with a trial for any method, its name
+    /// and each method's `cell` (given `None` where the method has no trial in the row).
+    fn grid_rows(&self, cell: impl Fn(Option<&Summary>) -> String) -> String {
+        let mut s = String::new();
         for row in row_names() {
-            let mut line = format!("{row:<12}");
-            let mut any = false;
-            for m in &self.methods {
-                match self.cells.get(m).and_then(|c| c.get(&row)) {
-                    Some(c) => {
-                        any = true;
-                        line.push_str(&format!(
-                            " | {:>16} {:>14}",
-                            text_ci(c.cost_ci, 1, false),
-                            text_ci(c.success_ci, 2, false)
-                        ));
-                    }
-                    None => line.push_str(&format!(" | {:>16} {:>14}", "-", "-")),
+            let cells: Vec<Option<&Summary>> = self
+                .methods
+                .iter()
+                .map(|m| self.cells.get(m).and_then(|c| c.get(&row)))
+                .collect();
+            if cells.iter().any(Option::is_some) {
+                s.push_str(&format!("{row:<12}"));
+                for c in cells {
+                    s.push_str(&cell(c));
                 }
-            }
-            if any {
-                s.push_str(&line);
                 s.push('\n');
             }
         }
@@ -372,6 +380,16 @@ impl Table1Result {
 
     /// The outcomes of method `k` (index into `methods`) on the trials of `row` (a room type
     /// or "overall").
+    /// Every cell that has trials, by method, then row in [`row_names`] order: the rows of the
+    /// CSV files.
+    fn cells_in_order(&self) -> impl Iterator<Item = (Method, String, &Summary)> {
+        self.cells.iter().flat_map(|(&m, rows)| {
+            row_names()
+                .into_iter()
+                .filter_map(move |row| rows.get(&row).map(|c| (m, row, c)))
+        })
+    }
+
     fn outcomes_of<'a>(&'a self, k: usize, row: &'a str) -> impl Iterator<Item = &'a TrialOutcome> {
         self.trials
             .iter()
@@ -429,22 +447,18 @@ impl Table1Result {
         let mut s = String::from(
             "method,room_type,trials,cost_mean,cost_std,success_rate,distance_m_mean,step_limit_hits\n",
         );
-        for (m, rows) in &self.cells {
-            for row in row_names() {
-                if let Some(c) = rows.get(&row) {
-                    s.push_str(&format!(
-                        "{},{},{},{:.4},{:.4},{:.4},{:.4},{}\n",
-                        m.as_str(),
-                        row,
-                        c.trials,
-                        c.cost_mean,
-                        c.cost_std,
-                        c.success_rate,
-                        c.distance_m_mean,
-                        c.step_limit_hits
-                    ));
-                }
-            }
+        for (m, row, c) in self.cells_in_order() {
+            s.push_str(&format!(
+                "{},{},{},{:.4},{:.4},{:.4},{:.4},{}\n",
+                m.as_str(),
+                row,
+                c.trials,
+                c.cost_mean,
+                c.cost_std,
+                c.success_rate,
+                c.distance_m_mean,
+                c.step_limit_hits
+            ));
         }
         s
     }
@@ -456,21 +470,17 @@ impl Table1Result {
         let mut s = String::from(
             "method,room_type,trials,cost_mean,cost_ci_lo,cost_ci_hi,success_rate,success_ci_lo,success_ci_hi\n",
         );
-        for (m, rows) in &self.cells {
-            for row in row_names() {
-                if let Some(c) = rows.get(&row) {
-                    s.push_str(&format!(
-                        "{},{},{},{:.4},{},{:.4},{}\n",
-                        m.as_str(),
-                        row,
-                        c.trials,
-                        c.cost_mean,
-                        csv_ci(c.cost_ci),
-                        c.success_rate,
-                        csv_ci(c.success_ci)
-                    ));
-                }
-            }
+        for (m, row, c) in self.cells_in_order() {
+            s.push_str(&format!(
+                "{},{},{},{:.4},{},{:.4},{}\n",
+                m.as_str(),
+                row,
+                c.trials,
+                c.cost_mean,
+                csv_ci(c.cost_ci),
+                c.success_rate,
+                csv_ci(c.success_ci)
+            ));
         }
         s
     }
@@ -581,12 +591,8 @@ impl Table1Result {
     /// Writes `table1.txt`, `table1.csv`, `table1_ci.csv`, `table1_paired.csv`,
     /// `table1_failures.csv`, `table1.json`, `table1_trials.jsonl` and `table1.svg` into `dir`.
     pub fn write_all(&self, dir: &std::path::Path) -> Result<(), EvalError> {
-        let io = |path: std::path::PathBuf| move |source| EvalError::Io { path, source };
-        std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
-        let write = |name: &str, text: String| {
-            let p = dir.join(name);
-            std::fs::write(&p, text).map_err(io(p))
-        };
+        let out = crate::results_dir::ResultsDir::create(dir)?;
+        let write = |name: &str, text: String| out.write(name, text);
         write("table1.txt", self.to_text())?;
         write("table1.csv", self.to_csv())?;
         write("table1_ci.csv", self.to_ci_csv())?;
@@ -602,6 +608,6 @@ impl Table1Result {
             lines.push('\n');
         }
         write("table1_trials.jsonl", lines)?;
-        crate::plot::table1_svg(self, &dir.join("table1.svg"))
+        crate::plot::table1_svg(self, &out.path("table1.svg"))
     }
 }

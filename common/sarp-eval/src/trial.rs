@@ -27,8 +27,10 @@ use crate::error::EvalError;
 use crate::map::SearchMap;
 use crate::setup::{Setup, Solved};
 use sarp_agent::{
-    build_agent, context_prior_belief, predefined_route, AgentSpec, Plan, RobotObservation, Task,
+    build_agent, context_prior_belief, predefined_route, AgentInputs, AgentSpec, Plan,
+    RobotObservation, Task,
 };
+use sarp_context::{graph_lambda, graph_prior, GraphQuery};
 use sarp_fusion::{FusionConfig, GlobalGraph};
 use sarp_pomdp::target_search::SearchAction;
 use sarp_sim::{robot_seed, trial_world, Motion, SimRobot};
@@ -142,27 +144,23 @@ pub fn agent_spec<M: SearchMap>(
     waypoints: Option<&sarp_world::WaypointMap>,
     starts: &[usize],
 ) -> Result<AgentSpec, EvalError> {
-    Ok(match method {
-        Method::Sarp => AgentSpec::Sarp { carry_bias: false },
-        Method::SarpCarryBias => AgentSpec::Sarp { carry_bias: true },
-        // The prior needs the warm graph: `run_team_trial` builds it.
-        Method::SarpPrior => AgentSpec::Sarp { carry_bias: false },
-        Method::Uniform => AgentSpec::Uniform,
+    let inputs = match method {
+        // SARP's context prior needs the warm graph: `run_team_trial` builds it.
+        Method::Sarp | Method::SarpCarryBias | Method::SarpPrior | Method::Uniform => {
+            AgentInputs::default()
+        }
         Method::Corpp => {
             let plan = setup.world.floor_plan(floor_plan)?;
             let waypoints = waypoints.ok_or(EvalError::CorppNeedsFloorPlan)?;
-            AgentSpec::Corpp {
-                prior: setup.rules.prior(target, plan, waypoints),
-            }
+            AgentInputs::with_prior(setup.rules.prior(target, plan, waypoints))
         }
-        Method::Predefined => AgentSpec::Predefined {
-            routes: starts.iter().map(|&s| predefined_route(map, s)).collect(),
-        },
+        Method::Predefined => {
+            AgentInputs::with_routes(starts.iter().map(|&s| predefined_route(map, s)).collect())
+        }
         // One room: the room type's frequency spread over its waypoints is uniform.
-        Method::RoomType => AgentSpec::RoomType {
-            prior: vec![1.0 / map.len().max(1) as f64; map.len()],
-        },
-    })
+        Method::RoomType => AgentInputs::with_prior(vec![1.0 / map.len().max(1) as f64; map.len()]),
+    };
+    Ok(AgentSpec::of(method, inputs)?)
 }
 
 /// Runs one method on one trial of Table I (one robot), by the paper's loop: unless the
@@ -246,13 +244,14 @@ fn run_trial_with(
     let mut warm = None;
     if method == Method::SarpPrior {
         let graph = survey(setup, spec, &solved)?;
-        let locations: Vec<Vec<String>> = (0..n)
-            .map(|l| graph.labels_near(&tw.waypoints.positions[l], VISIBILITY_M))
-            .collect();
-        let lambda0 = sarp_context::context_prior(&*setup.prior_data, &spec.target, &locations);
-        agent = AgentSpec::SarpWithPrior {
-            prior: context_prior_belief(&lambda0, setup.config.prior_mix),
+        let query = GraphQuery {
+            target: &spec.target,
+            positions: &tw.waypoints.positions,
+            radius_m: VISIBILITY_M,
         };
+        let lambda0 = graph_prior(&*setup.prior_data, &graph, &query);
+        let prior = context_prior_belief(&lambda0, setup.config.prior_mix);
+        agent = AgentSpec::of(method, AgentInputs::with_prior(prior))?;
         warm = Some(graph);
     }
     let episode = Episode {
@@ -328,9 +327,18 @@ pub fn survey(setup: &Setup, spec: &TrialSpec, solved: &Solved) -> Result<Global
         mix_seed(spec.seed, &[STREAM_SURVEY]),
         motion,
     )?;
+    survey_tour(&mut robot, waypoints)
+}
+
+/// The graph of one survey robot's looks: where it stands, then at every stop of the
+/// predefined tour from location 0 (a survey robot always moves: `p_move` 1).
+pub(crate) fn survey_tour<M: SearchMap>(
+    robot: &mut SimRobot<'_, M>,
+    map: &M,
+) -> Result<GlobalGraph, EvalError> {
     let mut graph = GlobalGraph::new(FusionConfig::default())?;
     graph.fuse(&robot.look())?;
-    for j in predefined_route(waypoints, 0) {
+    for j in predefined_route(map, 0) {
         robot.go(j);
         graph.fuse(&robot.look())?;
     }
@@ -349,15 +357,16 @@ impl Perception {
         target: &str,
         map: &M,
     ) -> Result<Vec<f64>, EvalError> {
-        let locations: Vec<Vec<String>> = (0..map.len())
-            .map(|l| self.graph.labels_near(&map.position(l), VISIBILITY_M))
-            .collect();
-        Ok(sarp_context::context_lambda(
-            &*setup.context_data,
+        let positions = map.positions();
+        let query = GraphQuery {
             target,
-            &self.graph.labels(),
-            &self.graph.triplets(),
-            &locations,
+            positions: &positions,
+            radius_m: VISIBILITY_M,
+        };
+        Ok(graph_lambda(
+            &*setup.context_data,
+            &self.graph,
+            &query,
             &setup.config.context,
         )?
         .values)

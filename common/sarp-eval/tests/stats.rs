@@ -5,11 +5,10 @@ use sarp_eval::stats::{
     failures, mean_ci, paired, paired_clustered, ratio_ci, ratio_ci_clustered, summarise,
     t_quantile, wilson_ci, Failures, Interval, Z_95,
 };
-use sarp_eval::table1::{row_names, TrialRecord};
+use sarp_eval::table1::{row_names, summarise_cells, TrialRecord};
 use sarp_eval::trial::Step;
 use sarp_eval::{Method, Table1Result, TrialOutcome, TrialSpec};
 use sarp_world::RoomType;
-use std::collections::BTreeMap;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
@@ -378,21 +377,7 @@ fn table(methods: &[Method]) -> Table1Result {
             });
         }
     }
-    let mut cells = BTreeMap::new();
-    for (k, &m) in methods.iter().enumerate() {
-        let mut per_row = BTreeMap::new();
-        for row in row_names() {
-            let outs: Vec<&TrialOutcome> = trials
-                .iter()
-                .filter(|r| row == "overall" || r.room_type == row)
-                .map(|r| &r.outcomes[k])
-                .collect();
-            if !outs.is_empty() {
-                per_row.insert(row, summarise(&outs));
-            }
-        }
-        cells.insert(m, per_row);
-    }
+    let cells = summarise_cells(methods, &trials);
     Table1Result {
         seed: 1,
         floor_plans: vec!["kitchen-plan".into(), "bathroom-plan".into()],

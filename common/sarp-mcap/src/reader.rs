@@ -37,11 +37,11 @@ impl RecordedMessage {
             (_, Some(Encoding::Json)) => {
                 sarp_wire::codec::decode_json(&self.topic, "json", &self.data)
             }
-            _ => Err(DecodeError {
-                key: self.topic.clone(),
-                type_name: self.sarp_type.clone().unwrap_or_default(),
-                kind: sarp_wire::codec::DecodeErrorKind::UnknownType,
-            }),
+            _ => Err(DecodeError::new(
+                &self.topic,
+                self.sarp_type.as_deref().unwrap_or_default(),
+                sarp_wire::codec::DecodeErrorKind::UnknownType,
+            )),
         }
     }
 }

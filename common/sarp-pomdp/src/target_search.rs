@@ -87,6 +87,31 @@ pub struct WaypointGraphJson {
 }
 
 impl WaypointGraph {
+    /// A path `l0 - l1 - ... - l(n-1)` with unit spacing (distance `|i - j|`): the smallest
+    /// map with a near and a far location, for tests and examples.
+    pub fn path(n: usize) -> Self {
+        let neighbours = (0..n)
+            .map(|i| {
+                let mut v = Vec::new();
+                if i > 0 {
+                    v.push(i - 1);
+                }
+                if i + 1 < n {
+                    v.push(i + 1);
+                }
+                v
+            })
+            .collect();
+        let distance = (0..n)
+            .map(|i| (0..n).map(|j| (i as f64 - j as f64).abs()).collect())
+            .collect();
+        Self {
+            names: (0..n).map(|i| format!("l{i}")).collect(),
+            neighbours,
+            distance,
+        }
+    }
+
     /// Validates sizes, ranges and distances.
     pub fn new(
         names: Vec<String>,

@@ -9,34 +9,9 @@ use sarp_pomdp::target_search::{
 };
 use sarp_pomdp::{cassandra, SparseVec};
 
-/// A path 0 - 1 - 2 - 3 with unit spacing.
-fn line_graph(n: usize) -> WaypointGraph {
-    let neighbours = (0..n)
-        .map(|i| {
-            let mut v = Vec::new();
-            if i > 0 {
-                v.push(i - 1);
-            }
-            if i + 1 < n {
-                v.push(i + 1);
-            }
-            v
-        })
-        .collect();
-    let distance = (0..n)
-        .map(|i| (0..n).map(|j| (i as f64 - j as f64).abs()).collect())
-        .collect();
-    WaypointGraph::new(
-        (0..n).map(|i| format!("l{i}")).collect(),
-        neighbours,
-        distance,
-    )
-    .unwrap()
-}
-
 #[test]
 fn structure_of_the_model() {
-    let g = line_graph(4);
+    let g = WaypointGraph::path(4);
     let p = TargetSearchParams::new(0.9, 0.05);
     let m = TargetSearchModel::build(&g, &p).unwrap();
     let pomdp = m.pomdp();
@@ -119,7 +94,8 @@ fn structure_of_the_model() {
 
 #[test]
 fn beliefs_map_between_target_and_full_state() {
-    let m = TargetSearchModel::build(&line_graph(3), &TargetSearchParams::new(0.8, 0.1)).unwrap();
+    let m = TargetSearchModel::build(&WaypointGraph::path(3), &TargetSearchParams::new(0.8, 0.1))
+        .unwrap();
     let full = m.full_belief(&[0.2, 0.3, 0.5], 1).unwrap();
     assert_eq!(full.nnz(), 3);
     assert_eq!(full.get(m.state_index(2, &[], 1).unwrap()), 0.5);
@@ -129,7 +105,7 @@ fn beliefs_map_between_target_and_full_state() {
 
 #[test]
 fn h2_variant_with_extra_objects() {
-    let g = line_graph(3);
+    let g = WaypointGraph::path(3);
     let p = TargetSearchParams::new(0.9, 0.1);
     let k0 = TargetSearchModel::build_with_objects(&g, &p, &[]).unwrap();
     assert!(k0.pomdp() == TargetSearchModel::build(&g, &p).unwrap().pomdp());
@@ -165,7 +141,7 @@ fn h2_variant_with_extra_objects() {
 
 #[test]
 fn two_location_policy_reports_when_the_belief_justifies_it() {
-    let g = line_graph(2);
+    let g = WaypointGraph::path(2);
     let mut p = TargetSearchParams::new(0.9, 0.1);
     p.discount = 0.95;
     let m = TargetSearchModel::build(&g, &p).unwrap();
@@ -201,7 +177,7 @@ fn bayes_update_and_zero_probability_observation() {
 
 #[test]
 fn observed_robot_variant_and_sweep_seeds() {
-    let g = line_graph(4);
+    let g = WaypointGraph::path(4);
     let mut p = TargetSearchParams::new(0.85, 0.05);
     p.observe_robot = true;
     let m = TargetSearchModel::build(&g, &p).unwrap();
@@ -260,7 +236,7 @@ fn observed_robot_variant_and_sweep_seeds() {
 /// are kept through witness pruning.
 #[test]
 fn certain_beliefs_report_after_a_small_budget() {
-    let g = line_graph(8);
+    let g = WaypointGraph::path(8);
     let p = TargetSearchParams::new(0.85, 0.05);
     let m = TargetSearchModel::build(&g, &p).unwrap();
     for budget in [200, 3_000] {
@@ -313,7 +289,7 @@ fn termination_defaults_to_anywhere_and_names_parse() {
 
 #[test]
 fn the_papers_terminate_reports_the_robots_own_waypoint() {
-    let g = line_graph(4);
+    let g = WaypointGraph::path(4);
     let p = TargetSearchParams {
         stay_cost: PAPER_LOOK_COST,
         ..here_params(0.9, 0.05)
@@ -369,7 +345,7 @@ fn the_papers_terminate_reports_the_robots_own_waypoint() {
 
 #[test]
 fn both_terminations_round_trip_through_the_cassandra_format() {
-    let g = line_graph(3);
+    let g = WaypointGraph::path(3);
     for termination in Termination::ALL {
         let p = TargetSearchParams {
             termination,
@@ -395,7 +371,7 @@ fn both_terminations_round_trip_through_the_cassandra_format() {
 
 #[test]
 fn a_here_policy_walks_to_the_likely_waypoint_before_terminating() {
-    let g = line_graph(2);
+    let g = WaypointGraph::path(2);
     let mut p = here_params(0.9, 0.1);
     p.discount = 0.95;
     let m = TargetSearchModel::build(&g, &p).unwrap();

@@ -5,11 +5,12 @@
 
 use crate::error::SimError;
 use crate::seed::{mix_seed, STREAM_SAMPLE, STREAM_TRIAL};
+use crate::task::{plan_building_task, plan_task, PlannedTask};
 use crate::trial::TrialDraw;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sarp_world::{Building, BuildingMap, Scene, SearchMap, World};
+use sarp_world::{Building, BuildingMap, Scene, SearchMap, TaskScene, World};
 use serde::Serialize;
 
 /// Tag of building draws in the sample stream (apart from any floor plan's number).
@@ -90,6 +91,49 @@ pub fn sample_building_trial(
         start,
         seed: mix_seed(seed, &[STREAM_TRIAL, BUILDING_TAG, building.seed, index]),
     })
+}
+
+/// What a simulated robot sees in a task's scene: one scene per room of the map, a room's
+/// objects as ALFRED placement `placements[room]` puts them (a floor plan is one room).
+pub fn scenes_seen(
+    world: &World,
+    scene: &TaskScene<'_>,
+    placements: &[usize],
+) -> Result<Vec<Scene>, SimError> {
+    match scene {
+        // The truth `building_world` also gives is not the robot's.
+        TaskScene::Building { building, map, .. } => {
+            Ok(building_world(world, building, map, placements, "")?.scenes)
+        }
+        TaskScene::FloorPlan { name, .. } => {
+            let placement = match placements {
+                [p] => *p,
+                _ => {
+                    return Err(SimError::Building(format!(
+                        "{} placements for floor plan {name}, which is one room",
+                        placements.len()
+                    )))
+                }
+            };
+            Ok(vec![room_scene(world, name, placement)?])
+        }
+    }
+}
+
+/// A task on `scene` ([`plan_task`] on a floor plan, [`plan_building_task`] on a building).
+pub fn plan_scene_task(
+    world: &World,
+    scene: &TaskScene<'_>,
+    target: Option<&str>,
+    robots: usize,
+    seed: u64,
+) -> Result<PlannedTask, SimError> {
+    match scene {
+        TaskScene::Building { building, map, .. } => {
+            plan_building_task(world, building, map, target, robots, seed)
+        }
+        TaskScene::FloorPlan { name, .. } => plan_task(world, name, target, robots, seed),
+    }
 }
 
 fn room_scene(world: &World, floor_plan: &str, placement: usize) -> Result<Scene, SimError> {

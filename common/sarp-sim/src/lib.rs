@@ -21,7 +21,10 @@ pub mod task;
 pub mod training;
 pub mod trial;
 
-pub use building::{building_world, sample_building_trial, BuildingTrialSpec, BuildingWorld};
+pub use building::{
+    building_world, plan_scene_task, sample_building_trial, scenes_seen, BuildingTrialSpec,
+    BuildingWorld,
+};
 pub use error::SimError;
 pub use fixtures::MALFORMED_INPUTS;
 pub use robot::{Motion, Move, SimRobot};

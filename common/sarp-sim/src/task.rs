@@ -49,7 +49,6 @@ pub fn plan_task(
         return Err(SimError::NoRobots);
     }
     let spec = sample_trial(world, scene, TrialDraw { target }, seed, 0)?;
-    let n = world.waypoints(scene)?.len();
     let trial = world
         .trials(scene)
         .nth(spec.placement)
@@ -57,30 +56,17 @@ pub fn plan_task(
             floor_plan: scene.to_string(),
             placement: spec.placement,
         })?;
-    let truth: Vec<u32> = world
-        .scene_of(trial)?
-        .waypoints_of(&spec.target)
-        .into_iter()
-        .map(|w| w as u32)
-        .collect();
-    let names = robot_names(robots);
-    let starts: Vec<u32> = team_starts(spec.start, robots, n)
-        .into_iter()
-        .map(|s| s as u32)
-        .collect();
-    Ok(PlannedTask {
-        spec: TaskSpec {
-            task_id: format!("search-{seed}"),
-            scene: scene.to_owned(),
-            target: spec.target.clone(),
-            robots: names,
-            start_waypoints: starts,
-            seed: spec.seed,
-        },
-        placement: spec.placement,
+    let truth = world.scene_of(trial)?.waypoints_of(&spec.target);
+    Ok(Drawn {
+        scene: scene.to_owned(),
+        locations: world.waypoints(scene)?.len(),
+        target: spec.target,
+        start: spec.start,
+        trial_seed: spec.seed,
         placements: vec![spec.placement],
         truth,
-    })
+    }
+    .planned(seed, robots))
 }
 
 /// [`plan_task`] on a building made by [`Building::make`] (`map` is its map): placements,
@@ -103,28 +89,50 @@ pub fn plan_building_task(
         seed: building.seed,
     };
     let spec = sample_building_trial(world, building, map, TrialDraw { target }, seed, 0)?;
-    let truth = building_world(world, building, map, &spec.placements, &spec.target)?
-        .truth
-        .into_iter()
-        .map(|l| l as u32)
-        .collect();
-    let starts = team_starts(spec.start, robots, map.len())
-        .into_iter()
-        .map(|s| s as u32)
-        .collect();
-    Ok(PlannedTask {
-        spec: TaskSpec {
-            task_id: format!("search-{seed}"),
-            scene: name.to_string(),
-            target: spec.target.clone(),
-            robots: robot_names(robots),
-            start_waypoints: starts,
-            seed: spec.seed,
-        },
-        placement: spec.placements.first().copied().unwrap_or(0),
+    let truth = building_world(world, building, map, &spec.placements, &spec.target)?.truth;
+    Ok(Drawn {
+        scene: name.to_string(),
+        locations: map.len(),
+        target: spec.target,
+        start: spec.start,
+        trial_seed: spec.seed,
         placements: spec.placements,
         truth,
-    })
+    }
+    .planned(seed, robots))
+}
+
+/// A trial drawn on a floor plan or a building: what a planned task is made of.
+struct Drawn {
+    scene: String,
+    /// Search locations of the scene (the starts are spread over them).
+    locations: usize,
+    target: String,
+    start: usize,
+    trial_seed: u64,
+    placements: Vec<usize>,
+    /// The locations that hold the target.
+    truth: Vec<usize>,
+}
+
+impl Drawn {
+    /// The task `search-<seed>` with robots `r1..rK` spread by [`team_starts`].
+    fn planned(self, seed: u64, robots: usize) -> PlannedTask {
+        let to_u32 = |v: Vec<usize>| v.into_iter().map(|x| x as u32).collect();
+        PlannedTask {
+            spec: TaskSpec {
+                task_id: format!("search-{seed}"),
+                scene: self.scene,
+                target: self.target,
+                robots: robot_names(robots),
+                start_waypoints: to_u32(team_starts(self.start, robots, self.locations)),
+                seed: self.trial_seed,
+            },
+            placement: self.placements.first().copied().unwrap_or(0),
+            placements: self.placements,
+            truth: to_u32(self.truth),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -76,6 +76,23 @@ fn fill(dir: &Path, n: u64, options: StoreOptions) -> (GlobalGraph, Vec<GraphDel
     (graph, deltas)
 }
 
+/// The deltas the log holds: those that moved the version (a delta that changed nothing is
+/// not logged).
+fn logged(deltas: &[GraphDelta]) -> Vec<&GraphDelta> {
+    deltas
+        .iter()
+        .filter(|d| d.version > d.base_version)
+        .collect()
+}
+
+/// The log of `dir`: its path, its bytes and where each of its frames ends.
+fn read_log(dir: &Path) -> (std::path::PathBuf, Vec<u8>, Vec<usize>) {
+    let path = dir.join(LOG_FILE);
+    let full = std::fs::read(&path).unwrap();
+    let ends = frame_ends(&full);
+    (path, full, ends)
+}
+
 /// The byte offsets where each logged frame ends, from the log's own bytes.
 fn frame_ends(log: &[u8]) -> Vec<usize> {
     let mut ends = Vec::new();
@@ -96,10 +113,7 @@ fn snapshot_and_log_replay_equal_the_graph_in_memory() {
         fsync: false,
     };
     let (mut graph, deltas) = fill(dir.path(), 60, options.clone());
-    let logged: Vec<&GraphDelta> = deltas
-        .iter()
-        .filter(|d| d.version > d.base_version)
-        .collect();
+    let logged = logged(&deltas);
     let n = logged.len() as u64;
     assert!(n > 37 * 2, "{n} deltas logged");
     assert!(graph.len() > 60, "the graph grows: {}", graph.len());
@@ -160,13 +174,8 @@ fn a_fresh_directory_and_a_graph_without_changes_round_trip() {
 fn a_torn_tail_is_cut_reported_and_the_log_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let (_, deltas) = fill(dir.path(), 10, StoreOptions::default());
-    let logged: Vec<&GraphDelta> = deltas
-        .iter()
-        .filter(|d| d.version > d.base_version)
-        .collect();
-    let path = dir.path().join(LOG_FILE);
-    let full = std::fs::read(&path).unwrap();
-    let ends = frame_ends(&full);
+    let logged = logged(&deltas);
+    let (path, full, ends) = read_log(dir.path());
     assert_eq!(ends.len(), logged.len());
     assert_eq!(*ends.last().unwrap(), full.len());
     // The process died 5 bytes into writing the last frame's payload.
@@ -201,13 +210,8 @@ fn a_torn_tail_is_cut_reported_and_the_log_goes_on() {
 fn every_truncation_of_the_log_restores_the_last_whole_delta() {
     let dir = tempfile::tempdir().unwrap();
     let (_, deltas) = fill(dir.path(), 3, StoreOptions::default());
-    let logged: Vec<&GraphDelta> = deltas
-        .iter()
-        .filter(|d| d.version > d.base_version)
-        .collect();
-    let path = dir.path().join(LOG_FILE);
-    let full = std::fs::read(&path).unwrap();
-    let ends = frame_ends(&full);
+    let logged = logged(&deltas);
+    let (path, full, ends) = read_log(dir.path());
     for len in 0..=full.len() {
         std::fs::write(&path, &full[..len]).unwrap();
         let (graph, rec) = GraphStore::read(dir.path(), config()).unwrap();
@@ -234,13 +238,8 @@ fn every_truncation_of_the_log_restores_the_last_whole_delta() {
 fn a_corrupt_checksum_is_cut_and_nothing_after_it_is_loaded() {
     let dir = tempfile::tempdir().unwrap();
     let (_, deltas) = fill(dir.path(), 10, StoreOptions::default());
-    let logged: Vec<&GraphDelta> = deltas
-        .iter()
-        .filter(|d| d.version > d.base_version)
-        .collect();
-    let path = dir.path().join(LOG_FILE);
-    let mut bytes = std::fs::read(&path).unwrap();
-    let ends = frame_ends(&bytes);
+    let logged = logged(&deltas);
+    let (path, mut bytes, ends) = read_log(dir.path());
     let k = 4; // frame k (0-based) gets one flipped bit in its payload
     bytes[ends[k - 1] + 8 + 3] ^= 0x04;
     std::fs::write(&path, &bytes).unwrap();

@@ -55,10 +55,10 @@ pub fn to_json(
         "sarp.Ping" => via::<Envelope<Ping>>(key, encoding, bytes),
         "sarp.RawPerception" => via::<RawPerception>(key, encoding, bytes),
         _ if encoding == Encoding::Json => decode_json::<serde_json::Value>(key, type_name, bytes),
-        _ => Err(DecodeError {
-            key: key.to_owned(),
-            type_name: type_name.to_owned(),
-            kind: DecodeErrorKind::UnknownType,
-        }),
+        _ => Err(DecodeError::new(
+            key,
+            type_name,
+            DecodeErrorKind::UnknownType,
+        )),
     }
 }

@@ -56,6 +56,26 @@ pub struct DecodeError {
     pub kind: DecodeErrorKind,
 }
 
+impl DecodeError {
+    /// What went wrong with a payload of `type_name` on `key`.
+    pub fn new(key: &str, type_name: &str, kind: DecodeErrorKind) -> Self {
+        Self {
+            key: key.to_owned(),
+            type_name: type_name.to_owned(),
+            kind,
+        }
+    }
+}
+
+/// The size cap every decoder checks first.
+fn check_size(key: &str, type_name: &str, bytes: &[u8]) -> Result<(), DecodeError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        let kind = DecodeErrorKind::TooLarge { bytes: bytes.len() };
+        return Err(DecodeError::new(key, type_name, kind));
+    }
+    Ok(())
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub enum DecodeErrorKind {
     TooLarge {
@@ -155,24 +175,18 @@ fn check_size_and_version(
     type_name: &str,
     bytes: &[u8],
 ) -> Result<Option<u16>, DecodeError> {
-    let err = |kind| DecodeError {
-        key: key.to_owned(),
-        type_name: type_name.to_owned(),
-        kind,
-    };
-    if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(err(DecodeErrorKind::TooLarge { bytes: bytes.len() }));
-    }
+    check_size(key, type_name, bytes)?;
     if type_name == "sarp.RawPerception" {
         return Ok(None);
     }
     match bincode::decode_from_slice::<u16, _>(bytes, limited()) {
         Ok((found, _)) => {
             if !(crate::OLDEST_READABLE_SCHEMA_VERSION..=crate::SCHEMA_VERSION).contains(&found) {
-                return Err(err(DecodeErrorKind::SchemaVersion {
+                let kind = DecodeErrorKind::SchemaVersion {
                     found,
                     expected: crate::SCHEMA_VERSION,
-                }));
+                };
+                return Err(DecodeError::new(key, type_name, kind));
             }
             Ok(Some(found))
         }
@@ -207,14 +221,8 @@ pub fn decode_body_as<T: serde::de::DeserializeOwned>(
     type_name: &str,
     bytes: &[u8],
 ) -> Result<T, DecodeError> {
-    let err = |kind| DecodeError {
-        key: key.to_owned(),
-        type_name: type_name.to_owned(),
-        kind,
-    };
-    if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(err(DecodeErrorKind::TooLarge { bytes: bytes.len() }));
-    }
+    check_size(key, type_name, bytes)?;
+    let err = |kind| DecodeError::new(key, type_name, kind);
     let (value, consumed) = bincode::serde::decode_from_slice::<T, _>(bytes, limited())
         .map_err(|e| err(DecodeErrorKind::Bincode(e.to_string())))?;
     if consumed != bytes.len() {
@@ -237,21 +245,14 @@ pub fn decode_json<T: serde::de::DeserializeOwned>(
     type_name: &str,
     bytes: &[u8],
 ) -> Result<T, DecodeError> {
-    if bytes.len() > MAX_MESSAGE_BYTES {
-        return Err(DecodeError {
-            key: key.to_owned(),
-            type_name: type_name.to_owned(),
-            kind: DecodeErrorKind::TooLarge { bytes: bytes.len() },
-        });
-    }
-    serde_json::from_slice(bytes).map_err(|e| DecodeError {
-        key: key.to_owned(),
-        type_name: type_name.to_owned(),
-        kind: DecodeErrorKind::Json {
+    check_size(key, type_name, bytes)?;
+    serde_json::from_slice(bytes).map_err(|e| {
+        let kind = DecodeErrorKind::Json {
             line: e.line(),
             column: e.column(),
             message: e.to_string(),
-        },
+        };
+        DecodeError::new(key, type_name, kind)
     })
 }
 

@@ -84,6 +84,20 @@ pub(crate) fn open_maybe_gz(path: &Path) -> Result<Box<dyn std::io::BufRead>, Wo
     })
 }
 
+/// A text file read whole, gunzipped when it is compressed ([`open_maybe_gz`]); an error names
+/// the path (a file that is not UTF-8 too).
+pub fn read_text_maybe_gz(path: &Path) -> Result<String, WorldError> {
+    use std::io::Read;
+    let mut text = String::new();
+    open_maybe_gz(path)?
+        .read_to_string(&mut text)
+        .map_err(|source| WorldError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    Ok(text)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

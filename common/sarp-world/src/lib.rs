@@ -24,6 +24,7 @@ pub mod scene;
 pub mod search_map;
 pub mod split;
 pub mod support;
+pub mod task_scene;
 pub mod waypoints;
 pub mod world;
 
@@ -43,5 +44,6 @@ pub use scene::{Entity, EntityKind, Scene, SceneRelation};
 pub use search_map::SearchMap;
 pub use split::{eval_floor_plans, split_of, Split};
 pub use support::Predicate;
+pub use task_scene::TaskScene;
 pub use waypoints::{WaypointMap, VISIBILITY_M};
 pub use world::{WaypointMode, World};

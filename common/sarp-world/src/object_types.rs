@@ -10,12 +10,11 @@
 //! Window) [`SizeClass::Furniture`]. Table names ending in `*` (`AppleSliced*`) are the type
 //! without the star.
 
-use crate::data_dir::{open_maybe_gz, DataDir};
+use crate::data_dir::{read_text_maybe_gz, DataDir};
 use crate::detector::{size_class, SizeClass, FURNITURE, SMALL};
 use crate::error::WorldError;
 use serde::Deserialize;
 use std::collections::BTreeMap;
-use std::io::Read;
 use std::path::Path;
 
 /// File name of the table in the data directory.
@@ -43,13 +42,7 @@ pub struct ObjectTypes {
 impl ObjectTypes {
     /// Reads the table (gzip-compressed if the name ends in `.gz`).
     pub fn load(path: &Path) -> Result<Self, WorldError> {
-        let mut text = String::new();
-        open_maybe_gz(path)?
-            .read_to_string(&mut text)
-            .map_err(|source| WorldError::Io {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let text = read_text_maybe_gz(path)?;
         Self::from_json(&text, &path.display().to_string())
     }
 

@@ -12,6 +12,10 @@ pub trait SearchMap {
         self.len() == 0
     }
     fn position(&self, i: usize) -> Point3<f64>;
+    /// Every location's position, in order (what the context model reads a graph at).
+    fn positions(&self) -> Vec<Point3<f64>> {
+        (0..self.len()).map(|i| self.position(i)).collect()
+    }
     fn neighbours(&self, i: usize) -> Vec<usize>;
     fn is_adjacent(&self, i: usize, j: usize) -> bool {
         self.neighbours(i).contains(&j)

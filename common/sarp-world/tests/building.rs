@@ -72,3 +72,31 @@ fn building_files_round_trip_and_mistakes_are_named() {
         .contains("house.json"));
     assert!(Building::make(world(), 0, 1).is_err());
 }
+
+/// A task's scene resolves to a floor plan with its waypoints or to the building its bus name
+/// makes; a malformed name or an unknown floor plan is an error that names it.
+#[test]
+fn a_task_scene_resolves_to_its_floor_plan_or_building() {
+    use sarp_world::TaskScene;
+    let w = world();
+    match TaskScene::resolve(w, "FloorPlan1").unwrap() {
+        TaskScene::FloorPlan { name, waypoints } => {
+            assert_eq!(name, "FloorPlan1");
+            assert_eq!(waypoints, w.waypoints("FloorPlan1").unwrap());
+        }
+        other => panic!("FloorPlan1 resolved to {other:?}"),
+    }
+    let scene = TaskScene::resolve(w, "building:4:07").unwrap();
+    assert_eq!(scene.name(), "building:4:7");
+    match scene {
+        TaskScene::Building { building, map, .. } => {
+            assert_eq!(building, Building::make(w, 4, 7).unwrap());
+            assert_eq!(map.len(), building.map(w).unwrap().len());
+        }
+        other => panic!("building:4:7 resolved to {other:?}"),
+    }
+    for bad in ["building:x:7", "FloorPlan9999"] {
+        let err = TaskScene::resolve(w, bad).unwrap_err().to_string();
+        assert!(err.contains(bad), "{bad}: {err}");
+    }
+}

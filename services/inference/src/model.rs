@@ -1,7 +1,9 @@
 //! The context model's answers: the datasets it reads and `lambda` for a request on a graph.
 //! Pure functions of their inputs, shared by the service's core and the evaluation's benches.
 
-use sarp_context::{context_lambda, context_prior, ContextData, ContextOptions, InferenceError};
+use sarp_context::{
+    graph_lambda, graph_prior, ContextData, ContextOptions, GraphQuery, InferenceError,
+};
 use sarp_fusion::GlobalGraph;
 use sarp_wire::{LikelihoodKind, LikelihoodReply, LikelihoodRequest};
 use std::sync::Arc;
@@ -27,8 +29,8 @@ impl From<Arc<ContextData>> for Datasets {
     }
 }
 
-/// `lambda` (or the context prior `lambda0`) for a request on a graph, by the one function the
-/// evaluation calls too (`sarp_context::context_lambda`, `sarp_context::context_prior`): the
+/// `lambda` (or the context prior `lambda0`) for a request on a graph, by the functions the
+/// evaluation calls too (`sarp_context::graph_lambda`, `sarp_context::graph_prior`): the
 /// same graph gives the same vector to the last bit.
 pub fn answer(
     graph: &GlobalGraph,
@@ -36,29 +38,18 @@ pub fn answer(
     req: &LikelihoodRequest,
     options: &ContextOptions,
 ) -> Result<LikelihoodReply, InferenceError> {
-    let locations: Vec<Vec<String>> = req
-        .waypoints
-        .iter()
-        .map(|p| graph.labels_near(p, req.radius_m))
-        .collect();
+    let query = GraphQuery {
+        target: &req.target,
+        positions: &req.waypoints,
+        radius_m: req.radius_m,
+    };
     let (values, converged, iterations) = match req.kind {
         LikelihoodKind::Bias => {
-            let lambda = context_lambda(
-                &*datasets.bias,
-                &req.target,
-                &graph.labels(),
-                &graph.triplets(),
-                &locations,
-                options,
-            )?;
+            let lambda = graph_lambda(&*datasets.bias, graph, &query, options)?;
             (lambda.values, lambda.converged, lambda.iterations)
         }
         // The context prior is a closed-form naive-Bayes posterior: no BP iterations.
-        LikelihoodKind::Prior => (
-            context_prior(&*datasets.prior, &req.target, &locations),
-            true,
-            0,
-        ),
+        LikelihoodKind::Prior => (graph_prior(&*datasets.prior, graph, &query), true, 0),
     };
     Ok(LikelihoodReply {
         task_id: req.task_id.clone(),
@@ -121,6 +112,7 @@ pub fn answer_all(
 mod tests {
     use super::*;
     use crate::fixtures::{graph, request, split_datasets};
+    use sarp_context::context_prior;
 
     /// Answered together on several threads, requests get the answers they get one by one,
     /// in their order.

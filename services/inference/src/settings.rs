@@ -37,3 +37,26 @@ impl Default for InferenceSettings {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The service's default settings run `ContextOptions::default()`, which the benches and
+    /// the evaluation's default set-up take as "what the service runs".
+    #[test]
+    fn default_settings_run_the_default_context_options() {
+        let context = InferenceSettings::default().context().unwrap();
+        assert_eq!(context, ContextOptions::default());
+    }
+
+    #[test]
+    fn a_misspelt_network_is_named() {
+        let settings = InferenceSettings {
+            network: "tree".into(),
+            ..InferenceSettings::default()
+        };
+        let err = settings.context().unwrap_err();
+        assert!(err.contains("tree"), "{err}");
+    }
+}

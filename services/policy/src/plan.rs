@@ -5,7 +5,7 @@
 use crate::{Maps, PolicyError};
 use nalgebra::Point3;
 use sarp_agent::{predefined_route, HierarchicalPlan, Plan};
-use sarp_world::{BuildingName, SearchMap};
+use sarp_world::{SearchMap, TaskScene};
 use std::sync::Arc;
 
 /// What a task plans on: the plan, the positions of its locations (where inference looks for
@@ -32,26 +32,28 @@ impl PlanRequest {
     pub fn solve(&self, maps: &Maps) -> Result<TaskMap, PolicyError> {
         let (world, planner) = (&maps.world, &maps.planner);
         let q = planner.quantised_rates(&self.target);
-        if BuildingName::is_building(&self.scene) {
-            let building = BuildingName::parse(&self.scene)?.make(world)?;
-            let map = Arc::new(building.map(world)?);
-            let rooms = building.room_waypoints(world)?;
-            let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
-            plan.solve_all()?;
-            let positions = (0..map.len()).map(|l| map.position(l)).collect();
-            Ok(TaskMap {
-                plan: Arc::new(plan),
-                positions,
-                routes: Box::new(move |s| predefined_route(&*map, s)),
-            })
-        } else {
-            let waypoints = world.waypoints(&self.scene)?.clone();
-            let solved = planner.policy(&self.scene, &waypoints, q, self.start)?;
-            Ok(TaskMap {
-                plan: solved,
-                positions: waypoints.positions.clone(),
-                routes: Box::new(move |s| predefined_route(&waypoints, s)),
-            })
+        match TaskScene::resolve(world, &self.scene)? {
+            TaskScene::Building { building, map, .. } => {
+                let map = Arc::new(map);
+                let rooms = building.room_waypoints(world)?;
+                let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
+                plan.solve_all()?;
+                let positions = map.positions();
+                Ok(TaskMap {
+                    plan: Arc::new(plan),
+                    positions,
+                    routes: Box::new(move |s| predefined_route(&*map, s)),
+                })
+            }
+            TaskScene::FloorPlan { name, waypoints } => {
+                let waypoints = waypoints.clone();
+                let solved = planner.policy(name, &waypoints, q, self.start)?;
+                Ok(TaskMap {
+                    plan: solved,
+                    positions: waypoints.positions.clone(),
+                    routes: Box::new(move |s| predefined_route(&waypoints, s)),
+                })
+            }
         }
     }
 }

@@ -10,7 +10,7 @@ use crate::plan::{PlanRequest, TaskMap};
 use crate::round::{answer_wait_ms, checked_answer, convert, Ask, Round, PRIOR_REQUEST_ID};
 use crate::{PolicyError, PolicySettings};
 use nalgebra::Point3;
-use sarp_agent::{build_agent, context_prior_belief, AgentSpec, Method, Task};
+use sarp_agent::{build_agent, context_prior_belief, AgentInputs, AgentSpec, Method, Task};
 use sarp_agent::{StepOutcome, TaskEnd};
 use sarp_bus::core::{Note, Now};
 use sarp_pomdp::target_search::SearchAction;
@@ -329,23 +329,23 @@ impl TaskRun {
         prior: Option<&[f64]>,
         out: &mut Vec<Output>,
     ) -> Result<AgentSpec, PolicyError> {
-        Ok(match (env.method, prior) {
+        let inputs = match (env.method, prior) {
             (Method::SarpPrior, Some(lambda0)) => {
                 out.push(Output::Note(Note::count("context_priors")));
-                AgentSpec::SarpWithPrior {
-                    prior: context_prior_belief(lambda0, env.settings.prior_mix),
-                }
+                AgentInputs::with_prior(context_prior_belief(lambda0, env.settings.prior_mix))
             }
-            (Method::SarpPrior | Method::Sarp, _) => AgentSpec::Sarp { carry_bias: false },
-            (Method::SarpCarryBias, _) => AgentSpec::Sarp { carry_bias: true },
-            (Method::Uniform, _) => AgentSpec::Uniform,
-            (Method::Predefined, _) => AgentSpec::Predefined {
-                routes: self.starts.iter().map(|&s| (map.routes)(s)).collect(),
-            },
+            (Method::Predefined, _) => {
+                AgentInputs::with_routes(self.starts.iter().map(|&s| (map.routes)(s)).collect())
+            }
+            // Their priors come from the evaluation's rules and tables, not from the bus.
             (m @ (Method::Corpp | Method::RoomType), _) => {
                 return Err(PolicyError::Method(m.as_str().into()))
             }
-        })
+            (Method::Sarp | Method::SarpCarryBias | Method::SarpPrior | Method::Uniform, _) => {
+                AgentInputs::default()
+            }
+        };
+        Ok(AgentSpec::of(env.method, inputs)?)
     }
 
     fn journal(&self, op: JournalOp) -> Output {

@@ -4,7 +4,7 @@
 
 use sarp_mcap::foxglove::{MapGeometry, MapSource};
 use sarp_world::search_map::SearchMap;
-use sarp_world::{BuildingName, FloorPlan, World, WorldError};
+use sarp_world::{FloorPlan, TaskScene, World, WorldError};
 use std::sync::Arc;
 
 fn add_plan(g: &mut MapGeometry, plan: &FloorPlan, offset: [f64; 2]) {
@@ -43,15 +43,17 @@ fn add_locations(g: &mut MapGeometry, map: &dyn SearchMap) {
 /// side and its locations, room by room, in the building frame.
 pub fn map_geometry(world: &World, scene: &str) -> Result<MapGeometry, WorldError> {
     let mut g = MapGeometry::default();
-    if BuildingName::is_building(scene) {
-        let building = BuildingName::parse(scene)?.make(world)?;
-        for room in &building.rooms {
-            add_plan(&mut g, world.floor_plan(&room.floor_plan)?, room.offset_xz);
+    match TaskScene::resolve(world, scene)? {
+        TaskScene::Building { building, map, .. } => {
+            for room in &building.rooms {
+                add_plan(&mut g, world.floor_plan(&room.floor_plan)?, room.offset_xz);
+            }
+            add_locations(&mut g, &map);
         }
-        add_locations(&mut g, &building.map(world)?);
-    } else {
-        add_plan(&mut g, world.floor_plan(scene)?, [0.0, 0.0]);
-        add_locations(&mut g, world.waypoints(scene)?);
+        TaskScene::FloorPlan { name, waypoints } => {
+            add_plan(&mut g, world.floor_plan(name)?, [0.0, 0.0]);
+            add_locations(&mut g, waypoints);
+        }
     }
     Ok(g)
 }

@@ -4,15 +4,26 @@
 
 use anyhow::Context;
 use clap::Args;
-use sarp_simnet::{FaultKinds, SimConfig, Summary};
+use sarp_simnet::{FaultKinds, SimConfig, SimError, SimReport, Summary};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
 use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct SimnetArgs {
-    /// How many seeds to run (1, 2, ... N), unless --seed names one.
+    /// How many seeds to run (--first, --first + 1, ...), unless --seed names one.
     #[arg(long, default_value_t = 100)]
     seeds: u64,
+    /// The first of the seeds to run, so that a long run can be split between machines or
+    /// resumed.
+    #[arg(long, default_value_t = 1)]
+    first: u64,
+    /// Threads that run seeds side by side. A seed's run is the same on whichever thread it
+    /// runs, and the summary and traces come in seed order.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+    jobs: u64,
     /// Run this seed only.
     #[arg(long)]
     seed: Option<u64>,
@@ -54,27 +65,53 @@ pub fn run(a: &SimnetArgs) -> anyhow::Result<()> {
     };
     let seeds: Vec<u64> = match a.seed {
         Some(s) => vec![s],
-        None => (1..=a.seeds).collect(),
+        None => {
+            let last = a.first.checked_add(a.seeds).with_context(|| {
+                format!(
+                    "--first {} with --seeds {} passes u64::MAX",
+                    a.first, a.seeds
+                )
+            })?;
+            (a.first..last).collect()
+        }
     };
+    let configs: Vec<SimConfig> = seeds
+        .iter()
+        .map(|&seed| {
+            let mut cfg = SimConfig::of_seed(seed, a.faults);
+            cfg.trace = a.trace;
+            if let Some(s) = &scene {
+                cfg.scene = s.clone();
+            }
+            if let Some(k) = a.robots {
+                cfg.robots = k as usize;
+            }
+            cfg
+        })
+        .collect();
     let t0 = Instant::now();
     let mut summary = Summary::default();
-    for &seed in &seeds {
-        let mut cfg = SimConfig::of_seed(seed, a.faults);
-        cfg.trace = a.trace;
-        if let Some(s) = &scene {
-            cfg.scene = s.clone();
-        }
-        if let Some(k) = a.robots {
-            cfg.robots = k as usize;
-        }
-        let report = sarp_simnet::run(&setup, &cfg).with_context(|| format!("seed {seed}"))?;
+    let mut error = None;
+    run_in_order(&setup, &configs, a.jobs as usize, |seed, result| {
+        let report = match result {
+            Ok(r) => r,
+            Err(e) => {
+                error = Some(anyhow::Error::new(e).context(format!("seed {seed}")));
+                return Flow::Stop;
+            }
+        };
         for line in &report.trace {
             println!("{line}");
         }
         summary.add(&report);
         if a.fail_fast && !report.failures.is_empty() {
-            break;
+            Flow::Stop
+        } else {
+            Flow::Go
         }
+    });
+    if let Some(e) = error {
+        return Err(e);
     }
     print_summary(&summary, t0.elapsed().as_secs_f64(), a.json)?;
     if !summary.failures.is_empty() || !summary.errors.is_empty() {
@@ -85,6 +122,53 @@ pub fn run(a: &SimnetArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Whether a run of seeds goes on after a seed's report.
+enum Flow {
+    Go,
+    Stop,
+}
+
+/// Runs every config on `jobs` threads and hands each report to `take` in seed order, until it
+/// says stop (the seeds still running then finish, and their reports are dropped).
+fn run_in_order(
+    setup: &sarp_system::SystemSetup,
+    configs: &[SimConfig],
+    jobs: usize,
+    mut take: impl FnMut(u64, Result<SimReport, SimError>) -> Flow,
+) {
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let (tx, rx) = mpsc::channel();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(configs.len()) {
+            let tx = tx.clone();
+            let (next, stop) = (&next, &stop);
+            scope.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= configs.len() || stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                if tx.send((i, sarp_simnet::run(setup, &configs[i]))).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        let mut waiting = BTreeMap::new();
+        let mut due = 0;
+        for (i, result) in rx {
+            waiting.insert(i, result);
+            while let Some(result) = waiting.remove(&due) {
+                if let Flow::Stop = take(configs[due].seed, result) {
+                    stop.store(true, Ordering::Relaxed);
+                    return;
+                }
+                due += 1;
+            }
+        }
+    });
 }
 
 fn print_summary(s: &Summary, seconds: f64, json: bool) -> anyhow::Result<()> {

@@ -38,7 +38,7 @@ use sarp_bus::BusError;
 use sarp_wire::codec::encode;
 use sarp_wire::perception::RawPerception;
 use sarp_wire::{Command, TaskEvent, WireType};
-use sarp_world::{BuildingName, DetectorModel, Scene, SearchMap, World};
+use sarp_world::{DetectorModel, Scene, SearchMap, TaskScene, World};
 use std::sync::Arc;
 
 /// Where the simulated robot is.
@@ -57,6 +57,18 @@ pub struct SimRobotSettings {
     /// real robot does once it has driven there. 0 (the default): at once.
     #[serde(default)]
     pub move_ms: u64,
+}
+
+impl SimRobotSettings {
+    /// The placement of every room: `placements`, or on a floor plan that gives none,
+    /// `placement`.
+    pub fn room_placements(&self) -> &[usize] {
+        if self.placements.is_empty() {
+            std::slice::from_ref(&self.placement)
+        } else {
+            &self.placements
+        }
+    }
 }
 
 /// What simulated robots share: the world, the detector model, and the model parameters their
@@ -86,24 +98,13 @@ pub async fn run(
     settings: SimRobotSettings,
 ) -> Result<(), SimRobotError> {
     let world = sim.world.clone();
-    if BuildingName::is_building(&settings.floor_plan) {
-        let building = BuildingName::parse(&settings.floor_plan)?.make(&world)?;
-        let map = building.map(&world)?;
-        // The rooms' scenes (the truth `building_world` also gives is not the robot's).
-        let scenes =
-            sarp_sim::building_world(&world, &building, &map, &settings.placements, "")?.scenes;
-        run_on(ctx, &sim, &settings, scenes, &map).await
-    } else {
-        let trial = world
-            .trials(&settings.floor_plan)
-            .nth(settings.placement)
-            .ok_or_else(|| sarp_sim::SimError::NoPlacement {
-                floor_plan: settings.floor_plan.clone(),
-                placement: settings.placement,
-            })?;
-        let scene: Scene = world.scene_of(trial)?;
-        let waypoints = world.waypoints(&settings.floor_plan)?;
-        run_on(ctx, &sim, &settings, vec![scene], waypoints).await
+    let task_scene = TaskScene::resolve(&world, &settings.floor_plan)?;
+    let scenes = sarp_sim::scenes_seen(&world, &task_scene, settings.room_placements())?;
+    match &task_scene {
+        TaskScene::Building { map, .. } => run_on(ctx, &sim, &settings, scenes, map).await,
+        TaskScene::FloorPlan { waypoints, .. } => {
+            run_on(ctx, &sim, &settings, scenes, *waypoints).await
+        }
     }
 }
 

@@ -64,26 +64,25 @@ async fn main() -> anyhow::Result<()> {
     let draw = sarp_sim::TrialDraw {
         target: args.target.as_deref(),
     };
-    let (scene, placement, placements) = if sarp_world::BuildingName::is_building(&scene) {
-        let name = sarp_world::BuildingName::parse(&scene)?;
-        let building = name.make(&world)?;
-        let placements = match (args.placement, args.seed) {
-            (_, Some(seed)) => {
-                let map = building.map(&world)?;
-                sarp_sim::sample_building_trial(&world, &building, &map, draw, seed, 0)?.placements
+    let task_scene = sarp_world::TaskScene::resolve(&world, &scene)?;
+    let placements = match &task_scene {
+        sarp_world::TaskScene::Building { building, map, .. } => {
+            match (args.placement, args.seed) {
+                (_, Some(seed)) => {
+                    sarp_sim::sample_building_trial(&world, building, map, draw, seed, 0)?
+                        .placements
+                }
+                (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
             }
-            (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
-        };
-        // As tasks name it (`building:4:07` is `building:4:7`).
-        (name.to_string(), placements[0], placements)
-    } else {
-        let placement = match (args.placement, args.seed) {
+        }
+        sarp_world::TaskScene::FloorPlan { name, .. } => vec![match (args.placement, args.seed) {
             (Some(p), _) => p,
-            (None, Some(seed)) => sarp_sim::sample_trial(&world, &scene, draw, seed, 0)?.placement,
+            (None, Some(seed)) => sarp_sim::sample_trial(&world, name, draw, seed, 0)?.placement,
             (None, None) => 0,
-        };
-        (scene, placement, vec![placement])
+        }],
     };
+    // As tasks name it (`building:4:07` is `building:4:7`).
+    let (scene, placement) = (task_scene.name(), placements[0]);
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),
         detector: sarp_sim::default_training().model,

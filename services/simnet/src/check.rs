@@ -37,6 +37,10 @@ pub mod invariant {
     /// what its faults explain (each round's messages at the largest delay, each of the
     /// policy's downtimes and the resend that follows it).
     pub const NO_STALL: &str = "no-stall";
+    /// Nor do they change the global graph: once every message is delivered, graph fusion
+    /// holds as many object instances as the same seed without faults (duplicates and
+    /// reordered local graphs fuse into the same instances).
+    pub const SAME_INSTANCES: &str = "same-instances";
 }
 
 pub(crate) struct Checker {
@@ -248,6 +252,21 @@ pub fn same_decisions(run: &SimReport, clean: &SimReport) -> Option<Failure> {
             invariant::SAME_DECISIONS
         },
         detail,
+    })
+}
+
+/// A run against the same seed's run without faults: a different count of object instances in
+/// the global graph at the end, as a failure.
+pub fn same_instances(run: &SimReport, clean: &SimReport) -> Option<Failure> {
+    (run.instances != clean.instances).then(|| Failure {
+        seed: run.seed,
+        step: run.steps,
+        at: run.end_time,
+        invariant: invariant::SAME_INSTANCES,
+        detail: format!(
+            "graph fusion ends with {:?} instances, without faults {:?}",
+            run.instances, clean.instances
+        ),
     })
 }
 

@@ -30,7 +30,7 @@ use rand_chacha::ChaCha8Rng;
 use sarp_sim::PlannedTask;
 use sarp_system::SystemSetup;
 use sarp_wire::{Action, TaskOutcome, TaskSpec};
-use sarp_world::{BuildingName, Scene, SearchMap};
+use sarp_world::{Scene, SearchMap, TaskScene};
 use std::collections::BTreeMap;
 use std::time::Duration;
 
@@ -148,6 +148,8 @@ pub struct SimReport {
     pub ended_at: Option<Duration>,
     /// The task's round limit.
     pub step_limit: u32,
+    /// Object instances in graph fusion's global graph at the end (none while fusion is down).
+    pub instances: Option<usize>,
 }
 
 impl SimReport {
@@ -197,8 +199,10 @@ pub enum SimError {
 /// Runs one seed.
 ///
 /// When its faults lose nothing for good ([`FaultKinds::lose_nothing`]: delays, duplicates,
-/// the policy's restarts), the seed is run again without faults too, and a decision that
-/// differs is a failure of [`check::invariant::SAME_DECISIONS`].
+/// the policy's restarts), the seed is run again without faults too: a decision that
+/// differs is a failure of [`check::invariant::SAME_DECISIONS`], an end later than the faults
+/// explain of [`check::invariant::NO_STALL`], and a global graph with another count of
+/// instances of [`check::invariant::SAME_INSTANCES`].
 pub fn run(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> {
     let mut report = run_once(setup, cfg)?;
     if cfg.faults.any() && cfg.faults.lose_nothing() {
@@ -211,6 +215,9 @@ pub fn run(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> 
         report
             .failures
             .extend(check::same_decisions(&report, &clean));
+        report
+            .failures
+            .extend(check::same_instances(&report, &clean));
     }
     Ok(report)
 }
@@ -220,31 +227,11 @@ fn run_once(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError>
     let planned = sarp_system::plan_task(setup, &cfg.scene, None, cfg.robots, cfg.seed)
         .map_err(|e| SimError::Trial(format!("{e:#}")))?;
     let world = &setup.world;
-    if BuildingName::is_building(&cfg.scene) {
-        let building = BuildingName::parse(&cfg.scene)?.make(world)?;
-        let map = building.map(world)?;
-        let scenes =
-            sarp_sim::building_world(world, &building, &map, &planned.placements, "")?.scenes;
-        run_on(setup, cfg, &planned, &scenes, &map)
-    } else {
-        let trial = world
-            .trials(&cfg.scene)
-            .nth(planned.placement)
-            .ok_or_else(|| {
-                SimError::Trial(format!(
-                    "no placement {} in {}",
-                    planned.placement, cfg.scene
-                ))
-            })?;
-        let scene = world.scene_of(trial)?;
-        let waypoints = world.waypoints(&cfg.scene)?;
-        run_on(
-            setup,
-            cfg,
-            &planned,
-            std::slice::from_ref(&scene),
-            waypoints,
-        )
+    let scene = TaskScene::resolve(world, &cfg.scene)?;
+    let scenes = sarp_sim::scenes_seen(world, &scene, &planned.placements)?;
+    match &scene {
+        TaskScene::Building { map, .. } => run_on(setup, cfg, &planned, &scenes, map),
+        TaskScene::FloorPlan { waypoints, .. } => run_on(setup, cfg, &planned, &scenes, *waypoints),
     }
 }
 

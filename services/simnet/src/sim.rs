@@ -315,6 +315,7 @@ impl<'a, M: SearchMap> Sim<'a, M> {
         self.report.steps = steps;
         self.report.end_time = self.now;
         self.report.outcome = self.operator.ended.clone();
+        self.report.instances = self.fusion.as_ref().map(|f| f.graph().len());
         self.report.failures = self
             .checker
             .finish(self.cfg.seed, steps, self.now, &self.report);
@@ -1072,6 +1073,7 @@ impl SimReport {
             end_time: Duration::ZERO,
             ended_at: None,
             step_limit: 0,
+            instances: None,
         }
     }
 

@@ -327,21 +327,10 @@ pub fn plan_task(
     robots: usize,
     seed: u64,
 ) -> anyhow::Result<PlannedTask> {
-    if sarp_world::BuildingName::is_building(scene) {
-        let building = sarp_world::BuildingName::parse(scene)?.make(&setup.world)?;
-        let map = building.map(&setup.world)?;
-        return Ok(sarp_sim::plan_building_task(
-            &setup.world,
-            &building,
-            &map,
-            target,
-            robots,
-            seed,
-        )?);
-    }
-    Ok(sarp_sim::plan_task(
+    let scene = sarp_world::TaskScene::resolve(&setup.world, scene)?;
+    Ok(sarp_sim::plan_scene_task(
         &setup.world,
-        scene,
+        &scene,
         target,
         robots,
         seed,

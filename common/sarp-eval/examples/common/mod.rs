@@ -3,6 +3,17 @@
 
 use std::path::PathBuf;
 
+/// The exit status of an example's run: failure, with the error on stderr, or success.
+pub fn exit(result: Result<(), String>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 #[allow(dead_code)] // each example uses part of the shared helpers
 pub struct Args {
     pub flags: std::collections::BTreeMap<String, String>,

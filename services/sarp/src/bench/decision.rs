@@ -99,7 +99,10 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
         images: vec![],
         images_wait_ms: 0,
     };
-    let context = sarp_context::ContextOptions::default();
+    // What the inference service runs with its default settings.
+    let context = inference::InferenceSettings::default()
+        .context()
+        .map_err(anyhow::Error::msg)?;
     let mut ms = Vec::new();
     for _ in 0..repeats {
         let agent = build_agent(AgentSpec::Sarp { carry_bias: false }, waypoints.len())?;

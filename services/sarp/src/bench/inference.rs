@@ -89,7 +89,10 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
         images: vec![],
         images_wait_ms: 0,
     };
-    let options = sarp_context::ContextOptions::default();
+    // What the inference service runs with its default settings.
+    let options = inference::InferenceSettings::default()
+        .context()
+        .map_err(anyhow::Error::msg)?;
     let calls = ctx.pick(3, 20);
     let mut first = None;
     for size in [100usize, 1_000, 10_000] {
