@@ -188,6 +188,31 @@ fn seeds_1851_1921_1961_a_restarted_policy_answers_an_ended_task_with_its_end() 
     }
 }
 
+/// Seed 17873 (delays and duplicates): the two robots' first local graphs reach graph fusion
+/// in the other order than without faults, and the global graph ends with 18 instances instead
+/// of 19: fusion associates greedily, image by image. The decisions are the same. The
+/// simulator checks instance counts only where fusion took the same images in the same order,
+/// and counts the reordered seeds (in 20,000 lossless seeds: 12,813 with another sequence of images, 42 of them with another count).
+#[test]
+fn seed_17873_images_fused_in_another_order_may_make_other_instances() {
+    let lossless = FaultKinds {
+        delay: true,
+        duplicate: true,
+        policy_restart: true,
+        ..Default::default()
+    };
+    let r = run(&config(17873, lossless));
+    assert!(r.failures.is_empty(), "{:?}", r.failures);
+    let a = r.against_clean.expect("run again without faults");
+    assert!(a.fused_reordered && a.instances_differ, "{a:?}");
+    let mut clean = run(&config(17873, FaultKinds::default()));
+    assert_ne!(r.fused, clean.fused);
+    clean.fused.sort();
+    let mut fused = r.fused.clone();
+    fused.sort();
+    assert_eq!(fused, clean.fused, "the same images");
+}
+
 /// The building of `tests/building_equivalence.rs`: four rooms.
 const BUILDING: (usize, u64) = (4, 7);
 

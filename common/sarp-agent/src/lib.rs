@@ -38,7 +38,7 @@ pub use model::{
     RATE_QUANTUM_FPR, RATE_QUANTUM_TPR,
 };
 pub use plan::Plan;
-pub use route::predefined_route;
+pub use route::{predefined_route, travel_m};
 pub use task::{
     after_a_miss, spread, step_limit, turn_worth, Coordination, Decision, EndReason, FirstLook,
     RobotObservation, StepOutcome, Task, TaskEnd, TurnOrder,

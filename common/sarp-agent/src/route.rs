@@ -80,7 +80,30 @@ fn held_karp<M: SearchMap>(map: &M, start: usize) -> Vec<usize> {
 }
 
 /// The locations after `a` on a shortest path of adjacent moves to `b` (Dijkstra).
+/// The metres a robot drives from `from` to every location, moving between adjacent locations
+/// only (infinite where it cannot get).
+pub fn travel_m<M: SearchMap>(map: &M, from: usize) -> Vec<f64> {
+    shortest_paths(map, from).0
+}
+
 fn hops<M: SearchMap>(map: &M, a: usize, b: usize) -> Vec<usize> {
+    let (_, prev) = shortest_paths(map, a);
+    let mut path = Vec::new();
+    let mut at = b;
+    while at != a {
+        if prev[at] == usize::MAX {
+            return Vec::new();
+        }
+        path.push(at);
+        at = prev[at];
+    }
+    path.reverse();
+    path
+}
+
+/// Dijkstra over the adjacency of `map` from `a`: every location's path length in metres and
+/// its predecessor on a shortest path (`usize::MAX` for `a` and what cannot be reached).
+fn shortest_paths<M: SearchMap>(map: &M, a: usize) -> (Vec<f64>, Vec<usize>) {
     let n = map.len();
     let mut dist = vec![f64::INFINITY; n];
     let mut prev = vec![usize::MAX; n];
@@ -102,15 +125,5 @@ fn hops<M: SearchMap>(map: &M, a: usize, b: usize) -> Vec<usize> {
             }
         }
     }
-    let mut path = Vec::new();
-    let mut at = b;
-    while at != a {
-        if prev[at] == usize::MAX {
-            return Vec::new();
-        }
-        path.push(at);
-        at = prev[at];
-    }
-    path.reverse();
-    path
+    (dist, prev)
 }

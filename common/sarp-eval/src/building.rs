@@ -20,7 +20,9 @@
 
 use crate::error::EvalError;
 use crate::setup::Setup;
-use crate::stats::{failures, paired_clustered, summarise, Failures, Interval, Paired, Summary};
+use crate::stats::{
+    failures, paired_clustered, summarise, vs_oracle, Failures, Interval, Paired, Summary, VsOracle,
+};
 use crate::trial::{run_episode, survey_tour, Episode, Method, TrialOutcome, STREAM_SURVEY};
 use rayon::prelude::*;
 use sarp_agent::{
@@ -660,7 +662,7 @@ pub fn building_text(r: &BuildingResult) -> String {
         r.houses, r.rooms, r.locations_mean, r.trials_per_house, r.seed
     );
     s += &format!(
-        "{:<12} {:<12} {:>8} {:>18} {:>8} {:>18} {:>7} {:>22} {:>9} {:>15} {:>17}\n",
+        "{:<12} {:<12} {:>8} {:>18} {:>8} {:>18} {:>7} {:>22} {:>9} {:>15} {:>17} {:>22} {:>6}\n",
         "method",
         "planning",
         "cost",
@@ -671,7 +673,9 @@ pub fn building_text(r: &BuildingResult) -> String {
         "cost ratio vs uniform",
         "room top",
         "fail: lim/det/0",
-        "1 det/2+ (wrong)"
+        "1 det/2+ (wrong)",
+        "cost/oracle",
+        "SPL"
     );
     for row in &r.rows {
         let ratio = row.vs_uniform.as_ref().map_or("-".to_string(), |p| {
@@ -682,7 +686,7 @@ pub fn building_text(r: &BuildingResult) -> String {
             )
         });
         s += &format!(
-            "{:<12} {:<12} {:>8.1} {:>18} {:>8.3} {:>18} {:>7.2} {:>22} {:>9} {:>15} {:>17}\n",
+            "{:<12} {:<12} {:>8.1} {:>18} {:>8.3} {:>18} {:>7.2} {:>22} {:>9} {:>15} {:>17} {:>22} {:>6}\n",
             row.method.as_str(),
             row.planning.as_str(),
             row.summary.cost_mean,
@@ -705,8 +709,11 @@ pub fn building_text(r: &BuildingResult) -> String {
                 row.reports.after_more,
                 row.reports.after_more_wrong
             ),
+            oracle_ratio(&row.summary.vs_oracle),
+            oracle_spl(&row.summary.vs_oracle),
         );
     }
+    s += ORACLE_LEGEND;
     s += "cost ratio vs uniform: mean cost over the uniform POMDP's on the same trials, with the 95% interval of the ratio (delta method, paired trials clustered by house)\n";
     s += "fail: trials that failed by reaching the step limit / reporting wrongly after a detection / reporting wrongly without one\n";
     s += "1 det/2+: reports after one detection of the target where reported / after two or more (wrong ones in brackets)\n";
@@ -779,6 +786,9 @@ pub struct TeamRow {
     pub first_detection_mean: Option<f64>,
     /// ... and the mean rounds from it to the end of the task (the same trials).
     pub after_detection_mean: Option<f64>,
+    /// Against the best possible search: the team's nearest robot driving straight to the
+    /// target ([`crate::oracle`]).
+    pub vs_oracle: Option<VsOracle>,
 }
 
 /// The result of `sarp eval team`.
@@ -876,6 +886,7 @@ pub fn run_team(setup: &Setup, cfg: &TeamConfig) -> Result<TeamResult, EvalError
             first_visit_mean: mean_of(&visits),
             first_detection_mean: mean_of(&detections),
             after_detection_mean: mean_of(&after),
+            vs_oracle: vs_oracle(&outs.iter().collect::<Vec<_>>()),
         });
     }
     Ok(TeamResult {
@@ -902,7 +913,7 @@ pub fn team_text(r: &TeamResult) -> String {
         r.seed
     );
     s += &format!(
-        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7}\n",
+        "{:>3} {:<12} {:>7} {:>18} {:>8} {:>18} {:>8} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7} {:>22} {:>6}\n",
         "K",
         "coordination",
         "rounds",
@@ -915,7 +926,9 @@ pub fn team_text(r: &TeamResult) -> String {
         "cost/K=1",
         "visit",
         "detect",
-        "to end"
+        "to end",
+        "cost/oracle",
+        "SPL"
     );
     let opt = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
     let ratio = |x: Option<f64>, i: &Option<Interval>| match (x, i) {
@@ -925,7 +938,7 @@ pub fn team_text(r: &TeamResult) -> String {
     };
     for row in &r.rows {
         s += &format!(
-            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7}\n",
+            "{:>3} {:<12} {:>7.2} {:>18} {:>8.1} {:>18} {:>8.3} {:>18} {:>22} {:>22} {:>7} {:>7} {:>7} {:>22} {:>6}\n",
             row.robots,
             row.coordination,
             row.rounds_mean,
@@ -939,8 +952,11 @@ pub fn team_text(r: &TeamResult) -> String {
             opt(row.first_visit_mean),
             opt(row.first_detection_mean),
             opt(row.after_detection_mean),
+            oracle_ratio(&row.vs_oracle),
+            oracle_spl(&row.vs_oracle),
         );
     }
+    s += ORACLE_LEGEND;
     s += "rounds/K=1, cost/K=1: over one robot's on the same trials, with the 95% interval of the \
           ratio (delta method, paired trials clustered by house)\n";
     s += "visit, detect: the mean round in which a robot first stood where the target is, and first \
@@ -958,11 +974,11 @@ pub fn team_csv(r: &TeamResult) -> String {
     };
     let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:.4}"));
     let mut s = String::from(
-        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,rounds_ratio_lo,rounds_ratio_hi,cost_ratio,cost_ratio_lo,cost_ratio_hi,first_visit_mean,first_detection_mean,after_detection_mean\n",
+        "robots,coordination,trials,rounds_mean,rounds_lo,rounds_hi,cost_mean,cost_lo,cost_hi,success_rate,success_lo,success_hi,rounds_ratio,rounds_ratio_lo,rounds_ratio_hi,cost_ratio,cost_ratio_lo,cost_ratio_hi,first_visit_mean,first_detection_mean,after_detection_mean,oracle_cost_mean,cost_over_oracle,cost_over_oracle_lo,cost_over_oracle_hi,spl_mean,spl_lo,spl_hi\n",
     );
     for row in &r.rows {
         s += &format!(
-            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{:.4},{},{:.4},{},{:.4},{},{},{},{},{},{},{},{},{}\n",
             row.robots,
             row.coordination,
             row.trials,
@@ -979,9 +995,51 @@ pub fn team_csv(r: &TeamResult) -> String {
             opt(row.first_visit_mean),
             opt(row.first_detection_mean),
             opt(row.after_detection_mean),
+            oracle_csv(&row.vs_oracle),
         );
     }
     s
+}
+
+/// What the tables say under "cost/oracle" and "SPL".
+const ORACLE_LEGEND: &str = "cost/oracle: mean cost over the oracle's (the shortest path from the nearest start to the target, one look, the report) with the 95% interval of the ratio over trials; SPL: success weighted by the oracle's path over the path driven\n";
+
+/// `x<ratio> [lo, hi]` of the cost over the oracle's, `-` without an oracle.
+fn oracle_ratio(o: &Option<VsOracle>) -> String {
+    o.as_ref().map_or("-".into(), |o| {
+        format!("x{:.2} {}", o.cost_ratio, ci2(&o.cost_ratio_ci))
+    })
+}
+
+/// Mean SPL, `-` without an oracle.
+fn oracle_spl(o: &Option<VsOracle>) -> String {
+    o.as_ref()
+        .map_or("-".into(), |o| format!("{:.3}", o.spl_mean))
+}
+
+/// The CSV columns `oracle_cost_mean` to `spl_hi` (empty without an oracle).
+fn oracle_csv(o: &Option<VsOracle>) -> String {
+    let f = |i: &Option<Interval>| {
+        i.as_ref()
+            .map_or(",".to_string(), |i| format!("{:.4},{:.4}", i.lo, i.hi))
+    };
+    match o {
+        Some(o) => format!(
+            "{:.4},{:.4},{},{:.4},{}",
+            o.oracle_cost_mean,
+            o.cost_ratio,
+            f(&o.cost_ratio_ci),
+            o.spl_mean,
+            f(&o.spl_ci)
+        ),
+        None => ",,,,,,".into(),
+    }
+}
+
+/// `[lo, hi]` with two decimals, `-` when unknown.
+fn ci2(i: &Option<Interval>) -> String {
+    i.as_ref()
+        .map_or("-".into(), |i| format!("[{:.2}, {:.2}]", i.lo, i.hi))
 }
 
 #[cfg(test)]
@@ -1013,6 +1071,7 @@ mod tests {
             hit_step_limit: reported.is_none(),
             biases: vec![],
             first_sight: Default::default(),
+            oracle: None,
         }
     }
 

@@ -21,6 +21,7 @@ pub mod error;
 pub mod export;
 pub mod h2;
 pub mod map;
+pub mod oracle;
 pub mod plot;
 mod results_dir;
 pub mod setup;

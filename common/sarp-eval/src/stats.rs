@@ -72,6 +72,47 @@ pub struct Summary {
     pub cost_ci: Option<Interval>,
     /// 95% Wilson score interval of the success rate; `None` with no trials.
     pub success_ci: Option<Interval>,
+    /// Against the best possible search of the same trials; `None` when no trial has one.
+    pub vs_oracle: Option<VsOracle>,
+}
+
+/// A method against the oracle ([`crate::oracle`]) on the trials that have one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct VsOracle {
+    pub trials: usize,
+    pub oracle_cost_mean: f64,
+    /// The method's mean cost over the oracle's (ratio of means), and its 95% interval
+    /// ([`ratio_ci`]).
+    pub cost_ratio: f64,
+    pub cost_ratio_ci: Option<Interval>,
+    /// Mean SPL and its 95% interval (Student's t).
+    pub spl_mean: f64,
+    pub spl_ci: Option<Interval>,
+}
+
+/// `outs` against the oracle, over those with one.
+pub fn vs_oracle(outs: &[&TrialOutcome]) -> Option<VsOracle> {
+    let with: Vec<(&TrialOutcome, f64)> = outs
+        .iter()
+        .filter_map(|o| Some((*o, o.oracle?.cost)))
+        .collect();
+    if with.is_empty() {
+        return None;
+    }
+    let costs: Vec<f64> = with.iter().map(|(o, _)| o.cost).collect();
+    let oracle: Vec<f64> = with.iter().map(|(_, c)| *c).collect();
+    let spls: Vec<f64> = with.iter().filter_map(|(o, _)| o.spl()).collect();
+    let (cost_mean, _) = mean_var(&costs);
+    let (oracle_cost_mean, _) = mean_var(&oracle);
+    let (spl_mean, _) = mean_var(&spls);
+    Some(VsOracle {
+        trials: with.len(),
+        oracle_cost_mean,
+        cost_ratio: cost_mean / oracle_cost_mean,
+        cost_ratio_ci: ratio_ci(&costs, &oracle),
+        spl_mean,
+        spl_ci: mean_ci(&spls),
+    })
 }
 
 /// Mean and std of cost, success rate, mean distance, and the intervals of the mean cost and
@@ -88,6 +129,7 @@ pub fn summarise(outs: &[&TrialOutcome]) -> Summary {
             step_limit_hits: 0,
             cost_ci: None,
             success_ci: None,
+            vs_oracle: None,
         };
     }
     let nf = n as f64;
@@ -103,6 +145,7 @@ pub fn summarise(outs: &[&TrialOutcome]) -> Summary {
         step_limit_hits: outs.iter().filter(|o| o.hit_step_limit).count(),
         cost_ci: mean_ci(&costs),
         success_ci: wilson_ci(successes, n),
+        vs_oracle: vs_oracle(outs),
     }
 }
 

@@ -255,6 +255,7 @@ impl Table1Result {
             None => format!(" | {:>13} {:>8}", "-", "-"),
         }));
         s.push_str(&self.ci_text());
+        s.push_str(&self.oracle_text());
         s.push_str(&self.paired_text());
         s.push_str(&self.failures_text());
         s
@@ -285,6 +286,63 @@ impl Table1Result {
             ),
             None => format!(" | {:>16} {:>14}", "-", "-"),
         }));
+        s
+    }
+
+    /// Every cell against the oracle: the method's cost over the oracle's (with the ratio's 95%
+    /// interval) and SPL.
+    fn oracle_text(&self) -> String {
+        let mut s = String::from(
+            "\nAgainst the oracle (the shortest path to the target, one look, the report): cost over the oracle's [95% CI], SPL\n",
+        );
+        s.push_str(&format!("{:<12}", ""));
+        for m in &self.methods {
+            s.push_str(&format!(" | {:^28}", m.title()));
+        }
+        s.push('\n');
+        s.push_str(&format!("{:<12}", "room type"));
+        for _ in &self.methods {
+            s.push_str(&format!(" | {:>22} {:>5}", "cost/oracle 95% CI", "SPL"));
+        }
+        s.push('\n');
+        s.push_str(
+            &self.grid_rows(|cell| match cell.and_then(|c| c.vs_oracle) {
+                Some(o) => format!(
+                    " | {:>22} {:>5.3}",
+                    format!(
+                        "x{:.2} {}",
+                        o.cost_ratio,
+                        text_ci(o.cost_ratio_ci, 2, false)
+                    ),
+                    o.spl_mean
+                ),
+                None => format!(" | {:>22} {:>5}", "-", "-"),
+            }),
+        );
+        s
+    }
+
+    /// `table1_oracle.csv`, the rows of [`Self::to_csv`] in the same order against the oracle:
+    /// `method,room_type,trials,oracle_cost_mean,cost_over_oracle,cost_over_oracle_ci_lo,
+    /// cost_over_oracle_ci_hi,spl_mean,spl_ci_lo,spl_ci_hi` (an unknown value is empty).
+    pub fn to_oracle_csv(&self) -> String {
+        let mut s = String::from(
+            "method,room_type,trials,oracle_cost_mean,cost_over_oracle,cost_over_oracle_ci_lo,cost_over_oracle_ci_hi,spl_mean,spl_ci_lo,spl_ci_hi\n",
+        );
+        for (m, row, c) in self.cells_in_order() {
+            let Some(o) = c.vs_oracle else { continue };
+            s.push_str(&format!(
+                "{},{},{},{:.4},{:.4},{},{:.4},{}\n",
+                m.as_str(),
+                row,
+                o.trials,
+                o.oracle_cost_mean,
+                o.cost_ratio,
+                csv_ci(o.cost_ratio_ci),
+                o.spl_mean,
+                csv_ci(o.spl_ci)
+            ));
+        }
         s
     }
 
@@ -588,7 +646,7 @@ impl Table1Result {
         })
     }
 
-    /// Writes `table1.txt`, `table1.csv`, `table1_ci.csv`, `table1_paired.csv`,
+    /// Writes `table1.txt`, `table1.csv`, `table1_ci.csv`, `table1_oracle.csv`, `table1_paired.csv`,
     /// `table1_failures.csv`, `table1.json`, `table1_trials.jsonl` and `table1.svg` into `dir`.
     pub fn write_all(&self, dir: &std::path::Path) -> Result<(), EvalError> {
         let out = crate::results_dir::ResultsDir::create(dir)?;
@@ -596,6 +654,7 @@ impl Table1Result {
         write("table1.txt", self.to_text())?;
         write("table1.csv", self.to_csv())?;
         write("table1_ci.csv", self.to_ci_csv())?;
+        write("table1_oracle.csv", self.to_oracle_csv())?;
         write("table1_paired.csv", self.to_paired_csv())?;
         write("table1_failures.csv", self.to_failures_csv())?;
         write(

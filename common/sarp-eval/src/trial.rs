@@ -25,6 +25,7 @@
 
 use crate::error::EvalError;
 use crate::map::SearchMap;
+use crate::oracle::{spl, Oracle};
 use crate::setup::{Setup, Solved};
 use sarp_agent::{
     build_agent, context_prior_belief, predefined_route, AgentInputs, AgentSpec, Plan,
@@ -84,6 +85,9 @@ pub struct TrialOutcome {
     pub biases: Vec<BiasRecord>,
     /// When the robots first had the target in view: where a team's time to find goes.
     pub first_sight: FirstSight,
+    /// The best possible search of the same trial ([`crate::oracle`]); `None` when no robot
+    /// can reach the target.
+    pub oracle: Option<Oracle>,
 }
 
 /// The rounds in which a robot first stood where the target is, and in which one first
@@ -119,6 +123,12 @@ impl TrialOutcome {
             *per_robot.entry(s.robot).or_insert(0usize) += 1;
         }
         per_robot.values().copied().max().unwrap_or(0)
+    }
+
+    /// SPL of the trial ([`crate::oracle::spl`]), when it has an oracle.
+    pub fn spl(&self) -> Option<f64> {
+        let o = self.oracle?;
+        Some(spl(self.success, o.distance_m, self.distance_m))
     }
 }
 
@@ -509,6 +519,7 @@ pub fn run_episode<M: SearchMap>(
     let mut outcome = finish(method, steps, reported, ep.truth);
     outcome.biases = biases;
     outcome.first_sight = sight;
+    outcome.oracle = Oracle::of(map, &ep.starts, ep.truth, &motion);
     Ok(outcome)
 }
 
@@ -528,5 +539,6 @@ pub(crate) fn finish(
         reported,
         biases: Vec::new(),
         first_sight: FirstSight::default(),
+        oracle: None,
     }
 }

@@ -46,6 +46,7 @@ fn outcome(method: Method, cost: f64, success: bool) -> TrialOutcome {
         hit_step_limit: false,
         biases: Vec::new(),
         first_sight: Default::default(),
+        oracle: None,
     }
 }
 
@@ -511,4 +512,30 @@ fn first_sight_keeps_the_first_visit_and_the_first_true_detection() {
             detection: Some(2)
         }
     );
+}
+
+/// Against the oracle: the ratio of mean costs and the mean SPL over the trials that have an
+/// oracle; none without one.
+#[test]
+fn a_method_is_measured_against_the_oracle() {
+    use sarp_eval::oracle::Oracle;
+    let with = |cost: f64, success: bool, oracle_cost: f64, oracle_m: f64| TrialOutcome {
+        oracle: Some(Oracle {
+            cost: oracle_cost,
+            distance_m: oracle_m,
+        }),
+        ..outcome(Method::Sarp, cost, success)
+    };
+    // distance_m is the cost in `outcome`: SPL = 1/4 and 0 (a failure).
+    let outs = [with(4.0, true, 2.0, 1.0), with(8.0, false, 2.0, 1.0)];
+    let refs: Vec<&TrialOutcome> = outs.iter().collect();
+    let o = sarp_eval::stats::vs_oracle(&refs).unwrap();
+    assert_eq!(o.trials, 2);
+    assert_eq!(o.oracle_cost_mean, 2.0);
+    assert_eq!(o.cost_ratio, 3.0);
+    assert_eq!(o.spl_mean, 0.125);
+    assert!(o.spl_ci.is_some() && o.cost_ratio_ci.is_some());
+    assert_eq!(summarise(&refs).vs_oracle, Some(o));
+    let none = outcome(Method::Sarp, 1.0, true);
+    assert_eq!(sarp_eval::stats::vs_oracle(&[&none]), None);
 }

@@ -180,6 +180,9 @@ fn print_summary(s: &Summary, seconds: f64, json: bool) -> anyhow::Result<()> {
             "faults": s.faults,
             "failures": s.failures.iter().map(|f| f.to_string()).collect::<Vec<_>>(),
             "errors": s.errors,
+            "fused_reordered": s.fused_reordered,
+            "reordered_instances_differ": s.reordered_instances_differ,
+            "fused_twice": s.fused_twice,
             "seconds": seconds,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -195,6 +198,12 @@ fn print_summary(s: &Summary, seconds: f64, json: bool) -> anyhow::Result<()> {
         s.failures.len(),
         seconds
     );
+    if s.fused_reordered > 0 {
+        println!(
+            "  graph fusion took another sequence of the same images than without faults on {} seeds ({} with an image fused twice); {} of them ended with another count of instances",
+            s.fused_reordered, s.fused_twice, s.reordered_instances_differ
+        );
+    }
     for f in s.failures.iter().take(20) {
         println!("  {f}");
     }

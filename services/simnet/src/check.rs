@@ -37,9 +37,13 @@ pub mod invariant {
     /// what its faults explain (each round's messages at the largest delay, each of the
     /// policy's downtimes and the resend that follows it).
     pub const NO_STALL: &str = "no-stall";
-    /// Nor do they change the global graph: once every message is delivered, graph fusion
-    /// holds as many object instances as the same seed without faults (duplicates and
-    /// reordered local graphs fuse into the same instances).
+    /// Nor do they change the global graph: once every message is delivered, graph fusion has
+    /// fused the same images and, when it fused the same sequence of them, holds as many object
+    /// instances as the same seed without faults. Fusion associates detections greedily, one
+    /// image at a time, so images fused in another order may legitimately make one instance
+    /// more or fewer, and an image the network delivered twice is fused twice (its sightings
+    /// counted again): those seeds are counted (`Summary::fused_reordered`,
+    /// `Summary::fused_twice`), not failed.
     pub const SAME_INSTANCES: &str = "same-instances";
 }
 
@@ -255,18 +259,35 @@ pub fn same_decisions(run: &SimReport, clean: &SimReport) -> Option<Failure> {
     })
 }
 
-/// A run against the same seed's run without faults: a different count of object instances in
-/// the global graph at the end, as a failure.
+/// A run against the same seed's run without faults: other images fused, or, in the same
+/// order, another count of object instances in the global graph at the end, as a failure.
 pub fn same_instances(run: &SimReport, clean: &SimReport) -> Option<Failure> {
-    (run.instances != clean.instances).then(|| Failure {
+    let distinct = |r: &SimReport| {
+        let mut f = r.fused.clone();
+        f.sort();
+        f.dedup();
+        f
+    };
+    let detail = if distinct(run) != distinct(clean) {
+        format!(
+            "graph fusion fused {} distinct images, without faults {} (or other ones)",
+            distinct(run).len(),
+            distinct(clean).len()
+        )
+    } else if run.fused == clean.fused && run.instances != clean.instances {
+        format!(
+            "graph fusion ends with {:?} instances, without faults {:?}, the same images fused in the same order",
+            run.instances, clean.instances
+        )
+    } else {
+        return None;
+    };
+    Some(Failure {
         seed: run.seed,
         step: run.steps,
         at: run.end_time,
         invariant: invariant::SAME_INSTANCES,
-        detail: format!(
-            "graph fusion ends with {:?} instances, without faults {:?}",
-            run.instances, clean.instances
-        ),
+        detail,
     })
 }
 

@@ -150,6 +150,21 @@ pub struct SimReport {
     pub step_limit: u32,
     /// Object instances in graph fusion's global graph at the end (none while fusion is down).
     pub instances: Option<usize>,
+    /// The images graph fusion fused, in its order: (robot, image sequence number).
+    pub fused: Vec<(String, u64)>,
+    /// Graph fusion against the seed's run without faults, when it was run again.
+    pub against_clean: Option<AgainstClean>,
+}
+
+/// A run's graph fusion against the same seed's without faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AgainstClean {
+    /// Another sequence of images fused (the same ones in another order, or one twice).
+    pub fused_reordered: bool,
+    /// An image fused twice (the network delivered its raw image twice).
+    pub fused_twice: bool,
+    /// Another count of instances at the end.
+    pub instances_differ: bool,
 }
 
 impl SimReport {
@@ -218,6 +233,14 @@ pub fn run(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> 
         report
             .failures
             .extend(check::same_instances(&report, &clean));
+        let mut distinct = report.fused.clone();
+        distinct.sort();
+        distinct.dedup();
+        report.against_clean = Some(AgainstClean {
+            fused_reordered: report.fused != clean.fused,
+            fused_twice: distinct.len() < report.fused.len(),
+            instances_differ: report.instances != clean.instances,
+        });
     }
     Ok(report)
 }
@@ -271,6 +294,12 @@ pub struct Summary {
     pub faults: BTreeMap<&'static str, u64>,
     pub failures: Vec<Failure>,
     pub errors: Vec<String>,
+    /// Seeds run again without faults whose fusion took another sequence of the same images,
+    /// of those, how many ended with another count of instances (legitimately: the doc of
+    /// `check::invariant::SAME_INSTANCES`), and how many fused an image twice.
+    pub fused_reordered: u64,
+    pub reordered_instances_differ: u64,
+    pub fused_twice: u64,
 }
 
 impl Summary {
@@ -287,5 +316,10 @@ impl Summary {
         }
         self.failures.extend(r.failures.iter().cloned());
         self.errors.extend(r.errors.iter().cloned());
+        if let Some(a) = r.against_clean {
+            self.fused_reordered += u64::from(a.fused_reordered);
+            self.reordered_instances_differ += u64::from(a.fused_reordered && a.instances_differ);
+            self.fused_twice += u64::from(a.fused_twice);
+        }
     }
 }

@@ -874,6 +874,12 @@ impl<'a, M: SearchMap> Sim<'a, M> {
                 return;
             }
         };
+        if out
+            .iter()
+            .any(|o| matches!(o, graph_fusion::core::Output::Delta(_)))
+        {
+            self.report.fused.push((g.robot_id.clone(), g.seq));
+        }
         self.fusion_outputs(out);
     }
 
@@ -1074,6 +1080,8 @@ impl SimReport {
             ended_at: None,
             step_limit: 0,
             instances: None,
+            fused: Vec::new(),
+            against_clean: None,
         }
     }
 
