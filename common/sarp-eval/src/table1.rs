@@ -236,16 +236,7 @@ impl Table1Result {
     /// method; then the 95% intervals of every cell, the paired comparison against the uniform
     /// POMDP (when it ran) and the failure breakdown.
     pub fn to_text(&self) -> String {
-        let mut s = format!("{:<12}", "");
-        for m in &self.methods {
-            s.push_str(&format!(" | {:^22}", m.title()));
-        }
-        s.push('\n');
-        s.push_str(&format!("{:<12}", "room type"));
-        for _ in &self.methods {
-            s.push_str(&format!(" | {:>13} {:>8}", "cost (std)", "success"));
-        }
-        s.push('\n');
+        let mut s = self.grid_head(22, &format!(" | {:>13} {:>8}", "cost (std)", "success"));
         s.push_str(&self.grid_rows(|cell| match cell {
             Some(c) => format!(
                 " | {:>13} {:>8.2}",
@@ -265,19 +256,8 @@ impl Table1Result {
         let mut s = String::from(
             "\n95% confidence intervals (mean cost: Student's t; success rate: Wilson score)\n",
         );
-        s.push_str(&format!("{:<12}", ""));
-        for m in &self.methods {
-            s.push_str(&format!(" | {:^31}", m.title()));
-        }
-        s.push('\n');
-        s.push_str(&format!("{:<12}", "room type"));
-        for _ in &self.methods {
-            s.push_str(&format!(
-                " | {:>16} {:>14}",
-                "cost 95% CI", "success 95% CI"
-            ));
-        }
-        s.push('\n');
+        let sub = format!(" | {:>16} {:>14}", "cost 95% CI", "success 95% CI");
+        s.push_str(&self.grid_head(31, &sub));
         s.push_str(&self.grid_rows(|cell| match cell {
             Some(c) => format!(
                 " | {:>16} {:>14}",
@@ -295,16 +275,8 @@ impl Table1Result {
         let mut s = String::from(
             "\nAgainst the oracle (the shortest path to the target, one look, the report): cost over the oracle's [95% CI], SPL\n",
         );
-        s.push_str(&format!("{:<12}", ""));
-        for m in &self.methods {
-            s.push_str(&format!(" | {:^28}", m.title()));
-        }
-        s.push('\n');
-        s.push_str(&format!("{:<12}", "room type"));
-        for _ in &self.methods {
-            s.push_str(&format!(" | {:>22} {:>5}", "cost/oracle 95% CI", "SPL"));
-        }
-        s.push('\n');
+        let sub = format!(" | {:>22} {:>5}", "cost/oracle 95% CI", "SPL");
+        s.push_str(&self.grid_head(28, &sub));
         s.push_str(
             &self.grid_rows(|cell| match cell.and_then(|c| c.vs_oracle) {
                 Some(o) => format!(
@@ -343,6 +315,22 @@ impl Table1Result {
                 csv_ci(o.spl_ci)
             ));
         }
+        s
+    }
+
+    /// The text grid's two header lines: each method's title centred in `width`, then the
+    /// column heads `sub` (one " | ..." cell) under every method.
+    fn grid_head(&self, width: usize, sub: &str) -> String {
+        let mut s = format!("{:<12}", "");
+        for m in &self.methods {
+            s.push_str(&format!(" | {:^width$}", m.title()));
+        }
+        s.push('\n');
+        s.push_str(&format!("{:<12}", "room type"));
+        for _ in &self.methods {
+            s.push_str(sub);
+        }
+        s.push('\n');
         s
     }
 

@@ -55,17 +55,4 @@ impl<'w> TaskScene<'w> {
             TaskScene::Building { name, .. } => name.to_string(),
         }
     }
-
-    /// Search locations: a floor plan's waypoints, a building's locations.
-    pub fn len(&self) -> usize {
-        match self {
-            TaskScene::FloorPlan { waypoints, .. } => waypoints.positions.len(),
-            TaskScene::Building { map, .. } => crate::SearchMap::len(map),
-        }
-    }
-
-    /// Whether the scene has no search location.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
 }

@@ -262,17 +262,12 @@ pub fn same_decisions(run: &SimReport, clean: &SimReport) -> Option<Failure> {
 /// A run against the same seed's run without faults: other images fused, or, in the same
 /// order, another count of object instances in the global graph at the end, as a failure.
 pub fn same_instances(run: &SimReport, clean: &SimReport) -> Option<Failure> {
-    let distinct = |r: &SimReport| {
-        let mut f = r.fused.clone();
-        f.sort();
-        f.dedup();
-        f
-    };
-    let detail = if distinct(run) != distinct(clean) {
+    let (distinct, clean_distinct) = (run.fused_distinct(), clean.fused_distinct());
+    let detail = if distinct != clean_distinct {
         format!(
             "graph fusion fused {} distinct images, without faults {} (or other ones)",
-            distinct(run).len(),
-            distinct(clean).len()
+            distinct.len(),
+            clean_distinct.len()
         )
     } else if run.fused == clean.fused && run.instances != clean.instances {
         format!(

@@ -168,6 +168,14 @@ pub struct AgainstClean {
 }
 
 impl SimReport {
+    /// The images graph fusion fused, each once, sorted.
+    pub fn fused_distinct(&self) -> Vec<(String, u64)> {
+        let mut f = self.fused.clone();
+        f.sort();
+        f.dedup();
+        f
+    }
+
     /// The run's decisions in `tests/support`'s trajectory form: (robot index, `go_j` or
     /// `report_j`, the waypoint it was decided at), by step then robot.
     pub fn trajectory(&self) -> Vec<(usize, String, u32)> {
@@ -233,12 +241,9 @@ pub fn run(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError> 
         report
             .failures
             .extend(check::same_instances(&report, &clean));
-        let mut distinct = report.fused.clone();
-        distinct.sort();
-        distinct.dedup();
         report.against_clean = Some(AgainstClean {
             fused_reordered: report.fused != clean.fused,
-            fused_twice: distinct.len() < report.fused.len(),
+            fused_twice: report.fused_distinct().len() < report.fused.len(),
             instances_differ: report.instances != clean.instances,
         });
     }
