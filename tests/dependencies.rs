@@ -6,7 +6,7 @@
 //!   `sarp-world`, `sarp-fusion`) depend, directly or through any other crate, on neither
 //!   Zenoh, tokio nor `sarp-bus`: no I/O, no async;
 //! * the other library crates keep their lines of ARCHITECTURE.md's crate invariants:
-//!   `sarp-wire` has no workspace dependency and no I/O crate; `sarp-store`, `sarp-mcap`,
+//!   `sarp-wire` and `sarp-ros2` have no workspace dependency and no I/O crate; `sarp-store`, `sarp-mcap`,
 //!   `sarp-certs` and `sarp-eval` reach neither Zenoh, tokio nor `sarp-bus`; `sarp-testkit`
 //!   has no workspace dependency;
 //! * `sarp-bus` is the only crate that touches Zenoh: no service depends on `zenoh` itself but
@@ -232,6 +232,11 @@ fn library_promises() -> Vec<Promise> {
     vec![
         (
             "sarp-wire",
+            "a workspace crate, Zenoh or tokio",
+            workspace_crate,
+        ),
+        (
+            "sarp-ros2",
             "a workspace crate, Zenoh or tokio",
             workspace_crate,
         ),
