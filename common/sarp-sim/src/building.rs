@@ -117,6 +117,7 @@ pub fn scenes_seen(
             };
             Ok(vec![room_scene(world, name, placement)?])
         }
+        TaskScene::Site { .. } => scenes_seen(world, &scene.simulated(world)?, placements),
     }
 }
 
@@ -133,6 +134,14 @@ pub fn plan_scene_task(
             plan_building_task(world, building, map, target, robots, seed)
         }
         TaskScene::FloorPlan { name, .. } => plan_task(world, name, target, robots, seed),
+        // A generated site: the trial of what it was made from, on the same locations; the
+        // task names the site.
+        TaskScene::Site { name, .. } => {
+            let mut planned =
+                plan_scene_task(world, &scene.simulated(world)?, target, robots, seed)?;
+            planned.spec.scene = name.to_string();
+            Ok(planned)
+        }
     }
 }
 

@@ -435,6 +435,18 @@ pub struct BuildingMap {
 
 impl BuildingMap {
     fn new(b: &Building, rooms: &[&WaypointMap]) -> Self {
+        let offsets: Vec<Vector3<f64>> = b
+            .rooms
+            .iter()
+            .map(|r| Vector3::new(r.offset_xz[0], 0.0, r.offset_xz[1]))
+            .collect();
+        Self::from_rooms(rooms, &offsets, &b.doors)
+    }
+
+    /// The map of rooms (each its waypoints, in the room's own frame, placed at its offset)
+    /// joined by doors: a made building's, or a site's (every offset zero: a site's waypoints
+    /// are in its own frame already).
+    pub fn from_rooms(rooms: &[&WaypointMap], offsets: &[Vector3<f64>], doors: &[Door]) -> Self {
         let mut locations = Vec::new();
         let mut first = Vec::with_capacity(rooms.len());
         let mut positions = Vec::new();
@@ -442,7 +454,7 @@ impl BuildingMap {
             first.push(locations.len());
             for i in 0..w.len() {
                 locations.push((r, i));
-                positions.push(place(&w.positions[i], &b.rooms[r]));
+                positions.push(w.positions[i] + offsets[r]);
             }
         }
         let n = locations.len();
@@ -457,7 +469,7 @@ impl BuildingMap {
                 }
             }
         }
-        for d in &b.doors {
+        for d in doors {
             let (a, c) = (first[d.a.0] + d.a.1, first[d.b.0] + d.b.1);
             adjacent[a].push(c);
             adjacent[c].push(a);
@@ -493,11 +505,7 @@ impl BuildingMap {
             positions,
             adjacent,
             distance,
-            offsets: b
-                .rooms
-                .iter()
-                .map(|r| Vector3::new(r.offset_xz[0], 0.0, r.offset_xz[1]))
-                .collect(),
+            offsets: offsets.to_vec(),
         }
     }
 

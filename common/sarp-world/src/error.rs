@@ -43,6 +43,12 @@ pub enum WorldError {
     UnknownFloorPlan { name: String, examples: Vec<String> },
     #[error("floor plan {floor_plan} has no trial {trial}")]
     UnknownTrial { floor_plan: String, trial: String },
+    /// A site file with problems; each names its line and field.
+    #[error(transparent)]
+    Site(#[from] crate::site::SiteError),
+    /// A task for a site this process does not hold, or a site scene it cannot resolve.
+    #[error("{0}")]
+    SiteScene(String),
     #[error("writing dataset: {0}")]
     Write(#[source] std::io::Error),
 }

@@ -39,7 +39,8 @@ impl RoomType {
         }
     }
 
-    fn parse(s: &str) -> Option<Self> {
+    /// The room type a data file or site names (`kitchen`, `living_room`, ...).
+    pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|r| r.as_str() == s)
     }
 }

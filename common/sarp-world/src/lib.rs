@@ -8,7 +8,10 @@
 //! * [`support`]: the geometric on/in/near rule; [`scene`]: a trial's entities and relations.
 //! * [`detector`]: the simulated scene-graph network; [`rates`]: its measured per-class TPR/FPR.
 //! * [`split`]: the fixed held-out floor plans; [`dataset`]: `D` from training local views.
-//! * [`world`]: all of it loaded together, waypoints cached per floor plan.
+//! * [`building`]: made buildings of several floor plans; [`site`]: a user's own building,
+//!   from a file.
+//! * [`world`]: all of it loaded together, waypoints cached per floor plan, and the site this
+//!   process holds.
 
 pub mod building;
 pub mod data_dir;
@@ -22,6 +25,7 @@ pub mod placements;
 pub mod rates;
 pub mod scene;
 pub mod search_map;
+pub mod site;
 pub mod split;
 pub mod support;
 pub mod task_scene;
@@ -42,6 +46,7 @@ pub use placements::{PlacedObject, PlacementOptions, Placements, Trial, UnknownT
 pub use rates::{measure_rates, target_detected_at, ClassRates};
 pub use scene::{Entity, EntityKind, Scene, SceneRelation};
 pub use search_map::SearchMap;
+pub use site::{Site, SiteMap, SiteName};
 pub use split::{eval_floor_plans, split_of, Split};
 pub use support::Predicate;
 pub use task_scene::TaskScene;

@@ -205,6 +205,72 @@ impl WaypointMap {
         }
     }
 
+    /// Waypoints given as a graph rather than chosen on a floor plan's grid (a site's room):
+    /// `edges` (i, j, metres) both ways, distances the shortest paths over them, and `sees` the
+    /// receptacles (by index into `receptacles`) within [`VISIBILITY_M`] of each waypoint.
+    pub fn from_graph(
+        positions: Vec<Point3<f64>>,
+        edges: &[(usize, usize, f64)],
+        receptacles: &[Point3<f64>],
+    ) -> Self {
+        let n = positions.len();
+        let mut adjacent = vec![Vec::new(); n];
+        let mut distance_m = vec![vec![f64::INFINITY; n]; n];
+        for (i, row) in distance_m.iter_mut().enumerate() {
+            row[i] = 0.0;
+        }
+        for &(i, j, d) in edges {
+            if i >= n || j >= n || i == j {
+                continue;
+            }
+            adjacent[i].push(j);
+            adjacent[j].push(i);
+            distance_m[i][j] = distance_m[i][j].min(d);
+            distance_m[j][i] = distance_m[j][i].min(d);
+        }
+        for a in &mut adjacent {
+            a.sort_unstable();
+            a.dedup();
+        }
+        for k in 0..n {
+            let through = distance_m[k].clone();
+            for row in distance_m.iter_mut() {
+                let dik = row[k];
+                if !dik.is_finite() {
+                    continue;
+                }
+                for (d, via) in row.iter_mut().zip(&through) {
+                    if dik + via < *d {
+                        *d = dik + via;
+                    }
+                }
+            }
+        }
+        let sees = positions
+            .iter()
+            .map(|p| {
+                (0..receptacles.len())
+                    .filter(|&r| floor_distance(p, &receptacles[r]) <= VISIBILITY_M)
+                    .collect()
+            })
+            .collect();
+        let seen: Vec<bool> = (0..receptacles.len())
+            .map(|r| {
+                positions
+                    .iter()
+                    .any(|p| floor_distance(p, &receptacles[r]) <= VISIBILITY_M)
+            })
+            .collect();
+        Self {
+            positions,
+            sees,
+            unseen_receptacles: (0..receptacles.len()).filter(|&r| !seen[r]).collect(),
+            bridges: 0,
+            adjacent,
+            distance_m,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.positions.len()
     }

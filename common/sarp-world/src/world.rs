@@ -32,6 +32,8 @@ pub struct World {
     layouts: Layouts,
     placements: Placements,
     waypoints: [Vec<OnceLock<WaypointMap>>; 2],
+    /// The user's site this process holds (`--site F`), with its map.
+    site: Option<(crate::site::Site, crate::site::SiteMap)>,
 }
 
 impl World {
@@ -54,7 +56,29 @@ impl World {
             layouts,
             placements,
             waypoints,
+            site: None,
         }
+    }
+
+    /// The world holding `site` too: tasks that name it (`site:<hash>`) resolve to it, tasks
+    /// that name another site are refused by name. The site is validated and mapped here, once.
+    pub fn with_site(mut self, site: crate::site::Site) -> Result<Self, WorldError> {
+        let map = site.map()?;
+        self.site = Some((site, map));
+        Ok(self)
+    }
+
+    /// [`World::with_site`] with the site file at `path`, if any (a service's `--site FILE`).
+    pub fn with_site_file(self, path: Option<&Path>) -> Result<Self, WorldError> {
+        match path {
+            Some(p) => self.with_site(crate::site::Site::load(p)?),
+            None => Ok(self),
+        }
+    }
+
+    /// The site this process holds, with its map.
+    pub fn site(&self) -> Option<(&crate::site::Site, &crate::site::SiteMap)> {
+        self.site.as_ref().map(|(s, m)| (s, m))
     }
 
     pub fn layouts(&self) -> &Layouts {

@@ -30,6 +30,9 @@ struct Args {
     /// `SARP_DATA_DIR`, else `../shared/data`. Without one there is no map.
     #[arg(long)]
     data_dir: Option<std::path::PathBuf>,
+    /// The site its tasks run in (the views draw the site's waypoints as the map).
+    #[arg(long, value_name = "FILE")]
+    site: Option<std::path::PathBuf>,
     #[command(flatten)]
     service: ServiceArgs,
 }
@@ -67,7 +70,7 @@ async fn main() -> anyhow::Result<()> {
     };
     // Both views draw the task's map from the world.
     let world = if dashboard.is_some() || foxglove_ws.is_some() {
-        load_world(args.data_dir.clone())
+        load_world(args.data_dir.clone(), args.site.as_deref())
     } else {
         None
     };
@@ -101,8 +104,13 @@ fn listen_addr(flag: &str, a: &str) -> anyhow::Result<std::net::SocketAddr> {
 }
 
 /// The world `/map` is drawn from; the live view goes on without `/map` when it is missing.
-fn load_world(flag: Option<std::path::PathBuf>) -> Option<std::sync::Arc<sarp_world::World>> {
-    let loaded = sarp_world::DataDir::resolve(flag).and_then(|d| sarp_world::World::load(&d));
+fn load_world(
+    flag: Option<std::path::PathBuf>,
+    site: Option<&std::path::Path>,
+) -> Option<std::sync::Arc<sarp_world::World>> {
+    let loaded = sarp_world::DataDir::resolve(flag)
+        .and_then(|d| sarp_world::World::load(&d))
+        .and_then(|w| w.with_site_file(site));
     match loaded {
         Ok(w) => Some(std::sync::Arc::new(w)),
         Err(e) => {

@@ -21,6 +21,10 @@ struct Args {
     /// it ends): restarted, also after `kill -9`, the policy picks those tasks up again.
     #[arg(long, value_name = "DIR")]
     state_dir: Option<PathBuf>,
+    /// The site it plans on (`sarp site check F` validates one): tasks for it name it by its
+    /// hash (`site:<hash>`); tasks for another site are refused by name.
+    #[arg(long, value_name = "FILE")]
+    site: Option<PathBuf>,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -39,7 +43,12 @@ async fn main() -> anyhow::Result<()> {
     args.service.zenoh.to_config()?;
     // The policy needs the maps and the detector rates measured on the training floor plans.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
-    let world = sarp_world::World::load(&dir).context("loading the floor plans")?;
+    let world = sarp_world::World::load(&dir)
+        .context("loading the floor plans")?
+        .with_site_file(args.site.as_deref())?;
+    if let Some((site, _)) = world.site() {
+        tracing::info!(site = %site.name(), title = %site.title, "holding a site");
+    }
     let training = sarp_sim::default_training();
     let rates = sarp_sim::training_rates(&world, &training)
         .context("measuring the detector rates on the training floor plans")?;

@@ -28,7 +28,8 @@ pub struct PlanRequest {
 impl PlanRequest {
     /// A floor plan's solved POMDP (for the first robot's start), or, on a building's bus name
     /// (`building:<rooms>:<seed>`), the building rebuilt by `Building::make` and its
-    /// hierarchical plan with every room's policy solved now. Blocking: solves.
+    /// hierarchical plan with every room's policy solved now; on the site the policy holds
+    /// (`site:<hash>`), the same hierarchical plan over the site's rooms. Blocking: solves.
     pub fn solve(&self, maps: &Maps) -> Result<TaskMap, PolicyError> {
         let (world, planner) = (&maps.world, &maps.planner);
         let q = planner.quantised_rates(&self.target);
@@ -37,6 +38,19 @@ impl PlanRequest {
                 let map = Arc::new(map);
                 let rooms = building.room_waypoints(world)?;
                 let plan = HierarchicalPlan::new(map.clone(), rooms, planner.clone(), q)?;
+                plan.solve_all()?;
+                let positions = map.positions();
+                Ok(TaskMap {
+                    plan: Arc::new(plan),
+                    positions,
+                    routes: Box::new(move |s| predefined_route(&*map, s)),
+                })
+            }
+            // A site plans as a building does: its rooms' policies keyed by the site's name.
+            TaskScene::Site { map: site, .. } => {
+                let map = Arc::new(site.map.clone());
+                let plan =
+                    HierarchicalPlan::new(map.clone(), site.rooms.clone(), planner.clone(), q)?;
                 plan.solve_all()?;
                 let positions = map.positions();
                 Ok(TaskMap {

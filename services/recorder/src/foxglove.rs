@@ -38,9 +38,10 @@ fn add_locations(g: &mut MapGeometry, map: &dyn SearchMap) {
     }
 }
 
-/// The map of a task's scene: a floor plan (`FloorPlan1`) with its waypoints, or a building
+/// The map of a task's scene: a floor plan (`FloorPlan1`) with its waypoints, a building
 /// (`building:<rooms>:<seed>`, rebuilt as every service rebuilds it) with its rooms side by
-/// side and its locations, room by room, in the building frame.
+/// side and its locations, room by room, in the building frame, or the site the world holds
+/// (its waypoints and receptacles).
 pub fn map_geometry(world: &World, scene: &str) -> Result<MapGeometry, WorldError> {
     let mut g = MapGeometry::default();
     match TaskScene::resolve(world, scene)? {
@@ -53,6 +54,14 @@ pub fn map_geometry(world: &World, scene: &str) -> Result<MapGeometry, WorldErro
         TaskScene::FloorPlan { name, waypoints } => {
             add_plan(&mut g, world.floor_plan(name)?, [0.0, 0.0]);
             add_locations(&mut g, waypoints);
+        }
+        // A site has no floor grid: its waypoints, paths and receptacles.
+        TaskScene::Site { site, map, .. } => {
+            g.receptacles.extend(site.receptacles.iter().map(|r| {
+                let p = sarp_world::site::to_world(r.x, r.y, r.z);
+                (r.object_type.clone(), [p.x, p.y, p.z])
+            }));
+            add_locations(&mut g, &map.map);
         }
     }
     Ok(g)

@@ -40,6 +40,9 @@ struct Cli {
     /// The data directory (`/map` of `--foxglove`); else `SARP_DATA_DIR`, else `../shared/data`.
     #[arg(long, value_name = "DIR")]
     data_dir: Option<PathBuf>,
+    /// The site its tasks run in (`/map` of `--foxglove` draws the site's waypoints).
+    #[arg(long, value_name = "FILE")]
+    site: Option<PathBuf>,
     /// This recorder's instance name (liveliness and status keys).
     #[arg(long, default_value = "0")]
     instance: String,
@@ -123,7 +126,7 @@ fn options(cli: &Cli, out: &Path) -> anyhow::Result<RecorderOptions> {
     options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
     if cli.foxglove {
         options.foxglove = Some(recorder::FoxgloveOptions {
-            world: load_world(cli.data_dir.clone()),
+            world: load_world(cli.data_dir.clone(), cli.site.as_deref()),
         });
     }
     Ok(options)
@@ -167,8 +170,13 @@ async fn publish_status(
 }
 
 /// The world `/map` is drawn from; the recording goes on without `/map` when it is missing.
-fn load_world(flag: Option<PathBuf>) -> Option<std::sync::Arc<sarp_world::World>> {
-    let loaded = sarp_world::DataDir::resolve(flag).and_then(|d| sarp_world::World::load(&d));
+fn load_world(
+    flag: Option<PathBuf>,
+    site: Option<&Path>,
+) -> Option<std::sync::Arc<sarp_world::World>> {
+    let loaded = sarp_world::DataDir::resolve(flag)
+        .and_then(|d| sarp_world::World::load(&d))
+        .and_then(|w| w.with_site_file(site));
     match loaded {
         Ok(w) => Some(std::sync::Arc::new(w)),
         Err(e) => {

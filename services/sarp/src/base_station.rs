@@ -17,6 +17,10 @@ pub struct BaseStationArgs {
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// The site the base station's tasks run in (every service of the fleet holds the same
+    /// file); tasks name it by its hash (`site:<hash>`).
+    #[arg(long, value_name = "FILE")]
+    site: Option<PathBuf>,
     /// Graph fusion's settings (JSON, as `graph-fusion --service-config`).
     #[arg(long, value_name = "FILE")]
     fusion_config: Option<PathBuf>,
@@ -44,7 +48,10 @@ pub fn run(args: &BaseStationArgs) -> anyhow::Result<()> {
     settings.policy.first_look().context("--policy-config")?;
     settings.policy.turn_order().context("--policy-config")?;
     args.zenoh.to_config()?;
-    let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
+    let setup = Arc::new(sarp_system::load_setup(
+        args.data_dir.clone(),
+        args.site.as_deref(),
+    )?);
     crate::runtime()?.block_on(async {
         let stop = sarp_bus::service::Shutdown::on_signals();
         sarp_system::run_base_station(&args.zenoh, setup, settings, stop).await

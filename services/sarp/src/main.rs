@@ -20,6 +20,7 @@ mod router;
 mod search;
 mod selftest;
 mod simnet_cmd;
+mod site_cmd;
 mod solve;
 mod task;
 mod trial_args;
@@ -45,6 +46,9 @@ enum Command {
     Bp(bp::BpArgs),
     /// Buildings: several iTHOR rooms joined by doors (make one, show one).
     Building(building_cmd::BuildingArgs),
+    /// Sites: the user's own building as a file (check one, show one, make one from a floor
+    /// plan or building).
+    Site(site_cmd::SiteArgs),
     /// Certificates for a TLS deployment: a test CA and one certificate per identity.
     Certs(certs_cmd::CertsArgs),
     /// The paper's experiments: Table I and the H-2 scalability study.
@@ -94,6 +98,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Bp(a) => bp::run(a),
         Command::Building(a) => building_cmd::run(a),
+        Command::Site(a) => site_cmd::run(a),
         Command::Certs(a) => certs_cmd::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Graph(a) => graph_cmd::run(a),

@@ -102,7 +102,10 @@ pub fn run(args: &SearchArgs) -> anyhow::Result<()> {
         None => None,
         Some(a) => Some(Arc::new(foxglove_listener(a)?)),
     };
-    let setup = Arc::new(sarp_system::load_setup(args.data_dir.clone())?);
+    let setup = Arc::new(sarp_system::load_setup(
+        args.data_dir.clone(),
+        args.trial.site.as_deref(),
+    )?);
     let config = search_config(args, &setup, foxglove_ws)?;
     let json = args.json;
     if !json {

@@ -58,7 +58,7 @@ pub struct SimnetArgs {
 }
 
 pub fn run(a: &SimnetArgs) -> anyhow::Result<()> {
-    let setup = sarp_system::load_setup(a.data_dir.clone())?;
+    let setup = sarp_system::load_setup(a.data_dir.clone(), None)?;
     let scene = match &a.building {
         Some(f) => Some(sarp_system::building_scene(&setup.world, f)?),
         None => a.scene.clone(),

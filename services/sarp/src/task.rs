@@ -33,7 +33,7 @@ pub struct TaskArgs {
 }
 
 pub fn run(args: &TaskArgs) -> anyhow::Result<()> {
-    let setup = sarp_system::load_setup(args.data_dir.clone())?;
+    let setup = sarp_system::load_setup(args.data_dir.clone(), args.trial.site.as_deref())?;
     let scene = args.trial.scene(&setup.world)?;
     let planned = sarp_system::plan_task(
         &setup,

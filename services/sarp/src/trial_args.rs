@@ -15,6 +15,12 @@ pub struct TrialArgs {
     /// those: a hand-edited building is refused.
     #[arg(long, value_name = "FILE", conflicts_with = "scene")]
     pub building: Option<PathBuf>,
+    /// Search a site (a file of the user's own building; `sarp site check F` validates it).
+    /// The task names it by the hash of its content (`site:<hash>`); every service must hold
+    /// the same file (`--site F`). With simulated robots, the site must be one `sarp site
+    /// from` made.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["scene", "building"])]
+    pub site: Option<PathBuf>,
     /// The object type to find; default: the one `--seed` draws from the placement's objects.
     #[arg(long)]
     pub target: Option<String>,
@@ -27,12 +33,16 @@ pub struct TrialArgs {
 }
 
 impl TrialArgs {
-    /// The scene's bus name: the floor plan, or the building file's (checked against what
-    /// `Building::make` gives).
+    /// The scene's bus name: the floor plan, the building file's (checked against what
+    /// `Building::make` gives), or the site's the world holds (loaded from `--site`).
     pub fn scene(&self, world: &sarp_world::World) -> anyhow::Result<String> {
-        Ok(match &self.building {
-            Some(file) => sarp_system::building_scene(world, file)?,
-            None => self.scene.clone(),
+        Ok(match (&self.building, &self.site) {
+            (Some(file), _) => sarp_system::building_scene(world, file)?,
+            (None, Some(file)) => match world.site() {
+                Some((site, _)) => site.name().to_string(),
+                None => anyhow::bail!("--site {}: the site was not loaded", file.display()),
+            },
+            (None, None) => self.scene.clone(),
         })
     }
 }

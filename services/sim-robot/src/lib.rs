@@ -98,13 +98,19 @@ pub async fn run(
     settings: SimRobotSettings,
 ) -> Result<(), SimRobotError> {
     let world = sim.world.clone();
-    let task_scene = TaskScene::resolve(&world, &settings.floor_plan)?;
+    // On a site made from a floor plan or building, the robot moves in what it was made from:
+    // the same locations in the same order.
+    let task_scene = TaskScene::resolve(&world, &settings.floor_plan)?.simulated(&world)?;
     let scenes = sarp_sim::scenes_seen(&world, &task_scene, settings.room_placements())?;
     match &task_scene {
         TaskScene::Building { map, .. } => run_on(ctx, &sim, &settings, scenes, map).await,
         TaskScene::FloorPlan { waypoints, .. } => {
             run_on(ctx, &sim, &settings, scenes, *waypoints).await
         }
+        TaskScene::Site { name, .. } => Err(sarp_world::WorldError::SiteScene(format!(
+            "site {name}: a simulated robot needs a site made from a floor plan or building"
+        ))
+        .into()),
     }
 }
 

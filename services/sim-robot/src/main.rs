@@ -23,6 +23,10 @@ struct Args {
     /// gives for its room count and seed: the services rebuild it from those).
     #[arg(long, conflicts_with = "scene", value_name = "FILE")]
     building: Option<PathBuf>,
+    /// The site file it stands in: one made by `sarp site from` (a simulated robot moves in the
+    /// floor plan or building the site was made from; tasks name the site).
+    #[arg(long, conflicts_with_all = ["scene", "building"], value_name = "FILE")]
+    site: Option<PathBuf>,
     /// Index of the ALFRED placement among the floor plan's trials (default 0; on a building,
     /// every room's placement 0).
     #[arg(long, conflicts_with = "seed")]
@@ -51,20 +55,29 @@ async fn main() -> anyhow::Result<()> {
     args.zenoh.to_config()?;
     // A simulated robot needs the world only: no detector rates, no dataset.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
-    let world = sarp_world::World::load(&dir).context("loading the world")?;
-    let scene = match &args.building {
-        Some(file) => {
+    let mut world = sarp_world::World::load(&dir).context("loading the world")?;
+    let scene = match (&args.building, &args.site) {
+        (Some(file), _) => {
             let b = sarp_world::Building::load(file)?;
             b.bus_name(&world)
                 .with_context(|| format!("{}", file.display()))?
                 .to_string()
         }
-        None => args.scene.clone(),
+        (None, Some(file)) => {
+            let site = sarp_world::Site::load(file)?;
+            let name = site.name().to_string();
+            world = world.with_site(site)?;
+            name
+        }
+        (None, None) => args.scene.clone(),
     };
     let draw = sarp_sim::TrialDraw {
         target: args.target.as_deref(),
     };
-    let task_scene = sarp_world::TaskScene::resolve(&world, &scene)?;
+    let named = sarp_world::TaskScene::resolve(&world, &scene)?;
+    // As tasks name it (`building:4:07` is `building:4:7`; a site by its hash).
+    let scene = named.name();
+    let task_scene = named.simulated(&world)?;
     let placements = match &task_scene {
         sarp_world::TaskScene::Building { building, map, .. } => {
             match (args.placement, args.seed) {
@@ -80,9 +93,13 @@ async fn main() -> anyhow::Result<()> {
             (None, Some(seed)) => sarp_sim::sample_trial(&world, name, draw, seed, 0)?.placement,
             (None, None) => 0,
         }],
+        sarp_world::TaskScene::Site { name, .. } => {
+            anyhow::bail!(
+                "site {name}: a simulated robot needs a site made from a floor plan or building"
+            )
+        }
     };
-    // As tasks name it (`building:4:07` is `building:4:7`).
-    let (scene, placement) = (task_scene.name(), placements[0]);
+    let placement = placements[0];
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),
         detector: sarp_sim::default_training().model,

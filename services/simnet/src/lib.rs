@@ -255,11 +255,15 @@ fn run_once(setup: &SystemSetup, cfg: &SimConfig) -> Result<SimReport, SimError>
     let planned = sarp_system::plan_task(setup, &cfg.scene, None, cfg.robots, cfg.seed)
         .map_err(|e| SimError::Trial(format!("{e:#}")))?;
     let world = &setup.world;
-    let scene = TaskScene::resolve(world, &cfg.scene)?;
+    // A generated site's robots move in what it was made from (the same locations).
+    let scene = TaskScene::resolve(world, &cfg.scene)?.simulated(world)?;
     let scenes = sarp_sim::scenes_seen(world, &scene, &planned.placements)?;
     match &scene {
         TaskScene::Building { map, .. } => run_on(setup, cfg, &planned, &scenes, map),
         TaskScene::FloorPlan { waypoints, .. } => run_on(setup, cfg, &planned, &scenes, *waypoints),
+        TaskScene::Site { name, .. } => Err(SimError::Trial(format!(
+            "site {name}: simulated robots need a site made from a floor plan or building"
+        ))),
     }
 }
 

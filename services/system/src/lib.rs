@@ -140,11 +140,16 @@ pub struct SystemSetup {
     pub model: ModelConfig,
 }
 
-/// Loads the world and measures what the services need on the training floor plans (the
-/// same training images the evaluation uses).
-pub fn load_setup(data_dir: Option<PathBuf>) -> anyhow::Result<SystemSetup> {
+/// Loads the world (holding the site file `site`, if given) and measures what the services
+/// need on the training floor plans (the same training images the evaluation uses).
+pub fn load_setup(
+    data_dir: Option<PathBuf>,
+    site: Option<&std::path::Path>,
+) -> anyhow::Result<SystemSetup> {
     let dir = DataDir::resolve(data_dir)?;
-    let world = World::load(&dir).context("loading the floor plans and placements")?;
+    let world = World::load(&dir)
+        .context("loading the floor plans and placements")?
+        .with_site_file(site)?;
     let training = sarp_sim::default_training();
     let rates = sarp_sim::training_rates(&world, &training)
         .context("measuring the detector rates on the training floor plans")?;

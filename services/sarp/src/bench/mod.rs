@@ -178,7 +178,7 @@ impl Ctx {
     pub fn setup(&mut self) -> anyhow::Result<Arc<sarp_system::SystemSetup>> {
         if self.setup.is_none() {
             let t = Instant::now();
-            let setup = sarp_system::load_setup(self.data_dir.clone())
+            let setup = sarp_system::load_setup(self.data_dir.clone(), None)
                 .context("loading the world and models")?;
             tracing::info!("setup loaded in {:.1} s", t.elapsed().as_secs_f64());
             self.setup = Some(Arc::new(setup));
