@@ -22,6 +22,7 @@
 
 pub mod foxglove;
 pub mod reader;
+pub mod ros2;
 pub mod writer;
 
 pub use reader::{RecordedMessage, Recording, RecordingInfo};

@@ -10,6 +10,7 @@
 //! * [`attachment`]: the 33-byte attachment every sample needs.
 //! * [`keys`]: data keys, node and entity liveliness tokens, QoS text.
 //! * [`check`]: what a pose must be before it is believed.
+//! * [`frame`]: sarp's world frame (y up) and ROS's `map` frame (z up), related once.
 //!
 //! No I/O and no Zenoh here: the bridge service connects these to the bus, and tests check them
 //! against independent implementations (`rosbags`, the message packages' published hashes,
@@ -18,6 +19,7 @@
 pub mod attachment;
 pub mod cdr;
 pub mod check;
+pub mod frame;
 pub mod keys;
 pub mod msg;
 pub mod types;

@@ -10,7 +10,7 @@
 //!
 //! Frames: the site's `map` frame is ROS's (x, y on the floor, z up, yaw counter-clockwise from
 //! x); sarp's world keeps AI2-THOR's (x, z on the floor, y up). A site point (x, y, z) is sarp's
-//! (x, z, y), in [`to_world`] and [`from_world`] only.
+//! (x, z, y) ([`to_world`], [`from_world`], through `sarp_ros2::frame`).
 
 use crate::building::{Building, BuildingMap, BuildingName, Door};
 use crate::error::WorldError;
@@ -175,14 +175,15 @@ impl SiteError {
     }
 }
 
-/// A site point (x, y on the floor, z up) in sarp's world frame (x, z on the floor, y up).
+/// A site point (x, y on the floor, z up) in sarp's world frame (x, z on the floor, y up):
+/// `sarp_ros2::frame`, where the two frames are related.
 pub fn to_world(x: f64, y: f64, z: f64) -> Point3<f64> {
-    Point3::new(x, z, y)
+    Point3::from(sarp_ros2::frame::point_from_ros([x, y, z]))
 }
 
 /// The inverse of [`to_world`]: (x, y, z) in the site's frame.
 pub fn from_world(p: &Point3<f64>) -> [f64; 3] {
-    [p.x, p.z, p.y]
+    sarp_ros2::frame::point_to_ros([p.x, p.y, p.z])
 }
 
 impl Site {

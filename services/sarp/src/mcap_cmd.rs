@@ -49,6 +49,29 @@ enum McapCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Write the ROS 2 view of a recording as a rosbag2 MCAP (profile ros2, ros2msg schemas,
+    /// CDR): `/tf`, `/<robot>/goal_pose`, `/sarp/scene_graph`, `/sarp/belief`,
+    /// `/sarp/waypoints`, `/sarp/events`, all in the `map` frame. `ros2 bag play OUT.mcap`
+    /// replays it to RViz.
+    Ros2 {
+        #[arg(value_name = "IN.mcap")]
+        input: PathBuf,
+        #[arg(value_name = "OUT.mcap")]
+        output: PathBuf,
+        /// The data directory the tasks' maps come from (goal poses, waypoints); else
+        /// `SARP_DATA_DIR`, else `../shared/data`.
+        #[arg(long, value_name = "DIR")]
+        data_dir: Option<PathBuf>,
+        /// The site the recording's tasks ran in.
+        #[arg(long, value_name = "FILE")]
+        site: Option<PathBuf>,
+        /// Write no goal poses or waypoints (and need no data directory).
+        #[arg(long)]
+        no_map: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn fmt_ns(ns: Option<u64>) -> String {
@@ -66,6 +89,14 @@ pub fn run(args: &McapArgs) -> anyhow::Result<()> {
             no_map,
             json,
         } => foxglove(input, output, data_dir, *no_map, *json),
+        McapCommand::Ros2 {
+            input,
+            output,
+            data_dir,
+            site,
+            no_map,
+            json,
+        } => ros2(input, output, data_dir, site.as_deref(), *no_map, *json),
         McapCommand::Cat { file, topic } => cat(file, topic),
     }
 }
@@ -143,6 +174,103 @@ fn cat(file: &std::path::Path, topic: &[String]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The maps of the tasks' scenes, from the data directory (and the site file, if any).
+fn map_source(
+    data_dir: &Option<PathBuf>,
+    site: Option<&Path>,
+    no_map: bool,
+) -> anyhow::Result<Option<sarp_mcap::foxglove::MapSource>> {
+    if no_map {
+        return Ok(None);
+    }
+    let dir = sarp_world::DataDir::resolve(data_dir.clone())
+        .context("the data directory the maps are drawn from (or pass --no-map)")?;
+    let world = sarp_world::World::load(&dir)
+        .context("loading the world for the maps")?
+        .with_site_file(site)?;
+    Ok(Some(recorder::foxglove::map_source(std::sync::Arc::new(
+        world,
+    ))))
+}
+
+type BufFile = std::io::BufWriter<std::fs::File>;
+
+/// Runs `convert` into a new file at `output`: synced when it succeeds, removed when it fails
+/// (a format error names the input).
+fn write_converted<R>(
+    input: &Path,
+    output: &Path,
+    convert: impl FnOnce(BufFile) -> Result<(BufFile, R), sarp_mcap::McapError>,
+) -> anyhow::Result<R> {
+    anyhow::ensure!(
+        input != output,
+        "{}: the output would overwrite the input",
+        output.display()
+    );
+    let file =
+        std::fs::File::create(output).with_context(|| format!("creating {}", output.display()))?;
+    match convert(std::io::BufWriter::new(file)) {
+        Ok((w, report)) => {
+            w.into_inner()
+                .map_err(|e| e.into_error())
+                .and_then(|f| f.sync_all())
+                .with_context(|| format!("writing {}", output.display()))?;
+            Ok(report)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(output);
+            Err(match e {
+                sarp_mcap::McapError::Format { message, .. } => sarp_mcap::McapError::Format {
+                    path: input.display().to_string(),
+                    message,
+                }
+                .into(),
+                other => anyhow::anyhow!("{}: {other}", input.display()),
+            })
+        }
+    }
+}
+
+/// `sarp mcap ros2`: the recording's ROS 2 view as a rosbag2 MCAP.
+fn ros2(
+    input: &Path,
+    output: &Path,
+    data_dir: &Option<PathBuf>,
+    site: Option<&Path>,
+    no_map: bool,
+    json: bool,
+) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
+    let maps = map_source(data_dir, site, no_map)?;
+    let report = write_converted(input, output, |w| sarp_mcap::ros2::to_bag(&bytes, w, maps))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let out: u64 = report.output.values().sum();
+        println!(
+            "{} -> {}: {} messages read, {out} ROS 2 messages in {:.2} s",
+            input.display(),
+            output.display(),
+            report.input,
+            started.elapsed().as_secs_f64()
+        );
+        for (topic, n) in &report.output {
+            println!("  {topic:<20} {n:>6}");
+        }
+        if report.undecodable > 0 {
+            println!(
+                "  {} undecodable message(s) passed over",
+                report.undecodable
+            );
+        }
+    }
+    if let Some(why) = &report.truncated {
+        eprintln!("note: {}: converted up to the cut: {why}", input.display());
+    }
+    Ok(())
+}
+
 fn foxglove(
     input: &Path,
     output: &Path,
@@ -150,44 +278,12 @@ fn foxglove(
     no_map: bool,
     json: bool,
 ) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        input != output,
-        "{}: the output would overwrite the input",
-        output.display()
-    );
     let started = std::time::Instant::now();
     let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
-    let maps = if no_map {
-        None
-    } else {
-        let dir = sarp_world::DataDir::resolve(data_dir.clone())
-            .context("the data directory /map is drawn from (or pass --no-map)")?;
-        let world = sarp_world::World::load(&dir).context("loading the world for /map")?;
-        Some(recorder::foxglove::map_source(std::sync::Arc::new(world)))
-    };
-    let file =
-        std::fs::File::create(output).with_context(|| format!("creating {}", output.display()))?;
-    let converted = sarp_mcap::foxglove::convert(&bytes, std::io::BufWriter::new(file), maps);
-    let report = match converted {
-        Ok((w, report)) => {
-            w.into_inner()
-                .map_err(|e| e.into_error())
-                .and_then(|f| f.sync_all())
-                .with_context(|| format!("writing {}", output.display()))?;
-            report
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(output);
-            return Err(match e {
-                sarp_mcap::McapError::Format { message, .. } => sarp_mcap::McapError::Format {
-                    path: input.display().to_string(),
-                    message,
-                }
-                .into(),
-                other => anyhow::anyhow!("{}: {other}", input.display()),
-            });
-        }
-    };
+    let maps = map_source(data_dir, None, no_map)?;
+    let report = write_converted(input, output, |w| {
+        sarp_mcap::foxglove::convert(&bytes, w, maps)
+    })?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -1,0 +1,103 @@
+//! `sarp mcap ros2` end to end: a committed recording converted by the command line into a
+//! rosbag2 MCAP, read back by the independent `rosbags` reader (`tests/scripts/read_ros2_bag.py`)
+//! from the bag's own embedded schemas: every message decodes, every topic has its ROS 2 type,
+//! the counts are the converter's, goal poses lie on the task's waypoints in the `map` frame
+//! (the site coordinates of the floor plan), `/tf` names each robot's frame; a file that is not
+//! MCAP is refused and leaves no output.
+
+use sarp_tests::{bin, data_dir, python_with, repo_root, skip_outside_ci};
+use sarp_world::{DataDir, Site, World};
+use std::process::Command;
+
+fn convert(input: &std::path::Path, output: &std::path::Path) -> std::process::Output {
+    Command::new(bin("sarp", "sarp"))
+        .current_dir(repo_root())
+        .env("SARP_DATA_DIR", data_dir())
+        .args(["mcap", "ros2"])
+        .arg(input)
+        .arg(output)
+        .arg("--json")
+        .output()
+        .expect("sarp runs")
+}
+
+#[test]
+fn a_recordings_bag_reads_with_rosbags() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag.mcap");
+    let out = convert(&repo_root().join("recordings/search-2robots.mcap"), &bag);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let Some(py) = python_with(&["rosbags"]) else {
+        skip_outside_ci("no Python with rosbags");
+        return;
+    };
+    let read = Command::new(py)
+        .arg(repo_root().join("tests/scripts/read_ros2_bag.py"))
+        .arg(&bag)
+        .output()
+        .expect("python runs");
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let bag: serde_json::Value = serde_json::from_slice(&read.stdout).expect("JSON");
+    let types = [
+        ("/tf", "tf2_msgs/msg/TFMessage"),
+        ("/sarp/scene_graph", "visualization_msgs/msg/MarkerArray"),
+        ("/sarp/belief", "visualization_msgs/msg/MarkerArray"),
+        ("/sarp/waypoints", "visualization_msgs/msg/MarkerArray"),
+        ("/sarp/events", "std_msgs/msg/String"),
+        ("/r1/goal_pose", "geometry_msgs/msg/PoseStamped"),
+        ("/r2/goal_pose", "geometry_msgs/msg/PoseStamped"),
+    ];
+    let topics = bag["topics"].as_object().expect("topics");
+    assert_eq!(topics.len(), types.len(), "{topics:?}");
+    for (topic, ty) in types {
+        assert_eq!(topics[topic]["type"], ty, "{topic}");
+        assert_eq!(topics[topic]["count"], report["output"][topic], "{topic}");
+    }
+    assert_eq!(
+        bag["tf_children"],
+        serde_json::json!(["r1/base_link", "r2/base_link"])
+    );
+    // Goals lie on the task's waypoints, in the site coordinates of its floor plan.
+    let assigned = &bag["events"][0]["Assigned"];
+    let scene = assigned["scene"]
+        .as_str()
+        .expect("the first event assigns the task");
+    let world = World::load(&DataDir::resolve(Some(data_dir())).unwrap()).unwrap();
+    let site = Site::from_scene(&world, scene).unwrap();
+    let goals = bag["goals"].as_array().expect("goals");
+    assert!(!goals.is_empty());
+    for g in goals {
+        let (x, y) = (g[1].as_f64().unwrap(), g[2].as_f64().unwrap());
+        assert!(
+            site.waypoints
+                .iter()
+                .any(|w| (w.x - x).abs() < 1e-9 && (w.y - y).abs() < 1e-9),
+            "goal {g} is not a waypoint of {scene}"
+        );
+    }
+}
+
+#[test]
+fn a_file_that_is_not_mcap_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("not.mcap");
+    std::fs::write(&input, b"hello").unwrap();
+    let output = dir.path().join("out.mcap");
+    let out = convert(&input, &output);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not.mcap") && err.contains("not an MCAP file"),
+        "{err}"
+    );
+    assert!(!output.exists(), "a failed conversion leaves no output");
+}
