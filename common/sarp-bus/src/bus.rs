@@ -59,7 +59,7 @@ pub enum BusError {
     NoFreePort(#[source] std::io::Error),
 }
 
-fn zerr(context: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
+pub(crate) fn zerr(context: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
     let context = context.into();
     move |source| BusError::Zenoh { context, source }
 }
@@ -662,7 +662,7 @@ pub struct Queued<T> {
 }
 
 impl<T> Queued<T> {
-    fn new(
+    pub(crate) fn new(
         subscriber: Subscriber<FifoChannelHandler<Sample>>,
         key: &str,
         of: fn(&Sample) -> T,

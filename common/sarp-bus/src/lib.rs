@@ -14,12 +14,15 @@
 //!   shutdown, tracing, settings files).
 //! * [`core`]: what the services' sans-I/O cores hand their adapters (notes: counters,
 //!   rejections, log lines) and the clock the adapters give them the time from.
+//! * [`ros2`]: ROS 2 nodes, publishers and subscriptions as rmw_zenoh makes them (tokens, CDR
+//!   on its data keys, the attachment), for meeting ROS 2 robots on the same router.
 //! * [`net`]: free loopback ports and link waiting for tests and the embedded mode.
 
 pub mod args;
 pub mod bus;
 pub mod core;
 pub mod net;
+pub mod ros2;
 pub mod service;
 
 pub use args::{Mode, ZenohArgs};

@@ -12,6 +12,17 @@ use thiserror::Error;
 /// The prefix of every ROS 2 liveliness token.
 pub const ADMIN_SPACE: &str = "@ros2_lv";
 
+/// A 16-byte id for the entity a liveliness token names (the GID of its samples' attachment):
+/// the first 16 bytes of the token's SHA-256. rmw_zenoh hashes the token with XXH3-128; no
+/// receiver checks how a GID was made, only that each entity's is its own.
+pub fn gid(token: &str) -> [u8; 16] {
+    use sha2::{Digest, Sha256};
+    let d = Sha256::digest(token.as_bytes());
+    let mut g = [0u8; 16];
+    g.copy_from_slice(&d[..16]);
+    g
+}
+
 /// `name` as rmw_zenoh puts it in a token: `/` -> `%`; empty -> `%`.
 pub fn mangle(name: &str) -> String {
     if name.is_empty() {

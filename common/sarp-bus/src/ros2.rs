@@ -1,0 +1,236 @@
+//! ROS 2 nodes on a sarp session, as rmw_zenoh makes them: a node's liveliness token, a
+//! publisher's and a subscription's entity tokens (what `ros2 node list` and `ros2 topic list
+//! -t` read), samples in CDR on rmw_zenoh's data keys with the 33-byte attachment. The formats
+//! are `sarp_ros2`'s; this module only puts them on Zenoh.
+//!
+//! A received sample that is not what it should be (no attachment, a bad one, CDR that does not
+//! decode as the topic's type) comes out as a [`Ros2Refusal`] naming the key, for the caller
+//! to count and log: never a panic, never a silent drop.
+
+use crate::bus::{zerr, Bus, BusError, LivelinessToken, Queued};
+use sarp_ros2::keys::{self, Entity, EntityKind, Node, Qos};
+use sarp_ros2::{Attachment, AttachmentError, CdrError, Message};
+use std::marker::PhantomData;
+use std::sync::atomic::{AtomicI64, AtomicU32, Ordering};
+use zenoh::sample::Sample;
+use zenoh::Session;
+
+/// Node and entity ids, unique in the process (rmw_zenoh's are unique per session).
+static NEXT_ID: AtomicU32 = AtomicU32::new(0);
+
+fn next_id() -> u32 {
+    NEXT_ID.fetch_add(1, Ordering::Relaxed)
+}
+
+/// A ROS 2 node: its token lives as long as the value.
+pub struct Ros2Node {
+    session: Session,
+    node: Node,
+    _token: LivelinessToken,
+}
+
+impl Ros2Node {
+    /// Declares node `name` in `namespace` (`/robot1`, or `/`) on ROS domain `domain`.
+    pub async fn declare(
+        bus: &Bus,
+        domain: u32,
+        namespace: &str,
+        name: &str,
+    ) -> Result<Self, BusError> {
+        let node = Node {
+            domain,
+            zid: bus.session().zid().to_string(),
+            node_id: next_id(),
+            enclave: String::new(),
+            namespace: if namespace.is_empty() {
+                "/".into()
+            } else {
+                namespace.into()
+            },
+            name: name.into(),
+        };
+        let token = bus.declare_token(&node.token()).await?;
+        Ok(Self {
+            session: bus.session().clone(),
+            node,
+            _token: token,
+        })
+    }
+
+    /// The node as its token names it.
+    pub fn node(&self) -> &Node {
+        &self.node
+    }
+
+    fn entity<M: Message>(&self, kind: EntityKind, topic: &str, qos: Qos) -> Entity {
+        let topic = keys::topic_name(&self.node.namespace, topic);
+        Entity::topic(
+            self.node.clone(),
+            next_id(),
+            kind,
+            &topic,
+            M::description(),
+            qos,
+        )
+    }
+
+    /// A publisher of `M` on `topic` (relative to the node's namespace unless it starts
+    /// with `/`).
+    pub async fn publisher<M: Message>(
+        &self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Ros2Publisher<M>, BusError> {
+        let entity = self.entity::<M>(EntityKind::Publisher, topic, qos);
+        let token_key = entity.token();
+        let token = self.token(&token_key).await?;
+        Ok(Ros2Publisher {
+            session: self.session.clone(),
+            key: keys::data_key(self.node.domain, &entity.topic, M::description()),
+            gid: keys::gid(&token_key),
+            sequence: AtomicI64::new(0),
+            _token: token,
+            _m: PhantomData,
+        })
+    }
+
+    async fn token(&self, key: &str) -> Result<LivelinessToken, BusError> {
+        self.session
+            .liveliness()
+            .declare_token(key.to_owned())
+            .await
+            .map_err(zerr(format!("declaring the liveliness token {key}")))
+    }
+
+    /// A subscription to `M` on `topic` (relative to the node's namespace unless it starts
+    /// with `/`).
+    pub async fn subscription<M: Message>(
+        &self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Ros2Subscription<M>, BusError> {
+        let entity = self.entity::<M>(EntityKind::Subscription, topic, qos);
+        let token = self.token(&entity.token()).await?;
+        let key = keys::data_key(self.node.domain, &entity.topic, M::description());
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .with(zenoh::handlers::FifoChannel::new(
+                crate::bus::SUBSCRIBER_QUEUE,
+            ))
+            .await
+            .map_err(zerr(format!("subscribing to {key}")))?;
+        Ok(Ros2Subscription {
+            queue: Queued::new(subscriber, &key, Ros2Sample::of),
+            _token: token,
+            _m: PhantomData,
+        })
+    }
+}
+
+/// A publisher: each sample carries its sequence number (from 1), the time and the GID.
+pub struct Ros2Publisher<M> {
+    session: Session,
+    key: String,
+    gid: [u8; 16],
+    sequence: AtomicI64,
+    _token: LivelinessToken,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> Ros2Publisher<M> {
+    /// Publishes `msg` (CDR, with the attachment).
+    pub async fn put(&self, msg: &M) -> Result<(), BusError> {
+        let attachment = Attachment {
+            sequence: self.sequence.fetch_add(1, Ordering::Relaxed) + 1,
+            source_timestamp_ns: crate::now_ns() as i64,
+            gid: self.gid,
+        };
+        self.session
+            .put(&self.key, sarp_ros2::encode(msg))
+            .attachment(attachment.encode().to_vec())
+            .await
+            .map_err(zerr(format!("put on {}", self.key)))
+    }
+
+    /// The data key samples go out on.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// A sample as it came: key, payload, attachment.
+#[derive(Debug, Clone)]
+pub struct Ros2Sample {
+    pub key: String,
+    pub payload: Vec<u8>,
+    pub attachment: Option<Vec<u8>>,
+}
+
+impl Ros2Sample {
+    fn of(sample: &Sample) -> Self {
+        Self {
+            key: sample.key_expr().as_str().to_owned(),
+            payload: sample.payload().to_bytes().into_owned(),
+            attachment: sample.attachment().map(|a| a.to_bytes().into_owned()),
+        }
+    }
+}
+
+/// Why a received sample is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Ros2Refusal {
+    #[error("{key}: a sample without rmw_zenoh's attachment")]
+    NoAttachment { key: String },
+    #[error("{key}: {error}")]
+    Attachment { key: String, error: AttachmentError },
+    #[error("{key}: {error}")]
+    Cdr { key: String, error: CdrError },
+}
+
+impl Ros2Refusal {
+    /// The counter it goes under (`rejected.<reason>`).
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Ros2Refusal::NoAttachment { .. } => "ros2_no_attachment",
+            Ros2Refusal::Attachment { .. } => "ros2_bad_attachment",
+            Ros2Refusal::Cdr { .. } => "ros2_bad_cdr",
+        }
+    }
+}
+
+/// A subscription's queue; its token lives as long as the value.
+pub struct Ros2Subscription<M> {
+    queue: Queued<Ros2Sample>,
+    _token: LivelinessToken,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> Ros2Subscription<M> {
+    /// The next sample: the message and its attachment, or why it is refused; `Err` once the
+    /// subscription is closed.
+    pub async fn recv(&self) -> Result<Result<(M, Attachment), Ros2Refusal>, BusError> {
+        Ok(check(self.queue.recv().await?))
+    }
+
+    /// The data key subscribed to.
+    pub fn key(&self) -> &str {
+        self.queue.key()
+    }
+}
+
+/// A sample's message and attachment, or why not.
+pub fn check<M: Message>(s: Ros2Sample) -> Result<(M, Attachment), Ros2Refusal> {
+    let Some(a) = &s.attachment else {
+        return Err(Ros2Refusal::NoAttachment { key: s.key });
+    };
+    let attachment = Attachment::decode(a).map_err(|error| Ros2Refusal::Attachment {
+        key: s.key.clone(),
+        error,
+    })?;
+    let msg = sarp_ros2::decode::<M>(&s.payload).map_err(|error| Ros2Refusal::Cdr {
+        key: s.key.clone(),
+        error,
+    })?;
+    Ok((msg, attachment))
+}
