@@ -47,7 +47,7 @@ async fn a_ros2_peer_sees_sarps_node_takes_its_goal_and_its_bad_poses_are_refuse
         .subscription::<PoseWithCovarianceStamped>("amcl_pose", Qos::DEFAULT)
         .await
         .expect("the pose subscription");
-    let mut peer_tokens = bus
+    let peer_tokens = bus
         .subscribe_liveliness("@ros2_lv/0/**", true)
         .await
         .expect("a liveliness subscriber");
