@@ -101,3 +101,71 @@ fn a_file_that_is_not_mcap_is_refused() {
     );
     assert!(!output.exists(), "a failed conversion leaves no output");
 }
+
+/// The recorder's live ROS 2 topics (`RecordingWriter::with_ros2`, what `recorder --ros2`
+/// runs) are the offline bag's, message for message, beside the raw channels; and rosbags
+/// decodes every message of that mixed file's ROS 2 channels from their embedded schemas
+/// (read with the `mcap` package: the file's profile is sarp's, which rosbags' bag reader
+/// does not open).
+#[test]
+fn live_ros2_topics_are_the_offline_bags() {
+    let dir = tempfile::tempdir().unwrap();
+    let input_path = repo_root().join("recordings/search-2robots.mcap");
+    let input_bytes = std::fs::read(&input_path).unwrap();
+    let input = sarp_mcap::Recording::from_bytes(&input_bytes).unwrap();
+    let world =
+        std::sync::Arc::new(World::load(&DataDir::resolve(Some(data_dir())).unwrap()).unwrap());
+    let live_path = dir.path().join("live.mcap");
+    let file = std::fs::File::create(&live_path).unwrap();
+    let mut writer = sarp_mcap::RecordingWriter::new(std::io::BufWriter::new(file))
+        .unwrap()
+        .with_ros2(sarp_mcap::ros2::Ros2Converter::new(Some(
+            recorder::foxglove::map_source(world.clone()),
+        )));
+    for m in input.messages.iter().filter(|m| !m.is_liveliness()) {
+        let encoding = m.zenoh_encoding.clone().unwrap_or_default();
+        writer
+            .write_parts(&m.topic, &encoding, &m.data, m.log_time_ns)
+            .unwrap();
+    }
+    assert!(writer.ros2_written() > 0);
+    writer.finish().unwrap();
+
+    let (bag, _) = sarp_mcap::ros2::to_bag(
+        &input_bytes,
+        std::io::Cursor::new(Vec::new()),
+        Some(recorder::foxglove::map_source(world)),
+    )
+    .unwrap();
+    let ros2_of = |bytes: &[u8]| {
+        let rec = sarp_mcap::Recording::from_bytes(bytes).unwrap();
+        let mut by: std::collections::BTreeMap<String, Vec<Vec<u8>>> = Default::default();
+        for m in rec.messages.iter().filter(|m| m.message_encoding == "cdr") {
+            by.entry(m.topic.clone()).or_default().push(m.data.clone());
+        }
+        by
+    };
+    let live = ros2_of(&std::fs::read(&live_path).unwrap());
+    assert_eq!(live, ros2_of(&bag.into_inner()));
+    assert!(live.contains_key("/sarp/scene_graph") && live.contains_key("/tf"));
+
+    let Some(py) = python_with(&["rosbags"]) else {
+        skip_outside_ci("no Python with rosbags");
+        return;
+    };
+    let read = Command::new(py)
+        .arg(repo_root().join("tests/scripts/read_ros2_bag.py"))
+        .arg(&live_path)
+        .arg("--mixed")
+        .output()
+        .expect("python runs");
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let read: serde_json::Value = serde_json::from_slice(&read.stdout).expect("JSON");
+    for (topic, msgs) in &live {
+        assert_eq!(read["topics"][topic]["count"], msgs.len(), "{topic}");
+    }
+}

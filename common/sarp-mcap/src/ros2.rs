@@ -120,6 +120,19 @@ impl Ros2Converter {
         }
     }
 
+    /// One message as it came off the bus (its key, Zenoh encoding string and bytes): what
+    /// the live `recorder --ros2` feeds in.
+    pub fn on_sample(
+        &mut self,
+        key: &str,
+        zenoh_encoding: &str,
+        payload: &[u8],
+        log_time_ns: u64,
+    ) -> Result<Vec<Ros2Message>, sarp_wire::DecodeError> {
+        let (encoding, sarp_type) = crate::writer::classify(key, zenoh_encoding);
+        self.on_message(key, sarp_type.as_deref(), encoding, payload, log_time_ns)
+    }
+
     /// One raw message of a recording: its key expression, sarp type, encoding and bytes.
     /// Messages that are not sarp's bincode, or of types without a ROS 2 view, give nothing.
     pub fn on_message(
@@ -332,6 +345,61 @@ fn waypoint_markers(m: &MapGeometry, t: u64) -> MarkerArray {
     MarkerArray { markers }
 }
 
+/// The ROS 2 channels of one MCAP writer (a `ros2msg` schema per type, a `cdr` channel per
+/// topic), registered on first use: the bag of [`to_bag`] and the live `recorder --ros2`.
+#[derive(Default)]
+pub struct Ros2Channels {
+    schemas: HashMap<&'static str, u16>,
+    channels: HashMap<String, (u16, u32)>,
+    written: u64,
+}
+
+impl Ros2Channels {
+    /// Writes one ROS 2 message on its topic's channel.
+    pub fn write<W: Write + Seek>(
+        &mut self,
+        writer: &mut mcap::Writer<W>,
+        r: &Ros2Message,
+    ) -> Result<(), McapError> {
+        let (channel_id, sequence) = match self.channels.get_mut(&r.topic) {
+            Some((c, seq)) => {
+                *seq += 1;
+                (*c, *seq)
+            }
+            None => {
+                let schema_id = match self.schemas.get(r.ty.name) {
+                    Some(id) => *id,
+                    None => {
+                        let text = r.ty.ros2msg_schema();
+                        let id = writer.add_schema(r.ty.name, "ros2msg", text.as_bytes())?;
+                        self.schemas.insert(r.ty.name, id);
+                        id
+                    }
+                };
+                let c = writer.add_channel(schema_id, &r.topic, "cdr", &BTreeMap::new())?;
+                self.channels.insert(r.topic.clone(), (c, 1));
+                (c, 1)
+            }
+        };
+        writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence,
+                log_time: r.log_time_ns,
+                publish_time: r.log_time_ns,
+            },
+            &r.cdr,
+        )?;
+        self.written += 1;
+        Ok(())
+    }
+
+    /// ROS 2 messages written.
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+}
+
 /// Writes the ROS 2 view of a recording (`input`, an MCAP of bus traffic) as a rosbag2 MCAP
 /// to `out`. A file that is not MCAP is an error; one cut short is converted up to its last
 /// complete record (`truncated` says why it stopped); a message that does not decode is
@@ -355,8 +423,7 @@ pub fn to_bag<W: Write + Seek>(
         .library(concat!("sarp-mcap ", env!("CARGO_PKG_VERSION"), " ros2"))
         .create(out)?;
     let mut converter = Ros2Converter::new(maps);
-    let mut schemas: HashMap<&'static str, u16> = HashMap::new();
-    let mut channels: HashMap<String, (u16, u32)> = HashMap::new();
+    let mut channels = Ros2Channels::default();
     let mut report = BagReport::default();
     for m in stream {
         let m = match m {
@@ -388,38 +455,7 @@ pub fn to_bag<W: Write + Seek>(
             }
         };
         for r in produced {
-            let schema_id = match schemas.get(r.ty.name) {
-                Some(id) => *id,
-                None => {
-                    let id = writer.add_schema(
-                        r.ty.name,
-                        "ros2msg",
-                        r.ty.ros2msg_schema().as_bytes(),
-                    )?;
-                    schemas.insert(r.ty.name, id);
-                    id
-                }
-            };
-            let (channel_id, sequence) = match channels.get_mut(&r.topic) {
-                Some((c, seq)) => {
-                    *seq += 1;
-                    (*c, *seq)
-                }
-                None => {
-                    let c = writer.add_channel(schema_id, &r.topic, "cdr", &BTreeMap::new())?;
-                    channels.insert(r.topic.clone(), (c, 1));
-                    (c, 1)
-                }
-            };
-            writer.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id,
-                    sequence,
-                    log_time: r.log_time_ns,
-                    publish_time: r.log_time_ns,
-                },
-                &r.cdr,
-            )?;
+            channels.write(&mut writer, &r)?;
             *report.output.entry(r.topic).or_default() += 1;
         }
     }

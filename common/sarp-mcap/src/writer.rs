@@ -1,6 +1,7 @@
 //! Writing bus traffic to MCAP.
 
 use crate::foxglove::{Converter, FoxgloveChannels};
+use crate::ros2::{Ros2Channels, Ros2Converter};
 use crate::{McapError, LIVELINESS_PREFIX};
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
@@ -34,7 +35,7 @@ impl Incoming {
 }
 
 /// How an incoming message is classified for its channel: (MCAP message encoding, sarp type).
-fn classify<'a>(key: &str, zenoh_encoding: &'a str) -> (&'a str, Option<String>) {
+pub(crate) fn classify<'a>(key: &str, zenoh_encoding: &'a str) -> (&'a str, Option<String>) {
     let (mime, schema) = match zenoh_encoding.split_once(';') {
         Some((m, s)) if !s.is_empty() => (m, Some(s.to_owned())),
         Some((m, _)) => (m, None),
@@ -94,6 +95,9 @@ pub struct RecordingWriter<W: Write + Seek> {
     channels: HashMap<String, Vec<(String, Channel)>>,
     written: u64,
     foxglove: Option<(Converter, FoxgloveChannels)>,
+    ros2: Option<(Ros2Converter, Ros2Channels)>,
+    /// Messages the ROS 2 view could not decode (their raw copies are written).
+    ros2_undecodable: u64,
 }
 
 impl<W: Write + Seek> RecordingWriter<W> {
@@ -116,6 +120,8 @@ impl<W: Write + Seek> RecordingWriter<W> {
             channels: HashMap::new(),
             written: 0,
             foxglove: None,
+            ros2: None,
+            ros2_undecodable: 0,
         })
     }
 
@@ -124,6 +130,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// [`written`](Self::written) still counts raw messages only.
     pub fn with_foxglove(mut self, converter: Converter) -> Self {
         self.foxglove = Some((converter, FoxgloveChannels::default()));
+        self
+    }
+
+    /// Also writes the ROS 2 topics each message causes (`sarp_mcap::ros2`: CDR channels with
+    /// `ros2msg` schemas), right after it (live `recorder --ros2`).
+    pub fn with_ros2(mut self, converter: Ros2Converter) -> Self {
+        self.ros2 = Some((converter, Ros2Channels::default()));
         self
     }
 
@@ -172,6 +185,16 @@ impl<W: Write + Seek> RecordingWriter<W> {
                 channels.write(&mut self.writer, &m)?;
             }
         }
+        if let Some((converter, channels)) = self.ros2.as_mut() {
+            match converter.on_sample(key, zenoh_encoding, payload, log_time_ns) {
+                Ok(out) => {
+                    for m in out {
+                        channels.write(&mut self.writer, &m)?;
+                    }
+                }
+                Err(_) => self.ros2_undecodable += 1,
+            }
+        }
         Ok(())
     }
 
@@ -212,6 +235,11 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// Foxglove messages written (0 without [`with_foxglove`](Self::with_foxglove)).
     pub fn foxglove_written(&self) -> u64 {
         self.foxglove.as_ref().map_or(0, |(_, c)| c.written())
+    }
+
+    /// ROS 2 messages written (0 without [`with_ros2`](Self::with_ros2)).
+    pub fn ros2_written(&self) -> u64 {
+        self.ros2.as_ref().map_or(0, |(_, c)| c.written())
     }
 
     /// Closes the open chunk and flushes the sink: everything written so far survives a

@@ -59,6 +59,8 @@ pub struct RecorderStats {
     pub write_errors: u64,
     /// Foxglove messages written besides them (`RecorderOptions::foxglove`).
     pub foxglove_written: u64,
+    /// ROS 2 messages written besides them (`RecorderOptions::ros2`).
+    pub ros2_written: u64,
 }
 
 /// Shared views of a running recorder's counters (for status messages).
@@ -145,17 +147,18 @@ impl Recorder {
         let joined = tokio::task::spawn_blocking(move || handle.map(|h| h.join()))
             .await
             .map_err(|_| RecorderError::WriterPanicked { path: out.clone() })?;
-        let (written, write_errors, foxglove_written) = match joined {
+        let (written, write_errors, foxglove_written, ros2_written) = match joined {
             Some(Ok(Ok(counts))) => counts,
             Some(Ok(Err(source))) => return Err(RecorderError::Finish { path: out, source }),
             Some(Err(_)) => return Err(RecorderError::WriterPanicked { path: out }),
-            None => (0, 0, 0),
+            None => (0, 0, 0, 0),
         };
         let stats = RecorderStats {
             received: self.received(),
             written,
             write_errors,
             foxglove_written,
+            ros2_written,
         };
         if stats.received != stats.written {
             tracing::error!(?stats, "received and written counts differ");

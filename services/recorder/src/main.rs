@@ -37,6 +37,11 @@ struct Cli {
     /// needs the data directory; without it the other topics are still written.
     #[arg(long)]
     foxglove: bool,
+    /// Also write ROS 2 topics (`/tf`, `/<robot>/goal_pose`, `/sarp/scene_graph`,
+    /// `/sarp/belief`, `/sarp/waypoints`, `/sarp/events`: CDR, ros2msg schemas) beside the raw
+    /// channels, as `sarp mcap ros2` makes them.
+    #[arg(long)]
+    ros2: bool,
     /// The data directory (`/map` of `--foxglove`); else `SARP_DATA_DIR`, else `../shared/data`.
     #[arg(long, value_name = "DIR")]
     data_dir: Option<PathBuf>,
@@ -124,10 +129,12 @@ fn options(cli: &Cli, out: &Path) -> anyhow::Result<RecorderOptions> {
         cli.flush_interval
     );
     options.flush_interval = std::time::Duration::from_secs_f64(cli.flush_interval);
-    if cli.foxglove {
-        options.foxglove = Some(recorder::FoxgloveOptions {
+    if cli.foxglove || cli.ros2 {
+        let views = recorder::FoxgloveOptions {
             world: load_world(cli.data_dir.clone(), cli.site.as_deref()),
-        });
+        };
+        options.foxglove = cli.foxglove.then(|| views.clone());
+        options.ros2 = cli.ros2.then_some(views);
     }
     Ok(options)
 }
@@ -143,6 +150,9 @@ fn print_stats(cli: &Cli, out: &Path, stats: &RecorderStats) {
     );
     if cli.foxglove {
         eprintln!("recorder: and {} Foxglove messages", stats.foxglove_written);
+    }
+    if cli.ros2 {
+        eprintln!("recorder: and {} ROS 2 messages", stats.ros2_written);
     }
 }
 

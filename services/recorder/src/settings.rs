@@ -34,9 +34,13 @@ pub struct RecorderOptions {
     /// Also write the Foxglove topics (`sarp_mcap::foxglove`) next to the raw channels; with
     /// a world, `/map` too. The raw channels are the same either way.
     pub foxglove: Option<FoxgloveOptions>,
+    /// Also write the ROS 2 topics (`sarp_mcap::ros2`: CDR with `ros2msg` schemas, as a
+    /// rosbag2 MCAP holds them) next to the raw channels; the world places goals and waypoints
+    /// (the same options as the Foxglove topics'). The raw channels are the same either way.
+    pub ros2: Option<FoxgloveOptions>,
 }
 
-/// What the live Foxglove topics need beyond the messages.
+/// What the live Foxglove (and ROS 2) topics need beyond the messages.
 #[derive(Clone, Default)]
 pub struct FoxgloveOptions {
     /// The world the task's scene is drawn from (`/map`); none: no `/map`.
@@ -59,6 +63,7 @@ impl RecorderOptions {
             chunk_size: sarp_mcap::writer::DEFAULT_CHUNK_SIZE,
             flush_interval: DEFAULT_FLUSH_INTERVAL,
             foxglove: None,
+            ros2: None,
         }
     }
 }

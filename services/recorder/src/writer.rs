@@ -37,20 +37,25 @@ impl Queued {
     }
 }
 
-/// What the writer thread reports: raw messages written, write errors, Foxglove messages.
-pub(crate) type WriterCounts = (u64, u64, u64);
+/// What the writer thread reports: raw messages written, write errors, Foxglove messages,
+/// ROS 2 messages.
+pub(crate) type WriterCounts = (u64, u64, u64, u64);
 
 /// The thread's end: its counts, or why the file could not be finished.
 pub(crate) type Writing = std::thread::JoinHandle<Result<WriterCounts, McapError>>;
 
 type Writer = RecordingWriter<BufWriter<File>>;
 
-/// The recording's file, with the Foxglove topics if asked for.
+/// The recording's file, with the Foxglove and ROS 2 topics if asked for.
 pub(crate) fn open(options: &RecorderOptions) -> Result<Writer, RecorderError> {
     let mut writer = create(&options.out, options.chunk_size)?;
     if let Some(f) = &options.foxglove {
         let maps = f.world.clone().map(foxglove::map_source);
         writer = writer.with_foxglove(sarp_mcap::foxglove::Converter::new(maps));
+    }
+    if let Some(f) = &options.ros2 {
+        let maps = f.world.clone().map(foxglove::map_source);
+        writer = writer.with_ros2(sarp_mcap::ros2::Ros2Converter::new(maps));
     }
     Ok(writer)
 }
@@ -118,9 +123,15 @@ impl WriterThread {
             };
             self.apply(out);
         }
-        let (written, foxglove) = (self.writer.written(), self.writer.foxglove_written());
+        let (written, foxglove, ros2) = (
+            self.writer.written(),
+            self.writer.foxglove_written(),
+            self.writer.ros2_written(),
+        );
         let errors = self.core.errors();
-        self.writer.finish().map(|_| (written, errors, foxglove))
+        self.writer
+            .finish()
+            .map(|_| (written, errors, foxglove, ros2))
     }
 
     /// The next message, waiting no longer than the core's deadline.
