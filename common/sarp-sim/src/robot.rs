@@ -33,6 +33,18 @@ impl Motion {
             unit_distance: params.unit_distance,
         }
     }
+
+    /// The model's cost of going from `r` to `j` on `map`: the stay cost at `r` itself, the
+    /// move cost per unit distance of the path otherwise (0 outside the map).
+    pub fn cost<M: SearchMap>(&self, map: &M, r: usize, j: usize) -> f64 {
+        if j == r {
+            self.stay_cost
+        } else if j < map.len() {
+            self.move_cost * map.distance_m(r, j) / self.unit_distance
+        } else {
+            0.0
+        }
+    }
 }
 
 /// The outcome of one `go`.
@@ -179,16 +191,11 @@ impl<'a, M: SearchMap> SimRobot<'a, M> {
         if moved {
             self.at = j;
         }
-        let (cost, d) = if j == r {
-            (self.motion.stay_cost, 0.0)
-        } else if j < n {
-            let d = self.map.distance_m(r, j);
-            (
-                self.motion.move_cost * d / self.motion.unit_distance,
-                if adjacent { d } else { 0.0 },
-            )
+        let cost = self.motion.cost(self.map, r, j);
+        let d = if j != r && j < n && adjacent {
+            self.map.distance_m(r, j)
         } else {
-            (0.0, 0.0)
+            0.0
         };
         Move {
             moved,

@@ -3,7 +3,7 @@
 
 use crate::layout::{FloorPlan, RoomType};
 use crate::placements::Trial;
-use crate::support::{support_of, Predicate, NEAR_RADIUS_M};
+use crate::support::{self, Predicate};
 use crate::waypoints::WaypointMap;
 use nalgebra::Point3;
 use std::collections::BTreeSet;
@@ -71,36 +71,19 @@ impl Scene {
                 waypoint: waypoints.assign(&o.position),
             }));
         }
-        let recs: Vec<(&str, Point3<f64>)> = entities[..n_rec]
+        let things: Vec<(&str, Point3<f64>, bool)> = entities
             .iter()
-            .map(|e| (e.label.as_str(), e.position))
+            .enumerate()
+            .map(|(i, e)| (e.label.as_str(), e.position, i < n_rec))
             .collect();
-        let mut relations = Vec::new();
-        for s in n_rec..entities.len() {
-            let p = entities[s].position;
-            if let Some((r, predicate)) = support_of(&p, &recs) {
-                relations.push(SceneRelation {
-                    subject: s,
-                    predicate,
-                    object: r,
-                });
-                continue;
-            }
-            let mut best: Option<(f64, usize)> = None;
-            for (o, e) in entities.iter().enumerate() {
-                let d = (e.position - p).norm();
-                if o != s && d <= NEAR_RADIUS_M && best.is_none_or(|(bd, _)| d < bd) {
-                    best = Some((d, o));
-                }
-            }
-            if let Some((_, o)) = best {
-                relations.push(SceneRelation {
-                    subject: s,
-                    predicate: Predicate::Near,
-                    object: o,
-                });
-            }
-        }
+        let relations = support::relations(&things)
+            .into_iter()
+            .map(|(subject, predicate, object)| SceneRelation {
+                subject,
+                predicate,
+                object,
+            })
+            .collect();
         let labels: BTreeSet<String> = plan
             .object_types
             .iter()

@@ -114,6 +114,42 @@ pub fn support_of(
     })
 }
 
+/// The relations of a set of things seen (label, position, whether it is a receptacle): each
+/// object (not receptacle) is `on` or `in` the receptacle [`support_of`] finds, else `near` the
+/// nearest other thing within [`NEAR_RADIUS_M`]. The one rule the simulated scenes'
+/// ground truth and the ROS 2 bridge's relations from 3-D boxes both follow; `(subject,
+/// predicate, object)` by index into `things`.
+pub fn relations(things: &[(&str, Point3<f64>, bool)]) -> Vec<(usize, Predicate, usize)> {
+    let recs: Vec<(usize, (&str, Point3<f64>))> = things
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.2)
+        .map(|(i, t)| (i, (t.0, t.1)))
+        .collect();
+    let rec_list: Vec<(&str, Point3<f64>)> = recs.iter().map(|(_, r)| *r).collect();
+    let mut out = Vec::new();
+    for (s, (_, p, receptacle)) in things.iter().enumerate() {
+        if *receptacle {
+            continue;
+        }
+        if let Some((r, predicate)) = support_of(p, &rec_list) {
+            out.push((s, predicate, recs[r].0));
+            continue;
+        }
+        let mut best: Option<(f64, usize)> = None;
+        for (o, t) in things.iter().enumerate() {
+            let d = (t.1 - p).norm();
+            if o != s && d <= NEAR_RADIUS_M && best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, o));
+            }
+        }
+        if let Some((_, o)) = best {
+            out.push((s, Predicate::Near, o));
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

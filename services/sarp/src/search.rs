@@ -22,6 +22,14 @@ pub struct SearchArgs {
     /// `/belief`, `/belief/plot`, `/events`) next to the raw channels.
     #[arg(long, requires = "record")]
     foxglove: bool,
+    /// Every robot on the ROS 2 side: a simulated ROS 2 robot (goal_pose in, amcl_pose and
+    /// Detection3DArray boxes out, over rmw_zenoh's keys) with a ros2-bridge standing in for
+    /// it, instead of a sarp sim-robot.
+    #[arg(long)]
+    ros2: bool,
+    /// With --ros2: the bridge's settings (JSON5, as `ros2-bridge --settings`).
+    #[arg(long, value_name = "FILE", requires = "ros2")]
+    bridge_settings: Option<PathBuf>,
     /// Serve the live view over the Foxglove WebSocket protocol while the search runs
     /// (Foxglove: Open connection, `ws://ADDR`): the topics of `--foxglove`. Alone it is
     /// 127.0.0.1:8765, a bare port is on 127.0.0.1; any other address is served as given.
@@ -182,6 +190,12 @@ fn search_config(
         foxglove_ws,
         ..Default::default()
     };
+    if args.ros2 {
+        config.ros2 = Some(match &args.bridge_settings {
+            Some(p) => ros2_bridge::BridgeSettings::load(p)?,
+            None => ros2_bridge::BridgeSettings::default(),
+        });
+    }
     config.policy.method = args.method.as_str().to_owned();
     config.policy.carry_bias = args.carry_bias;
     config.policy.coordination = args.coordination.as_str().to_owned();

@@ -28,6 +28,7 @@
 //! of its commands and observations are building locations.
 
 pub mod core;
+pub mod ros2;
 
 use crate::core::{Output, RobotCore};
 use sarp_agent::ModelConfig;
@@ -106,6 +107,38 @@ pub async fn run(
         TaskScene::Building { map, .. } => run_on(ctx, &sim, &settings, scenes, map).await,
         TaskScene::FloorPlan { waypoints, .. } => {
             run_on(ctx, &sim, &settings, scenes, *waypoints).await
+        }
+        TaskScene::Site { name, .. } => Err(sarp_world::WorldError::SiteScene(format!(
+            "site {name}: a simulated robot needs a site made from a floor plan or building"
+        ))
+        .into()),
+    }
+}
+
+/// Runs robot `index` of task `spec` as a ROS 2 robot ([`ros2`]) on `bus` until `shutdown`
+/// fires: the scene and placements of `settings`, as [`run`] resolves them.
+pub async fn run_ros2(
+    bus: &sarp_bus::Bus,
+    sim: SimWorld,
+    settings: SimRobotSettings,
+    ros: ros2::Ros2SimSettings,
+    spec: sarp_wire::TaskSpec,
+    shutdown: sarp_bus::service::Shutdown,
+) -> Result<(), SimRobotError> {
+    let world = sim.world.clone();
+    let task_scene = TaskScene::resolve(&world, &settings.floor_plan)?.simulated(&world)?;
+    let scenes = sarp_sim::scenes_seen(&world, &task_scene, settings.room_placements())?;
+    let index = spec
+        .robots
+        .iter()
+        .position(|r| *r == settings.robot_id)
+        .unwrap_or(0);
+    match &task_scene {
+        TaskScene::Building { map, .. } => {
+            ros2::run(bus, &sim, &scenes, map, &spec, index, &ros, shutdown).await
+        }
+        TaskScene::FloorPlan { waypoints, .. } => {
+            ros2::run(bus, &sim, &scenes, *waypoints, &spec, index, &ros, shutdown).await
         }
         TaskScene::Site { name, .. } => Err(sarp_world::WorldError::SiteScene(format!(
             "site {name}: a simulated robot needs a site made from a floor plan or building"

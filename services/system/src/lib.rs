@@ -51,6 +51,10 @@ pub struct SearchConfig {
     /// Serve the Foxglove live view (`fleet_monitor::foxglove_ws`) on this listener, bound by
     /// the caller (so that it listens from the start, and the address is the caller's).
     pub foxglove_ws: Option<Arc<std::net::TcpListener>>,
+    /// Every robot on the ROS 2 side: a simulated ROS 2 robot (`sim_robot::ros2`, goals in,
+    /// poses and 3-D boxes out over rmw_zenoh's keys) with a `ros2-bridge` standing in for it,
+    /// instead of a sarp `sim-robot`.
+    pub ros2: Option<ros2_bridge::BridgeSettings>,
 }
 
 impl Default for SearchConfig {
@@ -72,6 +76,7 @@ impl Default for SearchConfig {
             drop_robot: None,
             inject_malformed: false,
             foxglove_ws: None,
+            ros2: None,
         }
     }
 }

@@ -39,7 +39,13 @@ pub async fn run_search(
     };
     let mut procs = Processes::default();
     s.start_base_station(&mut procs, config, &setup).await?;
-    s.start_robots(&mut procs, &setup, &planned).await?;
+    match &config.ros2 {
+        Some(bridge) => {
+            s.start_ros2_robots(&mut procs, &setup, &planned, bridge)
+                .await?
+        }
+        None => s.start_robots(&mut procs, &setup, &planned).await?,
+    }
     let monitor = EmbeddedMonitor::start(&s, config, &setup).await?;
     let others = s.wait_ready(&procs, recorder.is_some()).await?;
     let recorder_sees = match &recorder {
@@ -185,6 +191,58 @@ impl Sessions {
                 name: format!("sim-robot/{r}"),
                 counters: ctx.counters.clone(),
                 handle: tokio::spawn(async move { Ok(sim_robot::run(ctx, sim, settings).await?) }),
+            });
+        }
+        Ok(())
+    }
+
+    /// Every robot as a simulated ROS 2 robot on a session of its own, and a `ros2-bridge` on
+    /// another standing in for it on the sarp side (named `sim-robot/<r>` among the processes:
+    /// the bridge declares the robot's token once its pose comes).
+    async fn start_ros2_robots(
+        &self,
+        procs: &mut Processes,
+        setup: &SystemSetup,
+        planned: &PlannedTask,
+        bridge: &ros2_bridge::BridgeSettings,
+    ) -> anyhow::Result<()> {
+        let world = Arc::new(ros2_bridge::BridgeWorld::of(setup.world.clone()));
+        for r in &planned.spec.robots {
+            let (robot_trigger, robot_shutdown) = Shutdown::new();
+            {
+                let (all, t) = (self.shutdown.clone(), robot_trigger.clone());
+                tokio::spawn(async move {
+                    all.wait().await;
+                    t.trigger();
+                });
+            }
+            procs.robot_triggers.insert(r.clone(), robot_trigger);
+            let namespace = format!("/{r}");
+            let (sim, settings) = sim_robot_of(setup, planned, r);
+            let ros = sim_robot::ros2::Ros2SimSettings::new(r, &namespace);
+            let spec = planned.spec.clone();
+            let nav_bus = Bus::open(&self.client, &format!("sim-nav.{r}")).await?;
+            let nav_stop = robot_shutdown.clone();
+            tokio::spawn(async move {
+                let ran = sim_robot::run_ros2(&nav_bus, sim, settings, ros, spec, nav_stop).await;
+                if let Err(e) = ran {
+                    tracing::error!("simulated ROS 2 robot stopped: {e:#}");
+                }
+            });
+            let bus = Bus::open(&self.client, &format!("ros2-bridge.{r}")).await?;
+            let ctx = ServiceContext::for_robot(bus, "ros2-bridge", r, robot_shutdown);
+            let binding = ros2_bridge::RobotBinding {
+                id: r.clone(),
+                namespace,
+            };
+            let (world, scene, bridge) =
+                (world.clone(), planned.spec.scene.clone(), bridge.clone());
+            procs.running.push(Running {
+                name: format!("sim-robot/{r}"),
+                counters: ctx.counters.clone(),
+                handle: tokio::spawn(async move {
+                    Ok(ros2_bridge::run(ctx, &world, &scene, binding, bridge).await?)
+                }),
             });
         }
         Ok(())

@@ -1,0 +1,189 @@
+//! `ros2-bridge`: stands in on the sarp side for each ROS 2 robot, as `sim-robot` does for a
+//! simulated one. Toward the robot (rmw_zenoh, no ROS install): goals on `/<ns>/goal_pose`
+//! (Nav2's bt_navigator takes them), poses from `/<ns>/amcl_pose`, 3-D boxes from
+//! `/<ns>/detections`, with the bridge's node and entities declared as liveliness tokens (so
+//! `ros2 node list` and `ros2 topic list -t` show them). Toward sarp: the robot's perception,
+//! observations and liveliness, exactly as a sarp robot publishes them.
+//!
+//! The decisions are in [`core::BridgeCore`]; this adapter connects it to the bus. Every sample
+//! that is refused (no attachment, a bad one, CDR that does not decode, a NaN pose, a box in an
+//! unknown frame or of an unknown class) is counted and logged, and the bridge keeps running.
+
+pub mod core;
+pub mod settings;
+
+use crate::core::{BridgeCore, Output, Vocabulary};
+use sarp_bus::bus::bincode_encoding;
+use sarp_bus::core::Clock;
+use sarp_bus::ros2::{Ros2Node, Ros2Refusal};
+use sarp_bus::service::ServiceContext;
+use sarp_bus::{BusError, LivelinessToken, Received};
+use sarp_ros2::keys::Qos;
+use sarp_ros2::msg::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
+use sarp_ros2::msg::vision_msgs::Detection3DArray;
+use sarp_wire::codec::encode;
+use sarp_wire::perception::{LabelSet, RawPerception};
+use sarp_wire::{Command, TaskEvent, WireType};
+use sarp_world::{SearchMap, TaskScene, World};
+pub use settings::BridgeSettings;
+use std::collections::BTreeSet;
+use std::sync::Arc;
+
+/// A ROS 2 robot the bridge stands in for: its sarp id and its ROS namespace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotBinding {
+    pub id: String,
+    /// `/robot1`: its topics are `/robot1/goal_pose`, `/robot1/amcl_pose`, `/robot1/detections`.
+    pub namespace: String,
+}
+
+/// What the bridge needs of the world: the maps and the words boxes may be labelled with.
+pub struct BridgeWorld {
+    pub world: Arc<World>,
+    pub labels: LabelSet,
+    pub receptacles: BTreeSet<String>,
+    pub model: sarp_agent::ModelConfig,
+}
+
+impl BridgeWorld {
+    /// The world's labels (what the perception relay accepts) and receptacle types.
+    pub fn of(world: Arc<World>) -> Self {
+        let receptacles = world
+            .layouts()
+            .iter()
+            .flat_map(|plan| plan.receptacles.iter().map(|r| r.object_type.clone()))
+            .collect();
+        Self {
+            labels: world.layouts().labels(),
+            world,
+            receptacles,
+            model: sarp_agent::ModelConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error(transparent)]
+    World(#[from] sarp_world::WorldError),
+}
+
+/// Runs the bridge for one robot in `scene` until the shutdown fires.
+pub async fn run(
+    ctx: ServiceContext,
+    world: &BridgeWorld,
+    scene: &str,
+    robot: RobotBinding,
+    settings: BridgeSettings,
+) -> Result<(), BridgeError> {
+    let resolved = TaskScene::resolve(&world.world, scene)?;
+    let name = resolved.name();
+    match &resolved {
+        TaskScene::FloorPlan { waypoints, .. } => {
+            run_on(ctx, world, &name, robot, settings, *waypoints).await
+        }
+        TaskScene::Building { map, .. } => run_on(ctx, world, &name, robot, settings, map).await,
+        TaskScene::Site { map, .. } => run_on(ctx, world, &name, robot, settings, &map.map).await,
+    }
+}
+
+async fn run_on<M: SearchMap>(
+    ctx: ServiceContext,
+    world: &BridgeWorld,
+    scene: &str,
+    robot: RobotBinding,
+    settings: BridgeSettings,
+    map: &M,
+) -> Result<(), BridgeError> {
+    let bus = ctx.bus.clone();
+    let keys = bus.keys().clone();
+    let id = robot.id.clone();
+    let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
+    let commands = bus.subscribe::<Command>(&keys.command(&id)).await?;
+    let node = Ros2Node::declare(&bus, settings.domain, &robot.namespace, "sarp_bridge").await?;
+    let goals = node
+        .publisher::<PoseStamped>("goal_pose", Qos::DEFAULT)
+        .await?;
+    let poses = node
+        .subscription::<PoseWithCovarianceStamped>("amcl_pose", Qos::DEFAULT)
+        .await?;
+    let boxes = node
+        .subscription::<Detection3DArray>("detections", Qos::SENSOR_DATA)
+        .await?;
+    tracing::info!(
+        robot = id,
+        namespace = robot.namespace,
+        scene,
+        "ros2 bridge up"
+    );
+    let motion = sarp_sim::Motion::of(&world.model.params(map, (1, 1), 0));
+    let words = Vocabulary {
+        labels: &world.labels,
+        receptacles: &world.receptacles,
+    };
+    let mut core = BridgeCore::new(&id, &robot.namespace, scene, settings, map, words, motion);
+    let mut token: Option<LivelinessToken> = None;
+    let clock = Clock::start();
+    loop {
+        let out = tokio::select! {
+            msg = tasks.recv() => {
+                let Ok(msg) = msg else { break };
+                let Some(r) = ctx.counters.admit(msg) else { continue };
+                core.on_task_event(clock.now(), &r.key, &r.envelope.body)
+            }
+            msg = commands.recv() => {
+                let Ok(msg) = msg else { break };
+                let check = |r: &Received<Command>| core.check_command(&r.envelope.body);
+                let Some(r) = ctx.counters.admit_with(msg, check) else { continue };
+                core.on_command(clock.now(), &r.key, &r.envelope.body)
+            }
+            s = poses.recv() => match s? {
+                Ok((pose, _)) => core.on_pose(clock.now(), &pose),
+                Err(why) => refused(&why),
+            },
+            s = boxes.recv() => match s? {
+                Ok((array, _)) => core.on_detections(clock.now(), &array),
+                Err(why) => refused(&why),
+            },
+            _ = clock.sleep_until(core.next_deadline()) => core.on_timer(clock.now()),
+            _ = ctx.shutdown.wait() => break,
+        };
+        for o in out {
+            match o {
+                Output::Goal(g) => {
+                    goals.put(&g).await?;
+                    ctx.counters.published();
+                }
+                Output::Perception(p) => {
+                    let encoding = bincode_encoding(RawPerception::TYPE_NAME);
+                    bus.put_raw(&keys.perception_raw(&id), encode(&p), encoding)
+                        .await?;
+                    ctx.counters.published();
+                }
+                Output::Observation(obs) => {
+                    bus.put(&keys.observation(&id), obs).await?;
+                    ctx.counters.published();
+                }
+                Output::Alive(true) => {
+                    if token.is_none() {
+                        token = Some(bus.declare_token(&keys.robot_alive(&id)).await?);
+                    }
+                }
+                Output::Alive(false) => drop(token.take()),
+                Output::Note(n) => n.record(&ctx.counters),
+            }
+        }
+    }
+    drop(token);
+    Ok(())
+}
+
+/// A refused ROS 2 sample: counted under its reason and logged.
+fn refused(why: &Ros2Refusal) -> Vec<Output> {
+    vec![
+        Output::Note(sarp_bus::core::Note::count(why.reason())),
+        Output::Note(sarp_bus::core::Note::warn(why.to_string())),
+    ]
+}
