@@ -485,6 +485,7 @@ pub fn service_binaries() {
         "policy",
         "fleet-monitor",
         "sim-robot",
+        "ros2-bridge",
     ] {
         bin(name, name);
     }

@@ -42,6 +42,15 @@ struct Args {
     /// after it came (default 0: at once).
     #[arg(long, default_value_t = 0)]
     move_ms: u64,
+    /// Speak only ROS 2 (as a Nav2 robot under rmw_zenoh): goals on /<id>/goal_pose, poses on
+    /// /<id>/amcl_pose, the simulated detector's boxes on /<id>/detections; a ros2-bridge
+    /// stands in for it on the sarp side. Needs --seed: the robot stands in the task
+    /// `sarp task --robots K --seed SEED` assigns (K the robots given here).
+    #[arg(long, requires = "seed")]
+    ros2: bool,
+    /// With --ros2: driving speed (m/s).
+    #[arg(long, default_value_t = 5.0, requires = "ros2")]
+    speed: f64,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -100,12 +109,31 @@ async fn main() -> anyhow::Result<()> {
         }
     };
     let placement = placements[0];
+    // The task `sarp task --seed` assigns, for a ROS 2 robot's images (its target and seed).
+    let planned = match (args.ros2, args.seed) {
+        (true, Some(seed)) => Some(sarp_sim::plan_scene_task(
+            &world,
+            &named,
+            args.target.as_deref(),
+            args.robot.len(),
+            seed,
+        )?),
+        _ => None,
+    };
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed {}: expected a positive number of m/s",
+        args.speed
+    );
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),
         detector: sarp_sim::default_training().model,
         model: sarp_agent::ModelConfig::default(),
     };
     let shutdown = sarp_bus::service::Shutdown::on_signals();
+    if let Some(planned) = planned {
+        return run_ros2_robots(&args, sim, &scene, &planned, shutdown).await;
+    }
     let mut robots = tokio::task::JoinSet::new();
     for id in &args.robot {
         let bus = sarp_bus::Bus::open(&args.zenoh, &format!("sim-robot.{id}")).await?;
@@ -122,6 +150,52 @@ async fn main() -> anyhow::Result<()> {
         let id = id.clone();
         robots.spawn(async move { (id, sim_robot::run(ctx, sim, settings).await) });
     }
+    join(robots).await
+}
+
+/// `--ros2`: every robot as a simulated ROS 2 robot in the planned task.
+async fn run_ros2_robots(
+    args: &Args,
+    sim: sim_robot::SimWorld,
+    scene: &str,
+    planned: &sarp_sim::PlannedTask,
+    shutdown: sarp_bus::service::Shutdown,
+) -> anyhow::Result<()> {
+    let mut robots = tokio::task::JoinSet::new();
+    for id in &args.robot {
+        anyhow::ensure!(
+            planned.spec.robots.contains(id),
+            "--robot {id}: the task of --seed names robots {:?}",
+            planned.spec.robots
+        );
+        let bus = sarp_bus::Bus::open(&args.zenoh, &format!("sim-nav.{id}")).await?;
+        let settings = sim_robot::SimRobotSettings {
+            robot_id: id.clone(),
+            floor_plan: scene.to_owned(),
+            placement: planned.placement,
+            placements: planned.placements.clone(),
+            move_ms: 0,
+        };
+        let mut ros = sim_robot::ros2::Ros2SimSettings::new(id, &format!("/{id}"));
+        ros.speed_mps = args.speed;
+        let (sim, spec, stop, id) = (
+            sim.clone(),
+            planned.spec.clone(),
+            shutdown.clone(),
+            id.clone(),
+        );
+        robots.spawn(async move {
+            let ran = sim_robot::run_ros2(&bus, sim, settings, ros, spec, stop).await;
+            (id, ran)
+        });
+    }
+    join(robots).await
+}
+
+/// Waits for every robot; the first that failed is the error.
+async fn join(
+    mut robots: tokio::task::JoinSet<(String, Result<(), sim_robot::SimRobotError>)>,
+) -> anyhow::Result<()> {
     let mut failed = None;
     while let Some(done) = robots.join_next().await {
         match done {
