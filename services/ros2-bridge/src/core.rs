@@ -220,6 +220,8 @@ impl<'a, M: SearchMap> BridgeCore<'a, M> {
             self.current = None;
             self.mission = None;
             self.last_observation = None;
+            // Stuck in that task; the next may find it free (its next pose makes it alive).
+            self.stuck = false;
         }
     }
 
