@@ -5,6 +5,11 @@
 //! finds the target and reports what the same search with sarp's own simulated robots reports,
 //! in as many rounds; no ROS 2 sample is refused on the way.
 
+use sarp_bus::ros2::Ros2Node;
+use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+use sarp_ros2::keys::Qos;
+use sarp_ros2::msg::std_msgs::String as RosString;
+use sarp_ros2::msg::visualization_msgs::MarkerArray;
 use sarp_system::{run_search, SearchConfig};
 use sarp_tests::unique_fleet;
 use sarp_world::{Building, DataDir, Site, World};
@@ -17,14 +22,25 @@ async fn search(
     seed: u64,
     ros2: bool,
 ) -> sarp_system::SearchReport {
+    let zenoh = sarp_bus::ZenohArgs {
+        fleet: unique_fleet("ros2-search"),
+        ..Default::default()
+    };
+    search_on(setup, scene, seed, ros2, zenoh).await
+}
+
+async fn search_on(
+    setup: &Arc<sarp_system::SystemSetup>,
+    scene: &str,
+    seed: u64,
+    ros2: bool,
+    zenoh: sarp_bus::ZenohArgs,
+) -> sarp_system::SearchReport {
     let config = SearchConfig {
         scene: scene.into(),
         robots: 2,
         seed,
-        zenoh: sarp_bus::ZenohArgs {
-            fleet: unique_fleet("ros2-search"),
-            ..Default::default()
-        },
+        zenoh,
         timeout: Duration::from_secs(100),
         ros2: ros2.then(ros2_bridge::BridgeSettings::default),
         ..Default::default()
@@ -80,4 +96,68 @@ async fn searches_with_ros2_robots_find_what_sarps_robots_find() {
             );
         }
     }
+}
+
+/// While a ROS 2 search runs, RViz's topics carry the fleet: the fused graph on
+/// `/sarp/scene_graph`, the task's events on `/sarp/events` (a subscriber of the views, through
+/// a router the search's sessions are clients of).
+#[tokio::test(flavor = "multi_thread")]
+async fn rviz_sees_the_graph_and_the_events_while_a_ros2_search_runs() {
+    let setup = sarp_tests::system_setup();
+    let endpoint = loopback_endpoint(free_port().expect("a free port"));
+    let fleet = unique_fleet("ros2-views");
+    let router = Bus::open(
+        &ZenohArgs {
+            mode: Some(Mode::Router),
+            listen: vec![endpoint.clone()],
+            no_multicast_scouting: true,
+            fleet: fleet.clone(),
+            ..Default::default()
+        },
+        "router",
+    )
+    .await
+    .expect("the router opens");
+    let rviz = Ros2Node::declare(&router, 0, "/", "rviz")
+        .await
+        .expect("a node");
+    let graph = rviz
+        .subscription::<MarkerArray>("/sarp/scene_graph", Qos::DEFAULT)
+        .await
+        .expect("a subscription");
+    let events = rviz
+        .subscription::<RosString>("/sarp/events", Qos::DEFAULT)
+        .await
+        .expect("a subscription");
+    let client = ZenohArgs {
+        mode: Some(Mode::Client),
+        connect: vec![endpoint],
+        no_multicast_scouting: true,
+        fleet,
+        ..Default::default()
+    };
+    let report = search_on(&setup, "FloorPlan1", 1, true, client).await;
+    assert!(report.found, "{report:?}");
+    let mut markers = 0;
+    while let Some(Ok((m, _))) = tokio::time::timeout(Duration::from_millis(200), graph.recv())
+        .await
+        .ok()
+        .and_then(Result::ok)
+    {
+        markers = markers.max(m.markers.len());
+    }
+    // Every instance of the final graph is a cube and a label (plus the delete-all and lines).
+    let instances = report.graph.as_ref().map_or(0, |g| g.instances.len());
+    assert!(instances > 0);
+    assert_eq!(markers, 2 * instances + 2, "the last graph view");
+    let mut texts = Vec::new();
+    while let Some(Ok((e, _))) = tokio::time::timeout(Duration::from_millis(200), events.recv())
+        .await
+        .ok()
+        .and_then(Result::ok)
+    {
+        texts.push(e.data);
+    }
+    assert!(texts.iter().any(|t| t.contains("Assigned")), "{texts:?}");
+    assert!(texts.iter().any(|t| t.contains("Ended")), "{texts:?}");
 }

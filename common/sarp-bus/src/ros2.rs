@@ -9,7 +9,7 @@
 
 use crate::bus::{zerr, Bus, BusError, LivelinessToken, Queued};
 use sarp_ros2::keys::{self, Entity, EntityKind, Node, Qos};
-use sarp_ros2::{Attachment, AttachmentError, CdrError, Message};
+use sarp_ros2::{Attachment, AttachmentError, CdrError, Message, TypeDescription};
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicI64, AtomicU32, Ordering};
 use zenoh::sample::Sample;
@@ -62,16 +62,15 @@ impl Ros2Node {
         &self.node
     }
 
-    fn entity<M: Message>(&self, kind: EntityKind, topic: &str, qos: Qos) -> Entity {
+    fn entity(
+        &self,
+        kind: EntityKind,
+        topic: &str,
+        ty: &'static TypeDescription,
+        qos: Qos,
+    ) -> Entity {
         let topic = keys::topic_name(&self.node.namespace, topic);
-        Entity::topic(
-            self.node.clone(),
-            next_id(),
-            kind,
-            &topic,
-            M::description(),
-            qos,
-        )
+        Entity::topic(self.node.clone(), next_id(), kind, &topic, ty, qos)
     }
 
     /// A publisher of `M` on `topic` (relative to the node's namespace unless it starts
@@ -81,16 +80,29 @@ impl Ros2Node {
         topic: &str,
         qos: Qos,
     ) -> Result<Ros2Publisher<M>, BusError> {
-        let entity = self.entity::<M>(EntityKind::Publisher, topic, qos);
+        Ok(Ros2Publisher {
+            raw: self.raw_publisher(topic, M::description(), qos).await?,
+            _m: PhantomData,
+        })
+    }
+
+    /// A publisher of type `ty` that takes CDR payloads made elsewhere (the ROS 2 views of
+    /// `sarp_mcap::ros2`).
+    pub async fn raw_publisher(
+        &self,
+        topic: &str,
+        ty: &'static TypeDescription,
+        qos: Qos,
+    ) -> Result<Ros2RawPublisher, BusError> {
+        let entity = self.entity(EntityKind::Publisher, topic, ty, qos);
         let token_key = entity.token();
         let token = self.token(&token_key).await?;
-        Ok(Ros2Publisher {
+        Ok(Ros2RawPublisher {
             session: self.session.clone(),
-            key: keys::data_key(self.node.domain, &entity.topic, M::description()),
+            key: keys::data_key(self.node.domain, &entity.topic, ty),
             gid: keys::gid(&token_key),
             sequence: AtomicI64::new(0),
             _token: token,
-            _m: PhantomData,
         })
     }
 
@@ -109,7 +121,7 @@ impl Ros2Node {
         topic: &str,
         qos: Qos,
     ) -> Result<Ros2Subscription<M>, BusError> {
-        let entity = self.entity::<M>(EntityKind::Subscription, topic, qos);
+        let entity = self.entity(EntityKind::Subscription, topic, M::description(), qos);
         let token = self.token(&entity.token()).await?;
         let key = keys::data_key(self.node.domain, &entity.topic, M::description());
         let subscriber = self
@@ -129,25 +141,24 @@ impl Ros2Node {
 }
 
 /// A publisher: each sample carries its sequence number (from 1), the time and the GID.
-pub struct Ros2Publisher<M> {
+pub struct Ros2RawPublisher {
     session: Session,
     key: String,
     gid: [u8; 16],
     sequence: AtomicI64,
     _token: LivelinessToken,
-    _m: PhantomData<M>,
 }
 
-impl<M: Message> Ros2Publisher<M> {
-    /// Publishes `msg` (CDR, with the attachment).
-    pub async fn put(&self, msg: &M) -> Result<(), BusError> {
+impl Ros2RawPublisher {
+    /// Publishes a CDR payload (header included), with the attachment.
+    pub async fn put_cdr(&self, cdr: Vec<u8>) -> Result<(), BusError> {
         let attachment = Attachment {
             sequence: self.sequence.fetch_add(1, Ordering::Relaxed) + 1,
             source_timestamp_ns: crate::now_ns() as i64,
             gid: self.gid,
         };
         self.session
-            .put(&self.key, sarp_ros2::encode(msg))
+            .put(&self.key, cdr)
             .attachment(attachment.encode().to_vec())
             .await
             .map_err(zerr(format!("put on {}", self.key)))
@@ -156,6 +167,24 @@ impl<M: Message> Ros2Publisher<M> {
     /// The data key samples go out on.
     pub fn key(&self) -> &str {
         &self.key
+    }
+}
+
+/// A publisher of `M` ([`Ros2RawPublisher`] with the encoding).
+pub struct Ros2Publisher<M> {
+    raw: Ros2RawPublisher,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> Ros2Publisher<M> {
+    /// Publishes `msg` (CDR, with the attachment).
+    pub async fn put(&self, msg: &M) -> Result<(), BusError> {
+        self.raw.put_cdr(sarp_ros2::encode(msg)).await
+    }
+
+    /// The data key samples go out on.
+    pub fn key(&self) -> &str {
+        self.raw.key()
     }
 }
 

@@ -5,12 +5,16 @@
 //! `ros2 node list` and `ros2 topic list -t` show them). Toward sarp: the robot's perception,
 //! observations and liveliness, exactly as a sarp robot publishes them.
 //!
+//! [`views`] publishes the fleet for RViz while it runs (`/sarp/scene_graph`, `/sarp/belief`,
+//! `/sarp/waypoints`, `/sarp/events`).
+//!
 //! The decisions are in [`core::BridgeCore`]; this adapter connects it to the bus. Every sample
 //! that is refused (no attachment, a bad one, CDR that does not decode, a NaN pose, a box in an
 //! unknown frame or of an unknown class) is counted and logged, and the bridge keeps running.
 
 pub mod core;
 pub mod settings;
+pub mod views;
 
 use crate::core::{BridgeCore, Output, Vocabulary};
 use sarp_bus::bus::bincode_encoding;

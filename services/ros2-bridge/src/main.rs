@@ -26,6 +26,10 @@ struct Args {
     /// robot_lost_s, map_frame, base_frame, classes, site_in_map, domain.
     #[arg(long, value_name = "FILE")]
     settings: Option<PathBuf>,
+    /// Do not publish the fleet's views for RViz (/sarp/scene_graph, /sarp/belief,
+    /// /sarp/waypoints, /sarp/events).
+    #[arg(long)]
+    no_views: bool,
     /// Data directory; default `SARP_DATA_DIR` or ../shared/data.
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -70,6 +74,18 @@ async fn main() -> anyhow::Result<()> {
     let world = Arc::new(BridgeWorld::of(Arc::new(world)));
     let shutdown = sarp_bus::service::Shutdown::on_signals();
     let mut running = tokio::task::JoinSet::new();
+    if !args.no_views {
+        let bus = sarp_bus::Bus::open(&args.zenoh, "ros2-bridge.views").await?;
+        let maps = Some(recorder::foxglove::map_source(world.world.clone()));
+        let (domain, stop) = (settings.domain, shutdown.clone());
+        running.spawn(async move {
+            let ran = ros2_bridge::views::run(&bus, domain, maps, stop).await;
+            (
+                "views".to_owned(),
+                ran.map_err(ros2_bridge::BridgeError::from),
+            )
+        });
+    }
     for robot in robots {
         let bus = sarp_bus::Bus::open(&args.zenoh, &format!("ros2-bridge.{}", robot.id)).await?;
         let ctx = sarp_bus::service::ServiceContext::for_robot(

@@ -207,6 +207,18 @@ impl Sessions {
         bridge: &ros2_bridge::BridgeSettings,
     ) -> anyhow::Result<()> {
         let world = Arc::new(ros2_bridge::BridgeWorld::of(setup.world.clone()));
+        // The fleet's views for RViz, as the bridge process publishes them.
+        let views_bus = Bus::open(&self.client, "ros2-bridge.views").await?;
+        let (maps, views_stop) = (
+            Some(recorder::foxglove::map_source(setup.world.clone())),
+            self.shutdown.clone(),
+        );
+        let domain = bridge.domain;
+        tokio::spawn(async move {
+            if let Err(e) = ros2_bridge::views::run(&views_bus, domain, maps, views_stop).await {
+                tracing::error!("the ROS 2 views stopped: {e:#}");
+            }
+        });
         for r in &planned.spec.robots {
             let (robot_trigger, robot_shutdown) = Shutdown::new();
             {

@@ -1,0 +1,99 @@
+//! The fleet seen from ROS 2 while it runs: what `sarp mcap ros2` puts in a bag, published
+//! live for RViz (`sarp_mcap::ros2::Ros2Converter` fed every task event, graph delta and
+//! snapshot, and command): `/sarp/scene_graph` (a cube and a label per instance, lines for
+//! relations), `/sarp/belief` (spheres on the waypoints sized by `b'`), `/sarp/waypoints` and
+//! `/sarp/events` (the task events as JSON). The robots' own topics are left to the robots: a
+//! goal goes out through its robot's bridge only, and `/tf` is the robots' (map -> odom ->
+//! base_link); the converter's goal poses and `/tf` are not published here.
+//!
+//! The views are volatile: a late subscriber sees the next update, not the last one (RViz gets
+//! one at each delta and command).
+
+use sarp_bus::ros2::{Ros2Node, Ros2RawPublisher};
+use sarp_bus::service::Shutdown;
+use sarp_bus::{Bus, BusError};
+use sarp_mcap::ros2::Ros2Converter;
+use sarp_ros2::keys::Qos;
+use std::collections::BTreeMap;
+
+/// The topics published here.
+pub const TOPICS: [&str; 4] = [
+    "/sarp/scene_graph",
+    "/sarp/belief",
+    "/sarp/waypoints",
+    "/sarp/events",
+];
+
+/// Publishes the views of the fleet's traffic on `bus` (ROS 2 domain `domain`) until
+/// `shutdown` fires; `maps` places the belief and waypoints on the task's map.
+pub async fn run(
+    bus: &Bus,
+    domain: u32,
+    maps: Option<sarp_mcap::foxglove::MapSource>,
+    shutdown: Shutdown,
+) -> Result<(), BusError> {
+    let node = Ros2Node::declare(bus, domain, "/", "sarp_views").await?;
+    let keys = bus.keys().clone();
+    let tasks = bus.subscribe_raw(&keys.tasks()).await?;
+    let graph = bus.subscribe_raw(&keys.graph_delta()).await?;
+    let commands = bus.subscribe_raw(&keys.command_any()).await?;
+    let mut converter = Ros2Converter::new(maps);
+    let mut publishers: BTreeMap<String, Ros2RawPublisher> = BTreeMap::new();
+    // The graph as fusion holds it now (if it is up): the deltas after it build on it.
+    let mut first = Vec::new();
+    if let Ok(Some(snapshot)) = bus.query_snapshot(std::time::Duration::from_secs(1)).await {
+        let bytes = sarp_wire::codec::encode(&snapshot);
+        if let Ok(out) = converter.on_message(
+            &keys.graph_snapshot(),
+            Some("sarp.GraphSnapshot"),
+            "bincode",
+            &bytes,
+            sarp_bus::now_ns(),
+        ) {
+            first = out;
+        }
+    }
+    publish(&node, &mut publishers, first).await?;
+    loop {
+        let sample = tokio::select! {
+            s = tasks.recv() => s?,
+            s = graph.recv() => s?,
+            s = commands.recv() => s?,
+            _ = shutdown.wait() => break,
+        };
+        let encoding = sample.encoding.to_string();
+        let out = match converter.on_sample(
+            &sample.key,
+            &encoding,
+            &sample.payload,
+            sarp_bus::now_ns(),
+        ) {
+            Ok(out) => out,
+            Err(e) => {
+                tracing::warn!("the ROS 2 views cannot read {}: {e}", sample.key);
+                continue;
+            }
+        };
+        publish(&node, &mut publishers, out).await?;
+    }
+    Ok(())
+}
+
+/// Publishes the messages on [`TOPICS`], each topic's publisher declared on first use.
+async fn publish(
+    node: &Ros2Node,
+    publishers: &mut BTreeMap<String, Ros2RawPublisher>,
+    out: Vec<sarp_mcap::ros2::Ros2Message>,
+) -> Result<(), BusError> {
+    for m in out
+        .into_iter()
+        .filter(|m| TOPICS.contains(&m.topic.as_str()))
+    {
+        if !publishers.contains_key(&m.topic) {
+            let p = node.raw_publisher(&m.topic, m.ty, Qos::DEFAULT).await?;
+            publishers.insert(m.topic.clone(), p);
+        }
+        publishers[&m.topic].put_cdr(m.cdr).await?;
+    }
+    Ok(())
+}
