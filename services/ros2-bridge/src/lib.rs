@@ -154,33 +154,47 @@ async fn run_on<M: SearchMap>(
             _ = clock.sleep_until(core.next_deadline()) => core.on_timer(clock.now()),
             _ = ctx.shutdown.wait() => break,
         };
-        for o in out {
-            match o {
-                Output::Goal(g) => {
-                    goals.put(&g).await?;
-                    ctx.counters.published();
-                }
-                Output::Perception(p) => {
-                    let encoding = bincode_encoding(RawPerception::TYPE_NAME);
-                    bus.put_raw(&keys.perception_raw(&id), encode(&p), encoding)
-                        .await?;
-                    ctx.counters.published();
-                }
-                Output::Observation(obs) => {
-                    bus.put(&keys.observation(&id), obs).await?;
-                    ctx.counters.published();
-                }
-                Output::Alive(true) => {
-                    if token.is_none() {
-                        token = Some(bus.declare_token(&keys.robot_alive(&id)).await?);
-                    }
-                }
-                Output::Alive(false) => drop(token.take()),
-                Output::Note(n) => n.record(&ctx.counters),
-            }
-        }
+        emit(&ctx, &id, &goals, &mut token, out).await?;
     }
     drop(token);
+    Ok(())
+}
+
+/// Carries out the core's outputs in order: the goal to the robot, perception and observation
+/// on the robot's sarp keys (each counted as published), its sarp token, the notes.
+async fn emit(
+    ctx: &ServiceContext,
+    id: &str,
+    goals: &sarp_bus::ros2::Ros2Publisher<PoseStamped>,
+    token: &mut Option<LivelinessToken>,
+    out: Vec<Output>,
+) -> Result<(), BusError> {
+    let (bus, keys) = (&ctx.bus, ctx.bus.keys());
+    for o in out {
+        match o {
+            Output::Goal(g) => {
+                goals.put(&g).await?;
+                ctx.counters.published();
+            }
+            Output::Perception(p) => {
+                let encoding = bincode_encoding(RawPerception::TYPE_NAME);
+                bus.put_raw(&keys.perception_raw(id), encode(&p), encoding)
+                    .await?;
+                ctx.counters.published();
+            }
+            Output::Observation(obs) => {
+                bus.put(&keys.observation(id), obs).await?;
+                ctx.counters.published();
+            }
+            Output::Alive(true) => {
+                if token.is_none() {
+                    *token = Some(bus.declare_token(&keys.robot_alive(id)).await?);
+                }
+            }
+            Output::Alive(false) => drop(token.take()),
+            Output::Note(n) => n.record(&ctx.counters),
+        }
+    }
     Ok(())
 }
 

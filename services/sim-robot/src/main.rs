@@ -62,6 +62,11 @@ async fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     // A mistake in the arguments is reported before anything is loaded.
     args.zenoh.to_config()?;
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed {}: expected a positive number of m/s",
+        args.speed
+    );
     // A simulated robot needs the world only: no detector rates, no dataset.
     let dir = sarp_world::DataDir::resolve(args.data_dir.clone())?;
     let mut world = sarp_world::World::load(&dir).context("loading the world")?;
@@ -80,35 +85,11 @@ async fn main() -> anyhow::Result<()> {
         }
         (None, None) => args.scene.clone(),
     };
-    let draw = sarp_sim::TrialDraw {
-        target: args.target.as_deref(),
-    };
     let named = sarp_world::TaskScene::resolve(&world, &scene)?;
     // As tasks name it (`building:4:07` is `building:4:7`; a site by its hash).
     let scene = named.name();
     let task_scene = named.simulated(&world)?;
-    let placements = match &task_scene {
-        sarp_world::TaskScene::Building { building, map, .. } => {
-            match (args.placement, args.seed) {
-                (_, Some(seed)) => {
-                    sarp_sim::sample_building_trial(&world, building, map, draw, seed, 0)?
-                        .placements
-                }
-                (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
-            }
-        }
-        sarp_world::TaskScene::FloorPlan { name, .. } => vec![match (args.placement, args.seed) {
-            (Some(p), _) => p,
-            (None, Some(seed)) => sarp_sim::sample_trial(&world, name, draw, seed, 0)?.placement,
-            (None, None) => 0,
-        }],
-        sarp_world::TaskScene::Site { name, .. } => {
-            anyhow::bail!(
-                "site {name}: a simulated robot needs a site made from a floor plan or building"
-            )
-        }
-    };
-    let placement = placements[0];
+    let placements = placements(&args, &world, &task_scene)?;
     // The task `sarp task --seed` assigns, for a ROS 2 robot's images (its target and seed).
     let planned = match (args.ros2, args.seed) {
         (true, Some(seed)) => Some(sarp_sim::plan_scene_task(
@@ -120,11 +101,6 @@ async fn main() -> anyhow::Result<()> {
         )?),
         _ => None,
     };
-    anyhow::ensure!(
-        args.speed.is_finite() && args.speed > 0.0,
-        "--speed {}: expected a positive number of m/s",
-        args.speed
-    );
     let sim = sim_robot::SimWorld {
         world: Arc::new(world),
         detector: sarp_sim::default_training().model,
@@ -134,6 +110,49 @@ async fn main() -> anyhow::Result<()> {
     if let Some(planned) = planned {
         return run_ros2_robots(&args, sim, &scene, &planned, shutdown).await;
     }
+    run_sim_robots(&args, sim, &scene, placements, shutdown).await
+}
+
+/// Where each room's objects are: the placement `--seed` draws (as `sarp task --seed` does),
+/// else `--placement` (0 by default) in every room.
+fn placements(
+    args: &Args,
+    world: &sarp_world::World,
+    task_scene: &sarp_world::TaskScene<'_>,
+) -> anyhow::Result<Vec<usize>> {
+    let draw = sarp_sim::TrialDraw {
+        target: args.target.as_deref(),
+    };
+    Ok(match task_scene {
+        sarp_world::TaskScene::Building { building, map, .. } => {
+            match (args.placement, args.seed) {
+                (_, Some(seed)) => {
+                    sarp_sim::sample_building_trial(world, building, map, draw, seed, 0)?.placements
+                }
+                (p, None) => vec![p.unwrap_or(0); building.rooms.len()],
+            }
+        }
+        sarp_world::TaskScene::FloorPlan { name, .. } => vec![match (args.placement, args.seed) {
+            (Some(p), _) => p,
+            (None, Some(seed)) => sarp_sim::sample_trial(world, name, draw, seed, 0)?.placement,
+            (None, None) => 0,
+        }],
+        sarp_world::TaskScene::Site { name, .. } => {
+            anyhow::bail!(
+                "site {name}: a simulated robot needs a site made from a floor plan or building"
+            )
+        }
+    })
+}
+
+/// Every robot as a sarp simulated robot, in `placements`.
+async fn run_sim_robots(
+    args: &Args,
+    sim: sim_robot::SimWorld,
+    scene: &str,
+    placements: Vec<usize>,
+    shutdown: sarp_bus::service::Shutdown,
+) -> anyhow::Result<()> {
     let mut robots = tokio::task::JoinSet::new();
     for id in &args.robot {
         let bus = sarp_bus::Bus::open(&args.zenoh, &format!("sim-robot.{id}")).await?;
@@ -141,8 +160,8 @@ async fn main() -> anyhow::Result<()> {
             sarp_bus::service::ServiceContext::for_robot(bus, "sim-robot", id, shutdown.clone());
         let settings = sim_robot::SimRobotSettings {
             robot_id: id.clone(),
-            floor_plan: scene.clone(),
-            placement,
+            floor_plan: scene.to_owned(),
+            placement: placements[0],
             placements: placements.clone(),
             move_ms: args.move_ms,
         };
