@@ -175,6 +175,46 @@ pub fn unique_fleet(prefix: &str) -> String {
     )
 }
 
+/// A Zenoh router on a free loopback port, and how a client reaches it: what a test of
+/// sessions in one process opens first (multicast scouting off everywhere, one fleet).
+pub struct LoopbackRouter {
+    pub router: sarp_bus::Bus,
+    /// `tcp/127.0.0.1:PORT`.
+    pub endpoint: String,
+    /// A client of the router: mode client, connect the endpoint, the fleet.
+    pub client: sarp_bus::ZenohArgs,
+}
+
+/// Opens a [`LoopbackRouter`] for `fleet`.
+pub async fn loopback_router(fleet: &str) -> LoopbackRouter {
+    use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+    let endpoint = loopback_endpoint(free_port().expect("a free port"));
+    let router = Bus::open(
+        &ZenohArgs {
+            mode: Some(Mode::Router),
+            listen: vec![endpoint.clone()],
+            no_multicast_scouting: true,
+            fleet: fleet.to_owned(),
+            ..Default::default()
+        },
+        "router",
+    )
+    .await
+    .expect("the router opens");
+    let client = ZenohArgs {
+        mode: Some(Mode::Client),
+        connect: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        fleet: fleet.to_owned(),
+        ..Default::default()
+    };
+    LoopbackRouter {
+        router,
+        endpoint,
+        client,
+    }
+}
+
 /// Asks how many liveliness tokens match `pattern` until `settled(count)`; panics after `wait`
 /// with `unsettled(count)`.
 async fn wait_for_token_count(
