@@ -175,3 +175,82 @@ async fn a_ros2_peer_sees_sarps_node_takes_its_goal_and_its_bad_poses_are_refuse
     );
     assert_eq!(sub.type_hash, POSE_WITH_COVARIANCE_STAMPED.rihs01());
 }
+
+/// A latched topic (transient local, as `/sarp/scene_graph`): three samples published before
+/// an independent transient-local subscriber (raw `eclipse-zenoh`'s AdvancedSubscriber with
+/// history, what rmw_zenoh's transient-local subscription is) joins; on joining it gets the
+/// last one, with its attachment, and the publisher's token says transient local, depth 1.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_late_transient_local_subscriber_gets_the_last_latched_sample() {
+    let Some(py) = python_with(&["zenoh", "rosbags"]) else {
+        skip_outside_ci("no Python with eclipse-zenoh and rosbags");
+        return;
+    };
+    let net = sarp_tests::loopback_router(&unique_fleet("ros2-latched")).await;
+    let bus = Bus::open(&net.client.with_timestamping(), "ros2-latched")
+        .await
+        .expect("a session");
+    let node = Ros2Node::declare(&bus, 0, "/", "sarp_views")
+        .await
+        .expect("the node");
+    let latched = node
+        .publisher::<sarp_ros2::msg::std_msgs::String>("/sarp/test", Qos::LATCHED)
+        .await
+        .expect("a latched publisher");
+    for data in ["first", "second", "third"] {
+        latched
+            .put(&sarp_ros2::msg::std_msgs::String { data: data.into() })
+            .await
+            .expect("a put");
+    }
+    let out = std::process::Command::new(py)
+        .arg(repo_root().join("tests/scripts/ros2_latched.py"))
+        .args(["--connect", &net.endpoint, "--topic", "/sarp/test"])
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "the peer failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(
+        report["received"],
+        serde_json::json!([{ "data": "third", "seq": 3 }]),
+        "{report}"
+    );
+    let tokens = report["tokens"].as_array().expect("tokens");
+    assert_eq!(tokens.len(), 1, "{report}");
+    assert!(
+        tokens[0].as_str().unwrap().ends_with("/1:1:1,1:,:,:,,"),
+        "{report}"
+    );
+    // A volatile publisher keeps nothing for a late subscriber: the same peer gets nothing.
+    let volatile = node
+        .publisher::<sarp_ros2::msg::std_msgs::String>("/sarp/volatile", Qos::DEFAULT)
+        .await
+        .expect("a publisher");
+    volatile
+        .put(&sarp_ros2::msg::std_msgs::String {
+            data: "gone".into(),
+        })
+        .await
+        .expect("a put");
+    let out = std::process::Command::new(python_with(&["zenoh"]).unwrap())
+        .arg(repo_root().join("tests/scripts/ros2_latched.py"))
+        .args([
+            "--connect",
+            &net.endpoint,
+            "--topic",
+            "/sarp/volatile",
+            "--wait-s",
+            "2",
+        ])
+        .output()
+        .expect("python runs");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report["received"], serde_json::json!([]), "{report}");
+    drop((latched, volatile, node));
+    bus.close().await;
+    net.router.close().await;
+}

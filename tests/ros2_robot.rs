@@ -4,9 +4,11 @@
 //! every goal on its `goal_pose` key with a valid attachment and decodes it to a waypoint's
 //! pose, publishes its pose and the boxes visible from where it stands (class ids through the
 //! bridge's class table, one unknown class the bridge drops and counts), and its liveliness
-//! query lists the bridge's node and entities with the types and hashes rosbags computes.
+//! query lists the bridge's node and entities with the types and hashes rosbags computes. The
+//! robots' poses come on `amcl_pose`, or (a second search) as their transforms on `/<ns>/tf`.
 
 use nalgebra::{Isometry3, Point3};
+use ros2_bridge::PoseSource;
 use sarp_bus::service::{ServiceContext, Shutdown};
 use sarp_bus::Bus;
 use sarp_ros2::frame;
@@ -81,6 +83,17 @@ fn world_file(
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_python_ros2_fleet_searches_to_a_report_through_the_bridge() {
+    search_with(PoseSource::AmclPose).await;
+}
+
+/// The same with the robots' poses from their transforms (`map -> r1/odom -> r1/base_link` on
+/// `/r1/tf`) instead of `amcl_pose`.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_python_ros2_fleet_with_poses_on_tf_searches_to_a_report() {
+    search_with(PoseSource::Tf).await;
+}
+
+async fn search_with(pose_source: PoseSource) {
     let Some(py) = python_with(&["zenoh", "rosbags", "numpy"]) else {
         skip_outside_ci("no Python with eclipse-zenoh and rosbags");
         return;
@@ -120,6 +133,8 @@ async fn a_python_ros2_fleet_searches_to_a_report_through_the_bridge() {
             .iter()
             .map(|e| (e.label.to_lowercase(), e.label.clone()))
             .collect(),
+        pose_source,
+        tf_topic: "tf".into(),
         ..Default::default()
     };
     let mut bridges = Vec::new();
@@ -145,10 +160,15 @@ async fn a_python_ros2_fleet_searches_to_a_report_through_the_bridge() {
     // The bridges subscribe before their node's entity tokens, which the peer's goals need.
     sarp_tests::wait_for_tokens(&hub, "@ros2_lv/0/*/*/*/MS/%/*/sarp_bridge/**", 4, WAIT).await;
 
+    let pose_arg = match pose_source {
+        PoseSource::AmclPose => "amcl_pose",
+        PoseSource::Tf => "tf",
+    };
     let mut peer = Command::new(py)
         .arg(repo_root().join("tests/scripts/ros2_robot.py"))
         .args(["--connect", &net.endpoint, "--world"])
         .arg(&world_path)
+        .args(["--pose", pose_arg])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -276,12 +296,20 @@ async fn a_python_ros2_fleet_searches_to_a_report_through_the_bridge() {
             "geometry_msgs::msg::dds_::PoseStamped_",
             "geometry_msgs/msg/PoseStamped",
         );
-        has(
-            "MS",
-            "amcl_pose",
-            "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_",
-            "geometry_msgs/msg/PoseWithCovarianceStamped",
-        );
+        match pose_source {
+            PoseSource::AmclPose => has(
+                "MS",
+                "amcl_pose",
+                "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+            ),
+            PoseSource::Tf => has(
+                "MS",
+                "tf",
+                "tf2_msgs::msg::dds_::TFMessage_",
+                "tf2_msgs/msg/TFMessage",
+            ),
+        }
         has(
             "MS",
             "detections",

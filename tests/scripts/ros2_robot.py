@@ -1,7 +1,8 @@
 """ROS 2 robots played by raw `eclipse-zenoh` and `rosbags` (no sarp code), as Nav2 robots with a
 3-D detector look under rmw_zenoh: each robot namespace declares a node `nav` with a subscription
-to `goal_pose` and publishers of `amcl_pose` and `detections` (liveliness tokens as rmw_zenoh
-writes them), publishes its pose at 20 Hz with rmw_zenoh's attachment, takes each goal (CDR
+to `goal_pose` and publishers of `amcl_pose` (or, with `--pose tf`, `tf`: `map -> <ns>/odom ->
+<ns>/base_link` on `/<ns>/tf`) and `detections` (liveliness tokens as rmw_zenoh writes them),
+publishes its pose at 20 Hz with rmw_zenoh's attachment, takes each goal (CDR
 decoded by rosbags, attachment by zenoh.ext), drives there in 0.2 s and, standing, publishes at
 20 Hz the boxes the world file says are visible from the waypoint nearest the goal.
 
@@ -13,7 +14,7 @@ Once a goal has come for every robot it asks the ROS 2 graph (a liveliness query
 tokens. It stops when its stdin closes and prints one JSON object: the goals as decoded, the
 tokens, the RIHS01 hashes rosbags computes, what it sent.
 
-Usage: ros2_robot.py --connect tcp/127.0.0.1:PORT --world world.json
+Usage: ros2_robot.py --connect tcp/127.0.0.1:PORT --world world.json [--pose amcl_pose|tf]
 """
 import argparse
 import faulthandler
@@ -33,6 +34,9 @@ from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 POSE = "geometry_msgs/msg/PoseStamped"
 AMCL = "geometry_msgs/msg/PoseWithCovarianceStamped"
 DETS = "vision_msgs/msg/Detection3DArray"
+TF = "tf2_msgs/msg/TFMessage"
+# Where the robots' odometry frame starts in the map (x, y, yaw): what localisation publishes.
+ODOM_IN_MAP = (0.5, -0.3, 0.3)
 RATE_HZ = 20.0
 DRIVE_S = 0.2
 
@@ -76,7 +80,7 @@ class Publisher:
 
 
 class Robot:
-    def __init__(self, session, ts, world, spec, node_id):
+    def __init__(self, session, ts, world, spec, node_id, pose_source):
         self.session, self.ts = session, ts
         self.domain = world["domain"]
         self.ns = spec["ns"].strip("/")
@@ -96,7 +100,11 @@ class Robot:
         self.sub_token = session.liveliness().declare_token(
             f"{self.node_prefix(node_id * 10 + 1)}/MS/%/%{self.ns}/nav/%{self.ns}%goal_pose/"
             f"{dds_name(POSE)}/{ts.hash_rihs01(POSE)}/1:2:1,10:,:,:,,")
-        self.poses = Publisher(self, "amcl_pose", AMCL, node_id * 10 + 2, "1:2:1,10:,:,:,,")
+        self.pose_source = pose_source
+        if pose_source == "tf":
+            self.poses = Publisher(self, "tf", TF, node_id * 10 + 2, "1:2:1,100:,:,:,,")
+        else:
+            self.poses = Publisher(self, "amcl_pose", AMCL, node_id * 10 + 2, "1:2:1,10:,:,:,,")
         self.boxes = Publisher(self, "detections", DETS, node_id * 10 + 3, "2:2:1,5:,:,:,,")
 
     def node_prefix(self, eid):
@@ -138,9 +146,12 @@ class Robot:
             position=point(x=self.pose[0], y=self.pose[1], z=self.pose[2]),
             orientation=quat(x=self.orientation[0], y=self.orientation[1],
                              z=self.orientation[2], w=self.orientation[3]))
-        self.poses.put(T[AMCL](
-            header=header,
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))))
+        if self.pose_source == "tf":
+            self.poses.put(self.transforms(header))
+        else:
+            self.poses.put(T[AMCL](
+                header=header,
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))))
         if self.standing_at is None:
             return
         detections = []
@@ -159,11 +170,44 @@ class Robot:
         self.boxes.put(T[DETS](header=header, detections=detections))
 
 
+def yaw_quaternion(T, yaw):
+    return T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def transforms(self, header):
+    """map -> <ns>/odom (fixed) and <ns>/odom -> <ns>/base_link (the pose seen from odom)."""
+    T = self.ts.types
+    ox, oy, oyaw = ODOM_IN_MAP
+    x, y, z = self.pose
+    qx, qy, qz, qw = self.orientation
+    yaw = 2 * math.atan2(qz, qw)
+    dx, dy = x - ox, y - oy
+    c, s = math.cos(-oyaw), math.sin(-oyaw)
+    vec = T["geometry_msgs/msg/Vector3"]
+
+    def stamped(parent, child, tx, ty, tz, tyaw):
+        h = T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=parent)
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=h, child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=vec(x=tx, y=ty, z=tz), rotation=yaw_quaternion(T, tyaw)))
+
+    return T[TF](transforms=[
+        stamped("map", f"{self.ns}/odom", ox, oy, 0.0, oyaw),
+        stamped(f"{self.ns}/odom", f"{self.ns}/base_link", c * dx - s * dy, s * dx + c * dy, z, yaw - oyaw),
+    ])
+
+
+Robot.transforms = transforms
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--connect", required=True)
     ap.add_argument("--world", required=True)
     ap.add_argument("--timeout-s", type=float, default=150.0)
+    ap.add_argument("--pose", choices=["amcl_pose", "tf"], default="amcl_pose",
+                    help="publish the pose on amcl_pose, or as map -> odom -> base_link on <ns>/tf")
     args = ap.parse_args()
     # A peer that hangs says where, and ends, instead of holding up the test.
     faulthandler.dump_traceback_later(args.timeout_s, exit=True)
@@ -174,7 +218,7 @@ def main():
     conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
-    robots = [Robot(session, ts, world, spec, i + 1) for i, spec in enumerate(world["robots"])]
+    robots = [Robot(session, ts, world, spec, i + 1, args.pose) for i, spec in enumerate(world["robots"])]
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     tokens = None
@@ -190,7 +234,7 @@ def main():
     json.dump({
         "zid": str(session.zid()),
         "tokens": tokens or [],
-        "hashes": {t: ts.hash_rihs01(t) for t in (POSE, AMCL, DETS)},
+        "hashes": {t: ts.hash_rihs01(t) for t in (POSE, AMCL, DETS, TF)},
         "robots": {r.ns: {"goals": r.goals, "poses_sent": r.poses.sent,
                           "detections_sent": r.boxes.sent} for r in robots},
     }, sys.stdout)

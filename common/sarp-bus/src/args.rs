@@ -95,6 +95,14 @@ impl ZenohArgs {
         }
     }
 
+    /// The same with timestamping on: what a session that publishes latched ROS 2 topics
+    /// needs (rmw_zenoh's sessions have it on).
+    pub fn with_timestamping(&self) -> Self {
+        let mut a = self.clone();
+        a.cfg.push("timestamping/enabled:true".into());
+        a
+    }
+
     /// Builds the Zenoh config.
     pub fn to_config(&self) -> Result<zenoh::Config, ConfigError> {
         let mut config = match &self.config {

@@ -3,17 +3,27 @@
 //! -t` read), samples in CDR on rmw_zenoh's data keys with the 33-byte attachment. The formats
 //! are `sarp_ros2`'s; this module only puts them on Zenoh.
 //!
+//! A transient-local publisher (a latched topic: [`Qos::LATCHED`]) is, as in rmw_zenoh, a
+//! `zenoh_ext` AdvancedPublisher with a cache of the history's depth, detectable by late
+//! subscribers (rmw_zenoh's transient-local subscriptions are AdvancedSubscribers that query
+//! that cache), and, when reliable, with sample-miss heartbeats; its session needs
+//! timestamping ([`crate::ZenohArgs::with_timestamping`]). Every other publisher is a plain put.
+//!
 //! A received sample that is not what it should be (no attachment, a bad one, CDR that does not
 //! decode as the topic's type) comes out as a [`Ros2Refusal`] naming the key, for the caller
 //! to count and log: never a panic, never a silent drop.
 
 use crate::bus::{zerr, Bus, BusError, LivelinessToken, Queued};
-use sarp_ros2::keys::{self, Entity, EntityKind, Node, Qos};
+use sarp_ros2::keys::{self, Durability, Entity, EntityKind, History, Node, Qos, Reliability};
 use sarp_ros2::{Attachment, AttachmentError, CdrError, Message, TypeDescription};
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicI64, AtomicU32, Ordering};
 use zenoh::sample::Sample;
 use zenoh::Session;
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+
+/// rmw_zenoh's heartbeat period for the sample-miss detection of reliable latched topics.
+const LATCHED_HEARTBEAT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// Node and entity ids, unique in the process (rmw_zenoh's are unique per session).
 static NEXT_ID: AtomicU32 = AtomicU32::new(0);
@@ -95,15 +105,47 @@ impl Ros2Node {
         qos: Qos,
     ) -> Result<Ros2RawPublisher, BusError> {
         let entity = self.entity(EntityKind::Publisher, topic, ty, qos);
+        let key = keys::data_key(self.node.domain, &entity.topic, ty);
+        let sink = match qos.durability {
+            Durability::Volatile => Sink::Put(
+                self.session
+                    .declare_publisher(key.clone())
+                    .await
+                    .map_err(zerr(format!("declaring the publisher on {key}")))?,
+            ),
+            Durability::TransientLocal => Sink::Cached(self.cached(&key, qos).await?),
+        };
         let token_key = entity.token();
         let token = self.token(&token_key).await?;
         Ok(Ros2RawPublisher {
-            session: self.session.clone(),
-            key: keys::data_key(self.node.domain, &entity.topic, ty),
+            sink,
+            key,
             gid: keys::gid(&token_key),
             sequence: AtomicI64::new(0),
             _token: token,
         })
+    }
+
+    /// A latched topic's publisher: the last `depth` samples cached for late subscribers.
+    async fn cached(&self, key: &str, qos: Qos) -> Result<AdvancedPublisher<'static>, BusError> {
+        let depth = match qos.history {
+            History::KeepLast(n) => n.max(1) as usize,
+            History::KeepAll => 1000,
+        };
+        let builder = self
+            .session
+            .declare_publisher(key.to_owned())
+            .cache(CacheConfig::default().max_samples(depth))
+            .publisher_detection();
+        let builder = match qos.reliability {
+            Reliability::Reliable => builder.sample_miss_detection(
+                MissDetectionConfig::default().sporadic_heartbeat(LATCHED_HEARTBEAT),
+            ),
+            Reliability::BestEffort => builder,
+        };
+        builder.await.map_err(zerr(format!(
+            "declaring the latched publisher on {key} (its session needs timestamping enabled)"
+        )))
     }
 
     async fn token(&self, key: &str) -> Result<LivelinessToken, BusError> {
@@ -140,9 +182,16 @@ impl Ros2Node {
     }
 }
 
+/// Where a publisher's samples go: a declared Zenoh publisher (its key resolved once), or a
+/// latched topic's cached one.
+enum Sink {
+    Put(zenoh::pubsub::Publisher<'static>),
+    Cached(AdvancedPublisher<'static>),
+}
+
 /// A publisher: each sample carries its sequence number (from 1), the time and the GID.
 pub struct Ros2RawPublisher {
-    session: Session,
+    sink: Sink,
     key: String,
     gid: [u8; 16],
     sequence: AtomicI64,
@@ -157,11 +206,12 @@ impl Ros2RawPublisher {
             source_timestamp_ns: crate::now_ns() as i64,
             gid: self.gid,
         };
-        self.session
-            .put(&self.key, cdr)
-            .attachment(attachment.encode().to_vec())
-            .await
-            .map_err(zerr(format!("put on {}", self.key)))
+        let attachment = attachment.encode().to_vec();
+        let put = match &self.sink {
+            Sink::Put(publisher) => publisher.put(cdr).attachment(attachment).await,
+            Sink::Cached(publisher) => publisher.put(cdr).attachment(attachment).await,
+        };
+        put.map_err(zerr(format!("put on {}", self.key)))
     }
 
     /// The data key samples go out on.

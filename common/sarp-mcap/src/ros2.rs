@@ -63,6 +63,10 @@ pub struct Ros2Converter {
     map: Option<MapGeometry>,
     instances: BTreeMap<u64, Instance>,
     relations: BTreeMap<(u64, String, u64), u32>,
+    /// Graph changes wait for [`Ros2Converter::graph_view`] instead of giving a view each.
+    graph_on_demand: bool,
+    /// The graph changed since its last view.
+    graph_changed: bool,
 }
 
 fn stamp(t: u64) -> Header {
@@ -117,6 +121,33 @@ impl Ros2Converter {
             map: None,
             instances: BTreeMap::new(),
             relations: BTreeMap::new(),
+            graph_on_demand: false,
+            graph_changed: false,
+        }
+    }
+
+    /// Graph deltas and snapshots update the graph without giving its view; the view comes
+    /// from [`Ros2Converter::graph_view`]. A bag wants every change; live views want the
+    /// latest graph at a bounded rate (a view is the whole graph: a burst of deltas is one).
+    pub fn graph_on_demand(mut self) -> Self {
+        self.graph_on_demand = true;
+        self
+    }
+
+    /// The `/sarp/scene_graph` view of the graph, if it changed since the last one.
+    pub fn graph_view(&mut self, t: u64) -> Option<Ros2Message> {
+        if !std::mem::take(&mut self.graph_changed) {
+            return None;
+        }
+        let mut out = Vec::new();
+        push(&mut out, "/sarp/scene_graph", t, &self.graph_markers(t));
+        out.pop()
+    }
+
+    fn graph_updated(&mut self, t: u64, out: &mut Vec<Ros2Message>) {
+        self.graph_changed = true;
+        if !self.graph_on_demand {
+            out.extend(self.graph_view(t));
         }
     }
 
@@ -174,7 +205,7 @@ impl Ros2Converter {
                 let instances = &self.instances;
                 self.relations
                     .retain(|(s, _, o), _| instances.contains_key(s) && instances.contains_key(o));
-                push(&mut out, "/sarp/scene_graph", t, &self.graph_markers(t));
+                self.graph_updated(t, &mut out);
             }
             Some("sarp.GraphSnapshot") => {
                 let s = decode::<Envelope<GraphSnapshot>>(topic, data)?.body;
@@ -184,7 +215,7 @@ impl Ros2Converter {
                     .into_iter()
                     .map(|r| ((r.subject, r.predicate, r.object), r.observations))
                     .collect();
-                push(&mut out, "/sarp/scene_graph", t, &self.graph_markers(t));
+                self.graph_updated(t, &mut out);
             }
             _ => {}
         }

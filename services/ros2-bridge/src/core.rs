@@ -4,7 +4,8 @@
 //! a sarp robot publishes them, its sarp liveliness, counts and log lines.
 //!
 //! A step: a `Go` (or, for step 0, the task's start waypoint) becomes a goal at the waypoint;
-//! the robot has arrived once a pose is within `arrive_m` of it; then the boxes of the next
+//! the robot has arrived once a pose (its `amcl_pose`, or its `map -> odom -> base_link`
+//! transforms) is within `arrive_m` of it; then the boxes of the next
 //! `dwell_s` are its look (the last array that came): placed in the map by their header's frame,
 //! labelled through the class table, related by `sarp_world::support::relations` (the rule of
 //! the simulated scenes), and the observation is `Detected` when a box of the target's type
@@ -16,8 +17,11 @@ use crate::settings::BridgeSettings;
 use nalgebra::{Isometry3, Point3, Quaternion as NQuaternion, Translation3, UnitQuaternion};
 use sarp_bus::core::{Note, Now};
 use sarp_ros2::msg::builtin_interfaces::Time;
-use sarp_ros2::msg::geometry_msgs::{Point, Pose, PoseStamped, PoseWithCovarianceStamped};
+use sarp_ros2::msg::geometry_msgs::{
+    Point, Pose, PoseStamped, PoseWithCovarianceStamped, Transform,
+};
 use sarp_ros2::msg::std_msgs::Header;
+use sarp_ros2::msg::tf2_msgs::TFMessage;
 use sarp_ros2::msg::vision_msgs::Detection3DArray;
 use sarp_ros2::{check, frame};
 use sarp_sim::Motion;
@@ -49,6 +53,7 @@ pub enum Output {
 }
 
 /// What the core needs of the world besides the map.
+#[derive(Clone, Copy)]
 pub struct Vocabulary<'a> {
     /// Every AI2-THOR type a box may be labelled with.
     pub labels: &'a LabelSet,
@@ -97,6 +102,9 @@ pub struct BridgeCore<'a, M: SearchMap> {
     mission: Option<Mission>,
     /// The last pose (sarp's frame) and when it came.
     pose: Option<(Now, Isometry3<f64>)>,
+    /// The latest `map -> odom` and `odom -> base_link` transforms (ROS's map frame).
+    map_odom: Option<Isometry3<f64>>,
+    odom_base: Option<Isometry3<f64>>,
     alive: bool,
     stuck: bool,
     images: u64,
@@ -139,6 +147,8 @@ impl<'a, M: SearchMap> BridgeCore<'a, M> {
             alive: false,
             stuck: false,
             images: 0,
+            map_odom: None,
+            odom_base: None,
         }
     }
 
@@ -361,21 +371,88 @@ impl<'a, M: SearchMap> BridgeCore<'a, M> {
     /// The robot's pose (`amcl_pose`), after the adapter's checks of the attachment.
     pub fn on_pose(&mut self, now: Now, msg: &PoseWithCovarianceStamped) -> Vec<Output> {
         let mut out = self.on_timer(now);
-        let p = &msg.pose.pose;
-        if let Err(e) = check::pose(p) {
-            out.push(Output::Note(Note::warn(format!(
-                "robot {}: pose refused: {e}",
-                self.id
-            ))));
-            out.push(count("rejected.ros2_bad_pose"));
-            return out;
-        }
         if msg.header.frame_id != self.settings.map_frame {
             out.push(Output::Note(Note::warn(format!(
                 "robot {}: pose in frame {:?}, expected {:?}",
                 self.id, msg.header.frame_id, self.settings.map_frame
             ))));
             out.push(count("rejected.ros2_unknown_frame"));
+            return out;
+        }
+        out.extend(self.take_pose(now, &msg.pose.pose));
+        out
+    }
+
+    /// Transforms (`/tf`): the robot's `map -> odom` and `odom -> base_link` (or `map ->
+    /// base_link`) make its pose; other frames (other robots', sensors') are not its pose.
+    pub fn on_transforms(&mut self, now: Now, msg: &TFMessage) -> Vec<Output> {
+        let mut out = self.on_timer(now);
+        let mut moved = None;
+        for t in &msg.transforms {
+            let (parent, child) = (
+                self.frame(&t.header.frame_id),
+                self.frame(&t.child_frame_id),
+            );
+            let (map, odom, base) = (
+                self.settings.map_frame.as_str(),
+                self.settings.odom_frame.as_str(),
+                self.settings.base_frame.as_str(),
+            );
+            let slot = match (parent, child) {
+                (p, c) if p == map && c == base => None,
+                (p, c) if p == map && c == odom => Some(true),
+                (p, c) if p == odom && c == base => Some(false),
+                _ => continue,
+            };
+            let pose = pose_of(&t.transform);
+            if let Err(e) = check::pose(&pose) {
+                out.push(Output::Note(Note::warn(format!(
+                    "robot {}: transform {parent} -> {child} refused: {e}",
+                    self.id
+                ))));
+                out.push(count("rejected.ros2_bad_pose"));
+                continue;
+            }
+            let iso = isometry(&pose);
+            moved = match slot {
+                None => Some(iso),
+                Some(true) => {
+                    self.map_odom = Some(iso);
+                    self.odom_base.map(|b| iso * b)
+                }
+                Some(false) => {
+                    self.odom_base = Some(iso);
+                    self.map_odom.map(|m| m * iso)
+                }
+            }
+            .or(moved);
+        }
+        if let Some(m) = moved {
+            out.extend(self.take_pose(now, &pose_msg(&m)));
+        }
+        out
+    }
+
+    /// A frame's name as the settings name it: no leading `/`, the robot's namespace prefix
+    /// (`robot1/odom`) taken off.
+    fn frame<'f>(&self, name: &'f str) -> &'f str {
+        let name = name.trim_start_matches('/');
+        let ns = self.namespace.trim_matches('/');
+        match name.strip_prefix(ns).and_then(|r| r.strip_prefix('/')) {
+            Some(rest) if !ns.is_empty() => rest,
+            _ => name,
+        }
+    }
+
+    /// The robot's pose in its map frame, checked: it is alive, and it may have arrived.
+    fn take_pose(&mut self, now: Now, p: &Pose) -> Vec<Output> {
+        let mut out = Vec::new();
+        if let Err(e) = check::pose(p) {
+            out.push(Output::Note(Note::warn(format!(
+                "robot {}: pose refused: {e}",
+                self.id
+            ))));
+            out.push(count("rejected.ros2_bad_pose"));
             return out;
         }
         let pose = self.pose_to_world(p);
@@ -605,6 +682,46 @@ impl<'a, M: SearchMap> BridgeCore<'a, M> {
 }
 
 /// The Hamilton product `a * b` of quaternions given as (x, y, z, w).
+/// A transform as the pose of its child in its parent.
+fn pose_of(t: &Transform) -> Pose {
+    let (v, q) = (&t.translation, &t.rotation);
+    Pose {
+        position: Point {
+            x: v.x,
+            y: v.y,
+            z: v.z,
+        },
+        orientation: *q,
+    }
+}
+
+/// A checked pose as an isometry (ROS's frame).
+fn isometry(p: &Pose) -> Isometry3<f64> {
+    let o = &p.orientation;
+    Isometry3::from_parts(
+        Translation3::new(p.position.x, p.position.y, p.position.z),
+        UnitQuaternion::from_quaternion(NQuaternion::new(o.w, o.x, o.y, o.z)),
+    )
+}
+
+/// An isometry (ROS's frame) as a pose message.
+fn pose_msg(m: &Isometry3<f64>) -> Pose {
+    let (t, q) = (m.translation.vector, m.rotation.coords);
+    Pose {
+        position: Point {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        orientation: sarp_ros2::msg::geometry_msgs::Quaternion {
+            x: q.x,
+            y: q.y,
+            z: q.z,
+            w: q.w,
+        },
+    }
+}
+
 fn mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
     let (ax, ay, az, aw) = (a[0], a[1], a[2], a[3]);
     let (bx, by, bz, bw) = (b[0], b[1], b[2], b[3]);
@@ -619,12 +736,16 @@ fn mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sarp_ros2::msg::geometry_msgs::{PoseWithCovariance, Quaternion, Vector3};
+    use nalgebra::Vector3 as Vector3N;
+    use sarp_ros2::msg::geometry_msgs::{
+        PoseWithCovariance, Quaternion, TransformStamped, Vector3,
+    };
     use sarp_ros2::msg::vision_msgs::{
         BoundingBox3D, Detection3D, ObjectHypothesis, ObjectHypothesisWithPose,
     };
     use sarp_wire::TaskOutcome;
     use sarp_world::WaypointMap;
+    use std::f64::consts::FRAC_PI_2;
 
     const KEY: &str = "sarp/test/tasks";
 
@@ -747,6 +868,109 @@ mod tests {
             Output::Observation(obs) => Some(obs),
             _ => None,
         })
+    }
+
+    fn transform(parent: &str, child: &str, t: [f64; 3], yaw: f64) -> TransformStamped {
+        let q = frame::yaw_to_ros_quaternion(yaw);
+        TransformStamped {
+            header: Header {
+                stamp: Time::default(),
+                frame_id: parent.into(),
+            },
+            child_frame_id: child.into(),
+            transform: Transform {
+                translation: Vector3 {
+                    x: t[0],
+                    y: t[1],
+                    z: t[2],
+                },
+                rotation: Quaternion {
+                    x: q[0],
+                    y: q[1],
+                    z: q[2],
+                    w: q[3],
+                },
+            },
+        }
+    }
+
+    #[test]
+    fn the_pose_from_tf_is_map_to_odom_then_odom_to_base_link() {
+        let (m, (labels, recs)) = (map(), words());
+        let words = Vocabulary {
+            labels: &labels,
+            receptacles: &recs,
+        };
+        let settings = BridgeSettings {
+            pose_source: crate::settings::PoseSource::Tf,
+            ..Default::default()
+        };
+        let mut core =
+            BridgeCore::new("r1", "/robot1", "FloorPlan1", settings, &m, words, motion());
+        let tf = |ts: Vec<TransformStamped>| TFMessage { transforms: ts };
+        // Odometry alone is no pose in the map.
+        let out = core.on_transforms(
+            at_s(0.0),
+            &tf(vec![transform(
+                "robot1/odom",
+                "robot1/base_link",
+                [1.0, 0.0, 0.0],
+                0.0,
+            )]),
+        );
+        assert!(out.is_empty() && core.pose.is_none(), "{out:?}");
+        // map -> odom turned a quarter, odom -> base_link 1 m ahead: the robot at (1, 1).
+        let out = core.on_transforms(
+            at_s(0.1),
+            &tf(vec![transform(
+                "map",
+                "robot1/odom",
+                [1.0, 0.0, 0.0],
+                FRAC_PI_2,
+            )]),
+        );
+        assert!(out.contains(&Output::Alive(true)), "{out:?}");
+        let p = core.pose.expect("a pose").1.translation.vector;
+        let want = frame::point_from_ros([1.0, 1.0, 0.0]);
+        assert!((p - Vector3N::from(want)).norm() < 1e-9, "{p:?}");
+        // Other robots' frames are not this one's; a NaN transform of its own is refused.
+        let out = core.on_transforms(
+            at_s(0.2),
+            &tf(vec![
+                transform("/r2/odom", "/r2/base_link", [5.0, 5.0, 0.0], 0.0),
+                transform(
+                    "robot1/odom",
+                    "/robot1/base_link",
+                    [f64::NAN, 0.0, 0.0],
+                    0.0,
+                ),
+            ]),
+        );
+        assert_eq!(counts(&out), vec!["rejected.ros2_bad_pose"]);
+        assert!((core.pose.unwrap().1.translation.vector - Vector3N::from(want)).norm() < 1e-9);
+        // Driving: odometry moves it to waypoint 1 (ROS x = 2) and it arrives and looks there.
+        let out = core.on_task_event(
+            at_s(0.3),
+            KEY,
+            &TaskEvent::Assigned(TaskSpec {
+                start_waypoints: vec![1],
+                ..spec()
+            }),
+        );
+        assert!(
+            matches!(&out[0], Output::Goal(g) if g.pose.position.x == 2.0),
+            "{out:?}"
+        );
+        core.on_transforms(
+            at_s(0.4),
+            &tf(vec![
+                transform("map", "odom", [0.0, 0.0, 0.0], 0.0),
+                transform("odom", "base_link", [2.0, 0.0, 0.0], 0.0),
+            ]),
+        );
+        let out = core.on_timer(at_s(2.0));
+        let obs = observation(&out).expect("the look at waypoint 1");
+        assert_eq!(obs.waypoint, 1);
     }
 
     #[test]

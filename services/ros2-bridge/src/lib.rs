@@ -1,6 +1,7 @@
 //! `ros2-bridge`: stands in on the sarp side for each ROS 2 robot, as `sim-robot` does for a
 //! simulated one. Toward the robot (rmw_zenoh, no ROS install): goals on `/<ns>/goal_pose`
-//! (Nav2's bt_navigator takes them), poses from `/<ns>/amcl_pose`, 3-D boxes from
+//! (Nav2's bt_navigator takes them), poses from `/<ns>/amcl_pose` or the transforms on `/tf`,
+//! 3-D boxes from
 //! `/<ns>/detections`, with the bridge's node and entities declared as liveliness tokens (so
 //! `ros2 node list` and `ros2 topic list -t` show them). Toward sarp: the robot's perception,
 //! observations and liveliness, exactly as a sarp robot publishes them.
@@ -19,17 +20,18 @@ pub mod views;
 use crate::core::{BridgeCore, Output, Vocabulary};
 use sarp_bus::bus::bincode_encoding;
 use sarp_bus::core::Clock;
-use sarp_bus::ros2::{Ros2Node, Ros2Refusal};
+use sarp_bus::ros2::{Ros2Node, Ros2Refusal, Ros2Subscription};
 use sarp_bus::service::ServiceContext;
 use sarp_bus::{BusError, LivelinessToken, Received};
 use sarp_ros2::keys::Qos;
 use sarp_ros2::msg::geometry_msgs::{PoseStamped, PoseWithCovarianceStamped};
+use sarp_ros2::msg::tf2_msgs::TFMessage;
 use sarp_ros2::msg::vision_msgs::Detection3DArray;
 use sarp_wire::codec::encode;
 use sarp_wire::perception::{LabelSet, RawPerception};
 use sarp_wire::{Command, TaskEvent, WireType};
 use sarp_world::{SearchMap, TaskScene, World};
-pub use settings::BridgeSettings;
+pub use settings::{BridgeSettings, PoseSource};
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
@@ -110,9 +112,23 @@ async fn run_on<M: SearchMap>(
     let goals = node
         .publisher::<PoseStamped>("goal_pose", Qos::DEFAULT)
         .await?;
-    let poses = node
-        .subscription::<PoseWithCovarianceStamped>("amcl_pose", Qos::DEFAULT)
-        .await?;
+    // The pose from one source: the localisation's amcl_pose, or the transforms.
+    let (poses, transforms) = match settings.pose_source {
+        PoseSource::AmclPose => (
+            Some(
+                node.subscription::<PoseWithCovarianceStamped>("amcl_pose", Qos::DEFAULT)
+                    .await?,
+            ),
+            None,
+        ),
+        PoseSource::Tf => (
+            None,
+            Some(
+                node.subscription::<TFMessage>(&settings.tf_topic, Qos::DEFAULT)
+                    .await?,
+            ),
+        ),
+    };
     let boxes = node
         .subscription::<Detection3DArray>("detections", Qos::SENSOR_DATA)
         .await?;
@@ -131,7 +147,11 @@ async fn run_on<M: SearchMap>(
     let mut token: Option<LivelinessToken> = None;
     let clock = Clock::start();
     loop {
+        // Task events, commands and the timer first: they are on a round's decision path; the
+        // robot's pose and boxes stream in at the robot's rate.
         let out = tokio::select! {
+            biased;
+            _ = ctx.shutdown.wait() => break,
             msg = tasks.recv() => {
                 let Ok(msg) = msg else { break };
                 let Some(r) = ctx.counters.admit(msg) else { continue };
@@ -143,16 +163,19 @@ async fn run_on<M: SearchMap>(
                 let Some(r) = ctx.counters.admit_with(msg, check) else { continue };
                 core.on_command(clock.now(), &r.key, &r.envelope.body)
             }
-            s = poses.recv() => match s? {
+            _ = clock.sleep_until(core.next_deadline()) => core.on_timer(clock.now()),
+            s = recv_some(&poses) => match s? {
                 Ok((pose, _)) => core.on_pose(clock.now(), &pose),
+                Err(why) => refused(&why),
+            },
+            s = recv_some(&transforms) => match s? {
+                Ok((tf, _)) => core.on_transforms(clock.now(), &tf),
                 Err(why) => refused(&why),
             },
             s = boxes.recv() => match s? {
                 Ok((array, _)) => core.on_detections(clock.now(), &array),
                 Err(why) => refused(&why),
             },
-            _ = clock.sleep_until(core.next_deadline()) => core.on_timer(clock.now()),
-            _ = ctx.shutdown.wait() => break,
         };
         emit(&ctx, &id, &goals, &mut token, out).await?;
     }
@@ -196,6 +219,16 @@ async fn emit(
         }
     }
     Ok(())
+}
+
+/// The next sample of a subscription the settings chose; never, for one they did not.
+async fn recv_some<M: sarp_ros2::Message>(
+    sub: &Option<Ros2Subscription<M>>,
+) -> Result<Result<(M, sarp_ros2::Attachment), Ros2Refusal>, BusError> {
+    match sub {
+        Some(s) => s.recv().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// A refused ROS 2 sample: counted under its reason and logged.

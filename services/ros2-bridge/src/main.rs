@@ -75,7 +75,8 @@ async fn main() -> anyhow::Result<()> {
     let shutdown = sarp_bus::service::Shutdown::on_signals();
     let mut running = tokio::task::JoinSet::new();
     if !args.no_views {
-        let bus = sarp_bus::Bus::open(&args.zenoh, "ros2-bridge.views").await?;
+        let views = args.zenoh.with_timestamping();
+        let bus = sarp_bus::Bus::open(&views, "ros2-bridge.views").await?;
         let maps = Some(recorder::foxglove::map_source(world.world.clone()));
         let (domain, stop) = (settings.domain, shutdown.clone());
         running.spawn(async move {

@@ -1,11 +1,23 @@
 //! What the bridge is told (a JSON5 file, `--settings F`): how near is arrived, how long a goal
 //! may take, how long it looks after arriving, the score a detection of the target needs, when
-//! a silent robot is gone, its frames, the detector's class ids, and where the site's frame is
-//! in the robot's map frame. Every field has a default; an unknown field is an error.
+//! a silent robot is gone, where its pose comes from, its frames, the detector's class ids, and
+//! where the site's frame is in the robot's map frame. Every field has a default; an unknown
+//! field is an error.
 
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
+
+/// Where the robot's pose comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    /// `/<ns>/amcl_pose` (PoseWithCovarianceStamped in the map frame): Nav2's localisation.
+    AmclPose,
+    /// The transforms on `tf_topic`: `map -> odom` (the localisation's) composed with
+    /// `odom -> base_link` (odometry's), or `map -> base_link` directly.
+    Tf,
+}
 
 /// The bridge's settings for its robots.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -22,8 +34,15 @@ pub struct BridgeSettings {
     pub detect_score: f64,
     /// No pose for this long: the robot is gone (its sarp liveliness token goes).
     pub robot_lost_s: f64,
+    /// Where the robot's pose comes from: `amcl_pose` or `tf`.
+    pub pose_source: PoseSource,
+    /// The transforms' topic when `pose_source` is `tf`: `/tf` (one for all robots, their
+    /// frames prefixed `robot1/odom`) or, relative, `tf` (`/robot1/tf`, a namespaced robot's).
+    pub tf_topic: String,
     /// The robot's map frame (goals are sent in it, poses and detections read in it).
     pub map_frame: String,
+    /// The robot's odometry frame (relative to its namespace, as `base_frame`).
+    pub odom_frame: String,
     /// The robot's body frame, relative to its namespace (`base_link` is `robot1/base_link`):
     /// detections in it are placed with the robot's pose.
     pub base_frame: String,
@@ -44,7 +63,10 @@ impl Default for BridgeSettings {
             dwell_s: 0.5,
             detect_score: 0.5,
             robot_lost_s: 5.0,
+            pose_source: PoseSource::AmclPose,
+            tf_topic: "/tf".into(),
             map_frame: "map".into(),
+            odom_frame: "odom".into(),
             base_frame: "base_link".into(),
             classes: BTreeMap::new(),
             site_in_map: [0.0, 0.0, 0.0],
@@ -148,5 +170,9 @@ mod tests {
         assert!(e.to_string().contains("dwell_s is -1"), "{e}");
         let e = BridgeSettings::parse("{ detect_score: 2 }", "b.json5").unwrap_err();
         assert!(e.to_string().contains("detect_score"), "{e}");
+        let s = BridgeSettings::parse("{ pose_source: 'tf', tf_topic: 'tf' }", "b.json5").unwrap();
+        assert_eq!((s.pose_source, s.tf_topic.as_str()), (PoseSource::Tf, "tf"));
+        let e = BridgeSettings::parse("{ pose_source: 'odom' }", "b.json5").unwrap_err();
+        assert!(e.to_string().contains("odom"), "{e}");
     }
 }

@@ -208,7 +208,7 @@ impl Sessions {
     ) -> anyhow::Result<()> {
         let world = Arc::new(ros2_bridge::BridgeWorld::of(setup.world.clone()));
         // The fleet's views for RViz, as the bridge process publishes them.
-        let views_bus = Bus::open(&self.client, "ros2-bridge.views").await?;
+        let views_bus = Bus::open(&self.client.with_timestamping(), "ros2-bridge.views").await?;
         let (maps, views_stop) = (
             Some(recorder::foxglove::map_source(setup.world.clone())),
             self.shutdown.clone(),

@@ -174,7 +174,7 @@ fn latency_figures(
 
 /// The same searches through a router in this process, every session its client (a
 /// deployment's topology): their decision latencies.
-async fn routed_searches(
+pub(super) async fn routed_searches(
     setup: &Arc<sarp_system::SystemSetup>,
     fleet: &str,
     runs: u64,

@@ -6,8 +6,9 @@
 //! library call) and reports the ratio. Targets are printed next to the figures;
 //! the command fails only on errors, never on a figure (CI runs `sarp bench --quick`).
 //!
-//! Benches: `relay`, `fusion`, `recorder`, `decision`, `inference`, `soak`.
+//! Benches: `relay`, `fusion`, `recorder`, `decision`, `bridge`, `inference`, `soak`.
 
+mod bridge;
 mod decision;
 mod fusion;
 mod inference;
@@ -54,16 +55,18 @@ pub enum BenchName {
     Fusion,
     Recorder,
     Decision,
+    Bridge,
     Inference,
     Soak,
 }
 
 impl BenchName {
-    const ALL: [BenchName; 6] = [
+    const ALL: [BenchName; 7] = [
         BenchName::Relay,
         BenchName::Fusion,
         BenchName::Recorder,
         BenchName::Decision,
+        BenchName::Bridge,
         BenchName::Inference,
         BenchName::Soak,
     ];
@@ -73,6 +76,7 @@ impl BenchName {
             BenchName::Fusion => "fusion",
             BenchName::Recorder => "recorder",
             BenchName::Decision => "decision",
+            BenchName::Bridge => "bridge",
             BenchName::Inference => "inference",
             BenchName::Soak => "soak",
         }
@@ -243,6 +247,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             BenchName::Fusion => rt.block_on(fusion::run(&mut ctx)),
             BenchName::Recorder => rt.block_on(recorder::run(&mut ctx)),
             BenchName::Decision => rt.block_on(decision::run(&mut ctx)),
+            BenchName::Bridge => rt.block_on(bridge::run(&mut ctx)),
             BenchName::Inference => inference::run(&mut ctx),
             BenchName::Soak => rt.block_on(soak::run(&mut ctx)),
         }
