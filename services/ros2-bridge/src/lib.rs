@@ -95,6 +95,45 @@ pub async fn run(
     }
 }
 
+/// The bridge's ROS 2 node in the robot's namespace: the goal it publishes, the pose (from one
+/// source: the localisation's `amcl_pose`, or the transforms) and the boxes it takes.
+struct RobotTopics {
+    _node: Ros2Node,
+    goals: sarp_bus::ros2::Ros2Publisher<PoseStamped>,
+    poses: Option<Ros2Subscription<PoseWithCovarianceStamped>>,
+    transforms: Option<Ros2Subscription<TFMessage>>,
+    boxes: Ros2Subscription<Detection3DArray>,
+}
+
+impl RobotTopics {
+    async fn declare(
+        bus: &sarp_bus::Bus,
+        namespace: &str,
+        settings: &BridgeSettings,
+    ) -> Result<Self, BusError> {
+        let node = Ros2Node::declare(bus, settings.domain, namespace, "sarp_bridge").await?;
+        let goals = node.publisher("goal_pose", Qos::DEFAULT).await?;
+        let (poses, transforms) = match settings.pose_source {
+            PoseSource::AmclPose => (
+                Some(node.subscription("amcl_pose", Qos::DEFAULT).await?),
+                None,
+            ),
+            PoseSource::Tf => (
+                None,
+                Some(node.subscription(&settings.tf_topic, Qos::DEFAULT).await?),
+            ),
+        };
+        let boxes = node.subscription("detections", Qos::SENSOR_DATA).await?;
+        Ok(Self {
+            _node: node,
+            goals,
+            poses,
+            transforms,
+            boxes,
+        })
+    }
+}
+
 async fn run_on<M: SearchMap>(
     ctx: ServiceContext,
     world: &BridgeWorld,
@@ -108,30 +147,7 @@ async fn run_on<M: SearchMap>(
     let id = robot.id.clone();
     let tasks = bus.subscribe::<TaskEvent>(&keys.tasks()).await?;
     let commands = bus.subscribe::<Command>(&keys.command(&id)).await?;
-    let node = Ros2Node::declare(&bus, settings.domain, &robot.namespace, "sarp_bridge").await?;
-    let goals = node
-        .publisher::<PoseStamped>("goal_pose", Qos::DEFAULT)
-        .await?;
-    // The pose from one source: the localisation's amcl_pose, or the transforms.
-    let (poses, transforms) = match settings.pose_source {
-        PoseSource::AmclPose => (
-            Some(
-                node.subscription::<PoseWithCovarianceStamped>("amcl_pose", Qos::DEFAULT)
-                    .await?,
-            ),
-            None,
-        ),
-        PoseSource::Tf => (
-            None,
-            Some(
-                node.subscription::<TFMessage>(&settings.tf_topic, Qos::DEFAULT)
-                    .await?,
-            ),
-        ),
-    };
-    let boxes = node
-        .subscription::<Detection3DArray>("detections", Qos::SENSOR_DATA)
-        .await?;
+    let ros = RobotTopics::declare(&bus, &robot.namespace, &settings).await?;
     tracing::info!(
         robot = id,
         namespace = robot.namespace,
@@ -164,20 +180,20 @@ async fn run_on<M: SearchMap>(
                 core.on_command(clock.now(), &r.key, &r.envelope.body)
             }
             _ = clock.sleep_until(core.next_deadline()) => core.on_timer(clock.now()),
-            s = recv_some(&poses) => match s? {
+            s = recv_some(&ros.poses) => match s? {
                 Ok((pose, _)) => core.on_pose(clock.now(), &pose),
                 Err(why) => refused(&why),
             },
-            s = recv_some(&transforms) => match s? {
+            s = recv_some(&ros.transforms) => match s? {
                 Ok((tf, _)) => core.on_transforms(clock.now(), &tf),
                 Err(why) => refused(&why),
             },
-            s = boxes.recv() => match s? {
+            s = ros.boxes.recv() => match s? {
                 Ok((array, _)) => core.on_detections(clock.now(), &array),
                 Err(why) => refused(&why),
             },
         };
-        emit(&ctx, &id, &goals, &mut token, out).await?;
+        emit(&ctx, &id, &ros.goals, &mut token, out).await?;
     }
     drop(token);
     Ok(())
