@@ -4,7 +4,7 @@
 //! as the embedded search of the same seed does, and the base station stops when told.
 
 use sarp_bus::service::{ServiceContext, Shutdown};
-use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+use sarp_bus::{Bus, ZenohArgs};
 use sarp_system::{
     drive_task, plan_task, run_base_station, run_search, sim_robot_of, SearchConfig,
 };
@@ -16,27 +16,11 @@ const WAIT: Duration = Duration::from_secs(20);
 #[tokio::test(flavor = "multi_thread")]
 async fn a_base_station_behind_a_router_decides_as_the_embedded_search_does() {
     let setup = sarp_tests::system_setup();
-    let fleet = unique_fleet("base-station");
-    let endpoint = loopback_endpoint(free_port().expect("a free port"));
-    let router = Bus::open(
-        &ZenohArgs {
-            mode: Some(Mode::Router),
-            listen: vec![endpoint.clone()],
-            no_multicast_scouting: true,
-            fleet: fleet.clone(),
-            ..Default::default()
-        },
-        "router",
-    )
-    .await
-    .expect("the router opens");
-    let client = ZenohArgs {
-        mode: Some(Mode::Client),
-        connect: vec![endpoint],
-        no_multicast_scouting: true,
-        fleet: fleet.clone(),
-        ..Default::default()
-    };
+    let sarp_tests::LoopbackRouter {
+        router,
+        endpoint: _,
+        client,
+    } = sarp_tests::loopback_router(&unique_fleet("base-station")).await;
     let (stop_base, stop) = Shutdown::new();
     let base = tokio::spawn({
         let (client, setup) = (client.clone(), setup.clone());

@@ -6,7 +6,7 @@
 //! follows (the robot's sarp token appears).
 
 use sarp_bus::service::{ServiceContext, Shutdown};
-use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+use sarp_bus::Bus;
 use sarp_tests::{python_with, repo_root, skip_outside_ci, unique_fleet};
 use std::sync::Arc;
 use std::time::Duration;
@@ -17,29 +17,13 @@ async fn every_bad_sample_is_counted_and_the_bridge_stays_up() {
         skip_outside_ci("no Python with eclipse-zenoh and rosbags");
         return;
     };
-    let endpoint = loopback_endpoint(free_port().expect("a free port"));
-    let fleet = unique_fleet("ros2-hostile");
-    let router = Bus::open(
-        &ZenohArgs {
-            mode: Some(Mode::Router),
-            listen: vec![endpoint.clone()],
-            no_multicast_scouting: true,
-            fleet: fleet.clone(),
-            ..Default::default()
-        },
-        "router",
-    )
-    .await
-    .expect("the router opens");
+    let sarp_tests::LoopbackRouter {
+        router,
+        endpoint,
+        client,
+    } = sarp_tests::loopback_router(&unique_fleet("ros2-hostile")).await;
     let setup = sarp_tests::system_setup();
     let world = Arc::new(ros2_bridge::BridgeWorld::of(setup.world.clone()));
-    let client = ZenohArgs {
-        mode: Some(Mode::Client),
-        connect: vec![endpoint.clone()],
-        no_multicast_scouting: true,
-        fleet,
-        ..Default::default()
-    };
     let bus = Bus::open(&client, "ros2-bridge.r1")
         .await
         .expect("a session");

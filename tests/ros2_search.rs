@@ -6,7 +6,6 @@
 //! in as many rounds; no ROS 2 sample is refused on the way.
 
 use sarp_bus::ros2::Ros2Node;
-use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
 use sarp_ros2::keys::Qos;
 use sarp_ros2::msg::std_msgs::String as RosString;
 use sarp_ros2::msg::visualization_msgs::MarkerArray;
@@ -104,20 +103,11 @@ async fn searches_with_ros2_robots_find_what_sarps_robots_find() {
 #[tokio::test(flavor = "multi_thread")]
 async fn rviz_sees_the_graph_and_the_events_while_a_ros2_search_runs() {
     let setup = sarp_tests::system_setup();
-    let endpoint = loopback_endpoint(free_port().expect("a free port"));
-    let fleet = unique_fleet("ros2-views");
-    let router = Bus::open(
-        &ZenohArgs {
-            mode: Some(Mode::Router),
-            listen: vec![endpoint.clone()],
-            no_multicast_scouting: true,
-            fleet: fleet.clone(),
-            ..Default::default()
-        },
-        "router",
-    )
-    .await
-    .expect("the router opens");
+    let sarp_tests::LoopbackRouter {
+        router,
+        endpoint: _,
+        client,
+    } = sarp_tests::loopback_router(&unique_fleet("ros2-views")).await;
     let rviz = Ros2Node::declare(&router, 0, "/", "rviz")
         .await
         .expect("a node");
@@ -129,13 +119,6 @@ async fn rviz_sees_the_graph_and_the_events_while_a_ros2_search_runs() {
         .subscription::<RosString>("/sarp/events", Qos::DEFAULT)
         .await
         .expect("a subscription");
-    let client = ZenohArgs {
-        mode: Some(Mode::Client),
-        connect: vec![endpoint],
-        no_multicast_scouting: true,
-        fleet,
-        ..Default::default()
-    };
     let report = search_on(&setup, "FloorPlan1", 1, true, client).await;
     assert!(report.found, "{report:?}");
     let mut markers = 0;

@@ -5,7 +5,7 @@
 //! refuses a task for another by name.
 
 use sarp_bus::service::Shutdown;
-use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+use sarp_bus::Bus;
 use sarp_system::{drive_task, plan_task, run_base_station, SystemSetup};
 use sarp_tests::{bin, data_dir, repo_root, unique_fleet};
 use sarp_world::{DataDir, Site, World};
@@ -148,27 +148,11 @@ async fn a_base_station_refuses_a_task_for_another_site_by_name() {
         detector: shared.detector.clone(),
         model: shared.model,
     });
-    let fleet = unique_fleet("site-refusal");
-    let endpoint = loopback_endpoint(free_port().expect("a free port"));
-    let router = Bus::open(
-        &ZenohArgs {
-            mode: Some(Mode::Router),
-            listen: vec![endpoint.clone()],
-            no_multicast_scouting: true,
-            fleet: fleet.clone(),
-            ..Default::default()
-        },
-        "router",
-    )
-    .await
-    .expect("the router opens");
-    let client = ZenohArgs {
-        mode: Some(Mode::Client),
-        connect: vec![endpoint],
-        no_multicast_scouting: true,
-        fleet,
-        ..Default::default()
-    };
+    let sarp_tests::LoopbackRouter {
+        router,
+        endpoint: _,
+        client,
+    } = sarp_tests::loopback_router(&unique_fleet("site-refusal")).await;
     let (stop_base, stop) = Shutdown::new();
     let base = tokio::spawn({
         let (client, setup) = (client.clone(), setup.clone());

@@ -161,6 +161,7 @@ fn run() -> Result<(), String> {
         seed: a.num("seed", 2022)?,
         flat: a.flags.get("flat").is_some_and(|v| v == "true"),
         split,
+        hide_room_types: a.flags.get("hide-room-types").is_some_and(|v| v == "true"),
         ..BuildingConfig::default()
     };
     if let Some(m) = a.flags.get("methods") {

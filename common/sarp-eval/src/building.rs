@@ -36,7 +36,9 @@ use sarp_sim::{
     SimRobot, TrialDraw,
 };
 use sarp_world::split::{floor_plans_of, Split};
-use sarp_world::{Building, BuildingMap, RoomType, SearchMap, WaypointMap, World, VISIBILITY_M};
+use sarp_world::{
+    Building, BuildingMap, RoomType, RoomTypeReader, SearchMap, WaypointMap, World, VISIBILITY_M,
+};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -86,6 +88,38 @@ impl House {
     /// The room of each location.
     pub fn room_of(&self, l: usize) -> usize {
         self.map.locations.get(l).map_or(0, |&(r, _)| r)
+    }
+
+    /// Each room's type as its floor plan gives it.
+    pub fn room_types(&self, world: &World) -> Vec<Option<RoomType>> {
+        self.rooms
+            .iter()
+            .map(|(plan, _)| world.floor_plan(plan).ok().map(|p| p.room_type))
+            .collect()
+    }
+
+    /// Each room's type read off the labels `graph` holds in it (an instance is in the room of
+    /// its nearest location): what a fleet knows of a building whose rooms are not labelled.
+    pub fn read_room_types(
+        &self,
+        reader: &RoomTypeReader,
+        graph: &GlobalGraph,
+    ) -> Vec<Option<RoomType>> {
+        let positions = self.map.positions();
+        let mut labels: Vec<Vec<String>> = vec![Vec::new(); self.rooms.len()];
+        for i in graph.instances() {
+            let nearest = (0..positions.len()).min_by(|&a, &b| {
+                let d = |l: usize| (positions[l] - i.position).norm();
+                d(a).total_cmp(&d(b))
+            });
+            if let Some(l) = nearest {
+                labels[self.room_of(l)].push(i.label);
+            }
+        }
+        labels
+            .iter()
+            .map(|ls| reader.read(ls.iter().map(String::as_str)))
+            .collect()
     }
 }
 
@@ -149,6 +183,8 @@ pub fn house_plan(
 pub struct RoomTypeTable {
     /// type -> per room type (in `RoomType::ALL` order): placements holding it / placements.
     freq: BTreeMap<String, [f64; 4]>,
+    /// With the rooms' types hidden, how they are read off the graph an earlier task left.
+    reader: Option<RoomTypeReader>,
 }
 
 impl RoomTypeTable {
@@ -186,7 +222,20 @@ impl RoomTypeTable {
                 (ty, f)
             })
             .collect();
-        Self { freq }
+        Self { freq, reader: None }
+    }
+
+    /// The same table for houses whose room types are hidden: the prior reads each room's type
+    /// off the labels of the graph an earlier task left (`reader`, learnt on the training
+    /// floor plans).
+    pub fn reading_types(mut self, reader: RoomTypeReader) -> Self {
+        self.reader = Some(reader);
+        self
+    }
+
+    /// How the rooms' types are read when they are hidden.
+    pub fn reader(&self) -> Option<&RoomTypeReader> {
+        self.reader.as_ref()
     }
 
     /// How often `object` is placed in a room of type `room_type` (0 if never seen).
@@ -198,18 +247,26 @@ impl RoomTypeTable {
         self.freq.get(object).map_or(0.0, |f| f[k])
     }
 
-    /// The prior over a house's locations: each room's frequency spread over its waypoints,
-    /// normalised, then mixed with the uniform belief by `mix` (as the context prior is).
-    pub fn prior(&self, world: &World, house: &House, object: &str, mix: f64) -> Vec<f64> {
+    /// The prior over a house's locations, its rooms' types being `types`: each room's
+    /// frequency spread over its waypoints (a room of unknown type has none), normalised, then
+    /// mixed with the uniform belief by `mix` (as the context prior is).
+    pub fn prior(
+        &self,
+        house: &House,
+        types: &[Option<RoomType>],
+        object: &str,
+        mix: f64,
+    ) -> Vec<f64> {
         let n = house.len();
         let mut w = vec![0.0; n];
         for (l, x) in w.iter_mut().enumerate() {
             let r = house.room_of(l);
-            let (plan, waypoints) = &house.rooms[r];
-            let f = world
-                .floor_plan(plan)
-                .map_or(0.0, |p| self.frequency(object, p.room_type));
-            *x = f / waypoints.len().max(1) as f64;
+            let f = types
+                .get(r)
+                .copied()
+                .flatten()
+                .map_or(0.0, |t| self.frequency(object, t));
+            *x = f / house.rooms[r].1.len().max(1) as f64;
         }
         context_prior_belief(&w, mix)
     }
@@ -292,7 +349,13 @@ pub fn building_agent_spec(
             (AgentInputs::with_prior(prior), None)
         }
         Method::RoomType => {
-            let prior = table.prior(&setup.world, house, &spec.target, mix);
+            let types = match table.reader() {
+                None => house.room_types(&setup.world),
+                Some(reader) => {
+                    house.read_room_types(reader, &survey_house(setup, house, spec, motion)?)
+                }
+            };
+            let prior = table.prior(house, &types, &spec.target, mix);
             (AgentInputs::with_prior(prior), None)
         }
         Method::SarpPrior => {
@@ -394,6 +457,10 @@ pub struct BuildingConfig {
     /// Also run the uniform POMDP with the flat plan (small houses only).
     pub flat: bool,
     pub split: Split,
+    /// Hide the rooms' types from the methods: the room-type prior reads them off the graph
+    /// an earlier task left (the one SARP + context prior starts from); no other method uses
+    /// them.
+    pub hide_room_types: bool,
 }
 
 impl Default for BuildingConfig {
@@ -413,6 +480,7 @@ impl Default for BuildingConfig {
             ],
             flat: false,
             split: Split::Eval,
+            hide_room_types: false,
         }
     }
 }
@@ -495,7 +563,62 @@ pub struct BuildingResult {
     pub solve_seconds_hierarchical: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solve_seconds_flat: Option<f64>,
+    /// With the room types hidden: how well they were read off the trials' survey graphs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub room_types_read: Option<RoomTypesRead>,
     pub seconds: f64,
+}
+
+/// Rooms whose type the survey graph gave right, wrong, or not at all (no label a training
+/// floor plan holds), over every trial's rooms.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct RoomTypesRead {
+    pub right: usize,
+    pub wrong: usize,
+    pub unread: usize,
+}
+
+/// How the room types of every trial's house read off the trial's survey graph.
+fn room_types_read(
+    setup: &Setup,
+    houses: &[House],
+    work: &[(usize, BuildingTrialSpec)],
+    reader: &RoomTypeReader,
+) -> Result<RoomTypesRead, EvalError> {
+    let per_trial: Vec<RoomTypesRead> = work
+        .par_iter()
+        .map(|(h, spec)| {
+            let house = &houses[*h];
+            let plan = house_plan(
+                setup,
+                house,
+                &spec.target,
+                Planning::Hierarchical,
+                spec.start,
+            )?;
+            let graph = survey_house(setup, house, spec, Motion::of(plan.params()))?;
+            let mut r = RoomTypesRead::default();
+            for (read, truth) in house
+                .read_room_types(reader, &graph)
+                .into_iter()
+                .zip(house.room_types(&setup.world))
+            {
+                match read {
+                    None => r.unread += 1,
+                    Some(t) if Some(t) == truth => r.right += 1,
+                    Some(_) => r.wrong += 1,
+                }
+            }
+            Ok(r)
+        })
+        .collect::<Result<_, EvalError>>()?;
+    Ok(per_trial
+        .iter()
+        .fold(RoomTypesRead::default(), |a, r| RoomTypesRead {
+            right: a.right + r.right,
+            wrong: a.wrong + r.wrong,
+            unread: a.unread + r.unread,
+        }))
 }
 
 /// The trials of one house, drawn as `sample_building_trial` draws them.
@@ -548,7 +671,11 @@ fn houses_and_trials(
 /// Runs `sarp eval building`.
 pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResult, EvalError> {
     let t0 = Instant::now();
-    let table = RoomTypeTable::from_training(&setup.world);
+    let mut table = RoomTypeTable::from_training(&setup.world);
+    if cfg.hide_room_types {
+        let training = floor_plans_of(setup.world.layouts(), Split::Train);
+        table = table.reading_types(RoomTypeReader::learn(&setup.world, training));
+    }
     let (houses, locations_mean, work) = houses_and_trials(
         setup, cfg.rooms, cfg.houses, cfg.trials, cfg.seed, cfg.split,
     )?;
@@ -646,6 +773,10 @@ pub fn run_building(setup: &Setup, cfg: &BuildingConfig) -> Result<BuildingResul
         rows,
         solve_seconds_hierarchical,
         solve_seconds_flat,
+        room_types_read: match table.reader() {
+            Some(reader) => Some(room_types_read(setup, &houses, &work, reader)?),
+            None => None,
+        },
         seconds: t0.elapsed().as_secs_f64(),
     })
 }
@@ -661,6 +792,13 @@ pub fn building_text(r: &BuildingResult) -> String {
         "{} houses of {} rooms ({:.1} locations on average) x {} trials, seed {}; one robot\n",
         r.houses, r.rooms, r.locations_mean, r.trials_per_house, r.seed
     );
+    if let Some(read) = &r.room_types_read {
+        s += &format!(
+            "room types hidden from the methods: the room-type prior read them off each trial's \
+             survey graph ({} rooms right, {} wrong, {} unread)\n",
+            read.right, read.wrong, read.unread
+        );
+    }
     s += &format!(
         "{:<12} {:<12} {:>8} {:>18} {:>8} {:>18} {:>7} {:>22} {:>9} {:>15} {:>17} {:>22} {:>6}\n",
         "method",

@@ -3,7 +3,8 @@
 
 use sarp_agent::Coordination;
 use sarp_eval::building::{
-    house_trials, run_building_trial, team_starts, House, Planning, RoomTypeTable,
+    house_trials, run_building, run_building_trial, team_starts, BuildingConfig, House, Planning,
+    RoomTypeTable,
 };
 use sarp_eval::{Method, Setup, SetupConfig};
 use sarp_sim::{building_world, SimRobot};
@@ -167,7 +168,7 @@ fn a_room_type_prior_favours_the_rooms_that_hold_the_type() {
     let (s, h) = (setup(), house());
     let table = RoomTypeTable::from_training(&s.world);
     for (object, room_type) in [("ToiletPaper", "bathroom"), ("Apple", "kitchen")] {
-        let p = table.prior(&s.world, h, object, 0.1);
+        let p = table.prior(h, &h.room_types(&s.world), object, 0.1);
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
         let mut mass = vec![0.0; h.rooms.len()];
         for (l, x) in p.iter().enumerate() {
@@ -183,8 +184,48 @@ fn a_room_type_prior_favours_the_rooms_that_hold_the_type() {
         assert_eq!(top, room, "{object}'s room is the {room_type}: {mass:?}");
     }
     // A type never placed gets the uniform belief.
-    let u = table.prior(&s.world, h, "NoSuchType", 0.1);
+    let u = table.prior(h, &h.room_types(&s.world), "NoSuchType", 0.1);
     assert!(u.iter().all(|x| (x - 1.0 / h.len() as f64).abs() < 1e-12));
+}
+
+/// `--hide-room-types`: the methods other than the room-type prior run exactly as with the
+/// types (they never read them); the room-type prior reads each room's type off the trial's
+/// survey graph, and mostly reads it right.
+#[test]
+fn with_the_room_types_hidden_only_the_room_type_prior_changes_and_it_reads_them() {
+    let s = setup();
+    let cfg = BuildingConfig {
+        houses: 2,
+        trials: 3,
+        methods: vec![Method::Uniform, Method::SarpPrior, Method::RoomType],
+        ..BuildingConfig::default()
+    };
+    let shown = run_building(s, &cfg).unwrap();
+    let hidden = run_building(
+        s,
+        &BuildingConfig {
+            hide_room_types: true,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    assert!(shown.room_types_read.is_none());
+    for (a, b) in shown.rows.iter().zip(&hidden.rows) {
+        assert_eq!(a.method, b.method);
+        if a.method != Method::RoomType {
+            assert_eq!(a.summary.cost_mean, b.summary.cost_mean, "{:?}", a.method);
+            assert_eq!(
+                a.summary.success_rate, b.summary.success_rate,
+                "{:?}",
+                a.method
+            );
+        }
+    }
+    let read = hidden.room_types_read.expect("the reading's counts");
+    let rooms = cfg.houses * cfg.trials * cfg.rooms;
+    assert_eq!(read.right + read.wrong + read.unread, rooms, "{read:?}");
+    eprintln!("room types read: {read:?}");
+    assert!(read.right * 4 >= rooms * 3, "{read:?}");
 }
 
 #[test]

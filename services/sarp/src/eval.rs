@@ -75,6 +75,10 @@ pub struct BuildingArgs {
     /// Also run the uniform POMDP with one flat policy over the whole house (small houses).
     #[arg(long)]
     pub flat: bool,
+    /// Hide the rooms' types from the methods (an unlabelled site): the room-type prior reads
+    /// each room's type off the graph an earlier task left; the other methods never use them.
+    #[arg(long)]
+    pub hide_room_types: bool,
     /// Directory for building.{txt,json}.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -385,6 +389,7 @@ fn building(a: &BuildingArgs) -> Result<()> {
         seed: a.houses.seed,
         flat: a.flat,
         split: a.houses.split(),
+        hide_room_types: a.hide_room_types,
         ..BuildingConfig::default()
     };
     if !a.methods.is_empty() {
