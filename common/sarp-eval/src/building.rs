@@ -105,9 +105,18 @@ impl House {
         reader: &RoomTypeReader,
         graph: &GlobalGraph,
     ) -> Vec<Option<RoomType>> {
+        self.read_room_types_of(reader, graph.instances())
+    }
+
+    /// [`House::read_room_types`] on any instances (a part of a graph, say).
+    pub fn read_room_types_of(
+        &self,
+        reader: &RoomTypeReader,
+        instances: impl IntoIterator<Item = sarp_wire::Instance>,
+    ) -> Vec<Option<RoomType>> {
         let positions = self.map.positions();
         let mut labels: Vec<Vec<String>> = vec![Vec::new(); self.rooms.len()];
-        for i in graph.instances() {
+        for i in instances {
             let nearest = (0..positions.len()).min_by(|&a, &b| {
                 let d = |l: usize| (positions[l] - i.position).norm();
                 d(a).total_cmp(&d(b))

@@ -228,6 +228,57 @@ fn with_the_room_types_hidden_only_the_room_type_prior_changes_and_it_reads_them
     assert!(read.right * 4 >= rooms * 3, "{read:?}");
 }
 
+/// The room types read off part of the survey graph: each instance kept with probability
+/// `keep` (seeded), as a fleet that has seen only some of each room. Prints the share read
+/// right per `keep`; with half the instances most rooms still read right.
+#[test]
+fn room_types_read_off_part_of_a_graph() {
+    use rand::{Rng, SeedableRng};
+    let s = setup();
+    let training = sarp_world::split::floor_plans_of(s.world.layouts(), Split::Train);
+    let reader = sarp_world::RoomTypeReader::learn(&s.world, training);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2022);
+    let mut right = std::collections::BTreeMap::<u32, (usize, usize)>::new();
+    for seed in 0..4u64 {
+        let h = House::make(&s.world, 4, 2022 + seed, Split::Eval).unwrap();
+        let truth = h.room_types(&s.world);
+        for spec in house_trials(s, &h, 2, 2022).unwrap() {
+            let plan = sarp_eval::building::house_plan(
+                s,
+                &h,
+                &spec.target,
+                Planning::Hierarchical,
+                spec.start,
+            )
+            .unwrap();
+            let graph = sarp_eval::building::survey_house(
+                s,
+                &h,
+                &spec,
+                sarp_sim::Motion::of(plan.params()),
+            )
+            .unwrap();
+            for keep in [100u32, 50, 25, 10] {
+                let part: Vec<_> = graph
+                    .instances()
+                    .filter(|_| rng.gen_range(0..100) < keep)
+                    .collect();
+                let read = h.read_room_types_of(&reader, part);
+                let e = right.entry(keep).or_default();
+                e.0 += read
+                    .iter()
+                    .zip(&truth)
+                    .filter(|(a, b)| a.is_some() && a == b)
+                    .count();
+                e.1 += truth.len();
+            }
+        }
+    }
+    eprintln!("rooms read right, by the percentage of the survey graph kept: {right:?}");
+    let share = |k: u32| right[&k].0 as f64 / right[&k].1 as f64;
+    assert!(share(100) >= 0.75 && share(50) >= 0.5, "{right:?}");
+}
+
 #[test]
 fn two_robots_in_a_house_spread_over_its_rooms() {
     let (s, h) = (setup(), house());
