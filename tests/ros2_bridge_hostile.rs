@@ -37,6 +37,11 @@ async fn every_bad_sample_is_counted_and_the_bridge_stays_up() {
         };
         ros2_bridge::run(ctx, &world, "FloorPlan1", robot, Default::default()).await
     });
+    // Its status comes on the robot's status key, as a sarp robot's.
+    let statuses = router
+        .subscribe::<sarp_wire::Status>(&router.keys().robot_status("r1"))
+        .await
+        .expect("a status subscription");
     // The bridge's subscriptions are up once its tokens are.
     let tokens = router
         .subscribe_liveliness("@ros2_lv/0/**", true)
@@ -82,6 +87,23 @@ async fn every_bad_sample_is_counted_and_the_bridge_stays_up() {
     assert_eq!(count("ros2_bad_cdr"), 3.0, "{status:?}");
     assert_eq!(count("rejected.ros2_bad_pose"), 2.0, "{status:?}");
     assert_eq!(count("rejected.ros2_unknown_frame"), 1.0, "{status:?}");
+    // The counts reach the fleet in the bridge's periodic status.
+    tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            let Ok(s) = statuses.recv().await.expect("statuses") else {
+                continue;
+            };
+            let s = s.envelope.body;
+            if s.extra
+                .iter()
+                .any(|(k, v)| k == "ros2_bad_cdr" && *v == 3.0)
+            {
+                break;
+            }
+        }
+    })
+    .await
+    .expect("a status with the refusals counted");
     assert!(
         !bridge.is_finished(),
         "the bridge stopped: {:?}",

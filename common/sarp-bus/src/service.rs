@@ -351,6 +351,19 @@ impl ServiceContext {
     /// links: whoever sees the token go has everything the status loop published.
     pub async fn announce(&self) -> Result<Presence, BusError> {
         let token = self.bus.declare_token(&self.alive_key).await?;
+        Ok(self.status_loop(Some(token)))
+    }
+
+    /// The status loop alone, for a process that does not hold its liveliness token for its
+    /// whole life (a ROS 2 robot's bridge: the robot's token follows the robot's pose stream).
+    /// It ends as [`ServiceContext::announce`]'s does, with a last status on shutdown.
+    pub fn report_status(&self) -> Presence {
+        self.status_loop(None)
+    }
+
+    /// Publishes the status every `status_period` and once more on shutdown, then drops
+    /// `token`.
+    fn status_loop(&self, token: Option<crate::LivelinessToken>) -> Presence {
         let status_key = self.status_key.clone();
         let ctx = self.clone();
         let started = Instant::now();
@@ -375,10 +388,10 @@ impl ServiceContext {
             }
             drop(token);
         });
-        Ok(Presence {
+        Presence {
             task: Some(task),
             shutdown: self.shutdown.clone(),
-        })
+        }
     }
 
     /// The current status (what the status loop publishes next).

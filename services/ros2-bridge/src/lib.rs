@@ -9,7 +9,8 @@
 //! [`views`] publishes the fleet for RViz while it runs (`/sarp/scene_graph`, `/sarp/belief`,
 //! `/sarp/waypoints`, `/sarp/events`).
 //!
-//! The decisions are in [`core::BridgeCore`]; this adapter connects it to the bus. Every sample
+//! The decisions are in [`core::BridgeCore`]; this adapter connects it to the bus, and publishes
+//! the bridge's status (its counts) on the robot's status key as a sarp robot does. Every sample
 //! that is refused (no attachment, a bad one, CDR that does not decode, a NaN pose, a box in an
 //! unknown frame or of an unknown class) is counted and logged, and the bridge keeps running.
 
@@ -161,6 +162,8 @@ async fn run_on<M: SearchMap>(
     };
     let mut core = BridgeCore::new(&id, &robot.namespace, scene, settings, map, words, motion);
     let mut token: Option<LivelinessToken> = None;
+    // Its status on the robot's status key, as a sarp robot's; the robot's token is its own.
+    let presence = ctx.report_status();
     let clock = Clock::start();
     loop {
         // Task events, commands and the timer first: they are on a round's decision path; the
@@ -195,6 +198,8 @@ async fn run_on<M: SearchMap>(
         };
         emit(&ctx, &id, &ros.goals, &mut token, out).await?;
     }
+    // The last status goes out before the token goes.
+    presence.close().await;
     drop(token);
     Ok(())
 }
