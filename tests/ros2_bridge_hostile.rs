@@ -75,13 +75,7 @@ async fn every_bad_sample_is_counted_and_the_bridge_stays_up() {
         .await
         .expect("the bridge is up and took the good pose");
     let status = counters.status("ros2-bridge", "r1", 0.0);
-    let count = |name: &str| {
-        status
-            .extra
-            .iter()
-            .find(|(k, _)| k == name)
-            .map_or(0.0, |(_, v)| *v)
-    };
+    let count = |name: &str| sarp_tests::hostile::extra(&status, name);
     assert_eq!(count("ros2_no_attachment"), 1.0, "{status:?}");
     assert_eq!(count("ros2_bad_attachment"), 1.0, "{status:?}");
     assert_eq!(count("ros2_bad_cdr"), 3.0, "{status:?}");
@@ -94,10 +88,7 @@ async fn every_bad_sample_is_counted_and_the_bridge_stays_up() {
                 continue;
             };
             let s = s.envelope.body;
-            if s.extra
-                .iter()
-                .any(|(k, v)| k == "ros2_bad_cdr" && *v == 3.0)
-            {
+            if sarp_tests::hostile::extra(&s, "ros2_bad_cdr") == 3.0 {
                 break;
             }
         }

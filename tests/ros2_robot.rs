@@ -322,13 +322,7 @@ async fn search_with(pose_source: PoseSource) {
     // window; nothing the peer sent failed to decode.
     for (r, counters, _) in &bridges {
         let status = counters.status("ros2-bridge", r, 0.0);
-        let count = |name: &str| {
-            status
-                .extra
-                .iter()
-                .find(|(k, _)| k == name)
-                .map_or(0.0, |(_, v)| *v)
-        };
+        let count = |name: &str| sarp_tests::hostile::extra(&status, name);
         assert!(
             count("rejected.ros2_unknown_class") >= 1.0,
             "{r}: {status:?}"

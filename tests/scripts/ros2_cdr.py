@@ -12,12 +12,11 @@ Usage: ros2_cdr.py --cases N --seed S
 """
 import argparse
 import json
-import pathlib
 import random
 import sys
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from ros2_common import typestore
 from rosbags.typesys.store import Nodetype
 
 TYPES = [
@@ -56,16 +55,6 @@ INT_RANGES = {
 }
 NUMPY = {"uint8": np.uint8, "int8": np.int8, "float64": np.float64, "float32": np.float32}
 WORDS = ["", "map", "robot1/base_link", "Küche", "mug_0", "x" * 37, "名前"]
-
-
-def typestore():
-    ts = get_typestore(Stores.ROS2_KILTED)
-    here = pathlib.Path(__file__).parent / "ros2_msgs" / "vision_msgs"
-    add = {}
-    for f in sorted(here.glob("*.msg")):
-        add.update(get_types_from_msg(f.read_text(), f"vision_msgs/msg/{f.stem}"))
-    ts.register(add)
-    return ts
 
 
 def scalar(rng, name):

@@ -14,28 +14,11 @@ import sys
 import time
 
 import numpy as np
-import zenoh
 from zenoh.ext import Int64, z_serialize
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
-from pathlib import Path
+from ros2_common import data_key, open_client, typestore
 
 AMCL = "geometry_msgs/msg/PoseWithCovarianceStamped"
 DETS = "vision_msgs/msg/Detection3DArray"
-
-
-def typestore():
-    ts = get_typestore(Stores.ROS2_KILTED)
-    here = Path(__file__).parent / "ros2_msgs" / "vision_msgs"
-    add = {}
-    for f in sorted(here.glob("*.msg")):
-        add.update(get_types_from_msg(f.read_text(), f"vision_msgs/msg/{f.stem}"))
-    ts.register(add)
-    return ts
-
-
-def key(ts, topic, typename):
-    pkg, _, name = typename.split("/")
-    return f"0/{topic}/{pkg}::msg::dds_::{name}_/{ts.hash_rihs01(typename)}"
 
 
 def main():
@@ -44,11 +27,7 @@ def main():
     args = ap.parse_args()
     faulthandler.dump_traceback_later(40, exit=True)
     ts = typestore()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    s = zenoh.open(conf)
+    s = open_client(args.connect)
     T = ts.types
     seq = [0]
 
@@ -65,8 +44,8 @@ def main():
                     orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=w)),
                 covariance=np.zeros(36)))
 
-    amcl = key(ts, "r1/amcl_pose", AMCL)
-    dets = key(ts, "r1/detections", DETS)
+    amcl = data_key(ts, 0, "r1/amcl_pose", AMCL)
+    dets = data_key(ts, 0, "r1/detections", DETS)
     good = bytes(ts.serialize_cdr(pose(), AMCL))
     # A Detection3DArray with one detection that declares 10^6 results and holds none.
     empty = T[DETS](header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="map"),

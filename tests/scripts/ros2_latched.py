@@ -14,7 +14,7 @@ import time
 import zenoh
 import zenoh.ext
 from zenoh.ext import Int64, z_deserialize
-from rosbags.typesys import Stores, get_typestore
+from ros2_common import data_key, open_client, typestore
 
 STRING = "std_msgs/msg/String"
 
@@ -26,13 +26,9 @@ def main():
     ap.add_argument("--wait-s", type=float, default=10.0, help="how long to wait for a first sample")
     args = ap.parse_args()
     faulthandler.dump_traceback_later(30, exit=True)
-    ts = get_typestore(Stores.ROS2_KILTED)
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    s = zenoh.open(conf)
-    key = f"0/{args.topic.strip('/')}/std_msgs::msg::dds_::String_/{ts.hash_rihs01(STRING)}"
+    ts = typestore()
+    s = open_client(args.connect)
+    key = data_key(ts, 0, args.topic, STRING)
     got = []
 
     def on(sample):

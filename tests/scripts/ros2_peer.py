@@ -16,15 +16,10 @@ import time
 
 import zenoh
 from zenoh.ext import Int64, z_deserialize, z_serialize
-from rosbags.typesys import Stores, get_typestore
+from ros2_common import data_key, open_client, typestore
 
 POSE = "geometry_msgs/msg/PoseStamped"
 AMCL = "geometry_msgs/msg/PoseWithCovarianceStamped"
-
-
-def key(ts, domain, topic, typename):
-    pkg, _, name = typename.split("/")
-    return f"{domain}/{topic.strip('/')}/{pkg}::msg::dds_::{name}_/{ts.hash_rihs01(typename)}"
 
 
 def main():
@@ -34,18 +29,14 @@ def main():
     args = ap.parse_args()
     # A peer that hangs says where, and ends, instead of holding up the test.
     faulthandler.dump_traceback_later(40, exit=True)
-    ts = get_typestore(Stores.ROS2_KILTED)
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    s = zenoh.open(conf)
+    ts = typestore()
+    s = open_client(args.connect)
     zid = str(s.zid())
     ns = args.ns.strip("/")
     tokens = sorted(str(r.ok.key_expr) for r in s.liveliness().get("@ros2_lv/0/**", timeout=5.0) if r.ok)
 
     goals = queue.Queue()
-    goal_key = key(ts, 0, f"{ns}/goal_pose", POSE)
+    goal_key = data_key(ts, 0, f"{ns}/goal_pose", POSE)
     sub = s.declare_subscriber(goal_key, lambda sample: goals.put(sample))
     node = s.liveliness().declare_token(f"@ros2_lv/0/{zid}/0/0/NN/%/%{ns}/nav")
     hash_ = ts.hash_rihs01(POSE)
@@ -65,7 +56,7 @@ def main():
             covariance=__import__("numpy").zeros(36)),
     )
     cdr = bytes(ts.serialize_cdr(amcl, AMCL))
-    amcl_key = key(ts, 0, f"{ns}/amcl_pose", AMCL)
+    amcl_key = data_key(ts, 0, f"{ns}/amcl_pose", AMCL)
     my_gid = bytes(range(16))
     good = z_serialize((Int64(1), Int64(time.time_ns()), my_gid)).to_bytes()
     s.put(amcl_key, cdr)                              # no attachment

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 from zenoh.ext import Int64, z_deserialize, z_serialize
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from ros2_common import data_key, dds_name, open_client, typestore
 
 POSE = "geometry_msgs/msg/PoseStamped"
 AMCL = "geometry_msgs/msg/PoseWithCovarianceStamped"
@@ -41,28 +41,13 @@ RATE_HZ = 20.0
 DRIVE_S = 0.2
 
 
-def typestore():
-    ts = get_typestore(Stores.ROS2_KILTED)
-    here = Path(__file__).parent / "ros2_msgs" / "vision_msgs"
-    add = {}
-    for f in sorted(here.glob("*.msg")):
-        add.update(get_types_from_msg(f.read_text(), f"vision_msgs/msg/{f.stem}"))
-    ts.register(add)
-    return ts
-
-
-def dds_name(typename):
-    pkg, _, name = typename.split("/")
-    return f"{pkg}::msg::dds_::{name}_"
-
-
 class Publisher:
     """A publisher as rmw_zenoh makes one: its data key, its token, an attachment per sample."""
 
     def __init__(self, robot, topic, typename, eid, qos):
         self.robot = robot
         ts, ns = robot.ts, robot.ns
-        self.key = f"{robot.domain}/{ns}/{topic}/{dds_name(typename)}/{ts.hash_rihs01(typename)}"
+        self.key = data_key(ts, robot.domain, f"{ns}/{topic}", typename)
         self.typename = typename
         self.gid = bytes([eid] * 16)
         self.seq = 0
@@ -95,7 +80,7 @@ class Robot:
         self.node = session.liveliness().declare_token(
             f"@ros2_lv/{self.domain}/{self.zid}/{node_id}/{node_id}/NN/%/%{self.ns}/nav")
         self.inbox = queue.Queue()
-        goal_key = f"{self.domain}/{self.ns}/goal_pose/{dds_name(POSE)}/{ts.hash_rihs01(POSE)}"
+        goal_key = data_key(ts, self.domain, f"{self.ns}/goal_pose", POSE)
         self.sub = session.declare_subscriber(goal_key, lambda s: self.inbox.put(s))
         self.sub_token = session.liveliness().declare_token(
             f"{self.node_prefix(node_id * 10 + 1)}/MS/%/%{self.ns}/nav/%{self.ns}%goal_pose/"
@@ -213,11 +198,7 @@ def main():
     faulthandler.dump_traceback_later(args.timeout_s, exit=True)
     world = json.loads(Path(args.world).read_text())
     ts = typestore()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(args.connect)
     robots = [Robot(session, ts, world, spec, i + 1, args.pose) for i, spec in enumerate(world["robots"])]
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()

@@ -76,11 +76,6 @@ fn stamp(t: u64) -> Header {
     }
 }
 
-fn ros_point(p: [f64; 3]) -> Point {
-    let [x, y, z] = frame::point_to_ros(p);
-    Point { x, y, z }
-}
-
 fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRGBA {
     ColorRGBA { r, g, b, a }
 }
@@ -246,7 +241,7 @@ impl Ros2Converter {
             if let Some(p) = w.get(*l as usize) {
                 let goal = PoseStamped {
                     header: stamp(t),
-                    pose: at(ros_point(*p)),
+                    pose: at(Point::from_sarp(*p)),
                 };
                 push(out, &format!("/{}/goal_pose", c.robot_id), t, &goal);
             }
@@ -254,8 +249,8 @@ impl Ros2Converter {
         let mut markers = MarkerArray::default();
         for (i, p) in c.belief.iter().enumerate() {
             let position = match waypoints {
-                Some(w) => ros_point(w[i]),
-                None => ros_point([0.5 * i as f64, 0.0, -1.0]),
+                Some(w) => Point::from_sarp(w[i]),
+                None => Point::from_sarp([0.5 * i as f64, 0.0, -1.0]),
             };
             let d = 0.08 + 0.6 * p.clamp(0.0, 1.0).sqrt();
             let mut m = marker(t, "belief", i as i32, Marker::SPHERE);
@@ -278,7 +273,7 @@ impl Ros2Converter {
             ..marker(t, "graph", 0, Marker::CUBE)
         }];
         for i in self.instances.values() {
-            let p = ros_point([i.position.x, i.position.y, i.position.z]);
+            let p = Point::from_sarp([i.position.x, i.position.y, i.position.z]);
             let id = (i.id % i32::MAX as u64) as i32;
             let mut c = marker(t, "instances", id, Marker::CUBE);
             c.pose = at(p);
@@ -303,10 +298,10 @@ impl Ros2Converter {
             if let (Some(a), Some(b)) = (self.instances.get(s), self.instances.get(o)) {
                 lines
                     .points
-                    .push(ros_point([a.position.x, a.position.y, a.position.z]));
+                    .push(Point::from_sarp([a.position.x, a.position.y, a.position.z]));
                 lines
                     .points
-                    .push(ros_point([b.position.x, b.position.y, b.position.z]));
+                    .push(Point::from_sarp([b.position.x, b.position.y, b.position.z]));
             }
         }
         markers.push(lines);
@@ -349,7 +344,7 @@ fn waypoint_markers(m: &MapGeometry, t: u64) -> MarkerArray {
     let mut markers = Vec::new();
     for (i, w) in m.waypoints.iter().enumerate() {
         let mut s = marker(t, "waypoints", i as i32, Marker::CYLINDER);
-        s.pose = at(ros_point(*w));
+        s.pose = at(Point::from_sarp(*w));
         s.scale = Vector3 {
             x: 0.2,
             y: 0.2,
@@ -368,8 +363,8 @@ fn waypoint_markers(m: &MapGeometry, t: u64) -> MarkerArray {
     edges.color = color(0.6, 0.6, 0.6, 1.0);
     for (a, b) in &m.edges {
         if let (Some(p), Some(q)) = (m.waypoints.get(*a), m.waypoints.get(*b)) {
-            edges.points.push(ros_point(*p));
-            edges.points.push(ros_point(*q));
+            edges.points.push(Point::from_sarp(*p));
+            edges.points.push(Point::from_sarp(*q));
         }
     }
     markers.push(edges);

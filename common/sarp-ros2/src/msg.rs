@@ -157,6 +157,14 @@ pub mod geometry_msgs {
         pub w: f64,
     }
 
+    impl Point {
+        /// A point of sarp's world frame (y up) in ROS's map frame (z up): [`crate::frame`].
+        pub fn from_sarp(p: [f64; 3]) -> Self {
+            let [x, y, z] = crate::frame::point_to_ros(p);
+            Point { x, y, z }
+        }
+    }
+
     impl Default for Quaternion {
         /// The identity, as ROS defaults it.
         fn default() -> Self {
@@ -330,7 +338,7 @@ pub mod tf2_msgs {
 
 pub mod vision_msgs {
     use super::geometry_msgs::{
-        Pose, PoseWithCovariance, Vector3, POSE, POSE_WITH_COVARIANCE, VECTOR3,
+        Point, Pose, PoseWithCovariance, Quaternion, Vector3, POSE, POSE_WITH_COVARIANCE, VECTOR3,
     };
     use super::std_msgs::{Header, HEADER};
     use super::*;
@@ -363,6 +371,46 @@ pub mod vision_msgs {
         pub results: Vec<ObjectHypothesisWithPose>,
         pub bbox: BoundingBox3D,
         pub id: String,
+    }
+
+    impl Detection3D {
+        /// One object as a 3-D detector reports it: a cube of `size` metres a side, upright at
+        /// `center`, with the single hypothesis `class_id` at `score` (its pose the box's).
+        pub fn single(
+            header: Header,
+            class_id: &str,
+            score: f64,
+            center: Point,
+            size: f64,
+            id: String,
+        ) -> Self {
+            let pose = Pose {
+                position: center,
+                orientation: Quaternion::default(),
+            };
+            Detection3D {
+                header,
+                results: vec![ObjectHypothesisWithPose {
+                    hypothesis: ObjectHypothesis {
+                        class_id: class_id.into(),
+                        score,
+                    },
+                    pose: PoseWithCovariance {
+                        pose,
+                        covariance: [0.0; 36],
+                    },
+                }],
+                bbox: BoundingBox3D {
+                    center: pose,
+                    size: Vector3 {
+                        x: size,
+                        y: size,
+                        z: size,
+                    },
+                },
+                id,
+            }
+        }
     }
 
     /// A detector's output for one frame.

@@ -740,9 +740,7 @@ mod tests {
     use sarp_ros2::msg::geometry_msgs::{
         PoseWithCovariance, Quaternion, TransformStamped, Vector3,
     };
-    use sarp_ros2::msg::vision_msgs::{
-        BoundingBox3D, Detection3D, ObjectHypothesis, ObjectHypothesisWithPose,
-    };
+    use sarp_ros2::msg::vision_msgs::Detection3D;
     use sarp_wire::TaskOutcome;
     use sarp_world::WaypointMap;
     use std::f64::consts::FRAC_PI_2;
@@ -816,39 +814,16 @@ mod tests {
             detections: items
                 .iter()
                 .map(|(class, score, [x, y, z], frame)| {
-                    let pose = Pose {
-                        position: Point {
-                            x: *x,
-                            y: *y,
-                            z: *z,
-                        },
-                        orientation: Quaternion::default(),
+                    let header = Header {
+                        stamp: Time::default(),
+                        frame_id: (*frame).into(),
                     };
-                    Detection3D {
-                        header: Header {
-                            stamp: Time::default(),
-                            frame_id: (*frame).into(),
-                        },
-                        results: vec![ObjectHypothesisWithPose {
-                            hypothesis: ObjectHypothesis {
-                                class_id: (*class).into(),
-                                score: *score,
-                            },
-                            pose: PoseWithCovariance {
-                                pose,
-                                covariance: [0.0; 36],
-                            },
-                        }],
-                        bbox: BoundingBox3D {
-                            center: pose,
-                            size: Vector3 {
-                                x: 0.2,
-                                y: 0.2,
-                                z: 0.2,
-                            },
-                        },
-                        id: String::new(),
-                    }
+                    let at = Point {
+                        x: *x,
+                        y: *y,
+                        z: *z,
+                    };
+                    Detection3D::single(header, class, *score, at, 0.2, String::new())
                 })
                 .collect(),
         }

@@ -9,7 +9,6 @@ use nalgebra::Point3;
 use ros2_bridge::core::{BridgeCore, Output, Vocabulary};
 use ros2_bridge::{BridgeSettings, BridgeWorld};
 use sarp_bus::core::Now;
-use sarp_ros2::frame;
 use sarp_ros2::msg::builtin_interfaces::Time;
 use sarp_ros2::msg::geometry_msgs::*;
 use sarp_ros2::msg::std_msgs::Header;
@@ -28,8 +27,7 @@ fn header() -> Header {
 }
 
 fn ros(p: &Point3<f64>) -> Point {
-    let [x, y, z] = frame::point_to_ros([p.x, p.y, p.z]);
-    Point { x, y, z }
+    Point::from_sarp(p.coords.into())
 }
 
 #[test]
@@ -83,28 +81,14 @@ fn boxes_at_the_true_positions_give_the_simulators_relations() {
             .entities
             .iter()
             .map(|e| {
-                let pose = Pose {
-                    position: ros(&e.position),
-                    orientation: Quaternion::default(),
-                };
-                Detection3D {
-                    header: header(),
-                    results: vec![ObjectHypothesisWithPose {
-                        hypothesis: ObjectHypothesis {
-                            class_id: e.label.clone(),
-                            score: 1.0,
-                        },
-                        pose: PoseWithCovariance {
-                            pose,
-                            covariance: [0.0; 36],
-                        },
-                    }],
-                    bbox: BoundingBox3D {
-                        center: pose,
-                        size: Vector3::default(),
-                    },
-                    id: e.key.clone(),
-                }
+                Detection3D::single(
+                    header(),
+                    &e.label,
+                    1.0,
+                    ros(&e.position),
+                    0.0,
+                    e.key.clone(),
+                )
             })
             .collect();
         let refused = core.on_detections(

@@ -20,12 +20,10 @@ use sarp_ros2::frame;
 use sarp_ros2::keys::Qos;
 use sarp_ros2::msg::builtin_interfaces::Time;
 use sarp_ros2::msg::geometry_msgs::{
-    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Vector3,
+    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion,
 };
 use sarp_ros2::msg::std_msgs::Header;
-use sarp_ros2::msg::vision_msgs::{
-    BoundingBox3D, Detection3D, Detection3DArray, ObjectHypothesis, ObjectHypothesisWithPose,
-};
+use sarp_ros2::msg::vision_msgs::{Detection3D, Detection3DArray};
 use sarp_sim::{robot_seed, Motion, SimRobot};
 use sarp_wire::TaskSpec;
 use sarp_world::{Scene, SearchMap};
@@ -92,8 +90,7 @@ fn header(now: Now) -> Header {
 }
 
 fn ros_point(p: &Point3<f64>) -> Point {
-    let [x, y, z] = frame::point_to_ros([p.x, p.y, p.z]);
-    Point { x, y, z }
+    Point::from_sarp(p.coords.into())
 }
 
 impl<'a, M: SearchMap> Ros2SimCore<'a, M> {
@@ -234,33 +231,9 @@ fn boxes_of(g: &sarp_wire::LocalSceneGraph, now: Now) -> Detection3DArray {
         .iter()
         .enumerate()
         .map(|(k, d)| {
-            let at = g.pose * d.centroid_camera;
-            let pose = Pose {
-                position: ros_point(&at),
-                orientation: Quaternion::default(),
-            };
-            Detection3D {
-                header: header(now),
-                results: vec![ObjectHypothesisWithPose {
-                    hypothesis: ObjectHypothesis {
-                        class_id: d.label.clone(),
-                        score: f64::from(d.score),
-                    },
-                    pose: PoseWithCovariance {
-                        pose,
-                        covariance: [0.0; 36],
-                    },
-                }],
-                bbox: BoundingBox3D {
-                    center: pose,
-                    size: Vector3 {
-                        x: 0.2,
-                        y: 0.2,
-                        z: 0.2,
-                    },
-                },
-                id: format!("{}-{k}", g.seq),
-            }
+            let at = ros_point(&(g.pose * d.centroid_camera));
+            let (score, id) = (f64::from(d.score), format!("{}-{k}", g.seq));
+            Detection3D::single(header(now), &d.label, score, at, 0.2, id)
         })
         .collect();
     Detection3DArray {

@@ -28,16 +28,14 @@ use nalgebra::Point3;
 use ros2_bridge::core::{BridgeCore, Output, Vocabulary};
 use ros2_bridge::{BridgeSettings, BridgeWorld};
 use sarp_bus::core::Now;
-use sarp_bus::{free_port, loopback_endpoint, Bus, Mode, ZenohArgs};
+use sarp_bus::{Bus, ZenohArgs};
 use sarp_ros2::msg::builtin_interfaces::Time;
 use sarp_ros2::msg::geometry_msgs::{
-    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Vector3,
+    Point, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion,
 };
 use sarp_ros2::msg::std_msgs::Header;
-use sarp_ros2::msg::vision_msgs::{
-    BoundingBox3D, Detection3D, Detection3DArray, ObjectHypothesis, ObjectHypothesisWithPose,
-};
-use sarp_ros2::{frame, Message};
+use sarp_ros2::msg::vision_msgs::{Detection3D, Detection3DArray};
+use sarp_ros2::Message;
 use sarp_system::{run_search, SearchConfig, SystemSetup};
 use sarp_wire::{TaskEvent, TaskSpec};
 use sarp_world::SearchMap;
@@ -45,29 +43,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const TARGET_MS: f64 = 1.0;
-
-/// A router on a free loopback port, and a client's arguments.
-async fn router(fleet: &str) -> anyhow::Result<(zenoh::Session, ZenohArgs)> {
-    let endpoint = loopback_endpoint(free_port()?);
-    let args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![endpoint.clone()],
-        no_multicast_scouting: true,
-        fleet: fleet.to_owned(),
-        ..Default::default()
-    };
-    let router = zenoh::open(args.to_config()?)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
-    let client = ZenohArgs {
-        mode: Some(Mode::Client),
-        connect: vec![endpoint],
-        no_multicast_scouting: true,
-        fleet: fleet.to_owned(),
-        ..Default::default()
-    };
-    Ok((router, client))
-}
 
 /// Arrivals (ns since the epoch) and, for goals, their sequence numbers, as they came.
 type Arrivals = Arc<Mutex<Vec<(u64, i64)>>>;
@@ -91,7 +66,7 @@ struct Legs {
 /// `runs` ROS 2 searches (1 robot, FloorPlan1, seeds 1, 2, ...) through a router, after a
 /// warm-up search that is not counted (the policy's first solve, the first links).
 async fn ros2_searches(setup: &Arc<SystemSetup>, fleet: &str, runs: u64) -> anyhow::Result<Legs> {
-    let (router, client) = router(fleet).await?;
+    let (router, client) = super::net::loopback_router(fleet).await?;
     let robot = Bus::open(&client, "bench-robot").await?;
     // The goals taken in Zenoh's callback, as the commands are (below): both arrivals stamped
     // without a task's wake-up in between.
@@ -171,7 +146,7 @@ async fn ros2_searches(setup: &Arc<SystemSetup>, fleet: &str, runs: u64) -> anyh
 
 /// Raw Zenoh round trips between two clients of a router (ms).
 async fn routed_round_trips(fleet: &str, n: u64) -> anyhow::Result<Vec<f64>> {
-    let (router, client) = router(fleet).await?;
+    let (router, client) = super::net::loopback_router(fleet).await?;
     let (a, b) = (
         Bus::open(&client, "ping").await?,
         Bus::open(&client, "echo").await?,
@@ -192,8 +167,7 @@ fn header() -> Header {
 }
 
 fn ros_point(p: &Point3<f64>) -> Point {
-    let [x, y, z] = frame::point_to_ros([p.x, p.y, p.z]);
-    Point { x, y, z }
+    Point::from_sarp(p.coords.into())
 }
 
 /// The boxes of every entity of `scene` as a detector sends them (CDR, in the `map` frame).
@@ -202,32 +176,8 @@ fn boxes_of(scene: &sarp_world::Scene) -> Vec<u8> {
         .entities
         .iter()
         .map(|e| {
-            let pose = Pose {
-                position: ros_point(&e.position),
-                orientation: Quaternion::default(),
-            };
-            Detection3D {
-                header: header(),
-                results: vec![ObjectHypothesisWithPose {
-                    hypothesis: ObjectHypothesis {
-                        class_id: e.label.clone(),
-                        score: 0.9,
-                    },
-                    pose: PoseWithCovariance {
-                        pose,
-                        covariance: [0.0; 36],
-                    },
-                }],
-                bbox: BoundingBox3D {
-                    center: pose,
-                    size: Vector3 {
-                        x: 0.2,
-                        y: 0.2,
-                        z: 0.2,
-                    },
-                },
-                id: e.key.clone(),
-            }
+            let at = ros_point(&e.position);
+            Detection3D::single(header(), &e.label, 0.9, at, 0.2, e.key.clone())
         })
         .collect();
     sarp_ros2::encode(&Detection3DArray {

@@ -6,7 +6,7 @@ use super::net::Net;
 use super::{quantile, BenchName, Ctx, Figure};
 use anyhow::Context;
 use sarp_agent::{build_agent, AgentSpec, RobotObservation, Task};
-use sarp_bus::{free_port, loopback_endpoint, Mode, ZenohArgs};
+use sarp_bus::ZenohArgs;
 use sarp_system::{run_search, SearchConfig, SearchReport, SystemSetup};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -179,25 +179,13 @@ pub(super) async fn routed_searches(
     fleet: &str,
     runs: u64,
 ) -> anyhow::Result<Vec<f64>> {
-    let endpoint = loopback_endpoint(free_port()?);
-    let router_args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![endpoint.clone()],
-        no_multicast_scouting: true,
-        fleet: fleet.to_owned(),
-        ..Default::default()
-    };
-    let router = zenoh::open(router_args.to_config()?)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
+    let (router, client) = super::net::loopback_router(fleet).await?;
+    let routed_fleet = format!("{fleet}-routed");
     let (routed, _, _) = searches(
         setup,
         ZenohArgs {
-            mode: Some(Mode::Client),
-            connect: vec![endpoint],
-            no_multicast_scouting: true,
-            fleet: format!("{fleet}-routed"),
-            ..Default::default()
+            fleet: routed_fleet,
+            ..client
         },
         runs,
     )

@@ -65,6 +65,30 @@ impl Net {
     }
 }
 
+/// A Zenoh router on a free loopback port (as a deployment's: every other session its
+/// client), and the arguments of a client of it.
+pub async fn loopback_router(fleet: &str) -> anyhow::Result<(zenoh::Session, ZenohArgs)> {
+    let endpoint = loopback_endpoint(free_port()?);
+    let args = ZenohArgs {
+        mode: Some(Mode::Router),
+        listen: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        fleet: fleet.to_owned(),
+        ..Default::default()
+    };
+    let router = zenoh::open(args.to_config()?)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot start the router on {endpoint}: {e}"))?;
+    let client = ZenohArgs {
+        mode: Some(Mode::Client),
+        connect: vec![endpoint],
+        no_multicast_scouting: true,
+        fleet: fleet.to_owned(),
+        ..Default::default()
+    };
+    Ok((router, client))
+}
+
 /// Counts the samples on a key expression from Zenoh's callback (no queue, no decoding): the
 /// fastest a subscriber can take delivery, and so the reference receiver of every bench.
 pub struct Counter {
