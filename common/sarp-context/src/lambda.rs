@@ -70,7 +70,7 @@ pub struct Lambda {
 
 /// `lambda(l)` for the target `target` given the global graph's `labels` and relation
 /// `triplets` (subject, predicate, object) and the labels seen at each location, with the
-/// network and potentials of `options`.
+/// network and potentials of `options`: [`context_network`] solved by [`lambda_on`].
 pub fn context_lambda(
     dataset: &(impl CooccurrenceCounts + ?Sized),
     target: &str,
@@ -79,6 +79,20 @@ pub fn context_lambda(
     locations: &[Vec<String>],
     options: &ContextOptions,
 ) -> Result<Lambda, InferenceError> {
+    let network = context_network(dataset, target, labels, triplets, options);
+    lambda_on(&network, locations, options)
+}
+
+/// The Markov network of [`context_lambda`]: a function of the sets of `labels` and
+/// `triplets` (sorted and de-duplicated here when they are not), so that a caller may keep it
+/// while the graph's labels and triplets stay the same (`crate::ContextCache`).
+pub fn context_network<L: AsRef<str> + Ord + Clone, T: AsRef<str> + Ord + Clone>(
+    dataset: &(impl CooccurrenceCounts + ?Sized),
+    target: &str,
+    labels: &[L],
+    triplets: &[(T, T, T)],
+    options: &ContextOptions,
+) -> MarkovNetwork {
     // The global graph hands both over sorted and distinct: copied only when they are not.
     let labels = sorted_distinct(labels);
     let triplets = sorted_distinct(triplets);
@@ -89,8 +103,18 @@ pub fn context_lambda(
         options.topology,
         options.potentials,
     );
-    network.add_local_graph(&labels, &triplets, dataset);
-    let rep = likelihoods_with(&network, locations, &options.bp)?;
+    network.add_graph(&labels, &triplets, dataset);
+    network
+}
+
+/// `lambda(l)` on a built network (of [`context_network`] with the same `options`) for the
+/// labels seen at each location.
+pub fn lambda_on(
+    network: &MarkovNetwork,
+    locations: &[Vec<String>],
+    options: &ContextOptions,
+) -> Result<Lambda, InferenceError> {
+    let rep = likelihoods_with(network, locations, &options.bp)?;
     let values = if options.potentials == Potentials::Conditional {
         rep.values.iter().map(|v| v.clamp(0.0, 1.0)).collect()
     } else {

@@ -40,11 +40,13 @@ pub use dataset::{
 };
 pub use exact::exact_marginals;
 pub use factor_graph::{Evidence, Factor, FactorError, FactorGraph, InferenceError};
-pub use lambda::{context_lambda, context_prior, ContextOptions, Lambda};
+pub use lambda::{
+    context_lambda, context_network, context_prior, lambda_on, ContextOptions, Lambda,
+};
 pub use likelihood::{likelihoods, likelihoods_with, LikelihoodReport};
 pub use marginals::{marginals_report, MarginalsReport};
 pub use network::{Edge, MarkovNetwork, Topology, Q_NODE, Q_PRIME_NODE};
-pub use on_graph::{graph_lambda, graph_prior, GraphQuery};
+pub use on_graph::{graph_lambda, graph_prior, ContextCache, GraphQuery};
 pub use source::{ContextData, DatasetSource, DEFAULT_PRIOR_DATASET, VG_FILE};
 pub use uai::{read_evidence, read_uai, write_evidence, write_uai, UaiError};
 pub use vg::{TotalImages, VgCooccurrence, VgTable};

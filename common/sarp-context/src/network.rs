@@ -38,6 +38,7 @@
 //! potential they were given.
 
 use crate::{FastMap, FastSet};
+use std::cmp::Ordering;
 use std::collections::VecDeque;
 
 use crate::calc_phi::{CalcPhi, EdgeCounts, PairPotential, Potentials, Relation};
@@ -105,7 +106,7 @@ pub struct Edge {
     pub active: bool,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct MarkovNetwork {
     target: String,
     calc: CalcPhi,
@@ -248,26 +249,101 @@ impl MarkovNetwork {
         triplets: &[Triplet],
         data: &(impl CooccurrenceCounts + ?Sized),
     ) -> usize {
+        self.add_graph(labels, triplets, data)
+    }
+
+    /// [`Self::add_local_graph`] on borrowed or owned names.
+    pub(crate) fn add_graph<L: AsRef<str>, T: AsRef<str>>(
+        &mut self,
+        labels: &[L],
+        triplets: &[(T, T, T)],
+        data: &(impl CooccurrenceCounts + ?Sized),
+    ) -> usize {
         let before = self.edges.len();
         for l in labels {
-            self.ensure_node(l, data);
+            self.ensure_node(l.as_ref(), data);
         }
         for (s, p, o) in triplets {
-            let a = self.ensure_node(s, data);
-            let b = self.ensure_node(o, data);
-            if a == b {
-                continue;
-            }
-            let rel = Relation::Predicate(p.clone());
-            if self.edge_keys.contains(&(a, rel.clone(), b)) {
-                continue;
-            }
-            let counts = CalcPhi::counts_for(self.potentials, data, s, &rel, o);
-            self.edge_keys.insert((a, rel.clone(), b));
-            self.push_edge(a, b, rel, counts);
+            self.add_relation((s.as_ref(), p.as_ref(), o.as_ref()), data);
         }
         self.orient();
         self.edges.len() - before
+    }
+
+    /// Appends the edge of one relation unless it is a self-loop or already there.
+    fn add_relation(
+        &mut self,
+        (s, p, o): (&str, &str, &str),
+        data: &(impl CooccurrenceCounts + ?Sized),
+    ) {
+        let a = self.ensure_node(s, data);
+        let b = self.ensure_node(o, data);
+        if a == b {
+            return;
+        }
+        let rel = Relation::Predicate(p.to_owned());
+        if self.edge_keys.contains(&(a, rel.clone(), b)) {
+            return;
+        }
+        let counts = CalcPhi::counts_for(self.potentials, data, s, &rel, o);
+        self.edge_keys.insert((a, rel.clone(), b));
+        self.push_edge(a, b, rel, counts);
+    }
+
+    /// Makes this network the one a new network given `labels` and then `triplets` in one
+    /// [`Self::add_local_graph`] builds, when this one was built so from the same labels and
+    /// other triplets (both sorted and distinct, as `context_network` hands them over): the
+    /// relations that stayed keep their edges and counts, those gone lose theirs, new ones
+    /// query `data`, and the orientation is recomputed. Equal, field for field, to the
+    /// network built afresh (tests), at the cost of the change and one pass over the edges.
+    pub fn replace_relations<T: AsRef<str>>(
+        &mut self,
+        triplets: &[(T, T, T)],
+        data: &(impl CooccurrenceCounts + ?Sized),
+    ) {
+        // Relation edges follow the co-occurrence ones, in the order of their triplets.
+        let first = self
+            .edges
+            .iter()
+            .position(|e| matches!(e.relation, Relation::Predicate(_)))
+            .unwrap_or(self.edges.len());
+        let old = self.edges.split_off(first);
+        let mut kept = old.into_iter().peekable();
+        for (s, p, o) in triplets {
+            let t = (s.as_ref(), p.as_ref(), o.as_ref());
+            loop {
+                let order = kept.peek().map(|e| self.edge_triplet(e).cmp(&t));
+                match order {
+                    // An edge of a relation no longer there goes, with its key.
+                    Some(Ordering::Less) => {
+                        let gone = kept.next().expect("peeked");
+                        self.edge_keys.remove(&(gone.a, gone.relation, gone.b));
+                    }
+                    Some(Ordering::Equal) => {
+                        let e = kept.next().expect("peeked");
+                        self.edges.push(e);
+                        break;
+                    }
+                    Some(Ordering::Greater) | None => {
+                        self.add_relation(t, data);
+                        break;
+                    }
+                }
+            }
+        }
+        for gone in kept {
+            self.edge_keys.remove(&(gone.a, gone.relation, gone.b));
+        }
+        self.orient();
+    }
+
+    /// The (subject, predicate, object) of a relation edge.
+    fn edge_triplet<'a>(&'a self, e: &'a Edge) -> (&'a str, &'a str, &'a str) {
+        let p = match &e.relation {
+            Relation::Predicate(p) => p.as_str(),
+            Relation::CoOccurrence => "",
+        };
+        (self.names[e.a].as_str(), p, self.names[e.b].as_str())
     }
 
     /// Conditional potentials: the spanning forest from `Q` and each tree edge's

@@ -53,7 +53,8 @@
 //! after a restore it starts at `min(evidence, (observations - 1) * ln(p_real / p_false))`.
 
 use crate::error::FusionError;
-use crate::tables::{FastMap, IdList, Instances, RelKey, Slot};
+use crate::stamp::{Edits, Stamp};
+use crate::tables::{ColumnList, FastMap, IdList, Instances, LabelTriplet, RelKey, Slot, Standing};
 use nalgebra::Point3;
 use sarp_wire::{GraphDelta, GraphSnapshot, Instance, InstanceRelation, LocalSceneGraph};
 use std::collections::{BTreeSet, VecDeque};
@@ -244,8 +245,10 @@ pub struct GlobalGraph {
     /// match radius overlaps ([`Self::columns_within`]) and measures the 3-D distance to what
     /// they hold.
     index: Vec<FastMap<Column, IdList>>,
-    /// Instances by floor column, for the ones a camera has in view.
-    columns: FastMap<Column, IdList>,
+    /// Instances by floor column with their labels and floor positions, for the ones a
+    /// camera has in view and the labels near a waypoint; a column once occupied keeps its
+    /// entry (and its last edit) when it empties.
+    columns: FastMap<Column, ColumnList>,
     /// Images fused since the graph was built or restored: forgetting's clock.
     images: u64,
     /// Instances seen once, with the image that created them, oldest first. Built when the
@@ -257,6 +260,8 @@ pub struct GlobalGraph {
     forgotten: u64,
     /// Of `forgotten`, the instances removed by misses.
     forgotten_by_misses: u64,
+    /// Where the instances last changed, for readers that keep what they read ([`Stamp`]).
+    edits: Edits,
 }
 
 impl GlobalGraph {
@@ -274,6 +279,7 @@ impl GlobalGraph {
             existence: None,
             forgotten: 0,
             forgotten_by_misses: 0,
+            edits: Edits::default(),
         })
     }
 
@@ -384,11 +390,9 @@ impl GlobalGraph {
                 }
             }
         }
-        if let Some(set) = self.columns.get_mut(&col) {
-            set.remove(id);
-            if set.is_empty() {
-                self.columns.remove(&col);
-            }
+        if let Some(list) = self.columns.get_mut(&col) {
+            list.remove(id);
+            list.edited = self.edits.next();
         }
     }
 
@@ -400,7 +404,18 @@ impl GlobalGraph {
             self.index.resize_with(label + 1, FastMap::default);
         }
         self.index[label].entry(col).or_default().insert(id);
-        self.columns.entry(col).or_default().insert(id);
+        let list = self.columns.entry(col).or_default();
+        list.put(Standing::new(id, label as u32, position));
+        list.edited = self.edits.next();
+    }
+
+    /// Moves `id` to `position` within the column it stands in.
+    fn stand(&mut self, id: u64, label: u32, position: &Point3<f64>) {
+        let col = self.column(position);
+        if let Some(list) = self.columns.get_mut(&col) {
+            list.put(Standing::new(id, label, position));
+            list.edited = self.edits.next();
+        }
     }
 
     /// A re-sighting of instance `id` by `robot` at `w`: the running mean moves, the robot
@@ -413,6 +428,8 @@ impl GlobalGraph {
         if self.column(&from) != self.column(&to) {
             self.unindex_at(id, label, &from);
             self.index_at(id, label, &to);
+        } else {
+            self.stand(id, label, &to);
         }
         Some(observations)
     }
@@ -422,7 +439,9 @@ impl GlobalGraph {
         let unmoved = self.instances.get(id).is_some_and(|old| {
             old.label == slot.label && self.column(&old.position) == self.column(&slot.position)
         });
-        if !unmoved {
+        if unmoved {
+            self.stand(id, slot.label, &slot.position);
+        } else {
             self.unindex(id);
             self.index_at(id, slot.label, &slot.position);
         }
@@ -490,35 +509,45 @@ impl GlobalGraph {
     /// id: from the columns the radius overlaps, or from every instance when those columns
     /// outnumber the graph's occupied ones (a radius of kilometres).
     fn ids_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<u64> {
+        let mut ids = self.ids_near_unordered(p, radius_m);
+        ids.sort_unstable();
+        ids
+    }
+
+    /// [`Self::ids_near`] in no particular order.
+    fn ids_near_unordered(&self, p: &Point3<f64>, radius_m: f64) -> Vec<u64> {
+        let mut ids = Vec::new();
+        self.for_each_near(p, radius_m, |s| ids.push(s.id));
+        ids
+    }
+
+    /// Calls `f` with every instance whose floor-plane distance to `p` is at most `radius_m`,
+    /// in no particular order: from the columns the radius overlaps, or from every instance
+    /// when those columns outnumber the graph's occupied ones (a radius of kilometres).
+    fn for_each_near(&self, p: &Point3<f64>, radius_m: f64, mut f: impl FnMut(&Standing)) {
         let (lo, hi) = self.columns_within(p, radius_m);
         let span = |a: i64, b: i64| (i128::from(b) - i128::from(a) + 1).max(0);
         let probes = span(lo[0], hi[0]) * span(lo[1], hi[1]);
-        let mut ids = Vec::new();
         if probes > self.columns.len() as i128 {
-            ids.extend(
-                self.instances
-                    .iter()
-                    .filter(|(_, i)| near(&i.position, p, radius_m))
-                    .map(|(id, _)| id),
-            );
-            return ids;
+            for (id, i) in self.instances.iter() {
+                if near(&i.position, p, radius_m) {
+                    f(&Standing::new(id, i.label, &i.position));
+                }
+            }
+            return;
         }
         for x in lo[0]..=hi[0] {
             for z in lo[1]..=hi[1] {
-                let Some(set) = self.columns.get(&[x, z]) else {
+                let Some(list) = self.columns.get(&[x, z]) else {
                     continue;
                 };
-                for &id in set.iter() {
-                    if let Some(i) = self.instances.get(id) {
-                        if near(&i.position, p, radius_m) {
-                            ids.push(id);
-                        }
+                for s in list.iter() {
+                    if near_floor(s.x, s.z, p, radius_m) {
+                        f(s);
                     }
                 }
             }
         }
-        ids.sort_unstable();
-        ids
     }
 
     /// The existence scores, built from the graph at the first fuse: an instance starts at
@@ -856,58 +885,104 @@ impl GlobalGraph {
     /// The distinct labels of [`Self::instances_near`], sorted: the evidence at a waypoint.
     /// Its cost is the instances near `p`, not the graph's size.
     pub fn labels_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<String> {
-        let ids = self.ids_near(p, radius_m);
-        self.label_names(ids.iter().filter_map(|&id| self.instances.get(id)))
+        let mut seen = vec![false; self.instances.labels.len()];
+        self.for_each_near(p, radius_m, |s| seen[s.label as usize] = true);
+        let labels = (0..seen.len() as u32).filter(|&l| seen[l as usize]);
+        self.label_names(labels)
+            .into_iter()
+            .map(str::to_owned)
+            .collect()
     }
 
-    /// Every distinct labels (all instances), sorted.
+    /// Every distinct label (all instances), sorted. Its cost is the labels, not the
+    /// instances: the graph counts them as they come and go.
     pub fn labels(&self) -> Vec<String> {
-        self.label_names(self.instances.unordered())
+        self.label_strs().into_iter().map(str::to_owned).collect()
     }
 
-    /// The distinct labels of `slots`, sorted by text.
-    fn label_names<'a>(&'a self, slots: impl Iterator<Item = &'a Slot>) -> Vec<String> {
-        // A sorted vector, not trees: a bias request asks this for every waypoint. Interned
-        // names are distinct, so ids sorted by name have their repeats side by side.
+    /// [`Self::labels`], borrowed.
+    pub fn label_strs(&self) -> Vec<&str> {
+        self.label_names(self.instances.label_ids())
+    }
+
+    /// Distinct interned labels as their names, sorted by text.
+    fn label_names(&self, labels: impl Iterator<Item = u32>) -> Vec<&str> {
         let names = &self.instances.labels;
-        let mut ids: Vec<u32> = slots.map(|i| i.label).collect();
+        let mut ids: Vec<u32> = labels.collect();
         ids.sort_unstable_by(|&a, &b| names.cmp(a, b));
-        ids.dedup();
-        ids.into_iter().map(|l| names.name(l).to_owned()).collect()
+        ids.into_iter().map(|l| names.name(l)).collect()
     }
 
     /// The distinct (subject label, predicate, object label) triplets of the graph's relations,
-    /// sorted: the edges of the Markov network.
+    /// sorted: the edges of the Markov network. Its cost is the triplets, not the relations:
+    /// the graph counts them as they come and go.
     pub fn triplets(&self) -> Vec<(String, String, String)> {
-        let mut ids: Vec<(u32, u32, u32)> = self
-            .instances
-            .relations_unordered()
-            .filter_map(|((s, p, o), _)| {
-                Some((
-                    self.instances.get(s)?.label,
-                    p,
-                    self.instances.get(o)?.label,
-                ))
-            })
-            .collect();
-        // Sorted by name, as `label_names`: repeats end up side by side.
-        let (names, predicates) = (&self.instances.labels, &self.instances.predicates);
-        ids.sort_unstable_by(|a, b| {
-            names
-                .cmp(a.0, b.0)
-                .then_with(|| predicates.cmp(a.1, b.1))
-                .then_with(|| names.cmp(a.2, b.2))
-        });
-        ids.dedup();
-        ids.into_iter()
-            .map(|(s, p, o)| {
-                (
-                    names.name(s).to_owned(),
-                    predicates.name(p).to_owned(),
-                    names.name(o).to_owned(),
-                )
-            })
+        self.triplet_strs()
+            .into_iter()
+            .map(|(s, p, o)| (s.to_owned(), p.to_owned(), o.to_owned()))
             .collect()
+    }
+
+    /// [`Self::triplets`], borrowed.
+    pub fn triplet_strs(&self) -> Vec<(&str, &str, &str)> {
+        let (names, predicates) = (&self.instances.labels, &self.instances.predicates);
+        // By the names' ranks: the names' order, for integer comparisons.
+        let (label_rank, predicate_rank) = (names.ranks(), predicates.ranks());
+        // One integer key per triplet: ranks are below 2^21 (the names are interned u32s
+        // of a vocabulary; a graph with more than two million labels sorts by the tuple).
+        let wide = label_rank.len().max(predicate_rank.len()) >= 1 << 21;
+        let key = |&(s, p, o): &(u32, u32, u32)| -> (u64, u64) {
+            let (s, p, o) = (
+                u64::from(label_rank[s as usize]),
+                u64::from(predicate_rank[p as usize]),
+                u64::from(label_rank[o as usize]),
+            );
+            if wide {
+                (s, (p << 32) | o)
+            } else {
+                ((s << 42) | (p << 21) | o, 0)
+            }
+        };
+        let mut keyed: Vec<((u64, u64), LabelTriplet)> =
+            self.instances.triplet_ids().map(|t| (key(&t), t)).collect();
+        keyed.sort_unstable_by_key(|(k, _)| *k);
+        keyed
+            .into_iter()
+            .map(|(_, (s, p, o))| (names.name(s), predicates.name(p), names.name(o)))
+            .collect()
+    }
+
+    /// Changes with [`Self::labels`] and [`Self::triplets`]: equal stamps of one graph mean
+    /// equal answers, so a reader may keep what it built from them (the context model's
+    /// network).
+    pub fn structure_stamp(&self) -> Stamp {
+        self.edits.stamp(self.instances.structure_edits())
+    }
+
+    /// Changes whenever an instance within `radius_m` of `p` on the floor may have changed
+    /// (came, went, moved, was relabelled): equal stamps of one graph mean equal
+    /// [`Self::labels_near`] and [`Self::instances_near`] positions and labels, so a reader
+    /// may keep them. Its cost is the columns the radius overlaps.
+    pub fn stamp_near(&self, p: &Point3<f64>, radius_m: f64) -> Stamp {
+        let (lo, hi) = self.columns_within(p, radius_m);
+        let span = |a: i64, b: i64| (i128::from(b) - i128::from(a) + 1).max(0);
+        let probes = span(lo[0], hi[0]) * span(lo[1], hi[1]);
+        // Columns keep their entries once edited: when the radius spans more than there are,
+        // the latest edit anywhere.
+        let edits = if probes > self.columns.len() as i128 {
+            self.edits.count()
+        } else {
+            let mut latest = 0;
+            for x in lo[0]..=hi[0] {
+                for z in lo[1]..=hi[1] {
+                    if let Some(list) = self.columns.get(&[x, z]) {
+                        latest = latest.max(list.edited);
+                    }
+                }
+            }
+            latest
+        };
+        self.edits.stamp(edits)
     }
 }
 
@@ -925,7 +1000,12 @@ fn floor(v: f64) -> i64 {
 /// Floor-plane (x, z) distance at most `radius_m`, as `hypot(dx, dz) <= radius_m` decides it;
 /// `hypot` (libm's, careful and slow) only for the points near the circle's edge.
 fn near(a: &Point3<f64>, b: &Point3<f64>, radius_m: f64) -> bool {
-    let (dx, dz) = ((a.x - b.x).abs(), (a.z - b.z).abs());
+    near_floor(a.x, a.z, b, radius_m)
+}
+
+/// [`near`] for a point given by its floor coordinates.
+fn near_floor(x: f64, z: f64, b: &Point3<f64>, radius_m: f64) -> bool {
+    let (dx, dz) = ((x - b.x).abs(), (z - b.z).abs());
     if dx > radius_m || dz > radius_m {
         // hypot(dx, dz) >= max(dx, dz) > radius_m.
         return false;
@@ -933,6 +1013,18 @@ fn near(a: &Point3<f64>, b: &Point3<f64>, radius_m: f64) -> bool {
     if dx + dz <= radius_m * (1.0 - 1e-12) {
         // hypot(dx, dz) <= dx + dz, with room for rounding.
         return true;
+    }
+    if radius_m < 1e150 {
+        // The squares decide unless they stand within a hair of each other: their rounding
+        // errors are some 1e-16, so outside a band of 1e-9 they agree with `hypot`, which
+        // costs ten times more.
+        let (d2, r2) = (dx * dx + dz * dz, radius_m * radius_m);
+        if d2 <= r2 * (1.0 - 1e-9) {
+            return true;
+        }
+        if d2 >= r2 * (1.0 + 1e-9) {
+            return false;
+        }
     }
     dx.hypot(dz) <= radius_m
 }

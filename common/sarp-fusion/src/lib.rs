@@ -9,6 +9,7 @@
 pub mod error;
 pub mod fused;
 pub mod graph;
+pub mod stamp;
 mod tables;
 
 pub use error::FusionError;
@@ -17,3 +18,4 @@ pub use graph::{
     Applied, Followed, FusionConfig, GlobalGraph, MissForgetting, DEFAULT_CELL_SIZE_M,
     DEFAULT_MATCH_RADIUS_M, DEFAULT_VIEW_RANGE_M, MAX_DETECTIONS_PER_IMAGE, MAX_WORLD_COORDINATE_M,
 };
+pub use stamp::Stamp;

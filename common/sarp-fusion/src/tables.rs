@@ -24,6 +24,10 @@ pub(crate) type FastMap<K, V> = HashMap<K, V, foldhash::fast::FixedState>;
 /// A relation by (subject, interned predicate, object).
 pub(crate) type RelKey = (u64, u32, u64);
 
+/// A relation by (subject's label, predicate, object's label), all interned: an edge of the
+/// context model's Markov network.
+pub(crate) type LabelTriplet = (u32, u32, u32);
+
 /// Strings interned as dense ids: the graph's labels, robots and predicates, a vocabulary of
 /// tens to hundreds that is never forgotten.
 #[derive(Debug, Clone, Default)]
@@ -43,8 +47,23 @@ impl Names {
         id
     }
 
+    pub(crate) fn len(&self) -> usize {
+        self.names.len()
+    }
+
     pub(crate) fn name(&self, id: u32) -> &str {
         &self.names[id as usize]
+    }
+
+    /// Each id's place among the names sorted by text: comparing ranks is comparing names.
+    pub(crate) fn ranks(&self) -> Vec<u32> {
+        let mut ids: Vec<u32> = (0..self.names.len() as u32).collect();
+        ids.sort_unstable_by(|&a, &b| self.name(a).cmp(self.name(b)));
+        let mut rank = vec![0; ids.len()];
+        for (r, id) in ids.into_iter().enumerate() {
+            rank[id as usize] = r as u32;
+        }
+        rank
     }
 
     /// By the names' text, not the ids' order of interning.
@@ -97,6 +116,11 @@ struct Links {
 }
 
 /// The instances by id, and the ids in order for the readers that go by ascending id.
+///
+/// It also counts the instances of each label and the relations of each label triplet as they
+/// come and go, so that the graph's distinct labels and triplets (the context model's
+/// network) cost their own number to read, not the graph's size, and so that a reader can
+/// tell from [`Self::structure_edits`] whether that network changed.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Instances {
     by_id: FastMap<u64, Slot>,
@@ -105,6 +129,12 @@ pub(crate) struct Instances {
     pub(crate) robots: Names,
     pub(crate) predicates: Names,
     relations: usize,
+    /// Instances per interned label.
+    label_counts: Vec<u32>,
+    /// Relations per label triplet; a triplet is removed when its count falls to 0.
+    triplet_counts: FastMap<LabelTriplet, u32>,
+    /// How many times a label or a triplet appeared or disappeared.
+    structure_edits: u64,
 }
 
 impl Instances {
@@ -122,21 +152,110 @@ impl Instances {
 
     /// Stores an instance's state; one already there keeps its relations.
     pub(crate) fn insert(&mut self, id: u64, mut slot: Slot) {
-        match self.by_id.get_mut(&id) {
-            Some(old) => {
-                slot.links = std::mem::take(&mut old.links);
-                *old = slot;
+        let label = slot.label;
+        match self.by_id.get(&id).map(|old| old.label) {
+            Some(old_label) if old_label != label => {
+                // Relabelled (a leader's delta): its relations change triplet.
+                self.count_links(id, -1);
+                self.count_label(old_label, -1);
+                if let Some(old) = self.by_id.get_mut(&id) {
+                    slot.links = std::mem::take(&mut old.links);
+                    *old = slot;
+                }
+                self.count_label(label, 1);
+                self.count_links(id, 1);
+            }
+            Some(_) => {
+                if let Some(old) = self.by_id.get_mut(&id) {
+                    slot.links = std::mem::take(&mut old.links);
+                    *old = slot;
+                }
             }
             None => {
                 self.by_id.insert(id, slot);
                 self.order.insert(id);
+                self.count_label(label, 1);
             }
         }
     }
 
+    /// Adds `by` (1 or -1) to the instances of `label`.
+    fn count_label(&mut self, label: u32, by: i32) {
+        let i = label as usize;
+        if self.label_counts.len() <= i {
+            self.label_counts.resize(i + 1, 0);
+        }
+        let n = &mut self.label_counts[i];
+        let was = *n;
+        *n = n.saturating_add_signed(by);
+        if (was == 0) != (*n == 0) {
+            self.structure_edits += 1;
+        }
+    }
+
+    /// Adds `by` (1 or -1) to the relations of `triplet`.
+    fn count_triplet(&mut self, triplet: LabelTriplet, by: i32) {
+        let n = self.triplet_counts.entry(triplet).or_insert(0);
+        let was = *n;
+        *n = n.saturating_add_signed(by);
+        if *n == 0 {
+            self.triplet_counts.remove(&triplet);
+        }
+        if (was > 0) != self.triplet_counts.contains_key(&triplet) {
+            self.structure_edits += 1;
+        }
+    }
+
+    /// Adds `by` (1 or -1) to the triplet of every relation `id` takes part in.
+    fn count_links(&mut self, id: u64, by: i32) {
+        let Some(slot) = self.by_id.get(&id) else {
+            return;
+        };
+        let label_of = |other: u64| {
+            if other == id {
+                Some(slot.label)
+            } else {
+                self.by_id.get(&other).map(|o| o.label)
+            }
+        };
+        let triplets: Vec<LabelTriplet> = slot
+            .links
+            .out
+            .iter()
+            .filter_map(|&(p, o, _)| Some((slot.label, p, label_of(o)?)))
+            .chain(
+                slot.links
+                    .inc
+                    .iter()
+                    .filter_map(|&(s, p)| Some((label_of(s)?, p, slot.label))),
+            )
+            .collect();
+        for t in triplets {
+            self.count_triplet(t, by);
+        }
+    }
+
+    /// How many times a label or a label triplet appeared in the graph or left it: equal
+    /// counts mean the same [`Self::label_ids`] and [`Self::triplet_ids`].
+    pub(crate) fn structure_edits(&self) -> u64 {
+        self.structure_edits
+    }
+
+    /// The labels of at least one instance.
+    pub(crate) fn label_ids(&self) -> impl Iterator<Item = u32> + '_ {
+        (0..self.label_counts.len() as u32).filter(|&l| self.label_counts[l as usize] > 0)
+    }
+
+    /// The label triplets of at least one relation, in no particular order.
+    pub(crate) fn triplet_ids(&self) -> impl Iterator<Item = LabelTriplet> + '_ {
+        self.triplet_counts.keys().copied()
+    }
+
     /// Removes an instance and every relation it takes part in.
     pub(crate) fn remove(&mut self, id: u64) -> Option<Slot> {
+        self.count_links(id, -1);
         let old = self.by_id.remove(&id)?;
+        self.count_label(old.label, -1);
         self.order.remove(&id);
         for &(p, o, _) in &old.links.out {
             if o != id {
@@ -194,6 +313,11 @@ impl Instances {
 
     /// Adds a new relation; its subject and object are in the graph.
     fn link(&mut self, (s, p, o): RelKey, observations: u32) {
+        let labels = self.by_id.get(&s).zip(self.by_id.get(&o));
+        if let Some((subject, object)) = labels {
+            let t = (subject.label, p, object.label);
+            self.count_triplet(t, 1);
+        }
         if let Some(subject) = self.by_id.get_mut(&s) {
             subject.links.out.push((p, o, observations));
             self.relations += 1;
@@ -240,11 +364,6 @@ impl Instances {
         self.order
             .iter()
             .filter_map(|&id| Some((id, self.by_id.get(&id)?)))
-    }
-
-    /// Every slot in no particular order: for readers that collect into a set.
-    pub(crate) fn unordered(&self) -> impl Iterator<Item = &Slot> + '_ {
-        self.by_id.values()
     }
 
     /// A re-sighting of `id` by `robot` at `w`: the running mean moves and the robot joins
@@ -317,5 +436,56 @@ impl IdList {
 
     pub(crate) fn iter(&self) -> std::slice::Iter<'_, u64> {
         self.0.iter()
+    }
+}
+
+/// An instance as its floor column lists it: its label and floor position beside its id, so
+/// that "what stands near this point" reads the column's memory and not every instance's
+/// slot (on a large graph each slot is a cache miss).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Standing {
+    pub(crate) id: u64,
+    pub(crate) label: u32,
+    pub(crate) x: f64,
+    pub(crate) z: f64,
+}
+
+impl Standing {
+    pub(crate) fn new(id: u64, label: u32, position: &Point3<f64>) -> Self {
+        Self {
+            id,
+            label,
+            x: position.x,
+            z: position.z,
+        }
+    }
+}
+
+/// The instances standing in one floor column, by ascending id, and when the column last
+/// changed (the graph's edit count: `crate::stamp`). A column that empties keeps its entry, so
+/// that its last edit still tells a reader it changed.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ColumnList {
+    standing: Vec<Standing>,
+    pub(crate) edited: u64,
+}
+
+impl ColumnList {
+    /// Adds an instance, or updates the one of its id.
+    pub(crate) fn put(&mut self, standing: Standing) {
+        match self.standing.binary_search_by_key(&standing.id, |s| s.id) {
+            Ok(pos) => self.standing[pos] = standing,
+            Err(pos) => self.standing.insert(pos, standing),
+        }
+    }
+
+    pub(crate) fn remove(&mut self, id: u64) {
+        if let Ok(pos) = self.standing.binary_search_by_key(&id, |s| s.id) {
+            self.standing.remove(pos);
+        }
+    }
+
+    pub(crate) fn iter(&self) -> std::slice::Iter<'_, Standing> {
+        self.standing.iter()
     }
 }

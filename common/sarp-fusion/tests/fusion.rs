@@ -843,3 +843,146 @@ fn a_bad_miss_model_is_refused_by_name() {
         assert!(err.contains(what), "{m:?}: {err}");
     }
 }
+
+/// A graph's distinct labels and triplets.
+type Structure = (Vec<String>, Vec<(String, String, String)>);
+
+/// The distinct labels and (subject label, predicate, object label) triplets of a snapshot,
+/// sorted: what `labels` and `triplets` answer, by a scan of everything.
+fn scanned_structure(g: &GlobalGraph) -> Structure {
+    let snap = g.snapshot();
+    let label = |id: u64| {
+        snap.instances
+            .iter()
+            .find(|i| i.id == id)
+            .map(|i| i.label.clone())
+            .unwrap()
+    };
+    let mut labels: Vec<String> = snap.instances.iter().map(|i| i.label.clone()).collect();
+    labels.sort();
+    labels.dedup();
+    let mut triplets: Vec<(String, String, String)> = snap
+        .relations
+        .iter()
+        .map(|r| (label(r.subject), r.predicate.clone(), label(r.object)))
+        .collect();
+    triplets.sort();
+    triplets.dedup();
+    (labels, triplets)
+}
+
+type Seen = (Stamp, Vec<String>);
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    /// The graph's counted labels and triplets are what a scan finds, after fusing, forgetting
+    /// (by window and by misses) and following; and a stamp that did not move vouches for an
+    /// answer that did not change: the labels near each probe and the graph's structure.
+    #[test]
+    fn counted_structure_and_stamps_follow_every_change(images in prop::collection::vec(
+        (0usize..3, -1.0f64..4.0, -1.0f64..4.0, prop::collection::vec((0usize..4, -2.0f64..2.0, 0.0f64..2.0, -2.0f64..2.0), 0..7)), 1..40)) {
+        let labels = ["Apple", "Mug", "Plate", "Table"];
+        let mut leader = GlobalGraph::new(FusionConfig {
+            forget_after_images: Some(5),
+            misses: Some(MissForgetting { real_hit_rate: 0.5, false_hit_rate: 0.2, evidence: 1.5, ..MissForgetting::default() }),
+            ..FusionConfig::default()
+        })
+        .unwrap();
+        let mut follower = graph();
+        let probes: Vec<Point3<f64>> = (0..9).map(|k| Point3::new(f64::from(k % 3) * 1.4 - 0.5, 0.0, f64::from(k / 3) * 1.4 - 0.5)).collect();
+        let mut near_seen: Vec<Vec<Option<Seen>>> = vec![vec![None; probes.len()]; 2];
+        let mut structure_seen: Vec<Option<(Stamp, Structure)>> = vec![None, None];
+        for (seq, (r, x, z, dets)) in images.iter().enumerate() {
+            let p = pose(*x, *z, *x);
+            let objs: Vec<(&str, Point3<f64>)> = dets.iter().map(|(l, dx, y, dz)| (labels[*l], Point3::new(x + dx, *y, z + dz))).collect();
+            let rels: Vec<(u32, &str, u32)> = (1..objs.len() as u32).map(|i| (i - 1, ["on", "near"][i as usize % 2], i)).collect();
+            let d = leader.fuse(&local(["a", "b", "c"][*r], seq as u64, p, &objs, &rels)).unwrap();
+            follower.apply_delta(&d).unwrap();
+            for (k, g) in [&leader, &follower].into_iter().enumerate() {
+                let structure = (g.labels(), g.triplets());
+                prop_assert_eq!(&structure, &scanned_structure(g));
+                let stamp = g.structure_stamp();
+                if let Some((before, seen)) = &structure_seen[k] {
+                    if *before == stamp {
+                        prop_assert_eq!(seen, &structure);
+                    }
+                }
+                structure_seen[k] = Some((stamp, structure));
+                let snap = g.snapshot();
+                for (j, q) in probes.iter().enumerate() {
+                    let (stamp, now) = (g.stamp_near(q, 1.5), g.labels_near(q, 1.5));
+                    let mut scan: Vec<String> = snap.instances.iter().filter(|i| (i.position.x - q.x).hypot(i.position.z - q.z) <= 1.5).map(|i| i.label.clone()).collect();
+                    scan.sort();
+                    scan.dedup();
+                    prop_assert_eq!(&now, &scan);
+                    if let Some((before, seen)) = &near_seen[k][j] {
+                        if *before == stamp {
+                            prop_assert_eq!(seen, &now);
+                        }
+                    }
+                    near_seen[k][j] = Some((stamp, now));
+                }
+            }
+        }
+        // Another graph's stamps never vouch for this one's, not even a clone's.
+        let clone = leader.clone();
+        prop_assert_ne!(clone.structure_stamp(), leader.structure_stamp());
+        prop_assert_ne!(clone.stamp_near(&probes[0], 1.5), leader.stamp_near(&probes[0], 1.5));
+        prop_assert_ne!(follower.structure_stamp(), leader.structure_stamp());
+    }
+}
+
+/// A leader's delta that relabels an instance moves its relations to the new label's
+/// triplets and moves both stamps.
+#[test]
+fn a_relabelled_instance_takes_its_relations_to_the_new_triplet() {
+    let mut g = graph();
+    let image = local(
+        "a",
+        1,
+        pose(0.0, 0.0, 0.0),
+        &[
+            ("Apple", Point3::new(1.0, 0.9, 0.0)),
+            ("Table", Point3::new(1.0, 0.5, 0.0)),
+        ],
+        &[(0, "on", 1)],
+    );
+    let d = g.fuse(&image).unwrap();
+    let trip = |s: &str, o: &str| vec![(s.to_owned(), "on".to_owned(), o.to_owned())];
+    assert_eq!(g.triplets(), trip("Apple", "Table"));
+    let (structure, near) = (g.structure_stamp(), g.stamp_near(&Point3::origin(), 1.5));
+    let mut follower = graph();
+    follower.apply_delta(&d).unwrap();
+    let mut pear = d.instances[0].clone();
+    assert_eq!(pear.label, "Apple");
+    pear.label = "Pear".into();
+    let relabel = GraphDelta {
+        base_version: d.version,
+        version: d.version + 1,
+        instances: vec![pear],
+        relations: vec![],
+        removed: vec![],
+        ..d.clone()
+    };
+    let (f_structure, f_near) = (
+        follower.structure_stamp(),
+        follower.stamp_near(&Point3::origin(), 1.5),
+    );
+    follower.apply_delta(&relabel).unwrap();
+    assert_eq!(follower.triplets(), trip("Pear", "Table"));
+    assert_eq!(
+        follower.labels(),
+        vec!["Pear".to_owned(), "Table".to_owned()]
+    );
+    assert_eq!(
+        scanned_structure(&follower),
+        (follower.labels(), follower.triplets())
+    );
+    assert_ne!(follower.structure_stamp(), f_structure);
+    assert_ne!(follower.stamp_near(&Point3::origin(), 1.5), f_near);
+    // The leader did not change.
+    assert_eq!(
+        (g.structure_stamp(), g.stamp_near(&Point3::origin(), 1.5)),
+        (structure, near)
+    );
+}

@@ -15,7 +15,7 @@
 use crate::follower::Follower;
 use crate::model::{answer_all, Datasets};
 use sarp_bus::core::{Note, Now};
-use sarp_context::ContextOptions;
+use sarp_context::{ContextCache, ContextOptions};
 use sarp_fusion::{Followed, FusionError};
 use sarp_wire::{
     GraphDelta, GraphSnapshot, LikelihoodReply, LikelihoodRequest, Rejection, Validate,
@@ -140,6 +140,8 @@ pub struct InferenceCore {
     announced: Option<bool>,
     /// When the last snapshot was asked for by the time ([`RESYNC_EVERY`]).
     last_resync: Now,
+    /// What the answers read off the followed graph, kept where it did not change.
+    cache: ContextCache,
 }
 
 impl InferenceCore {
@@ -151,6 +153,7 @@ impl InferenceCore {
             asked: None,
             announced: None,
             last_resync: Now::ZERO,
+            cache: ContextCache::new(),
         })
     }
 
@@ -311,7 +314,13 @@ impl InferenceCore {
         let CoreOptions {
             datasets, context, ..
         } = &self.options;
-        let answers = answer_all(&self.follower.graph, datasets, &reqs, context);
+        let answers = answer_all(
+            &self.follower.graph,
+            datasets,
+            &reqs,
+            context,
+            &mut self.cache,
+        );
         for ((key, req), answered) in keys.into_iter().zip(&reqs).zip(answers) {
             out.push(match answered {
                 Ok(reply) => Output::Reply(reply),

@@ -2,7 +2,8 @@
 //! Pure functions of their inputs, shared by the service's core and the evaluation's benches.
 
 use sarp_context::{
-    graph_lambda, graph_prior, ContextData, ContextOptions, GraphQuery, InferenceError,
+    context_prior, graph_lambda, graph_prior, lambda_on, ContextCache, ContextData, ContextOptions,
+    GraphQuery, InferenceError, Lambda, MarkovNetwork,
 };
 use sarp_fusion::GlobalGraph;
 use sarp_wire::{LikelihoodKind, LikelihoodReply, LikelihoodRequest};
@@ -31,69 +32,126 @@ impl From<Arc<ContextData>> for Datasets {
 
 /// `lambda` (or the context prior `lambda0`) for a request on a graph, by the functions the
 /// evaluation calls too (`sarp_context::graph_lambda`, `sarp_context::graph_prior`): the
-/// same graph gives the same vector to the last bit.
+/// same graph gives the same vector to the last bit. It computes everything from the graph;
+/// the service answers with [`answer_all`] and its cache, to the same bits.
 pub fn answer(
     graph: &GlobalGraph,
     datasets: &Datasets,
     req: &LikelihoodRequest,
     options: &ContextOptions,
 ) -> Result<LikelihoodReply, InferenceError> {
-    let query = GraphQuery {
+    let query = query(req);
+    let lambda = match req.kind {
+        LikelihoodKind::Bias => graph_lambda(&*datasets.bias, graph, &query, options)?,
+        LikelihoodKind::Prior => prior(graph_prior(&*datasets.prior, graph, &query)),
+    };
+    Ok(reply(graph, req, lambda))
+}
+
+fn query(req: &LikelihoodRequest) -> GraphQuery<'_> {
+    GraphQuery {
         target: &req.target,
         positions: &req.waypoints,
         radius_m: req.radius_m,
-    };
-    let (values, converged, iterations) = match req.kind {
-        LikelihoodKind::Bias => {
-            let lambda = graph_lambda(&*datasets.bias, graph, &query, options)?;
-            (lambda.values, lambda.converged, lambda.iterations)
-        }
-        // The context prior is a closed-form naive-Bayes posterior: no BP iterations.
-        LikelihoodKind::Prior => (graph_prior(&*datasets.prior, graph, &query), true, 0),
-    };
-    Ok(LikelihoodReply {
+    }
+}
+
+/// The context prior is a closed-form naive-Bayes posterior: no BP iterations.
+fn prior(values: Vec<f64>) -> Lambda {
+    Lambda {
+        values,
+        converged: true,
+        iterations: 0,
+    }
+}
+
+fn reply(graph: &GlobalGraph, req: &LikelihoodRequest, lambda: Lambda) -> LikelihoodReply {
+    LikelihoodReply {
         task_id: req.task_id.clone(),
         request_id: req.request_id,
         graph_version: graph.version(),
-        lambda: values,
-        converged,
-        iterations: iterations as u32,
-    })
+        lambda: lambda.values,
+        converged: lambda.converged,
+        iterations: lambda.iterations as u32,
+    }
 }
 
-/// Answers of `reqs` on one graph, in order, computed on up to as many threads as the machine
-/// has cores (each answer is a pure function of the graph and its request: the threads change
-/// when an answer is ready, not what it is).
+/// What a request needs from the graph, read through the cache: its network (a bias) and the
+/// labels at its waypoints.
+struct Read<'r> {
+    req: &'r LikelihoodRequest,
+    network: Option<Arc<MarkovNetwork>>,
+    locations: Vec<Vec<String>>,
+}
+
+impl Read<'_> {
+    fn solve(
+        &self,
+        graph: &GlobalGraph,
+        datasets: &Datasets,
+        options: &ContextOptions,
+    ) -> Result<LikelihoodReply, InferenceError> {
+        let lambda = match &self.network {
+            Some(network) => lambda_on(network, &self.locations, options)?,
+            None => prior(context_prior(
+                &*datasets.prior,
+                &self.req.target,
+                &self.locations,
+            )),
+        };
+        Ok(reply(graph, self.req, lambda))
+    }
+}
+
+/// Answers of `reqs` on one graph, in order: [`answer`]'s, to the bit. What they read off the
+/// graph comes through `cache` (kept where the graph did not change since the last requests),
+/// and the BP runs go on up to as many threads as the machine has cores (each answer is a pure
+/// function of the graph and its request: the threads change when an answer is ready, not
+/// what it is).
 pub fn answer_all(
     graph: &GlobalGraph,
     datasets: &Datasets,
     reqs: &[LikelihoodRequest],
     options: &ContextOptions,
+    cache: &mut ContextCache,
 ) -> Vec<Result<LikelihoodReply, InferenceError>> {
+    let reads: Vec<Read<'_>> = reqs
+        .iter()
+        .map(|req| {
+            let query = query(req);
+            Read {
+                req,
+                network: (req.kind == LikelihoodKind::Bias)
+                    .then(|| cache.network(&*datasets.bias, graph, &req.target, options)),
+                locations: cache.labels_at(graph, &query),
+            }
+        })
+        .collect();
     let one_by_one = || {
-        reqs.iter()
-            .map(|r| answer(graph, datasets, r, options))
+        reads
+            .iter()
+            .map(|r| r.solve(graph, datasets, options))
             .collect()
     };
     // Asked only when there is more than one: on Linux it reads the cgroup's CPU quota.
-    if reqs.len() <= 1 {
+    if reads.len() <= 1 {
         return one_by_one();
     }
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
-        .min(reqs.len());
+        .min(reads.len());
     if threads <= 1 {
         return one_by_one();
     }
-    let per_thread = reqs.len().div_ceil(threads);
+    let per_thread = reads.len().div_ceil(threads);
     std::thread::scope(|scope| {
-        let chunks: Vec<_> = reqs
+        let chunks: Vec<_> = reads
             .chunks(per_thread)
             .map(|chunk| {
                 scope.spawn(move || {
                     chunk
                         .iter()
-                        .map(|r| answer(graph, datasets, r, options))
+                        .map(|r| r.solve(graph, datasets, options))
                         .collect::<Vec<_>>()
                 })
             })
@@ -131,13 +189,14 @@ mod tests {
                 })
             })
             .collect();
-        let together = answer_all(&g, &datasets, &reqs, &options);
+        let mut cache = ContextCache::new();
+        let together = answer_all(&g, &datasets, &reqs, &options, &mut cache);
         assert_eq!(together.len(), reqs.len());
         for (req, got) in reqs.iter().zip(together) {
             let alone = answer(&g, &datasets, req, &options).unwrap();
             assert_eq!(got.unwrap(), alone);
         }
-        assert!(answer_all(&g, &datasets, &[], &options).is_empty());
+        assert!(answer_all(&g, &datasets, &[], &options, &mut cache).is_empty());
     }
 
     /// The prior reads the prior's dataset and the bias the bias's: with an Apple that goes

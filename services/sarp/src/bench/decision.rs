@@ -107,6 +107,8 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
     for _ in 0..repeats {
         let agent = build_agent(AgentSpec::Sarp { carry_bias: false }, waypoints.len())?;
         let mut task = Task::new(agent, solved.clone(), &[start], None)?;
+        // The service's cache of what it read off the graph, new for each replay.
+        let mut cache = sarp_context::ContextCache::new();
         for (k, row) in r.rows.iter().enumerate() {
             let t0 = Instant::now();
             let action = (k > 0).then(|| {
@@ -124,7 +126,14 @@ fn direct(setup: &SystemSetup, r: &SearchReport, repeats: usize) -> anyhow::Resu
                 cost: 0.0,
             }];
             let lambda = if task.needs_lambda(&obs) {
-                Some(inference::answer(&graph, &setup.datasets, &req, &context)?.lambda)
+                let mut replies = inference::answer_all(
+                    &graph,
+                    &setup.datasets,
+                    std::slice::from_ref(&req),
+                    &context,
+                    &mut cache,
+                );
+                Some(replies.pop().context("no reply")??.lambda)
             } else {
                 None
             };

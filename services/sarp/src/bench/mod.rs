@@ -9,6 +9,7 @@
 //! Benches: `relay`, `fusion`, `recorder`, `decision`, `bridge`, `inference`, `soak`.
 
 mod bridge;
+mod cpu;
 mod decision;
 mod fusion;
 mod inference;

@@ -1,7 +1,7 @@
 //! `soak`: the 20-robot soak (`deployments/soak.deploy.json5`: a router, every service its own
 //! process, 20 simulated robots), 5 concurrent tasks of 4 robots per round (`--soak-tasks`); the
 //! observation-to-command latency of every decision, against the raw Zenoh round trip through
-//! the same router.
+//! the same router, and the CPU time each process spent per decision.
 //!
 //! The processes are the binaries beside this one (`cargo build --release` builds them all).
 
@@ -40,6 +40,8 @@ struct Soaked {
     rtt: Vec<f64>,
     tasks: usize,
     seconds: f64,
+    /// CPU time each process of the deployment spent over the rounds.
+    cpu: Vec<(String, Duration)>,
 }
 
 pub async fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
@@ -103,7 +105,9 @@ async fn soak(
         rtt: Vec::new(),
         tasks: 0,
         seconds: 0.0,
+        cpu: Vec::new(),
     };
+    let meter = super::cpu::CpuMeter::start(&deployed.pids());
     let t0 = Instant::now();
     for round in 0..rounds {
         let mut set = tokio::task::JoinSet::new();
@@ -135,12 +139,16 @@ async fn soak(
         anyhow::ensure!(exited.is_empty(), "processes exited: {exited:?}");
     }
     soaked.seconds = t0.elapsed().as_secs_f64();
+    soaked.cpu = meter.finish();
     soaked.rtt = routed_round_trips(router, ctx.pick(500, 5_000)).await?;
     if let Ok(hub) = std::sync::Arc::try_unwrap(hub) {
         hub.close().await;
     }
     Ok(soaked)
 }
+
+/// The process of the deployment that plays the robots: not the base station's CPU.
+const ROBOTS_PROCESS: &str = "sim-robots";
 
 fn push_figures(ctx: &mut Ctx, case: &str, s: &mut Soaked) {
     let n = s.ms.len() as u64;
@@ -179,6 +187,41 @@ fn push_figures(ctx: &mut Ctx, case: &str, s: &mut Soaked) {
                 "raw Zenoh round trip via the router",
             )
             .samples(m),
+        );
+    }
+    push_cpu_figures(ctx, s);
+}
+
+/// CPU per decision: the base station's (every process but the robots) and each process's,
+/// over the rounds (the tasks' starts, where the policy solves, included). The kernel counts
+/// CPU in ticks of 10 ms, so each process's total is within a tick.
+fn push_cpu_figures(ctx: &mut Ctx, s: &Soaked) {
+    let n = s.ms.len() as u64;
+    let per_decision = |d: Duration| d.as_secs_f64() * 1e3 / n.max(1) as f64;
+    let base: Duration = s
+        .cpu
+        .iter()
+        .filter(|(name, _)| name != ROBOTS_PROCESS)
+        .map(|(_, d)| *d)
+        .sum();
+    ctx.push(
+        Figure::new(
+            BenchName::Soak,
+            "CPU per decision (task starts included), base station: every process but the robots",
+            per_decision(base),
+            "ms",
+        )
+        .samples(n),
+    );
+    for (name, d) in &s.cpu {
+        ctx.push(
+            Figure::new(
+                BenchName::Soak,
+                format!("CPU per decision (task starts included), {name}"),
+                per_decision(*d),
+                "ms",
+            )
+            .samples(n),
         );
     }
 }
