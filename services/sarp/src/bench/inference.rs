@@ -273,7 +273,7 @@ pub fn run(ctx: &mut Ctx) -> anyhow::Result<()> {
             .map_err(anyhow::Error::msg)?,
         calls: ctx.pick(5, 40),
     };
-    let sizes: &[usize] = ctx.pick(&[100, 1_000], &[100, 1_000, 10_000, 100_000]);
+    let sizes: &[usize] = ctx.pick(&[100, 1_000, 10_000], &[100, 1_000, 10_000, 100_000]);
     for &size in sizes {
         let floor = if size > 10_000 { building } else { room };
         let mut t = bench.time(size, floor)?;
