@@ -22,9 +22,11 @@
 //! snapshot queries the core asks for and feeds their answers back, publishes the replies,
 //! records the notes, and sleeps until the core's deadline, the next message or the shutdown.
 //!
-//! The Markov network is built afresh for each request from the graph's labels and relations
-//! (CALC phi on `D`) by `sarp_context::context_lambda`, so two services with equal graphs, and
-//! the evaluation with the same images, give bit-identical answers however they got there.
+//! The answers are those of `sarp_context::graph_lambda` and `graph_prior` (the Markov network
+//! of the graph's labels and relations, CALC phi on `D`, BP with each waypoint's labels), read
+//! through a `sarp_context::ContextCache` that keeps the network and each waypoint's labels
+//! until the graph's stamps say they changed: two services with equal graphs, and the
+//! evaluation with the same images, give bit-identical answers however they got there.
 
 pub mod core;
 mod follower;
