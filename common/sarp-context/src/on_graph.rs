@@ -144,11 +144,13 @@ impl ContextCache {
     ) -> Arc<MarkovNetwork> {
         let key = (target.to_owned(), options.topology, options.potentials);
         let stamp = graph.structure_stamp();
-        if let Some(kept) = self.networks.get_mut(&key) {
+        if let Some(kept) = self.networks.get(&key) {
             if kept.stamp == stamp {
                 return kept.network.clone();
             }
-            let labels = graph.label_strs();
+        }
+        let labels = graph.label_strs();
+        if let Some(kept) = self.networks.get_mut(&key) {
             if kept
                 .labels
                 .iter()
@@ -163,7 +165,6 @@ impl ContextCache {
         if self.networks.len() >= MAX_NETWORKS {
             self.networks.clear();
         }
-        let labels = graph.label_strs();
         let network = Arc::new(context_network(
             dataset,
             target,

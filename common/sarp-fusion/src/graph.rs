@@ -509,15 +509,9 @@ impl GlobalGraph {
     /// id: from the columns the radius overlaps, or from every instance when those columns
     /// outnumber the graph's occupied ones (a radius of kilometres).
     fn ids_near(&self, p: &Point3<f64>, radius_m: f64) -> Vec<u64> {
-        let mut ids = self.ids_near_unordered(p, radius_m);
-        ids.sort_unstable();
-        ids
-    }
-
-    /// [`Self::ids_near`] in no particular order.
-    fn ids_near_unordered(&self, p: &Point3<f64>, radius_m: f64) -> Vec<u64> {
         let mut ids = Vec::new();
         self.for_each_near(p, radius_m, |s| ids.push(s.id));
+        ids.sort_unstable();
         ids
     }
 

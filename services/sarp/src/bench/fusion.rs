@@ -28,14 +28,19 @@ fn grid_position(i: usize, side: usize) -> Point3<f64> {
 fn image(robot: &str, seq: u64, objects: &[(usize, Point3<f64>)]) -> LocalSceneGraph {
     let detections: Vec<Detection> = objects
         .iter()
-        .map(|(i, p)| Detection {
-            label: LABELS[i % LABELS.len()].into(),
-            score: 0.9,
-            bbox_xyxy: [0.0; 4],
-            centroid_camera: *p,
-        })
+        .map(|(i, p)| detection(LABELS[i % LABELS.len()], *p))
         .collect();
     let relations = on_relations(detections.len());
+    local_graph(robot, seq, detections, relations)
+}
+
+/// A robot's image taken at the world's origin (camera frame = world frame), stamped `seq`.
+pub fn local_graph(
+    robot: &str,
+    seq: u64,
+    detections: Vec<Detection>,
+    relations: Vec<Relation>,
+) -> LocalSceneGraph {
     LocalSceneGraph {
         robot_id: robot.into(),
         seq,
@@ -43,6 +48,16 @@ fn image(robot: &str, seq: u64, objects: &[(usize, Point3<f64>)]) -> LocalSceneG
         pose: Isometry3::identity(),
         detections,
         relations,
+    }
+}
+
+/// A sure detection of `label` at `at`.
+pub fn detection(label: &str, at: Point3<f64>) -> Detection {
+    Detection {
+        label: label.to_owned(),
+        score: 0.9,
+        bbox_xyxy: [0.0; 4],
+        centroid_camera: at,
     }
 }
 

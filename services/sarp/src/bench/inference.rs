@@ -14,9 +14,10 @@
 //! reads everything off the graph again (`inference::answer`, what the evaluation calls), and
 //! the two must agree to the bit.
 
+use super::fusion::{detection, local_graph as image, on_relations};
 use super::{quantile, BenchName, Ctx, Figure};
 use anyhow::Context;
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarp_fusion::{FusionConfig, GlobalGraph};
@@ -34,31 +35,6 @@ const NEW_PER_IMAGE: usize = 2;
 struct Floor {
     lo: Point3<f64>,
     hi: Point3<f64>,
-}
-
-fn image(
-    robot: &str,
-    seq: u64,
-    detections: Vec<Detection>,
-    relations: Vec<Relation>,
-) -> LocalSceneGraph {
-    LocalSceneGraph {
-        robot_id: robot.into(),
-        seq,
-        stamp_ns: seq,
-        pose: Isometry3::identity(),
-        detections,
-        relations,
-    }
-}
-
-fn detection(label: &str, at: Point3<f64>) -> Detection {
-    Detection {
-        label: label.to_owned(),
-        score: 0.9,
-        bbox_xyxy: [0.0; 4],
-        centroid_camera: at,
-    }
 }
 
 fn grow(size: usize, labels: &[String], floor: Floor) -> anyhow::Result<GlobalGraph> {
@@ -86,7 +62,7 @@ fn grow(size: usize, labels: &[String], floor: Floor) -> anyhow::Result<GlobalGr
                 detection(&labels[rng.gen_range(0..labels.len())], at)
             })
             .collect();
-        let relations = super::fusion::on_relations(detections.len());
+        let relations = on_relations(detections.len());
         seq += 1;
         g.fuse(&image("grow", seq, detections, relations))?;
     }
